@@ -1,0 +1,56 @@
+"""Env steps per second: poke mode, random actions, coverage reward, through the Python API
+(gym.make with its wrappers, and the bare env) beside the Rust core alone, in one run.
+
+    python benches/bench_env.py            # add --no-rust to skip the cargo bench
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import fistd
+from fistd import objects
+
+
+def python_steps_per_second(env, steps: int, dim: int) -> float:
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (steps, dim)).astype(np.float32)
+    env.reset(seed=0)
+    t = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--steps", type=int, default=50_000)
+    p.add_argument("--no-rust", action="store_true")
+    args = p.parse_args()
+    print(f"fistd {fistd.__version__}, one process, one thread")
+    for object_id, mode in [("025_mug", "poke"), ("037_scissors", "poke"), ("025_mug", "move")]:
+        dim = 4 if mode == "poke" else 3
+        wrapped = gym.make("fistd/TactileExplore-v0", object_id=object_id, action_mode=mode)
+        bare = wrapped.unwrapped
+        w = python_steps_per_second(wrapped, args.steps, dim)
+        b = python_steps_per_second(bare, args.steps, dim)
+        print(f"python env steps/s {object_id} {mode}: gym.make {w:.0f}, unwrapped {b:.0f}")
+    if not args.no_rust:
+        env = dict(os.environ, FISTD_YCB_DIR=str(objects.ycb_dir()))
+        out = subprocess.run(
+            ["cargo", "bench", "--quiet", "--bench", "env_steps"],
+            env=env, capture_output=True, text=True, check=True,
+        )
+        print(out.stdout.strip())
+
+
+if __name__ == "__main__":
+    main()

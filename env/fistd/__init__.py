@@ -1,0 +1,23 @@
+"""fistd: learn where to touch. The FIST-D tactile exploration environment, Rust inside.
+
+Importing the package registers ``fistd/TactileExplore-v0`` with Gymnasium.
+"""
+
+from fistd import objects
+from fistd._core import __version__
+from fistd.envs.tactile_explore import TactileExploreEnv
+
+__all__ = ["TactileExploreEnv", "__version__", "objects"]
+
+
+def _register() -> None:
+    import gymnasium
+
+    if "fistd/TactileExplore-v0" not in gymnasium.registry:
+        gymnasium.register(
+            id="fistd/TactileExplore-v0",
+            entry_point="fistd.envs.tactile_explore:TactileExploreEnv",
+        )
+
+
+_register()

@@ -1,0 +1,86 @@
+"""The ``fistd`` command: ``fistd objects`` lists the object library, ``fistd demo`` explores one."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+
+def _objects(args: argparse.Namespace) -> int:
+    from fistd import objects
+
+    rows = objects.catalog()
+    print(f"{len(rows)} YCB objects in {objects.ycb_dir()}")
+    print(f"{'id':28s} {'mass (kg)':>10s}  source")
+    for object_id, mass, published in rows:
+        print(f"{object_id:28s} {mass:10.4f}  {'published' if published else 'estimated'}")
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import fistd  # noqa: F401  (registers the env)
+    from fistd.policies import SpreadPokes
+
+    env = gym.make(
+        "fistd/TactileExplore-v0", object_id=args.object, max_touches=args.pokes
+    ).unwrapped
+    policy = SpreadPokes(args.pokes, seed=args.seed)
+    obs, info = env.reset(seed=args.seed)
+    pose = info["object_pose"]
+    print(f"object {info['object_id']} at x,y,z = {np.round(pose[:3], 4)} m, "
+          f"quaternion (x,y,z,w) = {np.round(pose[3:], 3)}")
+    print(f"workspace radius {env.workspace_radius:.3f} m, probe radius 5 mm, {args.pokes} pokes")
+    t0 = time.perf_counter()
+    total = 0.0
+    touched = 0
+    for _ in tqdm(range(args.pokes), desc="poking", unit="poke", disable=args.quiet):
+        before = info["n_contacts"]
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        total += reward
+        touched += info["n_contacts"] > before
+        if terminated or truncated:
+            break
+    dt = time.perf_counter() - t0
+    cloud = env.tactile_cloud()
+    pts = cloud["points"]
+    print(f"{touched} of {args.pokes} pokes touched the object; "
+          f"{len(pts)} contacts, {len(cloud['free'])} free-space points")
+    if len(pts):
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        print(f"contacts span {np.round(lo, 3)} .. {np.round(hi, 3)} m (world)")
+    print(f"coverage reached: {info['coverage']:.1%} of the surface within 1 cm of a contact "
+          f"(summed reward {total:.4f})")
+    print(f"{args.pokes / dt:.0f} pokes/s")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="fistd", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("objects", help="list the YCB objects and their masses")
+    p.set_defaults(run=_objects)
+    p = sub.add_parser("demo", help="scripted pokes spread over a YCB object")
+    p.add_argument("--object", default="025_mug", help="YCB id (see `fistd objects`)")
+    p.add_argument("--pokes", type=int, default=30)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=_demo)
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except (KeyError, ValueError, OSError) as e:
+        print(f"fistd: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,196 @@
+"""``fistd/TactileExplore-v0``: learn where to touch an object you cannot see."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from fistd import _core, objects
+
+ObjectSpec = str | objects.Mesh
+
+
+class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
+    """Tactile exploration of a real YCB object with a spherical probe (FIST-D, Section IV-A).
+
+    ## Description
+    A YCB object is fixed in a rapier3d world at an unknown pose. A spherical tactile probe (radius
+    5 mm) touches it; each touch senses the contact point, the outward surface normal and the
+    free space the probe passed through. The agent decides where to touch.
+
+    ## Action Space
+    ``Box(-1, 1, (4,), float32)`` with ``action_mode="poke"`` (default): azimuth ``pi*a[0]`` and
+    elevation ``pi/2*a[1]`` of the approach side on the workspace sphere, and an aim offset
+    ``(a[2], a[3])`` (clipped to the unit disc, times 0.8 R) in the plane across the approach
+    direction. The probe travels straight in until it touches the object or leaves the workspace.
+
+    ``Box(-1, 1, (3,), float32)`` with ``action_mode="move"``: a displacement ``a * max_step``
+    (norm clipped to ``max_step``) with move-and-slide, so a probe pushed into the surface slides
+    along it and senses continuous contacts.
+
+    Out-of-range actions are clipped to [-1, 1]; NaN or infinite actions raise ``ValueError`` and
+    leave the episode as it was.
+
+    ## Observation Space
+    A flat ``Dict`` of float32 ``Box`` es. Positions are world coordinates relative to the workspace
+    centre (the world origin) divided by the workspace radius R, so they lie in [-1, 1]:
+
+    - ``points`` ``(n_max, 3)``: observed contact points, zero-padded;
+    - ``normals`` ``(n_max, 3)``: their unit outward normals (world frame), zero-padded;
+    - ``mask`` ``(n_max,)``: 1 for a filled row;
+    - ``probe`` ``(3,)``: the probe centre;
+    - ``budget`` ``(1,)``: the share of the touch budget used.
+
+    Until ``n_max`` contacts have arrived the buffer holds them all in order; after that it keeps
+    a spatially even subset (a new contact replaces one of the closest kept pair when it lies
+    farther from the rest than they do). ``tactile_cloud()`` always has everything.
+
+    ## Rewards
+    ``reward="coverage"``: the increase in the share of the object's true surface within
+    ``coverage_radius`` (1 cm) of some contact.
+
+    ## Starting State
+    The object's orientation is uniform on SO(3) (``random_rotation``) and its centre is offset
+    uniformly within ``max_offset`` (2 cm) of the origin. In poke mode the probe waits at the top of
+    the workspace sphere; in move mode it starts at a random point on it.
+
+    ## Episode End
+    The episode is truncated after ``max_touches`` actions (default 32). It never terminates.
+
+    ## Arguments
+    - ``object_id``: one YCB id (default ``"025_mug"``) or a ``fistd.objects.Mesh``;
+    - ``objects``: a list of ids/meshes, or ``"ycb"`` for all 78, sampled uniformly per reset
+      (overrides ``object_id``);
+    - ``action_mode``: ``"poke"`` or ``"move"``; ``reward``: ``"coverage"``;
+    - ``probe_radius`` (0.005 m), ``max_touches`` (32), ``n_max`` (256), ``max_offset`` (0.02 m),
+      ``random_rotation`` (True), ``workspace_radius`` (None: the largest candidate's radius plus
+      the offset, a probe diameter and 1 cm), ``max_step`` (0.01 m), ``coverage_radius`` (0.01 m).
+
+    ``info`` holds ``object_id``, ``object_pose`` (x, y, z, qx, qy, qz, qw: object frame to world),
+    ``n_contacts`` and ``coverage``. ``reset(options={"object_id": ...})`` picks a candidate.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(
+        self,
+        object_id: ObjectSpec = "025_mug",
+        objects: Sequence[ObjectSpec] | str | None = None,
+        action_mode: str = "poke",
+        reward: str = "coverage",
+        probe_radius: float = 0.005,
+        max_touches: int = 32,
+        n_max: int = 256,
+        max_offset: float = 0.02,
+        random_rotation: bool = True,
+        workspace_radius: float | None = None,
+        max_step: float = 0.01,
+        coverage_radius: float = 0.01,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode {render_mode!r} is not supported; valid: None")
+        from fistd import objects as library
+
+        if objects is None:
+            candidates: list[ObjectSpec] = [object_id]
+        elif isinstance(objects, str):
+            if objects != "ycb":
+                raise ValueError(f"objects must be a list of ids or 'ycb', got {objects!r}")
+            candidates = list(library.available())
+        else:
+            candidates = list(objects)
+        if not candidates:
+            raise ValueError("objects must name at least one object")
+        for c in candidates:
+            if isinstance(c, str) and c not in library.available():
+                library.load(c)  # raises KeyError naming the closest valid ids
+        self._core = _core.ExploreCore(
+            candidates,
+            ycb_dir=library.ycb_dir(),
+            action_mode=action_mode,
+            reward=reward,
+            probe_radius=float(probe_radius),
+            max_touches=int(max_touches),
+            n_max=int(n_max),
+            max_offset=float(max_offset),
+            random_rotation=bool(random_rotation),
+            workspace_radius=None if workspace_radius is None else float(workspace_radius),
+            max_step=float(max_step),
+            coverage_radius=float(coverage_radius),
+        )
+        self.render_mode = render_mode
+        self.object_ids: list[str] = self._core.object_ids
+        self.workspace_radius: float = self._core.workspace_radius
+        dim = self._core.action_dim
+        self.action_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                key: spaces.Box(low, high, tuple(shape), np.float32)
+                for key, shape, low, high in self._core.observation_specs()
+            }
+        )
+        self._started = False
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
+        options = options or {}
+        if "object_id" in options:
+            wanted = options["object_id"]
+            if wanted not in self.object_ids:
+                raise KeyError(f"object_id {wanted!r} is not a candidate; valid: {self.object_ids}")
+            index = self.object_ids.index(wanted)
+        else:
+            index = int(self.np_random.integers(len(self.object_ids)))
+        pose_seed = int(self.np_random.integers(2**63))
+        obs = self._core.reset(index, pose_seed)
+        self._started = True
+        return obs, self._info()
+
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        obs, reward, terminated, truncated = self._core.step(a.tolist())
+        return obs, float(reward), terminated, truncated, self._info()
+
+    def _info(self) -> dict[str, Any]:
+        object_id, pose, n_contacts, coverage = self._core.info()
+        return {
+            "object_id": object_id,
+            "object_pose": np.array(pose, dtype=np.float64),
+            "n_contacts": n_contacts,
+            "coverage": coverage,
+        }
+
+    def tactile_cloud(self) -> dict[str, np.ndarray]:
+        """Everything sensed this episode, world metres: ``points``, ``normals`` (N, 3) and
+        ``free`` (M, 3), the probe centres the probe passed through."""
+        return self._core.tactile_cloud()
+
+    def cast_rays(
+        self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Ray casts against the current object (world frame): distances (inf on a miss) and
+        unit normals facing the origins."""
+        return self._core.cast_rays(
+            np.ascontiguousarray(origins, np.float64),
+            np.ascontiguousarray(directions, np.float64),
+            float(min(max_distance, 1e30)),
+        )
+
+    def cast_spheres(
+        self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf
+    ) -> np.ndarray:
+        """Casts the probe sphere along rays: distance travelled to first touch (inf on a miss)."""
+        return self._core.cast_spheres(
+            np.ascontiguousarray(origins, np.float64),
+            np.ascontiguousarray(directions, np.float64),
+            float(min(max_distance, 1e30)),
+        )

@@ -1,0 +1,117 @@
+//! Configuration of the exploration env, with the paper's setting as the defaults.
+use crate::error::Result;
+use crate::{ensure_arg, invalid_arg};
+
+use super::reward::RewardKind;
+
+/// How an action moves the probe.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActionMode {
+    /// Discrete pokes from the workspace sphere (the paper's discrete contacts, Fig. 1(b)).
+    Poke,
+    /// Teleoperation: a bounded displacement per step with move-and-slide (Fig. 1(c)).
+    Move,
+}
+
+impl ActionMode {
+    /// Parses `"poke"` or `"move"`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "poke" => Ok(Self::Poke),
+            "move" => Ok(Self::Move),
+            _ => Err(invalid_arg!("unknown action_mode {s:?}; valid: \"poke\", \"move\"")),
+        }
+    }
+
+    /// The action's length: azimuth, elevation and two aim offsets for a poke; a 3-D step for a move.
+    pub fn action_dim(self) -> usize {
+        match self {
+            Self::Poke => 4,
+            Self::Move => 3,
+        }
+    }
+}
+
+/// Everything that shapes an episode.
+#[derive(Clone, Debug)]
+pub struct ExploreConfig {
+    /// How actions move the probe.
+    pub action_mode: ActionMode,
+    /// What the reward measures.
+    pub reward: RewardKind,
+    /// Probe sphere radius, metres (5 mm).
+    pub probe_radius: f64,
+    /// Actions per episode before truncation (the touch budget).
+    pub max_touches: usize,
+    /// Size of the observed contact buffer.
+    pub n_max: usize,
+    /// Largest offset of the object's centre from the workspace centre, metres.
+    pub max_offset: f64,
+    /// Whether the object's orientation is drawn uniformly from SO(3) at each reset.
+    pub random_rotation: bool,
+    /// Workspace sphere radius; `None` sizes it to the env's largest object (see `workspace_for`).
+    pub workspace_radius: Option<f64>,
+    /// Largest probe displacement per step in move mode, metres.
+    pub max_step: f64,
+    /// A surface point counts as covered within this distance of a contact (coverage reward).
+    pub coverage_radius: f64,
+}
+
+impl Default for ExploreConfig {
+    fn default() -> Self {
+        Self {
+            action_mode: ActionMode::Poke,
+            reward: RewardKind::Coverage,
+            probe_radius: 0.005,
+            max_touches: 32,
+            n_max: 256,
+            max_offset: 0.02,
+            random_rotation: true,
+            workspace_radius: None,
+            max_step: 0.01,
+            coverage_radius: 0.01,
+        }
+    }
+}
+
+impl ExploreConfig {
+    /// Checks every field, naming the valid range of the first that is wrong.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        ensure_arg!(
+            pos(self.probe_radius),
+            "probe_radius must be a positive number of metres, got {}",
+            self.probe_radius
+        );
+        ensure_arg!(self.max_touches >= 1, "max_touches must be at least 1, got {}", self.max_touches);
+        ensure_arg!((1..=65_536).contains(&self.n_max), "n_max must be in 1..=65536, got {}", self.n_max);
+        ensure_arg!(
+            self.max_offset.is_finite() && self.max_offset >= 0.0,
+            "max_offset must be finite and >= 0, got {}",
+            self.max_offset
+        );
+        ensure_arg!(
+            pos(self.max_step),
+            "max_step must be a positive number of metres, got {}",
+            self.max_step
+        );
+        ensure_arg!(
+            pos(self.coverage_radius),
+            "coverage_radius must be positive, got {}",
+            self.coverage_radius
+        );
+        if let Some(r) = self.workspace_radius {
+            ensure_arg!(
+                pos(r) && r > 2.0 * self.probe_radius,
+                "workspace_radius must exceed the probe diameter, got {r}"
+            );
+        }
+        Ok(())
+    }
+
+    /// The workspace radius for objects whose largest radius (about the centre of mass) is
+    /// `object_radius`: room for the object, its offset, and a probe diameter plus 1 cm outside.
+    pub fn workspace_for(&self, object_radius: f64) -> f64 {
+        self.workspace_radius.unwrap_or(object_radius + self.max_offset + 2.0 * self.probe_radius + 0.01)
+    }
+}

@@ -1,0 +1,15 @@
+//! The tactile exploration environment without Python: configuration, episode state, actions,
+//! observations and rewards. `env/fistd` wraps [`ExploreEnv`] as a Gymnasium env.
+pub mod action;
+pub mod assets;
+pub mod config;
+pub mod contact_buffer;
+pub mod coverage;
+pub mod episode;
+pub mod observation;
+pub mod reward;
+
+pub use config::{ActionMode, ExploreConfig};
+pub use episode::{ExploreEnv, StepOutcome};
+pub use observation::{Observation, ObservationKey};
+pub use reward::RewardKind;

@@ -1,0 +1,11 @@
+//! Geometry that the simulator, the surfaces and the planners share: triangle meshes and their
+//! mass properties, mesh files, rigid poses and surface sampling.
+pub mod grid_index;
+pub mod io;
+pub mod mesh;
+pub mod pose;
+pub mod primitives;
+pub mod sampling;
+
+pub use mesh::{MassProperties, TriMesh};
+pub use pose::Pose;

@@ -1,0 +1,213 @@
+//! `fistd._core.ExploreCore`: the Rust half of `TactileExploreEnv`. Python does seeding, spaces
+//! and the Gymnasium protocol; this does everything per step.
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
+use pyo3::exceptions::PyTypeError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use super::arrays::{f32_array, points_from, rows_f64, vectors_from};
+use super::mesh::PyMesh;
+use crate::env::assets::{ycb_assets, ObjectAssets};
+use crate::env::{ActionMode, ExploreConfig, ExploreEnv, Observation, RewardKind};
+use crate::geometry::pose;
+use crate::objects::YcbLibrary;
+
+/// One exploration env: candidate objects, world, probe, observation and reward.
+#[pyclass(module = "fistd._core")]
+pub struct ExploreCore {
+    env: ExploreEnv,
+    ids: Vec<String>,
+}
+
+fn observation_dict<'py>(
+    py: Python<'py>,
+    env: &ExploreEnv,
+    obs: Observation,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (spec, (key, data)) in env.observation_specs().iter().zip(obs.entries) {
+        debug_assert_eq!(spec.key, key);
+        d.set_item(key.name(), f32_array(py, data, &spec.shape)?)?;
+    }
+    Ok(d)
+}
+
+#[pymethods]
+impl ExploreCore {
+    /// `objects` holds YCB ids (looked up in `ycb_dir`) and/or `Mesh` objects.
+    #[new]
+    #[pyo3(signature = (objects, ycb_dir=None, action_mode="poke", reward="coverage", probe_radius=0.005,
+        max_touches=32, n_max=256, max_offset=0.02, random_rotation=true, workspace_radius=None,
+        max_step=0.01, coverage_radius=0.01))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        objects: &Bound<'_, PyList>,
+        ycb_dir: Option<PathBuf>,
+        action_mode: &str,
+        reward: &str,
+        probe_radius: f64,
+        max_touches: usize,
+        n_max: usize,
+        max_offset: f64,
+        random_rotation: bool,
+        workspace_radius: Option<f64>,
+        max_step: f64,
+        coverage_radius: f64,
+    ) -> PyResult<Self> {
+        let config = ExploreConfig {
+            action_mode: ActionMode::parse(action_mode)?,
+            reward: RewardKind::parse(reward)?,
+            probe_radius,
+            max_touches,
+            n_max,
+            max_offset,
+            random_rotation,
+            workspace_radius,
+            max_step,
+            coverage_radius,
+        };
+        config.validate()?;
+        let library = ycb_dir.map(YcbLibrary::new).transpose()?;
+        let mut assets: Vec<Arc<ObjectAssets>> = Vec::new();
+        let mut ids = Vec::new();
+        for item in objects.iter() {
+            if let Ok(id) = item.extract::<String>() {
+                let lib = library.as_ref().ok_or_else(|| {
+                    PyTypeError::new_err("YCB ids need ycb_dir (fistd.objects finds it for you)")
+                })?;
+                assets.push(py.detach(|| ycb_assets(lib, &id, coverage_radius))?);
+                ids.push(id);
+            } else if let Ok(mesh) = item.cast::<PyMesh>() {
+                let m = mesh.get();
+                assets.push(Arc::new(ObjectAssets::new((*m.model).clone(), coverage_radius)?));
+                ids.push(m.model.name.clone());
+            } else {
+                return Err(PyTypeError::new_err(format!(
+                    "objects must be YCB ids (str) or fistd.objects.Mesh, got {}",
+                    item.get_type().name()?
+                )));
+            }
+        }
+        Ok(Self { env: ExploreEnv::new(config, assets)?, ids })
+    }
+
+    /// The candidate object ids, in index order.
+    #[getter]
+    fn object_ids(&self) -> Vec<String> {
+        self.ids.clone()
+    }
+
+    /// The action length.
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.env.config().action_mode.action_dim()
+    }
+
+    /// The workspace sphere radius (m); it is centred at the world origin.
+    #[getter]
+    fn workspace_radius(&self) -> f64 {
+        self.env.workspace_radius()
+    }
+
+    /// `[(key, shape, low, high)]` of the observation dictionary.
+    fn observation_specs(&self) -> Vec<(&'static str, Vec<usize>, f32, f32)> {
+        self.env.observation_specs().iter().map(|s| (s.key.name(), s.shape.clone(), s.low, s.high)).collect()
+    }
+
+    /// Starts an episode with candidate `object` and pose seed `seed`; returns the observation.
+    fn reset<'py>(&mut self, py: Python<'py>, object: usize, seed: u64) -> PyResult<Bound<'py, PyDict>> {
+        let obs = self.env.reset(object, seed)?;
+        observation_dict(py, &self.env, obs)
+    }
+
+    /// One step: `(observation, reward, terminated, truncated)`.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: Vec<f64>,
+    ) -> PyResult<(Bound<'py, PyDict>, f64, bool, bool)> {
+        let out = self.env.step(&action)?;
+        Ok((observation_dict(py, &self.env, out.observation)?, out.reward, out.terminated, out.truncated))
+    }
+
+    /// `(object_id, object_pose[7], n_contacts, coverage)` of the current episode.
+    fn info(&self) -> PyResult<(String, [f64; 7], usize, f64)> {
+        let (i, p) = self.env.object()?;
+        let n = self.env.tactile_cloud()?.contacts.len();
+        Ok((self.ids[i].clone(), pose::to_array(&p), n, self.env.coverage()?))
+    }
+
+    /// Everything sensed so far, world metres: `points`, `normals` (N, 3) and `free` (M, 3).
+    fn tactile_cloud<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.env.tactile_cloud()?;
+        let d = PyDict::new(py);
+        d.set_item("points", rows_f64(py, c.contacts.iter().map(|k| k.point.into())))?;
+        d.set_item("normals", rows_f64(py, c.contacts.iter().map(|k| k.normal.into())))?;
+        d.set_item("free", rows_f64(py, c.free.iter().map(|p| (*p).into())))?;
+        Ok(d)
+    }
+
+    /// Casts rays against the current object: distances (inf on a miss) and unit normals facing
+    /// the ray origins (zero on a miss). `directions` need not be unit.
+    fn cast_rays<'py>(
+        &self,
+        py: Python<'py>,
+        origins: PyReadonlyArray2<'py, f64>,
+        directions: PyReadonlyArray2<'py, f64>,
+        max_distance: f64,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let (o, d) = (points_from("origins", &origins)?, vectors_from("directions", &directions)?);
+        crate::ensure_arg!(
+            o.len() == d.len(),
+            "origins and directions must have the same length, got {} and {}",
+            o.len(),
+            d.len()
+        );
+        let world = self.env.world()?;
+        let (dist, normals): (Vec<f64>, Vec<[f64; 3]>) = py.detach(|| {
+            o.iter()
+                .zip(&d)
+                .map(|(o, d)| {
+                    let u = d.try_normalize(1e-12).unwrap_or_else(nalgebra::Vector3::zeros);
+                    match world.cast_ray(o, &u, max_distance) {
+                        Some((t, n)) => (t, n.into()),
+                        None => (f64::INFINITY, [0.0; 3]),
+                    }
+                })
+                .unzip()
+        });
+        Ok((PyArray1::from_vec(py, dist), rows_f64(py, normals.into_iter())))
+    }
+
+    /// Casts the probe sphere along rays: the travelled distance to first touch (inf on a miss).
+    fn cast_spheres<'py>(
+        &self,
+        py: Python<'py>,
+        origins: PyReadonlyArray2<'py, f64>,
+        directions: PyReadonlyArray2<'py, f64>,
+        max_distance: f64,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (o, d) = (points_from("origins", &origins)?, vectors_from("directions", &directions)?);
+        crate::ensure_arg!(
+            o.len() == d.len(),
+            "origins and directions must have the same length, got {} and {}",
+            o.len(),
+            d.len()
+        );
+        let world = self.env.world()?;
+        let dist: Vec<f64> = py.detach(|| {
+            o.iter()
+                .zip(&d)
+                .map(|(o, d)| {
+                    let u = d.try_normalize(1e-12).unwrap_or_else(nalgebra::Vector3::zeros);
+                    world.cast_probe(o, &u, max_distance).unwrap_or(f64::INFINITY)
+                })
+                .collect()
+        });
+        Ok(PyArray1::from_vec(py, dist))
+    }
+}

@@ -1,0 +1,6 @@
+//! The rapier3d world: a fixed object, the spherical tactile probe and (later) the gripper.
+pub mod probe;
+pub mod world;
+
+pub use probe::{Contact, MoveResult, PokeResult, Probe};
+pub use world::TactileWorld;

@@ -1,0 +1,885 @@
+//! Exact GP regression (Section III-B, Eqs. 2–4), as GPyTorch's `ExactGP` with
+//! `ScaleKernel(RBFKernel)`, `GaussianLikelihood` and `ConstantMean` defines it, plus the
+//! incremental machinery the environment needs per touch:
+//!
+//! * appending `k` points extends the Cholesky factor by a block (`O(n^2 k)`),
+//! * removing points deletes their rows/columns from the factor and repairs the trailing block
+//!   with Givens rotations (`O((n - j)^2 r)` for `r` deletions from position `j`),
+//! * an optional cached variance grid `V = L^-1 K(X, Q)` follows both updates: appends add rows
+//!   (`O(n k m)`), deletions apply the *same* Givens rotations to the rows of `V` (`O((n - j) r m)`),
+//!   so the grid variance never needs the `O(n^2 m)` recompute.
+//!
+//! Posterior variances are those of the latent `f` (no likelihood noise added), like GPyTorch's
+//! `model(x).variance` and sklearn's `predict(return_std=True)` with a kernel that has no
+//! `WhiteKernel` (noise given as `alpha`).
+use super::kernel::{sigmoid, sq_dist, GpHyper, RawHyper};
+use crate::{ensure_arg, FistdError, Result};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
+use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
+use std::sync::OnceLock;
+
+/// Relative jitters tried (times the mean diagonal) when the Cholesky factorisation fails.
+const JITTERS: [f64; 7] = [0.0, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3];
+
+/// Parallelism for an operation of `work` flops: threads only pay off on big blocks.
+fn par_for(work: usize) -> Par {
+    if work > 200_000 {
+        Par::rayon(0)
+    } else {
+        Par::Seq
+    }
+}
+
+/// Checks that every coordinate is finite.
+pub(crate) fn check_points(x: &[[f64; 3]], what: &str) -> Result<()> {
+    if let Some(i) = x.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        return Err(crate::invalid_arg!("{what}: point {i} is {:?}; all coordinates must be finite", x[i]));
+    }
+    Ok(())
+}
+
+/// Options for [`ExactGp::train`], defaults as Section IV-E (200 epochs, lr 0.1) and
+/// `torch.optim.Adam` (betas 0.9/0.999, eps 1e-8).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainOptions {
+    /// Number of Adam steps.
+    pub epochs: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Adam first-moment decay.
+    pub beta1: f64,
+    /// Adam second-moment decay.
+    pub beta2: f64,
+    /// Adam denominator epsilon.
+    pub eps: f64,
+    /// Whether the constant mean is trained (GPyTorch trains it: it is in `model.parameters()`).
+    pub train_mean: bool,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        TrainOptions { epochs: 200, lr: 0.1, beta1: 0.9, beta2: 0.999, eps: 1e-8, train_mean: true }
+    }
+}
+
+/// What [`ExactGp::train`] did: the loss before every step (GPyTorch's `-mll(output, y)`, i.e.
+/// the negative LML divided by `n`), and the hyper-parameters after the last step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainReport {
+    /// Loss evaluated before each Adam step.
+    pub losses: Vec<f64>,
+    /// Final hyper-parameters.
+    pub hyper: GpHyper,
+}
+
+/// Cached `V = L^-1 K(X, Q)` for a fixed set of query points `Q` (stored point-major: row `i`
+/// of `V`, one value per query, is contiguous) and its column sums of squares.
+#[derive(Debug, Clone)]
+struct VarianceGrid {
+    q: Vec<[f64; 3]>,
+    v: Vec<f64>,
+    ssq: Vec<f64>,
+}
+
+/// A fitted exact GP. Training inputs are 3-D points; the factor is `L L^T = K + (noise +
+/// jitter) I`, where `jitter` is 0 unless the factorisation needed it.
+#[derive(Debug, Clone)]
+pub struct ExactGp {
+    x: Vec<[f64; 3]>,
+    y: Vec<f64>,
+    hyper: GpHyper,
+    jitter: f64,
+    /// Column stride (row capacity) of `l`.
+    ld: usize,
+    /// Lower Cholesky factor, column-major with stride `ld`; only the lower triangle is read.
+    l: Vec<f64>,
+    /// `L^-1 (y - mean)`: kept instead of `alpha` because it updates like a row of `V`.
+    beta: Vec<f64>,
+    /// `(K + s^2 I)^-1 (y - mean)`, computed from `beta` on first use after a change.
+    alpha: OnceLock<Vec<f64>>,
+    grid: Option<VarianceGrid>,
+}
+
+impl ExactGp {
+    /// Fits the GP (Cholesky of `K + noise I`) to `x` and targets `y` with fixed
+    /// hyper-parameters. An empty training set gives the prior. If the factorisation fails a
+    /// jitter of 1e-8, 1e-7, ... 1e-3 times the mean diagonal is added; past that,
+    /// [`FistdError::Numerical`].
+    pub fn fit(x: &[[f64; 3]], y: &[f64], hyper: GpHyper) -> Result<Self> {
+        hyper.validate()?;
+        check_points(x, "training inputs")?;
+        ensure_arg!(
+            x.len() == y.len(),
+            "training inputs and targets must have the same length, got {} points and {} targets",
+            x.len(),
+            y.len()
+        );
+        ensure_arg!(y.iter().all(|v| v.is_finite()), "training targets must all be finite");
+        let mut gp = ExactGp {
+            x: x.to_vec(),
+            y: y.to_vec(),
+            hyper,
+            jitter: 0.0,
+            ld: 0,
+            l: Vec::new(),
+            beta: Vec::new(),
+            alpha: OnceLock::new(),
+            grid: None,
+        };
+        gp.factor_from_scratch()?;
+        Ok(gp)
+    }
+
+    /// Number of training points.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Whether the GP has no training points (it then predicts the prior).
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Training inputs, in factor order.
+    pub fn inputs(&self) -> &[[f64; 3]] {
+        &self.x
+    }
+
+    /// Training targets, in factor order.
+    pub fn targets(&self) -> &[f64] {
+        &self.y
+    }
+
+    /// Hyper-parameters.
+    pub fn hyper(&self) -> GpHyper {
+        self.hyper
+    }
+
+    /// Absolute jitter that was added to the diagonal on top of the noise (0 if none was needed).
+    pub fn jitter(&self) -> f64 {
+        self.jitter
+    }
+
+    /// Replaces the hyper-parameters and refactors from scratch (also the variance grid).
+    pub fn set_hyper(&mut self, hyper: GpHyper) -> Result<()> {
+        hyper.validate()?;
+        self.hyper = hyper;
+        self.factor_from_scratch()
+    }
+
+    /// The lower Cholesky factor `L` of `K + (noise + jitter) I` as a dense matrix (a copy).
+    pub fn cholesky_factor(&self) -> faer::Mat<f64> {
+        let n = self.len();
+        faer::Mat::from_fn(n, n, |i, j| if i >= j { self.l[i + j * self.ld] } else { 0.0 })
+    }
+
+    fn lref(&self) -> MatRef<'_, f64> {
+        let n = self.len();
+        MatRef::from_column_major_slice_with_stride(&self.l[..], n, n, self.ld.max(1))
+    }
+
+    /// Diagonal added to the kernel matrix.
+    fn diag_add(&self) -> f64 {
+        self.hyper.noise + self.jitter
+    }
+
+    /// Factorises `K + (noise + jitter) I` with the jitter escalation, then `beta` and the grid.
+    fn factor_from_scratch(&mut self) -> Result<()> {
+        let n = self.len();
+        self.alpha = OnceLock::new();
+        if self.ld < n || self.l.len() < self.ld * self.ld {
+            self.ld = n + n / 4 + 16;
+            self.l = vec![0.0; self.ld * self.ld];
+        }
+        let ld = self.ld;
+        let mean_diag = self.hyper.outputscale + self.hyper.noise;
+        let par = par_for(n * n * n / 3);
+        let mut mem =
+            MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default()));
+        let mut ok = false;
+        for rel in JITTERS {
+            self.jitter = rel * mean_diag;
+            let dadd = self.diag_add();
+            fill_lower(&self.hyper, &self.x, &mut self.l, ld, dadd);
+            let a = MatMut::from_column_major_slice_with_stride_mut(&mut self.l[..], n, n, ld);
+            let stack = MemStack::new(&mut mem);
+            if llt::factor::cholesky_in_place(a, Default::default(), par, stack, Default::default()).is_ok() {
+                ok = true;
+                break;
+            }
+        }
+        if !ok {
+            return Err(FistdError::Numerical(format!(
+                "Cholesky of the {n}x{n} GP kernel matrix failed even with jitter {:.3e} \
+                 (1e-3 x mean diagonal); check for non-finite or extreme hyper-parameters",
+                self.jitter
+            )));
+        }
+        let m = self.hyper.mean;
+        let mut b: Vec<f64> = self.y.iter().map(|v| v - m).collect();
+        self.forward_solve(&mut b);
+        self.beta = b;
+        if let Some(g) = self.grid.take() {
+            self.set_variance_grid(&g.q)?;
+        }
+        Ok(())
+    }
+
+    /// Solves `L z = b` in place.
+    fn forward_solve<'a>(&self, b: &'a mut [f64]) -> &'a mut [f64] {
+        let n = self.len();
+        if n > 0 {
+            let rhs = MatMut::from_column_major_slice_mut(&mut b[..], n, 1);
+            solve_lower_triangular_in_place(self.lref(), rhs, Par::Seq);
+        }
+        b
+    }
+
+    /// `alpha = (K + s^2 I)^-1 (y - mean) = L^-T beta`, cached until the next change.
+    pub fn alpha(&self) -> &[f64] {
+        self.alpha.get_or_init(|| {
+            let n = self.len();
+            let mut a = self.beta.clone();
+            if n > 0 {
+                let rhs = MatMut::from_column_major_slice_mut(&mut a[..], n, 1);
+                solve_upper_triangular_in_place(self.lref().transpose(), rhs, Par::Seq);
+            }
+            a
+        })
+    }
+
+    /// Posterior mean (Eq. 3, plus the constant mean) at each query point.
+    pub fn predict_mean(&self, q: &[[f64; 3]]) -> Result<Vec<f64>> {
+        check_points(q, "query points")?;
+        let alpha = self.alpha();
+        let h = self.hyper;
+        let g = -0.5 / (h.lengthscale * h.lengthscale);
+        let x = &self.x;
+        let f = |p: &[f64; 3]| {
+            let s: f64 = x.iter().zip(alpha).map(|(xi, a)| a * (g * sq_dist(p, xi)).exp()).sum();
+            h.mean + h.outputscale * s
+        };
+        Ok(if q.len() * x.len() > 20_000 { q.par_iter().map(f).collect() } else { q.iter().map(f).collect() })
+    }
+
+    /// Posterior mean and latent variance (Eqs. 3–4; no noise term) at each query point.
+    pub fn predict(&self, q: &[[f64; 3]]) -> Result<(Vec<f64>, Vec<f64>)> {
+        let mean = self.predict_mean(q)?;
+        let var = self.predict_variance(q)?;
+        Ok((mean, var))
+    }
+
+    /// Posterior latent variance `k** - k*^T (K + s^2 I)^-1 k*` (Eq. 4), clamped at 0.
+    pub fn predict_variance(&self, q: &[[f64; 3]]) -> Result<Vec<f64>> {
+        check_points(q, "query points")?;
+        let n = self.len();
+        let os = self.hyper.outputscale;
+        if n == 0 {
+            return Ok(vec![os; q.len()]);
+        }
+        let mut out = Vec::with_capacity(q.len());
+        // Chunks bound the n x chunk temporary.
+        for chunk in q.chunks(1024) {
+            let mut v = vec![0.0; n * chunk.len()];
+            self.hyper.fill_cross(&self.x, chunk, &mut v, n);
+            let rhs = MatMut::from_column_major_slice_mut(&mut v[..], n, chunk.len());
+            solve_lower_triangular_in_place(self.lref(), rhs, par_for(n * n * chunk.len()));
+            out.extend(v.chunks(n).map(|c| (os - c.iter().map(|t| t * t).sum::<f64>()).max(0.0)));
+        }
+        Ok(out)
+    }
+
+    /// Gradient of the posterior mean with respect to each query point:
+    /// `sum_i alpha_i k(q, x_i) (x_i - q) / lengthscale^2`. uGPIS normals are its negation.
+    pub fn mean_gradient(&self, q: &[[f64; 3]]) -> Result<Vec<[f64; 3]>> {
+        check_points(q, "query points")?;
+        let alpha = self.alpha();
+        let h = self.hyper;
+        let il2 = 1.0 / (h.lengthscale * h.lengthscale);
+        let x = &self.x;
+        let f = |p: &[f64; 3]| {
+            let mut gr = [0.0; 3];
+            for (xi, a) in x.iter().zip(alpha) {
+                let w = a * (-0.5 * il2 * sq_dist(p, xi)).exp();
+                for d in 0..3 {
+                    gr[d] += w * (xi[d] - p[d]);
+                }
+            }
+            gr.map(|g| g * h.outputscale * il2)
+        };
+        Ok(if q.len() * x.len() > 20_000 { q.par_iter().map(f).collect() } else { q.iter().map(f).collect() })
+    }
+
+    /// Posterior mean and its gradient at each query point in one pass over the training set.
+    pub fn mean_and_gradient(&self, q: &[[f64; 3]]) -> Result<(Vec<f64>, Vec<[f64; 3]>)> {
+        check_points(q, "query points")?;
+        let alpha = self.alpha();
+        let h = self.hyper;
+        let il2 = 1.0 / (h.lengthscale * h.lengthscale);
+        let x = &self.x;
+        let f = |p: &[f64; 3]| {
+            let (mut s, mut gr) = (0.0, [0.0; 3]);
+            for (xi, a) in x.iter().zip(alpha) {
+                let w = a * (-0.5 * il2 * sq_dist(p, xi)).exp();
+                s += w;
+                for d in 0..3 {
+                    gr[d] += w * (xi[d] - p[d]);
+                }
+            }
+            (h.mean + h.outputscale * s, gr.map(|g| g * h.outputscale * il2))
+        };
+        Ok(if q.len() * x.len() > 20_000 { q.par_iter().map(f).unzip() } else { q.iter().map(f).unzip() })
+    }
+
+    /// Posterior mean on every sample of a regular grid, using the separability of the RBF
+    /// kernel: `mu(a,b,c) = mean + os * sum_i alpha_i Ex[a,i] Ey[b,i] Ez[c,i]`, i.e. one
+    /// `nx x n` by `n x ny` matrix product per z-slice instead of `nx ny nz n` exponentials.
+    /// Values are in [`Grid3`](super::marching_cubes::Grid3) storage order.
+    pub fn mean_on_grid(&self, grid: &super::marching_cubes::Grid3) -> Vec<f64> {
+        let [nx, ny, nz] = grid.dims;
+        let n = self.len();
+        let h = self.hyper;
+        if n == 0 {
+            return vec![h.mean; nx * ny * nz];
+        }
+        let alpha = self.alpha();
+        let g = -0.5 / (h.lengthscale * h.lengthscale);
+        let axis = |d: usize, m: usize| -> Vec<f64> {
+            // Column-major m x n: entry (a, i) = exp(g (origin + a h - x_i)^2).
+            let mut e = vec![0.0; m * n];
+            for (i, xi) in self.x.iter().enumerate() {
+                for a in 0..m {
+                    let t = grid.origin[d] + a as f64 * grid.spacing[d] - xi[d];
+                    e[a + i * m] = (g * t * t).exp();
+                }
+            }
+            e
+        };
+        let (ex, ey, ez) = (axis(0, nx), axis(1, ny), axis(2, nz));
+        let eyt = MatRef::from_column_major_slice(&ey[..], ny, n).transpose();
+        let mut out = vec![0.0; nx * ny * nz];
+        out.par_chunks_mut(nx * ny).enumerate().for_each(|(c, slice)| {
+            let mut lhs = ex.clone();
+            for i in 0..n {
+                let w = h.outputscale * alpha[i] * ez[c + i * nz];
+                lhs[i * nx..(i + 1) * nx].iter_mut().for_each(|v| *v *= w);
+            }
+            let l = MatRef::from_column_major_slice(&lhs[..], nx, n);
+            let dst = MatMut::from_column_major_slice_mut(slice, nx, ny);
+            faer::linalg::matmul::matmul(dst, Accum::Replace, l, eyt, 1.0, Par::Seq);
+            slice.iter_mut().for_each(|v| *v += h.mean);
+        });
+        out
+    }
+
+    /// Posterior mean at the training inputs, `y - (noise + jitter) alpha` (O(n), no kernel
+    /// evaluations). Used for the iso-level of Eq. 5.
+    pub fn mean_at_training_points(&self) -> Vec<f64> {
+        let s = self.diag_add();
+        self.y.iter().zip(self.alpha()).map(|(y, a)| y - s * a).collect()
+    }
+
+    /// Log marginal likelihood `log N(y; mean, K + s^2 I)` (not divided by n).
+    pub fn log_marginal_likelihood(&self) -> f64 {
+        let n = self.len();
+        let quad: f64 = self.beta.iter().map(|b| b * b).sum();
+        let logdet: f64 = (0..n).map(|i| self.l[i + i * self.ld].ln()).sum::<f64>() * 2.0;
+        -0.5 * quad - 0.5 * logdet - 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln()
+    }
+
+    /// Log marginal likelihood and its analytic gradient with respect to the raw (GPyTorch,
+    /// softplus) parameters `[raw_lengthscale, raw_outputscale, raw_noise, mean]`:
+    /// `dL/dθ = ½ tr((α αᵀ − A⁻¹) ∂A/∂θ)` chained with `softplus' = sigmoid`. Costs `O(n^3)`.
+    pub fn lml_and_grad(&self) -> (f64, [f64; 4]) {
+        let n = self.len();
+        let lml = self.log_marginal_likelihood();
+        if n == 0 {
+            return (lml, [0.0; 4]);
+        }
+        let par = par_for(n * n * n / 3);
+        let mut ainv = faer::Mat::<f64>::zeros(n, n);
+        let mut mem = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, par));
+        llt::inverse::inverse(ainv.as_mut(), self.lref(), par, MemStack::new(&mut mem));
+        let alpha = self.alpha();
+        let h = self.hyper;
+        let il2 = 1.0 / (h.lengthscale * h.lengthscale);
+        let x = &self.x;
+        let ainv = ainv.as_ref();
+        // Only the lower triangle of A^-1 is computed; off-diagonal terms count twice.
+        let (g_ls, g_os, tr) = (0..n)
+            .into_par_iter()
+            .map(|j| {
+                let col = ainv.col(j);
+                let (mut gl, mut go) = (0.0, 0.0);
+                let tr = col[j];
+                for i in j..n {
+                    let d2 = sq_dist(&x[i], &x[j]);
+                    let kr = (-0.5 * il2 * d2).exp();
+                    let w = if i == j { 1.0 } else { 2.0 } * (alpha[i] * alpha[j] - col[i]);
+                    gl += w * kr * d2;
+                    go += w * kr;
+                }
+                (gl, go, tr)
+            })
+            .reduce(|| (0.0, 0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+        let aa: f64 = alpha.iter().map(|a| a * a).sum();
+        // dK/dl = os * kr * d2 / l^3 ; dK/dos = kr ; dA/dnoise = I.
+        let d_ls = 0.5 * g_ls * h.outputscale * il2 / h.lengthscale;
+        let d_os = 0.5 * g_os;
+        let d_noise = 0.5 * (aa - tr);
+        let d_mean: f64 = alpha.iter().sum();
+        let raw = h.to_raw();
+        (
+            lml,
+            [
+                d_ls * sigmoid(raw.raw_lengthscale),
+                d_os * sigmoid(raw.raw_outputscale),
+                d_noise * sigmoid(raw.raw_noise),
+                d_mean,
+            ],
+        )
+    }
+
+    /// Trains the hyper-parameters by Adam on GPyTorch's loss `-LML / n`
+    /// (`ExactMarginalLogLikelihood`), stepping on the raw softplus parameters exactly as
+    /// `torch.optim.Adam` does, so the trajectory matches GPyTorch's step for step (in exact
+    /// arithmetic; GPyTorch itself switches from Cholesky to CG/Lanczos above
+    /// `max_cholesky_size = 800` points). Returns the GP fitted with the final parameters.
+    pub fn train(
+        x: &[[f64; 3]],
+        y: &[f64],
+        init: GpHyper,
+        opts: TrainOptions,
+    ) -> Result<(Self, TrainReport)> {
+        ensure_arg!(!x.is_empty(), "training needs at least one point (the loss is the LML divided by n)");
+        ensure_arg!(
+            opts.lr.is_finite() && opts.lr > 0.0,
+            "learning rate must be finite and > 0, got {}",
+            opts.lr
+        );
+        ensure_arg!(
+            (0.0..1.0).contains(&opts.beta1) && (0.0..1.0).contains(&opts.beta2) && opts.eps >= 0.0,
+            "Adam betas must be in [0, 1) and eps >= 0"
+        );
+        let mut gp = Self::fit(x, y, init)?;
+        let nf = x.len() as f64;
+        let mut p = init.to_raw().to_array();
+        let (mut m1, mut m2) = ([0.0; 4], [0.0; 4]);
+        let mut losses = Vec::with_capacity(opts.epochs);
+        for t in 1..=opts.epochs {
+            let (lml, g) = gp.lml_and_grad();
+            losses.push(-lml / nf);
+            let bc1 = 1.0 - opts.beta1.powi(t as i32);
+            let bc2 = 1.0 - opts.beta2.powi(t as i32);
+            for d in 0..4 {
+                if d == 3 && !opts.train_mean {
+                    continue;
+                }
+                let gd = -g[d] / nf;
+                m1[d] = opts.beta1 * m1[d] + (1.0 - opts.beta1) * gd;
+                m2[d] = opts.beta2 * m2[d] + (1.0 - opts.beta2) * gd * gd;
+                let denom = m2[d].sqrt() / bc2.sqrt() + opts.eps;
+                p[d] -= opts.lr / bc1 * m1[d] / denom;
+            }
+            let h = RawHyper::from_array(p).to_hyper();
+            h.validate()
+                .map_err(|e| FistdError::Numerical(format!("GP training diverged at epoch {t}: {e}")))?;
+            gp.hyper = h;
+            gp.factor_from_scratch()?;
+        }
+        let hyper = gp.hyper;
+        Ok((gp, TrainReport { losses, hyper }))
+    }
+
+    /// Appends training points, extending the factor by a block instead of refactoring:
+    /// `L21 = K12ᵀ L11⁻ᵀ`, `L22 = chol(K22 + s² I − L21 L21ᵀ)`; `O(n² k)`. The variance grid
+    /// gains rows `V2 = L22⁻¹ (K(X2, Q) − L21 V1)` (`O(n k m)`). If the new block is not
+    /// positive definite, everything is refactored with the jitter escalation.
+    pub fn append(&mut self, xn: &[[f64; 3]], yn: &[f64]) -> Result<()> {
+        check_points(xn, "appended points")?;
+        ensure_arg!(
+            xn.len() == yn.len(),
+            "appended points and targets must have the same length, got {} and {}",
+            xn.len(),
+            yn.len()
+        );
+        ensure_arg!(yn.iter().all(|v| v.is_finite()), "appended targets must all be finite");
+        let k = xn.len();
+        if k == 0 {
+            return Ok(());
+        }
+        let n = self.len();
+        self.alpha = OnceLock::new();
+        if n == 0 {
+            self.x.extend_from_slice(xn);
+            self.y.extend_from_slice(yn);
+            return self.factor_from_scratch();
+        }
+        if self.ld < n + k {
+            self.grow(n + k);
+        }
+        let ld = self.ld;
+        // Z = L11^-1 K12 (n x k) is L21 transposed.
+        let mut z = vec![0.0; n * k];
+        self.hyper.fill_cross(&self.x, xn, &mut z, n);
+        {
+            let rhs = MatMut::from_column_major_slice_mut(&mut z[..], n, k);
+            solve_lower_triangular_in_place(self.lref(), rhs, par_for(n * n * k));
+        }
+        // S = K22 + s^2 I - Z^T Z, then its Cholesky (small, k x k, column-major).
+        let mut s = vec![0.0; k * k];
+        let dadd = self.diag_add();
+        for b in 0..k {
+            for a in b..k {
+                let za = &z[a * n..(a + 1) * n];
+                let zb = &z[b * n..(b + 1) * n];
+                let dot: f64 = za.iter().zip(zb).map(|(p, q)| p * q).sum();
+                let kab = self.hyper.k(&xn[a], &xn[b]) + if a == b { dadd } else { 0.0 };
+                s[a + b * k] = kab - dot;
+            }
+        }
+        if !small_cholesky(&mut s, k) {
+            self.x.extend_from_slice(xn);
+            self.y.extend_from_slice(yn);
+            return self.factor_from_scratch();
+        }
+        // Write L21 (rows n..n+k, cols 0..n) and L22.
+        for a in 0..k {
+            for c in 0..n {
+                self.l[(n + a) + c * ld] = z[c + a * n];
+            }
+            for b in 0..=a {
+                self.l[(n + a) + (n + b) * ld] = s[a + b * k];
+            }
+        }
+        // beta2 = L22^-1 (y2 - m - Z^T beta1).
+        let m = self.hyper.mean;
+        let mut b2: Vec<f64> = (0..k)
+            .map(|a| {
+                yn[a] - m - z[a * n..(a + 1) * n].iter().zip(&self.beta).map(|(p, q)| p * q).sum::<f64>()
+            })
+            .collect();
+        small_forward(&s, k, &mut b2, 1);
+        self.beta.extend_from_slice(&b2);
+        if let Some(g) = self.grid.as_mut() {
+            let mq = g.q.len();
+            // Bt = K(Q, X2) - V1^T Z  (m x k, column a = new row a of V before the L22 solve).
+            let mut bt = vec![0.0; mq * k];
+            self.hyper.fill_cross(&g.q, xn, &mut bt, mq);
+            let v1t = MatRef::from_column_major_slice(&g.v[..], mq, n);
+            let zr = MatRef::from_column_major_slice(&z[..], n, k);
+            let dst = MatMut::from_column_major_slice_mut(&mut bt[..], mq, k);
+            faer::linalg::matmul::matmul(dst, Accum::Add, v1t, zr, -1.0, par_for(mq * n * k));
+            small_forward(&s, k, &mut bt, mq);
+            for col in bt.chunks(mq) {
+                for (acc, v) in g.ssq.iter_mut().zip(col) {
+                    *acc += v * v;
+                }
+            }
+            g.v.extend_from_slice(&bt);
+        }
+        self.x.extend_from_slice(xn);
+        self.y.extend_from_slice(yn);
+        Ok(())
+    }
+
+    /// Grows the factor's storage to hold at least `need` rows/columns (amortised).
+    fn grow(&mut self, need: usize) {
+        let n = self.len();
+        let new_ld = need + need / 4 + 16;
+        let mut nl = vec![0.0; new_ld * new_ld];
+        for c in 0..n {
+            nl[c * new_ld + c..c * new_ld + n].copy_from_slice(&self.l[c * self.ld + c..c * self.ld + n]);
+        }
+        self.l = nl;
+        self.ld = new_ld;
+    }
+
+    /// Removes the training points at `indices` (any order, duplicates ignored) without
+    /// refactoring: the rows/columns are deleted from `L` and the trailing block, which now
+    /// factors `L_RR L_RRᵀ + W Wᵀ` with `W = L[R, D]`, is repaired by Givens rotations
+    /// (a rank-`r` update, always positive definite). The same rotations applied to the
+    /// stacked rows `[V_R; V_D]` give the new variance grid exactly, and likewise for `beta`.
+    /// Cost `O((n − j)² r + (n − j) r m)` where `j` is the smallest removed index.
+    pub fn remove(&mut self, indices: &[usize]) -> Result<()> {
+        let n = self.len();
+        if let Some(&bad) = indices.iter().find(|&&i| i >= n) {
+            return Err(crate::invalid_arg!(
+                "cannot remove training point {bad}: the GP has {n} points (valid: 0..{n})"
+            ));
+        }
+        let mut del = indices.to_vec();
+        del.sort_unstable();
+        del.dedup();
+        if del.is_empty() {
+            return Ok(());
+        }
+        self.alpha = OnceLock::new();
+        let r = del.len();
+        let np = n - r;
+        let j1 = del[0];
+        let ld = self.ld;
+        let mut is_del = vec![false; n];
+        for &d in &del {
+            is_del[d] = true;
+        }
+        let keep: Vec<usize> = (0..n).filter(|&i| !is_del[i]).collect();
+        // W[s][i'] = L[keep[i'], del[s]] (zero above the deleted index).
+        let mut w: Vec<Vec<f64>> = del
+            .iter()
+            .map(|&d| keep.iter().map(|&i| if i > d { self.l[i + d * ld] } else { 0.0 }).collect())
+            .collect();
+        let mut ext_beta: Vec<f64> = del.iter().map(|&d| self.beta[d]).collect();
+        // Compact L in place: destinations never overtake unread sources (both increase).
+        for (cn, &co) in keep.iter().enumerate() {
+            let start = if cn < j1 { j1 } else { cn };
+            for (inew, &iold) in keep.iter().enumerate().skip(start) {
+                self.l[inew + cn * ld] = self.l[iold + co * ld];
+            }
+        }
+        let keep_mask = |v: &mut Vec<f64>| {
+            let mut it = 0usize;
+            v.retain(|_| {
+                it += 1;
+                !is_del[it - 1]
+            });
+        };
+        keep_mask(&mut self.y);
+        keep_mask(&mut self.beta);
+        {
+            let mut it = 0usize;
+            self.x.retain(|_| {
+                it += 1;
+                !is_del[it - 1]
+            });
+        }
+        // Rank-r update by Givens rotations, column by column; record them for V and beta.
+        let mut rots: Vec<(u32, u32, f64, f64)> = Vec::new();
+        for kk in j1..np {
+            for (s, ws) in w.iter_mut().enumerate() {
+                let wk = ws[kk];
+                if wk == 0.0 {
+                    continue;
+                }
+                let col = &mut self.l[kk * ld + kk..kk * ld + np];
+                let lkk = col[0];
+                let rr = lkk.hypot(wk);
+                let (c, sn) = (lkk / rr, wk / rr);
+                col[0] = rr;
+                ws[kk] = 0.0;
+                rotate(&mut col[1..], &mut ws[kk + 1..np], c, sn);
+                rots.push((kk as u32, s as u32, c, sn));
+            }
+        }
+        for &(kk, s, c, sn) in &rots {
+            let (a, b) = (self.beta[kk as usize], ext_beta[s as usize]);
+            self.beta[kk as usize] = c * a + sn * b;
+            ext_beta[s as usize] = -sn * a + c * b;
+        }
+        if let Some(g) = self.grid.as_mut() {
+            let mq = g.q.len();
+            let mut ext: Vec<f64> = Vec::with_capacity(r * mq);
+            for &d in &del {
+                ext.extend_from_slice(&g.v[d * mq..(d + 1) * mq]);
+            }
+            // Compact rows of V (point-major, so each row moves as one block).
+            for (inew, &iold) in keep.iter().enumerate().skip(j1) {
+                g.v.copy_within(iold * mq..(iold + 1) * mq, inew * mq);
+            }
+            g.v.truncate(np * mq);
+            rotate_grid(&mut g.v[j1 * mq..], &mut ext, mq, j1, r, &rots);
+            // Rotations are orthogonal on [V_R; V_D]: what left V is what remains in `ext`.
+            for s in 0..r {
+                for (acc, e) in g.ssq.iter_mut().zip(&ext[s * mq..(s + 1) * mq]) {
+                    *acc -= e * e;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Attaches a fixed set of query points whose latent variance is maintained through
+    /// [`append`](Self::append) and [`remove`](Self::remove). Computing `V = L⁻¹ K(X, Q)` costs
+    /// `O(n² m)` once.
+    pub fn set_variance_grid(&mut self, q: &[[f64; 3]]) -> Result<()> {
+        check_points(q, "variance grid points")?;
+        let n = self.len();
+        let mq = q.len();
+        // Solve L V = K(X, Q) column-major (faer's fast path), then store V point-major.
+        let mut v = vec![0.0; n * mq];
+        if n > 0 && mq > 0 {
+            let mut vc = vec![0.0; n * mq];
+            self.hyper.fill_cross(&self.x, q, &mut vc, n);
+            let rhs = MatMut::from_column_major_slice_mut(&mut vc[..], n, mq);
+            solve_lower_triangular_in_place(self.lref(), rhs, par_for(n * n * mq));
+            v.par_chunks_mut(mq).enumerate().for_each(|(i, row)| {
+                for (j, r) in row.iter_mut().enumerate() {
+                    *r = vc[i + j * n];
+                }
+            });
+        }
+        let mut ssq = vec![0.0; mq];
+        for row in v.chunks(mq.max(1)) {
+            for (acc, t) in ssq.iter_mut().zip(row) {
+                *acc += t * t;
+            }
+        }
+        self.grid = Some(VarianceGrid { q: q.to_vec(), v, ssq });
+        Ok(())
+    }
+
+    /// The attached variance-grid points, if any.
+    pub fn variance_grid_points(&self) -> Option<&[[f64; 3]]> {
+        self.grid.as_ref().map(|g| &g.q[..])
+    }
+
+    /// Latent posterior variance at the attached grid points (`k** − Σ V²`, clamped at 0), or
+    /// `None` without a grid. `O(m)`: the column sums are maintained incrementally.
+    pub fn grid_variance(&self) -> Option<Vec<f64>> {
+        let os = self.hyper.outputscale;
+        self.grid.as_ref().map(|g| g.ssq.iter().map(|s| (os - s).max(0.0)).collect())
+    }
+
+    /// Posterior mean at the attached grid points, `mean + Vᵀ beta` (`O(n m)`).
+    pub fn grid_mean(&self) -> Option<Vec<f64>> {
+        let g = self.grid.as_ref()?;
+        let mq = g.q.len();
+        let mut out = vec![self.hyper.mean; mq];
+        for (row, b) in g.v.chunks(mq.max(1)).zip(&self.beta) {
+            for (o, v) in out.iter_mut().zip(row) {
+                *o += b * v;
+            }
+        }
+        Some(out)
+    }
+}
+
+/// Fills the lower triangle of `K(x, x) + d I` column-major with stride `ld`.
+fn fill_lower(h: &GpHyper, x: &[[f64; 3]], out: &mut [f64], ld: usize, d: f64) {
+    let n = x.len();
+    if n == 0 {
+        return;
+    }
+    let g = -0.5 / (h.lengthscale * h.lengthscale);
+    let os = h.outputscale;
+    let f = |(j, col): (usize, &mut [f64])| {
+        let xj = &x[j];
+        col[j] = os + d;
+        for i in j + 1..n {
+            col[i] = os * (g * sq_dist(&x[i], xj)).exp();
+        }
+    };
+    let cols = &mut out[..ld * n];
+    if n * n > 40_000 {
+        cols.par_chunks_mut(ld).enumerate().for_each(f);
+    } else {
+        cols.chunks_mut(ld).enumerate().for_each(f);
+    }
+}
+
+/// Applies the plane rotation `(a, b) <- (c a + s b, −s a + c b)` element-wise. This loop is
+/// the whole cost of a deletion, so it is compiled a second time for AVX2+FMA and picked at
+/// run time (the crate is built for baseline x86-64).
+#[inline]
+fn rotate(a: &mut [f64], b: &mut [f64], c: f64, s: f64) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the required CPU features were detected at run time.
+        return unsafe { rotate_avx2(a, b, c, s) };
+    }
+    rotate_generic(a, b, c, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn rotate_avx2(a: &mut [f64], b: &mut [f64], c: f64, s: f64) {
+    rotate_generic(a, b, c, s)
+}
+
+#[inline(always)]
+fn rotate_generic(a: &mut [f64], b: &mut [f64], c: f64, s: f64) {
+    for (x, y) in a.iter_mut().zip(b.iter_mut()) {
+        let (p, q) = (*x, *y);
+        *x = c * p + s * q;
+        *y = c * q - s * p;
+    }
+}
+
+/// Applies the recorded rotations to the point-major rows of `V` (starting at row `j1`) and the
+/// `r` extra rows, splitting the query columns across threads (columns are independent).
+fn rotate_grid(
+    v: &mut [f64],
+    ext: &mut [f64],
+    mq: usize,
+    j1: usize,
+    r: usize,
+    rots: &[(u32, u32, f64, f64)],
+) {
+    if mq == 0 || rots.is_empty() {
+        return;
+    }
+    let nthreads = rayon::current_num_threads().max(1);
+    let chunk = mq.div_ceil(nthreads * 2).max(64);
+    let nch = mq.div_ceil(chunk);
+    // Per column chunk, the list of its slices of every V row and every extra row.
+    type Slices<'a> = Vec<&'a mut [f64]>;
+    let mut parts: Vec<(Slices<'_>, Slices<'_>)> = (0..nch).map(|_| (Vec::new(), Vec::new())).collect();
+    for row in v.chunks_mut(mq) {
+        for (t, piece) in row.chunks_mut(chunk).enumerate() {
+            parts[t].0.push(piece);
+        }
+    }
+    for row in ext.chunks_mut(mq).take(r) {
+        for (t, piece) in row.chunks_mut(chunk).enumerate() {
+            parts[t].1.push(piece);
+        }
+    }
+    parts.into_par_iter().for_each(|(mut rows, mut exts)| {
+        for &(kk, s, c, sn) in rots {
+            rotate(rows[kk as usize - j1], exts[s as usize], c, sn);
+        }
+    });
+}
+
+/// In-place Cholesky of a small column-major SPD matrix (lower triangle); false if not PD.
+fn small_cholesky(a: &mut [f64], k: usize) -> bool {
+    for j in 0..k {
+        let mut d = a[j + j * k];
+        for p in 0..j {
+            d -= a[j + p * k] * a[j + p * k];
+        }
+        if d.is_nan() || d <= 0.0 || !d.is_finite() {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j + j * k] = d;
+        for i in j + 1..k {
+            let mut s = a[i + j * k];
+            for p in 0..j {
+                s -= a[i + p * k] * a[j + p * k];
+            }
+            a[i + j * k] = s / d;
+        }
+    }
+    true
+}
+
+/// Solves `L X = B` for a small `k x k` lower factor `l` (column-major) where `B` is stored
+/// as `k` contiguous columns of length `m` (i.e. `X` row `a` = `b[a*m..(a+1)*m]`).
+fn small_forward(l: &[f64], k: usize, b: &mut [f64], m: usize) {
+    for a in 0..k {
+        let (head, tail) = b.split_at_mut(a * m);
+        let ra = &mut tail[..m];
+        for p in 0..a {
+            let lap = l[a + p * k];
+            for (x, y) in ra.iter_mut().zip(&head[p * m..(p + 1) * m]) {
+                *x -= lap * y;
+            }
+        }
+        let inv = 1.0 / l[a + a * k];
+        ra.iter_mut().for_each(|x| *x *= inv);
+    }
+}

@@ -1,0 +1,244 @@
+//! Iso-surface extraction on a regular 3-D grid (the "Marching Cubes [28]" step of Section
+//! III-B), implemented as marching *tetrahedra*.
+//!
+//! Each cell is split into the six tetrahedra of the Kuhn (Freudenthal) decomposition around
+//! its main diagonal. Adjacent cells then split their shared faces along the same diagonal, and
+//! inside a tetrahedron the linear interpolant has exactly one, unambiguous iso-patch (a
+//! triangle or a quad). So, unlike the 15-case Lorensen tables whose ambiguous faces need the
+//! asymptotic decider to avoid holes, the result is watertight by construction for a closed
+//! surface inside the grid, and its orientation is decided per tetrahedron from the grid
+//! geometry alone. The price is ~2x more (and slightly less regular) triangles.
+//!
+//! Convention: triangles are counter-clockwise seen from the side of *decreasing* value, i.e.
+//! their right-hand normals point towards lower values (outwards for an occupancy or an
+//! inside-positive distance field). A grid vertex counts as "inside" when its value is
+//! strictly greater than the iso level.
+use crate::{ensure_arg, Result};
+use std::collections::HashMap;
+
+/// A regular grid: `dims[0] * dims[1] * dims[2]` samples, point `(i, j, k)` at
+/// `origin + (i, j, k) * spacing`, stored with `i` fastest (`index = i + nx (j + ny k)`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Grid3 {
+    /// Position of sample `(0, 0, 0)`.
+    pub origin: [f64; 3],
+    /// Distance between neighbouring samples along each axis (> 0).
+    pub spacing: [f64; 3],
+    /// Number of samples along each axis (>= 2 for a non-empty surface).
+    pub dims: [usize; 3],
+}
+
+impl Grid3 {
+    /// Total number of samples.
+    pub fn len(&self) -> usize {
+        self.dims.iter().product()
+    }
+
+    /// Whether the grid has no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Position of sample `(i, j, k)`.
+    pub fn point(&self, i: usize, j: usize, k: usize) -> [f64; 3] {
+        [
+            self.origin[0] + i as f64 * self.spacing[0],
+            self.origin[1] + j as f64 * self.spacing[1],
+            self.origin[2] + k as f64 * self.spacing[2],
+        ]
+    }
+
+    /// All sample positions in storage order.
+    pub fn points(&self) -> Vec<[f64; 3]> {
+        let [nx, ny, nz] = self.dims;
+        let mut out = Vec::with_capacity(self.len());
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    out.push(self.point(i, j, k));
+                }
+            }
+        }
+        out
+    }
+
+    fn validate(&self) -> Result<()> {
+        ensure_arg!(
+            self.origin.iter().all(|v| v.is_finite()),
+            "grid origin must be finite, got {:?}",
+            self.origin
+        );
+        ensure_arg!(
+            self.spacing.iter().all(|v| v.is_finite() && *v > 0.0),
+            "grid spacing must be finite and > 0 on every axis, got {:?}",
+            self.spacing
+        );
+        ensure_arg!(
+            self.dims.iter().all(|d| *d >= 2),
+            "grid needs at least 2 samples per axis, got {:?}",
+            self.dims
+        );
+        ensure_arg!(
+            self.dims
+                .iter()
+                .try_fold(1usize, |a, d| a.checked_mul(*d))
+                .is_some_and(|n| n < u32::MAX as usize / 8),
+            "grid of {:?} samples is too large (vertex ids are u32)",
+            self.dims
+        );
+        Ok(())
+    }
+}
+
+/// An indexed triangle mesh with shared (welded) vertices.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TriMesh {
+    /// Vertex positions.
+    pub vertices: Vec<[f64; 3]>,
+    /// Triangles as indices into `vertices`, counter-clockwise seen from outside.
+    pub faces: Vec<[u32; 3]>,
+}
+
+impl TriMesh {
+    /// Total surface area.
+    pub fn area(&self) -> f64 {
+        self.faces.iter().map(|f| tri_area(&self.vertices, f)).sum()
+    }
+
+    /// Signed enclosed volume (divergence theorem); positive for an outward-oriented closed mesh.
+    pub fn signed_volume(&self) -> f64 {
+        self.faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|i| self.vertices[i as usize]);
+                (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+                    + a[2] * (b[0] * c[1] - b[1] * c[0]))
+                    / 6.0
+            })
+            .sum()
+    }
+}
+
+/// Area of one triangle.
+pub(crate) fn tri_area(v: &[[f64; 3]], f: &[u32; 3]) -> f64 {
+    let [a, b, c] = f.map(|i| v[i as usize]);
+    let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let w = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+    let n = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+    0.5 * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
+}
+
+/// The six Kuhn tetrahedra of a cell, as chains of corner bitmasks (bit 0 = +x, 1 = +y,
+/// 2 = +z): every pair of corners in a chain is ordered by inclusion, so an edge is identified
+/// by its lower corner and the bits it adds.
+const TETS: [[u8; 4]; 6] =
+    [[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]];
+
+/// Extracts the `iso` level set of `values` sampled on `grid` (see the module docs for the
+/// method and orientation). Returns an empty mesh when the level is not crossed.
+pub fn marching_cubes(values: &[f64], grid: &Grid3, iso: f64) -> Result<TriMesh> {
+    grid.validate()?;
+    ensure_arg!(
+        values.len() == grid.len(),
+        "expected {} grid values for dims {:?}, got {}",
+        grid.len(),
+        grid.dims,
+        values.len()
+    );
+    ensure_arg!(iso.is_finite(), "iso level must be finite, got {iso}");
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(crate::invalid_arg!("grid value {i} is {}; all values must be finite", values[i]));
+    }
+    let [nx, ny, nz] = grid.dims;
+    let gidx = |i: usize, j: usize, k: usize| i + nx * (j + ny * k);
+    let corner = |i: usize, j: usize, k: usize, c: u8| {
+        (i + (c & 1) as usize, j + ((c >> 1) & 1) as usize, k + ((c >> 2) & 1) as usize)
+    };
+    let mut mesh = TriMesh::default();
+    let mut edge_vertex: HashMap<u64, u32> = HashMap::new();
+    for k in 0..nz - 1 {
+        for j in 0..ny - 1 {
+            for i in 0..nx - 1 {
+                // Skip cells entirely on one side (the common case).
+                let mut n_in = 0;
+                for c in 0..8u8 {
+                    let (a, b, d) = corner(i, j, k, c);
+                    n_in += (values[gidx(a, b, d)] > iso) as u32;
+                }
+                if n_in == 0 || n_in == 8 {
+                    continue;
+                }
+                for tet in TETS {
+                    let f = tet.map(|c| {
+                        let (a, b, d) = corner(i, j, k, c);
+                        values[gidx(a, b, d)]
+                    });
+                    let inside = f.map(|v| v > iso);
+                    let ni = inside.iter().filter(|b| **b).count();
+                    if ni == 0 || ni == 4 {
+                        continue;
+                    }
+                    // Vertex on the tet edge between chain positions p < q.
+                    let mut vid = |p: usize, q: usize| -> u32 {
+                        let (p, q) = if p < q { (p, q) } else { (q, p) };
+                        let (lo, hi) = (tet[p], tet[q]);
+                        let (a, b, d) = corner(i, j, k, lo);
+                        let key = gidx(a, b, d) as u64 * 7 + ((lo ^ hi) as u64 - 1);
+                        *edge_vertex.entry(key).or_insert_with(|| {
+                            let (a2, b2, d2) = corner(i, j, k, hi);
+                            let (pa, pb) = (grid.point(a, b, d), grid.point(a2, b2, d2));
+                            let t = ((iso - f[p]) / (f[q] - f[p])).clamp(0.0, 1.0);
+                            mesh.vertices.push([0, 1, 2].map(|x| pa[x] + t * (pb[x] - pa[x])));
+                            (mesh.vertices.len() - 1) as u32
+                        })
+                    };
+                    let ins: Vec<usize> = (0..4).filter(|&v| inside[v]).collect();
+                    let out: Vec<usize> = (0..4).filter(|&v| !inside[v]).collect();
+                    // Patch as a cycle of tet edges; two triangles for a quad.
+                    let cycle: Vec<(usize, usize)> = match ni {
+                        1 => out.iter().map(|&o| (ins[0], o)).collect(),
+                        3 => ins.iter().map(|&o| (out[0], o)).collect(),
+                        _ => vec![(ins[0], out[0]), (ins[0], out[1]), (ins[1], out[1]), (ins[1], out[0])],
+                    };
+                    let flip = !faces_low_side(&tet, &cycle, &inside);
+                    let ids: Vec<u32> = cycle.iter().map(|&(p, q)| vid(p, q)).collect();
+                    let mut push = |a: u32, b: u32, c: u32| {
+                        mesh.faces.push(if flip { [a, c, b] } else { [a, b, c] });
+                    };
+                    push(ids[0], ids[1], ids[2]);
+                    if ids.len() == 4 {
+                        push(ids[0], ids[2], ids[3]);
+                    }
+                }
+            }
+        }
+    }
+    Ok(mesh)
+}
+
+/// Whether the patch through the midpoints of `cycle`'s edges, in cycle order, has its
+/// right-hand normal pointing from the inside corners to the outside ones. Decided on the
+/// unit-cell corner coordinates (positive axis scaling preserves the sign), so it never
+/// depends on degenerate interpolated positions.
+fn faces_low_side(tet: &[u8; 4], cycle: &[(usize, usize)], inside: &[bool; 4]) -> bool {
+    let pos = |c: u8| [(c & 1) as f64, ((c >> 1) & 1) as f64, ((c >> 2) & 1) as f64];
+    let mid = |(p, q): (usize, usize)| {
+        let (a, b) = (pos(tet[p]), pos(tet[q]));
+        [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), 0.5 * (a[2] + b[2])]
+    };
+    let (m0, m1, m2) = (mid(cycle[0]), mid(cycle[1]), mid(cycle[2]));
+    let u = [m1[0] - m0[0], m1[1] - m0[1], m1[2] - m0[2]];
+    let w = [m2[0] - m0[0], m2[1] - m0[1], m2[2] - m0[2]];
+    let n = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+    let (mut ci, mut co) = ([0.0; 3], [0.0; 3]);
+    for v in 0..4 {
+        let p = pos(tet[v]);
+        let acc = if inside[v] { &mut ci } else { &mut co };
+        for d in 0..3 {
+            acc[d] += p[d];
+        }
+    }
+    let ni = inside.iter().filter(|b| **b).count() as f64;
+    let dir: Vec<f64> = (0..3).map(|d| co[d] / (4.0 - ni) - ci[d] / ni).collect();
+    n[0] * dir[0] + n[1] * dir[1] + n[2] * dir[2] > 0.0
+}

@@ -1,0 +1,15 @@
+//! Implicit surfaces from touch: the GP core, uGPIS (Section III-B), the GPIS baseline and
+//! marching cubes.
+pub mod gp;
+pub mod gpis;
+pub mod isosurface;
+pub mod kernel;
+pub mod marching_cubes;
+pub mod ugpis;
+
+pub use gp::{ExactGp, TrainOptions, TrainReport};
+pub use gpis::{Gpis, GpisParams};
+pub use isosurface::{ExtractOptions, ImplicitSurface};
+pub use kernel::{GpHyper, RawHyper};
+pub use marching_cubes::{marching_cubes, Grid3, TriMesh};
+pub use ugpis::{PointKind, Ugpis, UgpisParams};

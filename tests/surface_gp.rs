@@ -1,0 +1,213 @@
+//! The exact GP against independent dense computations (nalgebra), finite differences and
+//! from-scratch refits.
+use _core::surface::{ExactGp, GpHyper, RawHyper, TrainOptions};
+use nalgebra::{DMatrix, DVector};
+
+/// Deterministic pseudo-random points in a box (no RNG crate needed).
+fn points(n: usize, seed: u64) -> Vec<[f64; 3]> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    (0..n).map(|_| [next() * 0.2, next() * 0.15, next() * 0.1]).collect()
+}
+
+fn targets(x: &[[f64; 3]]) -> Vec<f64> {
+    x.iter().map(|p| (20.0 * p[0]).sin() + p[1] * 3.0 - p[2]).collect()
+}
+
+fn hyper() -> GpHyper {
+    GpHyper { lengthscale: 0.05, outputscale: 0.8, noise: 0.01, mean: 0.3 }
+}
+
+fn dense_k(h: &GpHyper, a: &[[f64; 3]], b: &[[f64; 3]]) -> DMatrix<f64> {
+    DMatrix::from_fn(a.len(), b.len(), |i, j| h.k(&a[i], &b[j]))
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs().max(1e-12)
+}
+
+#[test]
+fn predictions_match_dense_solve() {
+    let h = hyper();
+    let x = points(60, 1);
+    let y = targets(&x);
+    let q = points(25, 2);
+    let gp = ExactGp::fit(&x, &y, h).unwrap();
+    let (mean, var) = gp.predict(&q).unwrap();
+    let a = dense_k(&h, &x, &x) + DMatrix::identity(60, 60) * h.noise;
+    let ks = dense_k(&h, &x, &q);
+    let yc = DVector::from_iterator(60, y.iter().map(|v| v - h.mean));
+    let chol = a.cholesky().unwrap();
+    let alpha = chol.solve(&yc);
+    let kinv_ks = chol.solve(&ks);
+    for j in 0..q.len() {
+        let m = h.mean + ks.column(j).dot(&alpha);
+        let v = h.outputscale - ks.column(j).dot(&kinv_ks.column(j));
+        assert!((mean[j] - m).abs() < 1e-9, "mean {j}: {} vs {m}", mean[j]);
+        assert!((var[j] - v).abs() < 1e-9, "var {j}: {} vs {v}", var[j]);
+    }
+    // Mean at training points via the O(n) identity equals direct prediction.
+    let direct = gp.predict_mean(&x).unwrap();
+    for (a, b) in gp.mean_at_training_points().iter().zip(&direct) {
+        assert!((a - b).abs() < 1e-9);
+    }
+    // LML against the dense formula.
+    let lml = -0.5 * yc.dot(&alpha)
+        - chol.l().diagonal().map(|d| d.ln()).sum()
+        - 30.0 * (2.0 * std::f64::consts::PI).ln();
+    assert!(rel(gp.log_marginal_likelihood(), lml) < 1e-10);
+}
+
+#[test]
+fn mean_gradient_matches_finite_differences() {
+    let x = points(40, 3);
+    let gp = ExactGp::fit(&x, &targets(&x), hyper()).unwrap();
+    let q = points(5, 4);
+    let g = gp.mean_gradient(&q).unwrap();
+    let e = 1e-6;
+    for (p, gi) in q.iter().zip(&g) {
+        for d in 0..3 {
+            let (mut a, mut b) = (*p, *p);
+            a[d] += e;
+            b[d] -= e;
+            let fd = (gp.predict_mean(&[a]).unwrap()[0] - gp.predict_mean(&[b]).unwrap()[0]) / (2.0 * e);
+            assert!((fd - gi[d]).abs() < 1e-5 * (1.0 + fd.abs()), "{fd} vs {}", gi[d]);
+        }
+    }
+}
+
+#[test]
+fn lml_gradient_matches_central_differences() {
+    let x = points(50, 5);
+    let y = targets(&x);
+    let raw = hyper().to_raw();
+    let gp = ExactGp::fit(&x, &y, raw.to_hyper()).unwrap();
+    let (_, g) = gp.lml_and_grad();
+    let p = raw.to_array();
+    for d in 0..4 {
+        let e = 1e-5;
+        let (mut a, mut b) = (p, p);
+        a[d] += e;
+        b[d] -= e;
+        let la = ExactGp::fit(&x, &y, RawHyper::from_array(a).to_hyper()).unwrap().log_marginal_likelihood();
+        let lb = ExactGp::fit(&x, &y, RawHyper::from_array(b).to_hyper()).unwrap().log_marginal_likelihood();
+        let fd = (la - lb) / (2.0 * e);
+        assert!((fd - g[d]).abs() < 1e-5 * (1.0 + fd.abs()), "param {d}: fd {fd} vs analytic {}", g[d]);
+    }
+}
+
+#[test]
+fn adam_first_step_and_descent() {
+    let x = points(40, 6);
+    let y = targets(&x);
+    let init = GpHyper::default();
+    // One Adam step moves every raw parameter by lr against its gradient's sign (m̂/√v̂ = ±1).
+    let gp0 = ExactGp::fit(&x, &y, init).unwrap();
+    let (_, g) = gp0.lml_and_grad();
+    let opts = TrainOptions { epochs: 1, ..Default::default() };
+    let (_, rep) = ExactGp::train(&x, &y, init, opts).unwrap();
+    let p1 = rep.hyper.to_raw().to_array();
+    for d in 0..4 {
+        let expect = -0.1 * (-g[d]).signum();
+        assert!((p1[d] - expect).abs() < 1e-6, "param {d}: {} vs {expect}", p1[d]);
+    }
+    let (gp, rep) = ExactGp::train(&x, &y, init, TrainOptions { epochs: 60, ..Default::default() }).unwrap();
+    let last = -gp.log_marginal_likelihood() / 40.0;
+    assert!(last < rep.losses[0] - 0.1, "loss {} -> {last}", rep.losses[0]);
+}
+
+#[test]
+fn incremental_equals_from_scratch() {
+    let h = hyper();
+    let x0 = points(300, 7);
+    let y0 = targets(&x0);
+    let grid = points(200, 8);
+    let mut gp = ExactGp::fit(&x0, &y0, h).unwrap();
+    gp.set_variance_grid(&grid).unwrap();
+    // Several touches: append a few, remove a few (including early indices and duplicates).
+    for t in 0..4u64 {
+        let xn = points(5, 100 + t);
+        gp.append(&xn, &targets(&xn)).unwrap();
+        gp.remove(&[3 + t as usize, 150, 40, 40, gp.len() - 2]).unwrap();
+    }
+    let scratch = {
+        let mut s = ExactGp::fit(gp.inputs(), gp.targets(), h).unwrap();
+        s.set_variance_grid(&grid).unwrap();
+        s
+    };
+    assert_eq!(gp.len(), 300 + 4 * 5 - 4 * 4);
+    let (li, ls) = (gp.cholesky_factor(), scratch.cholesky_factor());
+    for j in 0..gp.len() {
+        for i in j..gp.len() {
+            assert!((li[(i, j)] - ls[(i, j)]).abs() <= 1e-8 * ls[(j, j)], "L[{i},{j}]");
+        }
+    }
+    let (vi, vs) = (gp.grid_variance().unwrap(), scratch.grid_variance().unwrap());
+    let direct = scratch.predict_variance(&grid).unwrap();
+    for ((a, b), c) in vi.iter().zip(&vs).zip(&direct) {
+        assert!(rel(*a, *b) < 1e-8 && rel(*b, *c) < 1e-8, "{a} {b} {c}");
+    }
+    let (mi, ms) = (gp.grid_mean().unwrap(), scratch.predict_mean(&grid).unwrap());
+    for (a, b) in mi.iter().zip(&ms) {
+        assert!(rel(*a, *b) < 1e-8);
+    }
+    let q = points(20, 9);
+    for (a, b) in gp.predict_mean(&q).unwrap().iter().zip(&scratch.predict_mean(&q).unwrap()) {
+        assert!(rel(*a, *b) < 1e-8);
+    }
+    assert!(rel(gp.log_marginal_likelihood(), scratch.log_marginal_likelihood()) < 1e-8);
+}
+
+#[test]
+fn degenerate_inputs() {
+    let h = hyper();
+    // No points: the prior.
+    let mut gp = ExactGp::fit(&[], &[], h).unwrap();
+    let (m, v) = gp.predict(&[[0.0; 3]]).unwrap();
+    assert_eq!((m[0], v[0]), (h.mean, h.outputscale));
+    assert!(ExactGp::train(&[], &[], h, TrainOptions::default()).is_err());
+    // Growing from empty and shrinking back to empty.
+    gp.set_variance_grid(&[[0.0; 3], [1.0, 0.0, 0.0]]).unwrap();
+    gp.append(&[[0.0; 3]], &[1.0]).unwrap();
+    gp.append(&[[0.01, 0.0, 0.0]], &[1.0]).unwrap();
+    gp.remove(&[0, 1]).unwrap();
+    assert!(gp.is_empty());
+    assert!((gp.grid_variance().unwrap()[0] - h.outputscale).abs() < 1e-12);
+    // One point: closed form.
+    let gp = ExactGp::fit(&[[0.0; 3]], &[1.3], h).unwrap();
+    let m = gp.predict_mean(&[[0.0; 3]]).unwrap()[0];
+    let expect = h.mean + h.outputscale / (h.outputscale + h.noise) * (1.3 - h.mean);
+    assert!((m - expect).abs() < 1e-12);
+    // Duplicate and collinear points: the noise keeps K + s^2 I positive definite.
+    let dup = vec![[0.1, 0.1, 0.1]; 30];
+    assert!(ExactGp::fit(&dup, &[0.5; 30], h).is_ok());
+    let line: Vec<[f64; 3]> = (0..50).map(|i| [i as f64 * 1e-4, 0.0, 0.0]).collect();
+    assert!(ExactGp::fit(&line, &[1.0; 50], h).is_ok());
+    // NaN and shape errors.
+    assert!(ExactGp::fit(&[[f64::NAN, 0.0, 0.0]], &[1.0], h).is_err());
+    assert!(ExactGp::fit(&[[0.0; 3]], &[f64::INFINITY], h).is_err());
+    assert!(ExactGp::fit(&[[0.0; 3]], &[1.0, 2.0], h).is_err());
+    assert!(ExactGp::fit(&[[0.0; 3]], &[1.0], GpHyper { lengthscale: -1.0, ..h }).is_err());
+    let mut gp = ExactGp::fit(&[[0.0; 3]], &[1.0], h).unwrap();
+    assert!(gp.remove(&[1]).is_err());
+    assert!(gp.append(&[[f64::NAN; 3]], &[0.0]).is_err());
+    assert!(gp.predict_mean(&[[f64::NAN; 3]]).is_err());
+}
+
+#[test]
+fn mean_on_grid_matches_pointwise() {
+    use _core::surface::Grid3;
+    let x = points(80, 11);
+    let gp = ExactGp::fit(&x, &targets(&x), hyper()).unwrap();
+    let grid = Grid3 { origin: [-0.01, 0.0, 0.02], spacing: [0.02, 0.015, 0.01], dims: [7, 5, 4] };
+    let fast = gp.mean_on_grid(&grid);
+    let slow = gp.predict_mean(&grid.points()).unwrap();
+    for (a, b) in fast.iter().zip(&slow) {
+        assert!((a - b).abs() < 1e-10, "{a} vs {b}");
+    }
+}
