@@ -3,6 +3,7 @@
 //! The crate is free of PyO3 outside [`python`], so every module tests with plain `cargo test`.
 pub mod env;
 pub mod error;
+pub mod grasp;
 pub mod geometry;
 pub mod objects;
 mod python;

@@ -2,8 +2,10 @@
 mod arrays;
 mod errors;
 mod explore;
+mod grasp;
 mod mesh;
 mod objects;
+mod surface;
 
 use pyo3::prelude::*;
 
@@ -16,5 +18,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(objects::ycb_catalog, m)?)?;
     m.add_function(wrap_pyfunction!(objects::ycb_load, m)?)?;
     m.add_function(wrap_pyfunction!(objects::load_file, m)?)?;
+    grasp::register(m)?;
+    surface::register(m)?;
     Ok(())
 }

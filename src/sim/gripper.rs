@@ -1,0 +1,1 @@
+//! The Taurus two-finger gripper model.
