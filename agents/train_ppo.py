@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import argparse
 
+import fistd  # noqa: F401
 import gymnasium as gym
 import numpy as np
-
-import fistd  # noqa: F401
 from fistd.policies import RandomPokes, SpreadPokes
 
 OBJECT_ID = "025_mug"
@@ -51,18 +50,31 @@ def main() -> None:
     args = p.parse_args()
     kw = dict(object_id=OBJECT_ID, max_touches=MAX_TOUCHES, n_max=N_MAX)
     venv = make_vec_env("fistd/TactileExplore-v0", n_envs=N_ENVS, seed=args.seed, env_kwargs=kw)
-    model = PPO("MultiInputPolicy", venv, n_steps=N_STEPS, batch_size=BATCH_SIZE,
-                learning_rate=LEARNING_RATE, gamma=GAMMA, seed=args.seed, device="cpu", verbose=0)
+    model = PPO(
+        "MultiInputPolicy",
+        venv,
+        n_steps=N_STEPS,
+        batch_size=BATCH_SIZE,
+        learning_rate=LEARNING_RATE,
+        gamma=GAMMA,
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
     try:
         model.learn(total_timesteps=args.timesteps, progress_bar=True)
     except KeyboardInterrupt:
         print("interrupted; evaluating the policy so far")
     env = gym.make("fistd/TactileExplore-v0", **kw)
     ppo = lambda obs: model.predict(obs, deterministic=True)[0]  # noqa: E731
-    for name, pol in [("ppo", ppo), ("spread pokes", SpreadPokes(MAX_TOUCHES, seed=0)),
-                      ("random pokes", RandomPokes(seed=0))]:
-        print(f"{name:14s} mean coverage after {MAX_TOUCHES} touches: "
-              f"{evaluate(pol, env, EVAL_EPISODES):.1%}")
+    for name, pol in [
+        ("ppo", ppo),
+        ("spread pokes", SpreadPokes(MAX_TOUCHES, seed=0)),
+        ("random pokes", RandomPokes(seed=0)),
+    ]:
+        print(
+            f"{name:14s} mean coverage after {MAX_TOUCHES} touches: {evaluate(pol, env, EVAL_EPISODES):.1%}"
+        )
 
 
 if __name__ == "__main__":

@@ -11,10 +11,9 @@ import os
 import subprocess
 import time
 
+import fistd
 import gymnasium as gym
 import numpy as np
-
-import fistd
 from fistd import objects
 
 
@@ -47,7 +46,10 @@ def main() -> None:
         env = dict(os.environ, FISTD_YCB_DIR=str(objects.ycb_dir()))
         out = subprocess.run(
             ["cargo", "bench", "--quiet", "--bench", "env_steps"],
-            env=env, capture_output=True, text=True, check=True,
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
         )
         print(out.stdout.strip())
 

@@ -1,5 +1,8 @@
 """The probe's ray and sphere casts against trimesh's ray casting, same mesh and rays, one run.
 
+Peers: trimesh with Embree (``embreex``, trimesh's fast backend) and trimesh's pure-numpy
+``ray_triangle`` backend (on fewer rays: it is slow). fistd runs on one thread.
+
     python benches/bench_raycast.py
 """
 
@@ -7,25 +10,24 @@ from __future__ import annotations
 
 import time
 
+import fistd  # noqa: F401
 import gymnasium as gym
 import numpy as np
 import trimesh
-
-import fistd  # noqa: F401
 from fistd import objects
 
 
-def timed(f, repeat=3):
+def best_of(f, *args, repeat=3):
     best = np.inf
     for _ in range(repeat):
         t = time.perf_counter()
-        out = f()
+        f(*args)
         best = min(best, time.perf_counter() - t)
-    return best, out
+    return best
 
 
 def main() -> None:
-    print(f"trimesh {trimesh.__version__}, ray backend: {trimesh.ray.ray_triangle.__name__ if not trimesh.ray.has_embree else 'embree'}")
+    print(f"trimesh {trimesh.__version__}, embree available: {trimesh.ray.has_embree}")
     for object_id in ["025_mug", "037_scissors", "035_power_drill"]:
         env = gym.make("fistd/TactileExplore-v0", object_id=object_id).unwrapped
         _, info = env.reset(seed=0)
@@ -40,14 +42,23 @@ def main() -> None:
         d = rng.normal(size=(n, 3))
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         o = -0.3 * d + rng.uniform(-0.05, 0.05, (n, 3))
-        tm.ray.intersects_first(o[:10], d[:10])  # build trimesh's acceleration structure first
-        t_ref, _ = timed(lambda: tm.ray.intersects_first(o, d), repeat=1)
-        t_ray, _ = timed(lambda: env.cast_rays(o, d))
-        t_sph, _ = timed(lambda: env.cast_spheres(o, d))
-        print(
-            f"{object_id:26s} {n} rays: trimesh {n / t_ref:9.0f}/s | fistd rays {n / t_ray:9.0f}/s "
-            f"({t_ref / t_ray:5.1f}x) | fistd probe-sphere casts {n / t_sph:9.0f}/s ({t_ref / t_sph:5.1f}x)"
-        )
+        rows = []
+        if trimesh.ray.has_embree:
+            emb = trimesh.ray.ray_pyembree.RayMeshIntersector(tm)
+            emb.intersects_first(o[:10], d[:10])  # build the BVH outside the timing
+            rows.append(("trimesh+embree", n, best_of(emb.intersects_first, o, d)))
+        pure = trimesh.ray.ray_triangle.RayMeshIntersector(tm)
+        k = 500
+        pure.intersects_first(o[:10], d[:10])
+        rows.append(("trimesh ray_triangle", k, best_of(pure.intersects_first, o[:k], d[:k], repeat=1)))
+        t_ray = best_of(env.cast_rays, o, d)
+        t_sph = best_of(env.cast_spheres, o, d)
+        line = f"{object_id:24s} fistd rays {n / t_ray:10.0f}/s, probe-sphere casts {n / t_sph:9.0f}/s"
+        for name, count, t in rows:
+            rate = count / t
+            ratios = f"fistd rays {n / t_ray / rate:6.1f}x, spheres {n / t_sph / rate:6.1f}x"
+            line += f" | {name} {rate:9.0f}/s ({ratios})"
+        print(line)
 
 
 if __name__ == "__main__":

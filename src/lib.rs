@@ -6,6 +6,7 @@ pub mod error;
 pub mod grasp;
 pub mod geometry;
 pub mod objects;
+pub mod recognition;
 mod python;
 pub mod rng;
 pub mod sim;

@@ -211,3 +211,54 @@ fn mean_on_grid_matches_pointwise() {
         assert!((a - b).abs() < 1e-10, "{a} vs {b}");
     }
 }
+
+#[test]
+fn lazy_update_equals_from_scratch() {
+    let h = hyper();
+    let x0 = points(300, 17);
+    let y0 = targets(&x0);
+    let grid = points(150, 18);
+    let mut gp = ExactGp::fit(&x0, &y0, h).unwrap();
+    gp.set_variance_grid(&grid).unwrap();
+    // Touches that cancel early, middle and just-appended points while appending new ones.
+    for t in 0..6u64 {
+        let xn = points(7, 200 + t);
+        let n = gp.len();
+        gp.update(&[t as usize, 120 + t as usize, 120 + t as usize, n - 1], &xn, &targets(&xn)).unwrap();
+    }
+    assert_eq!(gp.len(), 300 + 6 * 7 - 6 * 3);
+    assert_eq!(gp.factor_len(), gp.len() + 2 * 6 * 3);
+    let mut scratch = ExactGp::fit(gp.inputs(), gp.targets(), h).unwrap();
+    scratch.set_variance_grid(&grid).unwrap();
+    let (vi, vs) = (gp.grid_variance().unwrap(), scratch.grid_variance().unwrap());
+    let direct = gp.predict_variance(&grid).unwrap();
+    for ((a, b), c) in vi.iter().zip(&vs).zip(&direct) {
+        assert!((a - b).abs() < 1e-9 && (c - b).abs() < 1e-9, "{a} {b} {c}");
+    }
+    let (mi, ms) = (gp.grid_mean().unwrap(), scratch.predict_mean(&grid).unwrap());
+    for (a, b) in mi.iter().zip(&ms) {
+        assert!((a - b).abs() < 1e-9, "{a} {b}");
+    }
+    let q = points(30, 19);
+    let (ga, gb) = (gp.mean_gradient(&q).unwrap(), scratch.mean_gradient(&q).unwrap());
+    for (a, b) in ga.iter().zip(&gb) {
+        assert!((0..3).all(|d| (a[d] - b[d]).abs() < 1e-7 * (1.0 + b[d].abs())));
+    }
+    for (a, b) in gp.mean_at_training_points().iter().zip(&scratch.mean_at_training_points()) {
+        assert!((a - b).abs() < 1e-9);
+    }
+    assert!(rel(gp.log_marginal_likelihood(), scratch.log_marginal_likelihood()) < 1e-10);
+    // An exact Givens removal afterwards compacts and still agrees.
+    gp.remove(&[0, 5]).unwrap();
+    assert_eq!(gp.factor_len(), gp.len());
+    let s2 = ExactGp::fit(gp.inputs(), gp.targets(), h).unwrap();
+    for (a, b) in gp.predict_variance(&grid).unwrap().iter().zip(&s2.predict_variance(&grid).unwrap()) {
+        assert!((a - b).abs() < 1e-9);
+    }
+    // Removing everything gives the prior; bad indices are errors.
+    assert!(gp.update(&[gp.len()], &[], &[]).is_err());
+    let all: Vec<usize> = (0..gp.len()).collect();
+    gp.update(&all, &[], &[]).unwrap();
+    assert!(gp.is_empty());
+    assert!(gp.grid_variance().unwrap().iter().all(|v| (v - h.outputscale).abs() < 1e-12));
+}

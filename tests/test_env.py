@@ -1,14 +1,13 @@
 """fistd/TactileExplore-v0: Gymnasium and SB3 conformance, determinism, errors and rewards."""
 
+import fistd  # noqa: F401
 import gymnasium as gym
 import numpy as np
 import pytest
 import trimesh
-from gymnasium.utils.env_checker import check_env
-
-import fistd  # noqa: F401
 from fistd import objects
 from fistd.policies import SpreadPokes
+from gymnasium.utils.env_checker import check_env
 
 
 def make(**kw):
@@ -33,7 +32,16 @@ def test_ppo_trains_a_few_thousand_steps():
     from stable_baselines3 import PPO
 
     env = make(max_touches=16, n_max=64)
-    model = PPO("MultiInputPolicy", env, n_steps=512, batch_size=128, n_epochs=2, seed=0, verbose=0, device="cpu")
+    model = PPO(
+        "MultiInputPolicy",
+        env,
+        n_steps=512,
+        batch_size=128,
+        n_epochs=2,
+        seed=0,
+        verbose=0,
+        device="cpu",
+    )
     model.learn(total_timesteps=2048)
     obs, _ = env.reset(seed=1)
     action, _ = model.predict(obs, deterministic=True)
@@ -178,9 +186,11 @@ def test_buffer_keeps_an_even_subset_in_move_mode():
     # Every kept row is a real contact, and the kept set is spread wider than the last 16 arrivals.
     dist = np.linalg.norm(all_pts[None] - kept[:, None], axis=2).min(axis=1)
     assert dist.max() < 1e-6
+
     def min_spacing(p):
         d = np.linalg.norm(p[None] - p[:, None], axis=2) + np.eye(len(p)) * 1e9
         return d.min()
+
     assert min_spacing(kept) > min_spacing(all_pts[-16:])
 
 

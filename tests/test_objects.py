@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 import trimesh
-
 from fistd import objects
 
 
@@ -50,7 +49,11 @@ def test_file_formats_round_trip(tmp_path):
         m = objects.load_file(path, mass=0.5)
         assert m.volume == pytest.approx(0.1 * 0.04 * 0.02, rel=1e-5)
         assert len(m.vertices) == 8 and len(m.faces) == 12
-        np.testing.assert_allclose(np.diag(m.inertia), 0.5 / 12 * np.array([0.04**2 + 0.02**2, 0.1**2 + 0.02**2, 0.1**2 + 0.04**2]), rtol=1e-5)
+        np.testing.assert_allclose(
+            np.diag(m.inertia),
+            0.5 / 12 * np.array([0.04**2 + 0.02**2, 0.1**2 + 0.02**2, 0.1**2 + 0.04**2]),
+            rtol=1e-5,
+        )
         out = tmp_path / f"out.{ext}"
         m.save(out)
         back = trimesh.load_mesh(out)

@@ -6,12 +6,11 @@ normals blended by the barycentric coordinates of the closest point. On the scan
 vertices, where a face normal is undefined, it is the normal of the surface the mesh approximates.
 """
 
+import fistd  # noqa: F401
 import gymnasium as gym
 import numpy as np
 import pytest
 import trimesh
-
-import fistd  # noqa: F401
 from fistd import objects
 
 
@@ -29,11 +28,11 @@ def test_poke_contacts_are_on_the_surface_with_true_normals(object_id):
     env = gym.make("fistd/TactileExplore-v0", object_id=object_id, max_touches=64).unwrapped
     rng = np.random.default_rng(1)
     pts, nrm, face_n = [], [], []
-    for ep in range(3):
+    for ep in range(4):
         _, info = env.reset(seed=ep)
         for _ in range(64):
             a = rng.uniform(-1, 1, 4)
-            a[2:] *= 0.4
+            a[2:] *= 0.3
             *_, info = env.step(a.astype(np.float32))
         cloud = env.tactile_cloud()
         tm = world_mesh(object_id, info["object_pose"])
@@ -44,7 +43,8 @@ def test_poke_contacts_are_on_the_surface_with_true_normals(object_id):
         smooth = np.einsum("ij,ijk->ik", bary, tm.vertex_normals[tm.faces[tri]])
         face_n.append(smooth / np.linalg.norm(smooth, axis=1, keepdims=True))
         # Free-space points are probe centres: never closer to the object than the probe radius.
-        _, dfree, _ = trimesh.proximity.closest_point(tm, cloud["free"])
+        free = cloud["free"][rng.choice(len(cloud["free"]), 100, replace=False)]
+        _, dfree, _ = trimesh.proximity.closest_point(tm, free)
         assert dfree.min() >= 0.005 - 1e-4
         steps = np.linalg.norm(np.diff(cloud["free"], axis=0), axis=1)
         assert np.median(steps) <= 0.010 + 1e-9

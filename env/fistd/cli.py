@@ -27,14 +27,14 @@ def _demo(args: argparse.Namespace) -> int:
     import fistd  # noqa: F401  (registers the env)
     from fistd.policies import SpreadPokes
 
-    env = gym.make(
-        "fistd/TactileExplore-v0", object_id=args.object, max_touches=args.pokes
-    ).unwrapped
+    env = gym.make("fistd/TactileExplore-v0", object_id=args.object, max_touches=args.pokes).unwrapped
     policy = SpreadPokes(args.pokes, seed=args.seed)
     obs, info = env.reset(seed=args.seed)
     pose = info["object_pose"]
-    print(f"object {info['object_id']} at x,y,z = {np.round(pose[:3], 4)} m, "
-          f"quaternion (x,y,z,w) = {np.round(pose[3:], 3)}")
+    print(
+        f"object {info['object_id']} at x,y,z = {np.round(pose[:3], 4)} m, "
+        f"quaternion (x,y,z,w) = {np.round(pose[3:], 3)}"
+    )
     print(f"workspace radius {env.workspace_radius:.3f} m, probe radius 5 mm, {args.pokes} pokes")
     t0 = time.perf_counter()
     total = 0.0
@@ -49,13 +49,17 @@ def _demo(args: argparse.Namespace) -> int:
     dt = time.perf_counter() - t0
     cloud = env.tactile_cloud()
     pts = cloud["points"]
-    print(f"{touched} of {args.pokes} pokes touched the object; "
-          f"{len(pts)} contacts, {len(cloud['free'])} free-space points")
+    print(
+        f"{touched} of {args.pokes} pokes touched the object; "
+        f"{len(pts)} contacts, {len(cloud['free'])} free-space points"
+    )
     if len(pts):
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         print(f"contacts span {np.round(lo, 3)} .. {np.round(hi, 3)} m (world)")
-    print(f"coverage reached: {info['coverage']:.1%} of the surface within 1 cm of a contact "
-          f"(summed reward {total:.4f})")
+    print(
+        f"coverage reached: {info['coverage']:.1%} of the surface within 1 cm of a contact "
+        f"(summed reward {total:.4f})"
+    )
     print(f"{args.pokes / dt:.0f} pokes/s")
     return 0
 
@@ -77,7 +81,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except (KeyError, ValueError, OSError) as e:
+    except BrokenPipeError:  # e.g. `fistd objects | head`
+        return 0
+    except KeyError as e:
+        print(f"fistd: {e.args[0] if e.args else e}", file=sys.stderr)
+        return 2
+    except (ValueError, OSError) as e:
         print(f"fistd: {e}", file=sys.stderr)
         return 2
 

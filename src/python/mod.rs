@@ -5,6 +5,7 @@ mod explore;
 mod grasp;
 mod mesh;
 mod objects;
+mod recognition;
 mod surface;
 
 use pyo3::prelude::*;
@@ -20,5 +21,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(objects::load_file, m)?)?;
     grasp::register(m)?;
     surface::register(m)?;
+    recognition::register(m)?;
     Ok(())
 }

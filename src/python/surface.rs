@@ -1,7 +1,461 @@
-//! Gaussian processes, uGPIS and GPIS behind `fistd.GaussianProcess`, `fistd.UGPIS`, `fistd.GPIS`.
+//! Gaussian processes, uGPIS and GPIS behind `fistd.GaussianProcess`, `fistd.UGPIS`, `fistd.GPIS`
+//! (the documented Python classes live in `fistd/surface.py`; these are their cores).
+use std::path::PathBuf;
+
+use nalgebra::Point3;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 
+use super::arrays::{points_from, rows_f64};
+use crate::geometry::{io, TriMesh as GeoMesh};
+use crate::surface::{
+    ExactGp, ExtractOptions, GpHyper, Gpis, GpisParams, ImplicitSurface, TrainOptions, Ugpis,
+    UgpisParams,
+};
+use crate::{ensure_arg, Result};
+
+fn pts(name: &str, a: &PyReadonlyArray2<'_, f64>) -> Result<Vec<[f64; 3]>> {
+    Ok(points_from(name, a)?.into_iter().map(|p| [p.x, p.y, p.z]).collect())
+}
+
+fn opt_pts(name: &str, a: &Option<PyReadonlyArray2<'_, f64>>) -> Result<Vec<[f64; 3]>> {
+    a.as_ref().map_or(Ok(Vec::new()), |a| pts(name, a))
+}
+
+fn vec1<'py>(py: Python<'py>, v: Vec<f64>) -> Bound<'py, PyArray1<f64>> {
+    PyArray1::from_vec(py, v)
+}
+
+fn rows<'py>(py: Python<'py>, v: &[[f64; 3]]) -> Bound<'py, PyArray2<f64>> {
+    rows_f64(py, v.iter().copied())
+}
+
+/// Exact GP regression: scaled RBF kernel, Gaussian noise, constant mean (GPyTorch's `ExactGP`
+/// with `ScaleKernel(RBFKernel())`, `GaussianLikelihood()`, `ConstantMean()`).
+#[pyclass(name = "GaussianProcess", module = "fistd._core")]
+pub struct PyGp {
+    gp: ExactGp,
+}
+
+#[pymethods]
+impl PyGp {
+    #[new]
+    #[pyo3(signature = (x, y, lengthscale, outputscale, noise, mean))]
+    fn new(
+        py: Python<'_>,
+        x: PyReadonlyArray2<'_, f64>,
+        y: PyReadonlyArray1<'_, f64>,
+        lengthscale: f64,
+        outputscale: f64,
+        noise: f64,
+        mean: f64,
+    ) -> PyResult<Self> {
+        let x = pts("x", &x)?;
+        let y = y.as_slice()?.to_vec();
+        let h = GpHyper { lengthscale, outputscale, noise, mean };
+        Ok(PyGp { gp: py.detach(|| ExactGp::fit(&x, &y, h))? })
+    }
+
+    /// `(mean, latent variance)` at `(M, 3)` query points.
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        xq: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let q = pts("xq", &xq)?;
+        let (m, v) = py.detach(|| self.gp.predict(&q))?;
+        Ok((vec1(py, m), vec1(py, v)))
+    }
+
+    /// Gradient of the posterior mean, `(M, 3)`.
+    fn gradient<'py>(&self, py: Python<'py>, xq: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = pts("xq", &xq)?;
+        let g = py.detach(|| self.gp.mean_gradient(&q))?;
+        Ok(rows(py, &g))
+    }
+
+    fn log_marginal_likelihood(&self, py: Python<'_>) -> f64 {
+        py.detach(|| self.gp.log_marginal_likelihood())
+    }
+
+    /// `(lml, gradient)` with the gradient w.r.t. `[raw_lengthscale, raw_outputscale,
+    /// raw_noise, mean]` (GPyTorch's softplus parametrisation).
+    fn lml_and_grad<'py>(&self, py: Python<'py>) -> (f64, Bound<'py, PyArray1<f64>>) {
+        let (l, g) = py.detach(|| self.gp.lml_and_grad());
+        (l, vec1(py, g.to_vec()))
+    }
+
+    #[pyo3(signature = (epochs, lr, train_mean))]
+    fn train<'py>(
+        &mut self,
+        py: Python<'py>,
+        epochs: usize,
+        lr: f64,
+        train_mean: bool,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let opts = TrainOptions { epochs, lr, train_mean, ..Default::default() };
+        let (x, y, h) = (self.gp.inputs().to_vec(), self.gp.targets().to_vec(), self.gp.hyper());
+        let (gp, rep) = py.detach(|| ExactGp::train(&x, &y, h, opts))?;
+        self.gp = gp;
+        Ok(vec1(py, rep.losses))
+    }
+
+    /// `[lengthscale, outputscale, noise, mean]`.
+    fn hyper(&self) -> [f64; 4] {
+        let h = self.gp.hyper();
+        [h.lengthscale, h.outputscale, h.noise, h.mean]
+    }
+
+    fn set_hyper(&mut self, py: Python<'_>, lengthscale: f64, outputscale: f64, noise: f64, mean: f64) -> PyResult<()> {
+        let h = GpHyper { lengthscale, outputscale, noise, mean };
+        let gp = &mut self.gp;
+        Ok(py.detach(|| gp.set_hyper(h))?)
+    }
+
+    fn jitter(&self) -> f64 {
+        self.gp.jitter()
+    }
+
+    fn __len__(&self) -> usize {
+        self.gp.len()
+    }
+
+    fn inputs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows(py, self.gp.inputs())
+    }
+
+    fn targets<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vec1(py, self.gp.targets().to_vec())
+    }
+
+    /// Removes the points at `remove` and appends `(x, y)` incrementally (no refit).
+    fn update(
+        &mut self,
+        py: Python<'_>,
+        remove: Vec<usize>,
+        x: PyReadonlyArray2<'_, f64>,
+        y: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<()> {
+        let x = pts("x", &x)?;
+        let y = y.as_slice()?.to_vec();
+        let gp = &mut self.gp;
+        Ok(py.detach(|| gp.update(&remove, &x, &y))?)
+    }
+
+    fn set_variance_grid(&mut self, py: Python<'_>, q: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        let q = pts("q", &q)?;
+        let gp = &mut self.gp;
+        Ok(py.detach(|| gp.set_variance_grid(&q))?)
+    }
+
+    fn grid_variance<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.gp.grid_variance().map(|v| vec1(py, v))
+    }
+
+    fn __repr__(&self) -> String {
+        let h = self.gp.hyper();
+        format!(
+            "GaussianProcess(n={}, lengthscale={}, outputscale={}, noise={}, mean={})",
+            self.gp.len(),
+            h.lengthscale,
+            h.outputscale,
+            h.noise,
+            h.mean
+        )
+    }
+}
+
+/// A reconstructed surface: welded triangle mesh, vertex normals `−∇f/|∇f|`, the extracted
+/// level; `save(path)` writes PLY, OBJ or STL.
+#[pyclass(name = "SurfaceMesh", module = "fistd._core", frozen)]
+pub struct PySurfaceMesh {
+    s: ImplicitSurface,
+}
+
+#[pymethods]
+impl PySurfaceMesh {
+    /// `(V, 3)` float64 vertices.
+    #[getter]
+    fn vertices<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows(py, &self.s.mesh.vertices)
+    }
+
+    /// `(F, 3)` int64 faces, counter-clockwise seen from outside (lower field values).
+    #[getter]
+    fn faces<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
+        let f = &self.s.mesh.faces;
+        let flat = f.iter().flat_map(|t| t.map(i64::from)).collect();
+        Array2::from_shape_vec((f.len(), 3), flat).expect("F rows of 3").into_pyarray(py)
+    }
+
+    /// `(V, 3)` unit vertex normals.
+    #[getter]
+    fn normals<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows(py, &self.s.vertex_normals)
+    }
+
+    /// The iso level that was extracted.
+    #[getter]
+    fn level(&self) -> f64 {
+        self.s.level
+    }
+
+    #[getter]
+    fn area(&self) -> f64 {
+        self.s.mesh.area()
+    }
+
+    /// Signed enclosed volume (positive for a closed, outward-oriented mesh).
+    #[getter]
+    fn volume(&self) -> f64 {
+        self.s.mesh.signed_volume()
+    }
+
+    /// Writes the mesh as PLY, OBJ or STL, by the path's extension.
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        let m = &self.s.mesh;
+        let v = m.vertices.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
+        let mesh = GeoMesh::new(v, m.faces.clone())?;
+        Ok(io::save(&mesh, &path)?)
+    }
+
+    fn __len__(&self) -> usize {
+        self.s.mesh.faces.len()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "SurfaceMesh(vertices={}, faces={}, level={})",
+            self.s.mesh.vertices.len(),
+            self.s.mesh.faces.len(),
+            self.s.level
+        )
+    }
+}
+
+fn extract_opts(resolution: usize, n_points: usize, seed: u64) -> Result<ExtractOptions> {
+    ensure_arg!(resolution >= 2, "resolution must be >= 2, got {resolution}");
+    ensure_arg!(resolution <= 1024, "resolution must be <= 1024, got {resolution}");
+    Ok(ExtractOptions { resolution, n_points, project: true, seed })
+}
+
+/// The fitted uGPIS core (see `fistd.UGPIS`).
+#[pyclass(name = "UgpisCore", module = "fistd._core")]
+pub struct PyUgpis {
+    m: Ugpis,
+}
+
+#[pymethods]
+impl PyUgpis {
+    #[new]
+    #[pyo3(signature = (points, free, u, d, lengthscale, outputscale, noise, mean, alpha, grid_divisions,
+        padding, bounds, min_extent, epochs, lr))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        points: PyReadonlyArray2<'_, f64>,
+        free: Option<PyReadonlyArray2<'_, f64>>,
+        u: f64,
+        d: Option<f64>,
+        lengthscale: Option<f64>,
+        outputscale: f64,
+        noise: f64,
+        mean: f64,
+        alpha: f64,
+        grid_divisions: usize,
+        padding: f64,
+        bounds: Option<([f64; 3], [f64; 3])>,
+        min_extent: f64,
+        epochs: usize,
+        lr: f64,
+    ) -> PyResult<Self> {
+        let c = pts("points", &points)?;
+        let f = opt_pts("free", &free)?;
+        let params = UgpisParams {
+            u,
+            d,
+            lengthscale,
+            outputscale,
+            noise,
+            mean,
+            alpha,
+            grid_divisions,
+            padding,
+            bounds,
+            min_extent,
+            train_epochs: epochs,
+            lr,
+            extract: ExtractOptions::default(),
+        };
+        Ok(PyUgpis { m: py.detach(|| Ugpis::fit(&c, &f, params))? })
+    }
+
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        xq: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let q = pts("xq", &xq)?;
+        let (m, v) = py.detach(|| self.m.gp().predict(&q))?;
+        Ok((vec1(py, m), vec1(py, v)))
+    }
+
+    fn normals<'py>(&self, py: Python<'py>, xq: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = pts("xq", &xq)?;
+        let n = py.detach(|| self.m.normals(&q))?;
+        Ok(rows(py, &n))
+    }
+
+    fn reconstruct(&self, py: Python<'_>, resolution: usize, n_points: usize, seed: u64) -> PyResult<PySurfaceMesh> {
+        let opts = extract_opts(resolution, n_points, seed)?;
+        let s = py.detach(|| self.m.reconstruct_with(&opts))?;
+        Ok(PySurfaceMesh { s })
+    }
+
+    fn sample_surface<'py>(
+        &self,
+        py: Python<'py>,
+        n: usize,
+        resolution: usize,
+        seed: u64,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let opts = extract_opts(resolution, n, seed)?;
+        let s = py.detach(|| self.m.reconstruct_with(&opts))?;
+        Ok((rows(py, &s.points), rows(py, &s.normals)))
+    }
+
+    #[pyo3(signature = (points, free=None))]
+    fn add_observations(
+        &mut self,
+        py: Python<'_>,
+        points: PyReadonlyArray2<'_, f64>,
+        free: Option<PyReadonlyArray2<'_, f64>>,
+    ) -> PyResult<()> {
+        let c = pts("points", &points)?;
+        let f = opt_pts("free", &free)?;
+        let m = &mut self.m;
+        Ok(py.detach(|| m.add_observations(&c, &f))?)
+    }
+
+    fn set_variance_grid(&mut self, py: Python<'_>, q: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        let q = pts("q", &q)?;
+        let m = &mut self.m;
+        Ok(py.detach(|| m.gp_mut().set_variance_grid(&q))?)
+    }
+
+    fn grid_variance<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.m.gp().grid_variance().map(|v| vec1(py, v))
+    }
+
+    fn iso_level(&self) -> f64 {
+        self.m.iso_level()
+    }
+
+    /// `[lengthscale, outputscale, noise, mean]` in use.
+    fn hyper(&self) -> [f64; 4] {
+        let h = self.m.gp().hyper();
+        [h.lengthscale, h.outputscale, h.noise, h.mean]
+    }
+
+    fn bounds(&self) -> ([f64; 3], [f64; 3]) {
+        self.m.bounds()
+    }
+
+    fn removal_distance(&self) -> f64 {
+        self.m.removal_distance()
+    }
+
+    /// `(inputs, targets)` of the GP's live training set.
+    fn training_set<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>) {
+        (rows(py, self.m.gp().inputs()), vec1(py, self.m.gp().targets().to_vec()))
+    }
+}
+
+/// The fitted GPIS core (see `fistd.GPIS`).
+#[pyclass(name = "GpisCore", module = "fistd._core")]
+pub struct PyGpis {
+    m: Gpis,
+}
+
+#[pymethods]
+impl PyGpis {
+    #[new]
+    #[pyo3(signature = (points, normals, d_n, outward_anchors, lengthscale, outputscale, noise, mean,
+        padding, min_extent, epochs, lr))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        points: PyReadonlyArray2<'_, f64>,
+        normals: PyReadonlyArray2<'_, f64>,
+        d_n: f64,
+        outward_anchors: bool,
+        lengthscale: Option<f64>,
+        outputscale: f64,
+        noise: f64,
+        mean: Option<f64>,
+        padding: f64,
+        min_extent: f64,
+        epochs: usize,
+        lr: f64,
+    ) -> PyResult<Self> {
+        let p = pts("points", &points)?;
+        let n = pts("normals", &normals)?;
+        let params = GpisParams {
+            d_n,
+            outward_anchors,
+            lengthscale,
+            outputscale,
+            noise,
+            mean,
+            padding,
+            min_extent,
+            train_epochs: epochs,
+            lr,
+            extract: ExtractOptions::default(),
+        };
+        Ok(PyGpis { m: py.detach(|| Gpis::fit(&p, &n, params))? })
+    }
+
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        xq: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let q = pts("xq", &xq)?;
+        let (m, v) = py.detach(|| self.m.gp().predict(&q))?;
+        Ok((vec1(py, m), vec1(py, v)))
+    }
+
+    fn reconstruct(&self, py: Python<'_>, resolution: usize, n_points: usize, seed: u64) -> PyResult<PySurfaceMesh> {
+        let opts = extract_opts(resolution, n_points, seed)?;
+        let s = py.detach(|| self.m.reconstruct_with(&opts))?;
+        Ok(PySurfaceMesh { s })
+    }
+
+    fn sample_surface<'py>(
+        &self,
+        py: Python<'py>,
+        n: usize,
+        resolution: usize,
+        seed: u64,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let opts = extract_opts(resolution, n, seed)?;
+        let s = py.detach(|| self.m.reconstruct_with(&opts))?;
+        Ok((rows(py, &s.points), rows(py, &s.normals)))
+    }
+
+    fn hyper(&self) -> [f64; 4] {
+        let h = self.m.gp().hyper();
+        [h.lengthscale, h.outputscale, h.noise, h.mean]
+    }
+}
+
 /// Adds the surface classes to the `_core` module.
-pub fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyGp>()?;
+    m.add_class::<PySurfaceMesh>()?;
+    m.add_class::<PyUgpis>()?;
+    m.add_class::<PyGpis>()?;
     Ok(())
 }

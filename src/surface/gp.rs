@@ -24,6 +24,10 @@ use std::sync::OnceLock;
 /// Relative jitters tried (times the mean diagonal) when the Cholesky factorisation fails.
 const JITTERS: [f64; 7] = [0.0, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3];
 
+/// [`ExactGp::update`] compacts (refits) once the dead factor rows exceed both the live points
+/// and this count.
+const COMPACT_MIN_DEAD: usize = 256;
+
 /// Parallelism for an operation of `work` flops: threads only pay off on big blocks.
 fn par_for(work: usize) -> Par {
     if work > 200_000 {
@@ -88,8 +92,19 @@ struct VarianceGrid {
 /// jitter) I`, where `jitter` is 0 unless the factorisation needed it.
 #[derive(Debug, Clone)]
 pub struct ExactGp {
+    /// Inputs of the factor's rows (live points, removed points and their cancelling rows).
     x: Vec<[f64; 3]>,
+    /// Targets of the factor's rows.
     y: Vec<f64>,
+    /// Pivot sign of every factor row: `+1` for a point, `-1` for the row that cancels a removed
+    /// point (see [`ExactGp::update`]); the factor is `L D Lᵀ` with `D = diag(sign)`.
+    sign: Vec<f64>,
+    /// Factor row of every live point, in live order.
+    live: Vec<usize>,
+    /// Live inputs (what [`ExactGp::inputs`] returns).
+    live_x: Vec<[f64; 3]>,
+    /// Live targets.
+    live_y: Vec<f64>,
     hyper: GpHyper,
     jitter: f64,
     /// Column stride (row capacity) of `l`.
@@ -98,7 +113,7 @@ pub struct ExactGp {
     l: Vec<f64>,
     /// `L^-1 (y - mean)`: kept instead of `alpha` because it updates like a row of `V`.
     beta: Vec<f64>,
-    /// `(K + s^2 I)^-1 (y - mean)`, computed from `beta` on first use after a change.
+    /// `(K + s^2 I)^-1 (y - mean)` over the live points, computed on first use after a change.
     alpha: OnceLock<Vec<f64>>,
     grid: Option<VarianceGrid>,
 }
@@ -121,6 +136,10 @@ impl ExactGp {
         let mut gp = ExactGp {
             x: x.to_vec(),
             y: y.to_vec(),
+            sign: vec![1.0; x.len()],
+            live: (0..x.len()).collect(),
+            live_x: x.to_vec(),
+            live_y: y.to_vec(),
             hyper,
             jitter: 0.0,
             ld: 0,
@@ -135,22 +154,32 @@ impl ExactGp {
 
     /// Number of training points.
     pub fn len(&self) -> usize {
+        self.live_x.len()
+    }
+
+    /// Rows of the factor: [`len`](Self::len) plus two rows per point removed by
+    /// [`update`](Self::update) since the last compaction.
+    pub fn factor_len(&self) -> usize {
+        self.x.len()
+    }
+
+    fn dim(&self) -> usize {
         self.x.len()
     }
 
     /// Whether the GP has no training points (it then predicts the prior).
     pub fn is_empty(&self) -> bool {
-        self.x.is_empty()
+        self.live_x.is_empty()
     }
 
     /// Training inputs, in factor order.
     pub fn inputs(&self) -> &[[f64; 3]] {
-        &self.x
+        &self.live_x
     }
 
     /// Training targets, in factor order.
     pub fn targets(&self) -> &[f64] {
-        &self.y
+        &self.live_y
     }
 
     /// Hyper-parameters.
@@ -170,14 +199,16 @@ impl ExactGp {
         self.factor_from_scratch()
     }
 
-    /// The lower Cholesky factor `L` of `K + (noise + jitter) I` as a dense matrix (a copy).
+    /// The lower factor `L` of `K + (noise + jitter) I` as a dense matrix (a copy): the
+    /// Cholesky factor when [`factor_len`](Self::factor_len) equals [`len`](Self::len),
+    /// otherwise the signed factor `L D Lᵀ` over the factor rows (see [`update`](Self::update)).
     pub fn cholesky_factor(&self) -> faer::Mat<f64> {
-        let n = self.len();
+        let n = self.dim();
         faer::Mat::from_fn(n, n, |i, j| if i >= j { self.l[i + j * self.ld] } else { 0.0 })
     }
 
     fn lref(&self) -> MatRef<'_, f64> {
-        let n = self.len();
+        let n = self.dim();
         MatRef::from_column_major_slice_with_stride(&self.l[..], n, n, self.ld.max(1))
     }
 
@@ -188,7 +219,12 @@ impl ExactGp {
 
     /// Factorises `K + (noise + jitter) I` with the jitter escalation, then `beta` and the grid.
     fn factor_from_scratch(&mut self) -> Result<()> {
-        let n = self.len();
+        // Compact: only the live points enter the new factor.
+        self.x = self.live_x.clone();
+        self.y = self.live_y.clone();
+        let n = self.dim();
+        self.sign = vec![1.0; n];
+        self.live = (0..n).collect();
         self.alpha = OnceLock::new();
         if self.ld < n || self.l.len() < self.ld * self.ld {
             self.ld = n + n / 4 + 16;
@@ -230,7 +266,7 @@ impl ExactGp {
 
     /// Solves `L z = b` in place.
     fn forward_solve<'a>(&self, b: &'a mut [f64]) -> &'a mut [f64] {
-        let n = self.len();
+        let n = self.dim();
         if n > 0 {
             let rhs = MatMut::from_column_major_slice_mut(&mut b[..], n, 1);
             solve_lower_triangular_in_place(self.lref(), rhs, Par::Seq);
@@ -238,16 +274,23 @@ impl ExactGp {
         b
     }
 
-    /// `alpha = (K + s^2 I)^-1 (y - mean) = L^-T beta`, cached until the next change.
+    /// `alpha = (K + s^2 I)^-1 (y - mean)` over the live points (in [`inputs`](Self::inputs)
+    /// order), cached until the next change. Computed as `L^-T D beta` over the factor rows; a
+    /// removed point and its cancelling row get opposite weights at the same input, so they
+    /// drop out and only the live rows are returned.
     pub fn alpha(&self) -> &[f64] {
         self.alpha.get_or_init(|| {
-            let n = self.len();
-            let mut a = self.beta.clone();
+            let n = self.dim();
+            let mut a: Vec<f64> = self.beta.iter().zip(&self.sign).map(|(b, s)| b * s).collect();
             if n > 0 {
                 let rhs = MatMut::from_column_major_slice_mut(&mut a[..], n, 1);
                 solve_upper_triangular_in_place(self.lref().transpose(), rhs, Par::Seq);
             }
-            a
+            if self.live.len() == n {
+                a
+            } else {
+                self.live.iter().map(|&r| a[r]).collect()
+            }
         })
     }
 
@@ -257,7 +300,7 @@ impl ExactGp {
         let alpha = self.alpha();
         let h = self.hyper;
         let g = -0.5 / (h.lengthscale * h.lengthscale);
-        let x = &self.x;
+        let x = &self.live_x;
         let f = |p: &[f64; 3]| {
             let s: f64 = x.iter().zip(alpha).map(|(xi, a)| a * (g * sq_dist(p, xi)).exp()).sum();
             h.mean + h.outputscale * s
@@ -275,7 +318,7 @@ impl ExactGp {
     /// Posterior latent variance `k** - k*^T (K + s^2 I)^-1 k*` (Eq. 4), clamped at 0.
     pub fn predict_variance(&self, q: &[[f64; 3]]) -> Result<Vec<f64>> {
         check_points(q, "query points")?;
-        let n = self.len();
+        let n = self.dim();
         let os = self.hyper.outputscale;
         if n == 0 {
             return Ok(vec![os; q.len()]);
@@ -287,7 +330,10 @@ impl ExactGp {
             self.hyper.fill_cross(&self.x, chunk, &mut v, n);
             let rhs = MatMut::from_column_major_slice_mut(&mut v[..], n, chunk.len());
             solve_lower_triangular_in_place(self.lref(), rhs, par_for(n * n * chunk.len()));
-            out.extend(v.chunks(n).map(|c| (os - c.iter().map(|t| t * t).sum::<f64>()).max(0.0)));
+            let sg = &self.sign;
+            out.extend(
+                v.chunks(n).map(|c| (os - c.iter().zip(sg).map(|(t, s)| s * t * t).sum::<f64>()).max(0.0)),
+            );
         }
         Ok(out)
     }
@@ -299,7 +345,7 @@ impl ExactGp {
         let alpha = self.alpha();
         let h = self.hyper;
         let il2 = 1.0 / (h.lengthscale * h.lengthscale);
-        let x = &self.x;
+        let x = &self.live_x;
         let f = |p: &[f64; 3]| {
             let mut gr = [0.0; 3];
             for (xi, a) in x.iter().zip(alpha) {
@@ -319,7 +365,7 @@ impl ExactGp {
         let alpha = self.alpha();
         let h = self.hyper;
         let il2 = 1.0 / (h.lengthscale * h.lengthscale);
-        let x = &self.x;
+        let x = &self.live_x;
         let f = |p: &[f64; 3]| {
             let (mut s, mut gr) = (0.0, [0.0; 3]);
             for (xi, a) in x.iter().zip(alpha) {
@@ -350,7 +396,7 @@ impl ExactGp {
         let axis = |d: usize, m: usize| -> Vec<f64> {
             // Column-major m x n: entry (a, i) = exp(g (origin + a h - x_i)^2).
             let mut e = vec![0.0; m * n];
-            for (i, xi) in self.x.iter().enumerate() {
+            for (i, xi) in self.live_x.iter().enumerate() {
                 for a in 0..m {
                     let t = grid.origin[d] + a as f64 * grid.spacing[d] - xi[d];
                     e[a + i * m] = (g * t * t).exp();
@@ -379,11 +425,14 @@ impl ExactGp {
     /// evaluations). Used for the iso-level of Eq. 5.
     pub fn mean_at_training_points(&self) -> Vec<f64> {
         let s = self.diag_add();
-        self.y.iter().zip(self.alpha()).map(|(y, a)| y - s * a).collect()
+        self.live_y.iter().zip(self.alpha()).map(|(y, a)| y - s * a).collect()
     }
 
     /// Log marginal likelihood `log N(y; mean, K + s^2 I)` (not divided by n).
     pub fn log_marginal_likelihood(&self) -> f64 {
+        if self.dim() != self.len() {
+            return self.compacted().map_or(f64::NAN, |g| g.log_marginal_likelihood());
+        }
         let n = self.len();
         let quad: f64 = self.beta.iter().map(|b| b * b).sum();
         let logdet: f64 = (0..n).map(|i| self.l[i + i * self.ld].ln()).sum::<f64>() * 2.0;
@@ -394,6 +443,9 @@ impl ExactGp {
     /// softplus) parameters `[raw_lengthscale, raw_outputscale, raw_noise, mean]`:
     /// `dL/dθ = ½ tr((α αᵀ − A⁻¹) ∂A/∂θ)` chained with `softplus' = sigmoid`. Costs `O(n^3)`.
     pub fn lml_and_grad(&self) -> (f64, [f64; 4]) {
+        if self.dim() != self.len() {
+            return self.compacted().map_or((f64::NAN, [f64::NAN; 4]), |g| g.lml_and_grad());
+        }
         let n = self.len();
         let lml = self.log_marginal_likelihood();
         if n == 0 {
@@ -495,10 +547,29 @@ impl ExactGp {
     }
 
     /// Appends training points, extending the factor by a block instead of refactoring:
-    /// `L21 = K12ᵀ L11⁻ᵀ`, `L22 = chol(K22 + s² I − L21 L21ᵀ)`; `O(n² k)`. The variance grid
-    /// gains rows `V2 = L22⁻¹ (K(X2, Q) − L21 V1)` (`O(n k m)`). If the new block is not
-    /// positive definite, everything is refactored with the jitter escalation.
+    /// `L21 = K12ᵀ L11⁻ᵀ D1`, `L22 D2 L22ᵀ = K22 + s² I − L21 D1 L21ᵀ`; `O(n² k)`. The variance
+    /// grid gains rows `V2 = L22⁻¹ (K(X2, Q) − L21 V1)` (`O(n k m)`, one matrix product). If the
+    /// new block is not positive definite, everything is refactored with the jitter escalation.
     pub fn append(&mut self, xn: &[[f64; 3]], yn: &[f64]) -> Result<()> {
+        self.update(&[], xn, yn)
+    }
+
+    /// One touch: removes the live points at `remove` (indices into [`inputs`](Self::inputs),
+    /// any order, duplicates ignored) and appends `xn` with targets `yn`, in **one** block
+    /// extension of the factor, never touching its existing rows.
+    ///
+    /// A point is removed *lazily* but exactly: a GP posterior is the prior times one Gaussian
+    /// likelihood factor per observation, so dividing the factor of point `j` out again — an
+    /// observation of `y_j` at `x_j` with noise `−(s² + jitter)` — gives exactly the posterior
+    /// without `j`. The extended kernel matrix is then indefinite; it is factored as `L D Lᵀ`
+    /// with `D = diag(±1)`, the cancelling rows first in the block (their Schur complement is
+    /// `σ²_post(x_j) − s² ≤ −s⁴/(k(x,x) + s²) < 0`), then the new points (Schur complement = their
+    /// predictive variance `> s²`), so every pivot stays bounded away from zero. The variance
+    /// grid becomes `k** − Σ_i D_ii V_i²`, the mean weights of a removed point and its cancelling
+    /// row sum to zero and are dropped. Cost per touch `O(n² (k + r) + n (k + r) m)` for `k` new
+    /// and `r` removed points, whatever their positions. When the dead rows (removed points and
+    /// their cancellers) outnumber the live points, the factor is compacted by a refit.
+    pub fn update(&mut self, remove: &[usize], xn: &[[f64; 3]], yn: &[f64]) -> Result<()> {
         check_points(xn, "appended points")?;
         ensure_arg!(
             xn.len() == yn.len(),
@@ -507,88 +578,148 @@ impl ExactGp {
             yn.len()
         );
         ensure_arg!(yn.iter().all(|v| v.is_finite()), "appended targets must all be finite");
-        let k = xn.len();
-        if k == 0 {
+        let nl = self.len();
+        if let Some(&bad) = remove.iter().find(|&&i| i >= nl) {
+            return Err(crate::invalid_arg!(
+                "cannot remove training point {bad}: the GP has {nl} points (valid: 0..{nl})"
+            ));
+        }
+        let mut del = remove.to_vec();
+        del.sort_unstable();
+        del.dedup();
+        let (r, k) = (del.len(), xn.len());
+        if r + k == 0 {
             return Ok(());
         }
-        let n = self.len();
         self.alpha = OnceLock::new();
-        if n == 0 {
-            self.x.extend_from_slice(xn);
-            self.y.extend_from_slice(yn);
+        // The block: cancelling rows of the removed points, then the new points.
+        let mut xb: Vec<[f64; 3]> = del.iter().map(|&i| self.live_x[i]).collect();
+        let mut yb: Vec<f64> = del.iter().map(|&i| self.live_y[i]).collect();
+        let mut sb = vec![-1.0; r];
+        xb.extend_from_slice(xn);
+        yb.extend_from_slice(yn);
+        sb.extend(std::iter::repeat_n(1.0, k));
+        if r > 0 {
+            let mut is_del = vec![false; nl];
+            del.iter().for_each(|&i| is_del[i] = true);
+            let mut it = 0usize;
+            self.live.retain(|_| {
+                it += 1;
+                !is_del[it - 1]
+            });
+            it = 0;
+            self.live_x.retain(|_| {
+                it += 1;
+                !is_del[it - 1]
+            });
+            it = 0;
+            self.live_y.retain(|_| {
+                it += 1;
+                !is_del[it - 1]
+            });
+        }
+        let n0 = self.dim();
+        self.live_x.extend_from_slice(xn);
+        self.live_y.extend_from_slice(yn);
+        self.live.extend(n0 + r..n0 + r + k);
+        let dead = n0 + r + k - self.len();
+        if n0 == 0 || self.is_empty() || dead > self.len().max(COMPACT_MIN_DEAD) {
             return self.factor_from_scratch();
         }
+        if !self.append_block(&xb, &yb, &sb) {
+            return self.factor_from_scratch();
+        }
+        Ok(())
+    }
+
+    /// A copy with only the live points, refactored (no variance grid).
+    fn compacted(&self) -> Result<Self> {
+        ExactGp::fit(&self.live_x, &self.live_y, self.hyper)
+    }
+
+    /// Extends the signed factor by the rows `xb` (targets `yb`, pivot signs `sb`); false (and
+    /// nothing changed) if a pivot has the wrong sign or vanishes.
+    fn append_block(&mut self, xb: &[[f64; 3]], yb: &[f64], sb: &[f64]) -> bool {
+        let n = self.dim();
+        let k = xb.len();
         if self.ld < n + k {
             self.grow(n + k);
         }
         let ld = self.ld;
-        // Z = L11^-1 K12 (n x k) is L21 transposed.
+        // Z = L11^-1 K12 (n x k); Zs = D1 Z, whose transpose is L21.
         let mut z = vec![0.0; n * k];
-        self.hyper.fill_cross(&self.x, xn, &mut z, n);
+        self.hyper.fill_cross(&self.x, xb, &mut z, n);
         {
             let rhs = MatMut::from_column_major_slice_mut(&mut z[..], n, k);
             solve_lower_triangular_in_place(self.lref(), rhs, par_for(n * n * k));
         }
-        // S = K22 + s^2 I - Z^T Z, then its Cholesky (small, k x k, column-major).
-        let mut s = vec![0.0; k * k];
-        let dadd = self.diag_add();
-        for b in 0..k {
-            for a in b..k {
-                let za = &z[a * n..(a + 1) * n];
-                let zb = &z[b * n..(b + 1) * n];
-                let dot: f64 = za.iter().zip(zb).map(|(p, q)| p * q).sum();
-                let kab = self.hyper.k(&xn[a], &xn[b]) + if a == b { dadd } else { 0.0 };
-                s[a + b * k] = kab - dot;
+        let mut zs = z.clone();
+        if self.sign.iter().any(|s| *s < 0.0) {
+            for col in zs.chunks_mut(n) {
+                col.iter_mut().zip(&self.sign).for_each(|(v, s)| *v *= s);
             }
         }
-        if !small_cholesky(&mut s, k) {
-            self.x.extend_from_slice(xn);
-            self.y.extend_from_slice(yn);
-            return self.factor_from_scratch();
+        // S = K22 + diag(sb) (s^2 + jitter) - Z^T D1 Z, then S = L22 D2 L22^T.
+        let dadd = self.diag_add();
+        let mut s = vec![0.0; k * k];
+        for b in 0..k {
+            for a in 0..k {
+                s[a + b * k] = self.hyper.k(&xb[a], &xb[b]) + if a == b { sb[a] * dadd } else { 0.0 };
+            }
+        }
+        {
+            let dst = MatMut::from_column_major_slice_mut(&mut s[..], k, k);
+            let zr = MatRef::from_column_major_slice(&z[..], n, k);
+            let zsr = MatRef::from_column_major_slice(&zs[..], n, k);
+            faer::linalg::matmul::matmul(dst, Accum::Add, zr.transpose(), zsr, -1.0, par_for(n * k * k));
+        }
+        let scale = self.hyper.outputscale + dadd;
+        if !small_ldl(&mut s, k, sb, 1e-12 * scale) {
+            return false;
         }
         // Write L21 (rows n..n+k, cols 0..n) and L22.
         for a in 0..k {
-            for c in 0..n {
-                self.l[(n + a) + c * ld] = z[c + a * n];
+            let zc = &zs[a * n..(a + 1) * n];
+            for (c, v) in zc.iter().enumerate() {
+                self.l[(n + a) + c * ld] = *v;
             }
             for b in 0..=a {
                 self.l[(n + a) + (n + b) * ld] = s[a + b * k];
             }
         }
-        // beta2 = L22^-1 (y2 - m - Z^T beta1).
+        // beta2 = L22^-1 (y2 - m - L21 beta1).
         let m = self.hyper.mean;
         let mut b2: Vec<f64> = (0..k)
-            .map(|a| {
-                yn[a] - m - z[a * n..(a + 1) * n].iter().zip(&self.beta).map(|(p, q)| p * q).sum::<f64>()
-            })
+            .map(|a| yb[a] - m - zs[a * n..(a + 1) * n].iter().zip(&self.beta).map(|(p, q)| p * q).sum::<f64>())
             .collect();
         small_forward(&s, k, &mut b2, 1);
         self.beta.extend_from_slice(&b2);
         if let Some(g) = self.grid.as_mut() {
             let mq = g.q.len();
-            // Bt = K(Q, X2) - V1^T Z  (m x k, column a = new row a of V before the L22 solve).
+            // Bt = K(Q, X2) - V1^T Zs  (m x k, column a = new row a of V before the L22 solve).
             let mut bt = vec![0.0; mq * k];
-            self.hyper.fill_cross(&g.q, xn, &mut bt, mq);
+            self.hyper.fill_cross(&g.q, xb, &mut bt, mq);
             let v1t = MatRef::from_column_major_slice(&g.v[..], mq, n);
-            let zr = MatRef::from_column_major_slice(&z[..], n, k);
+            let zr = MatRef::from_column_major_slice(&zs[..], n, k);
             let dst = MatMut::from_column_major_slice_mut(&mut bt[..], mq, k);
             faer::linalg::matmul::matmul(dst, Accum::Add, v1t, zr, -1.0, par_for(mq * n * k));
             small_forward(&s, k, &mut bt, mq);
-            for col in bt.chunks(mq) {
+            for (col, sg) in bt.chunks(mq).zip(sb) {
                 for (acc, v) in g.ssq.iter_mut().zip(col) {
-                    *acc += v * v;
+                    *acc += sg * v * v;
                 }
             }
             g.v.extend_from_slice(&bt);
         }
-        self.x.extend_from_slice(xn);
-        self.y.extend_from_slice(yn);
-        Ok(())
+        self.x.extend_from_slice(xb);
+        self.y.extend_from_slice(yb);
+        self.sign.extend_from_slice(sb);
+        true
     }
 
     /// Grows the factor's storage to hold at least `need` rows/columns (amortised).
     fn grow(&mut self, need: usize) {
-        let n = self.len();
+        let n = self.dim();
         let new_ld = need + need / 4 + 16;
         let mut nl = vec![0.0; new_ld * new_ld];
         for c in 0..n {
@@ -611,11 +742,25 @@ impl ExactGp {
                 "cannot remove training point {bad}: the GP has {n} points (valid: 0..{n})"
             ));
         }
+        if self.dim() != n {
+            // Givens rotations need a Cholesky factor: compact the signed one first.
+            self.factor_from_scratch()?;
+        }
+        self.remove_compact(indices);
+        self.sign.truncate(self.dim());
+        self.live = (0..self.dim()).collect();
+        self.live_x = self.x.clone();
+        self.live_y = self.y.clone();
+        Ok(())
+    }
+
+    fn remove_compact(&mut self, indices: &[usize]) {
+        let n = self.dim();
         let mut del = indices.to_vec();
         del.sort_unstable();
         del.dedup();
         if del.is_empty() {
-            return Ok(());
+            return;
         }
         self.alpha = OnceLock::new();
         let r = del.len();
@@ -698,7 +843,6 @@ impl ExactGp {
                 }
             }
         }
-        Ok(())
     }
 
     /// Attaches a fixed set of query points whose latent variance is maintained through
@@ -706,7 +850,7 @@ impl ExactGp {
     /// `O(n² m)` once.
     pub fn set_variance_grid(&mut self, q: &[[f64; 3]]) -> Result<()> {
         check_points(q, "variance grid points")?;
-        let n = self.len();
+        let n = self.dim();
         let mq = q.len();
         // Solve L V = K(X, Q) column-major (faer's fast path), then store V point-major.
         let mut v = vec![0.0; n * mq];
@@ -722,9 +866,9 @@ impl ExactGp {
             });
         }
         let mut ssq = vec![0.0; mq];
-        for row in v.chunks(mq.max(1)) {
+        for (row, sg) in v.chunks(mq.max(1)).zip(&self.sign) {
             for (acc, t) in ssq.iter_mut().zip(row) {
-                *acc += t * t;
+                *acc += sg * t * t;
             }
         }
         self.grid = Some(VarianceGrid { q: q.to_vec(), v, ssq });
@@ -748,9 +892,10 @@ impl ExactGp {
         let g = self.grid.as_ref()?;
         let mq = g.q.len();
         let mut out = vec![self.hyper.mean; mq];
-        for (row, b) in g.v.chunks(mq.max(1)).zip(&self.beta) {
+        for ((row, b), sg) in g.v.chunks(mq.max(1)).zip(&self.beta).zip(&self.sign) {
+            let w = b * sg;
             for (o, v) in out.iter_mut().zip(row) {
-                *o += b * v;
+                *o += w * v;
             }
         }
         Some(out)
@@ -844,24 +989,27 @@ fn rotate_grid(
     });
 }
 
-/// In-place Cholesky of a small column-major SPD matrix (lower triangle); false if not PD.
-fn small_cholesky(a: &mut [f64], k: usize) -> bool {
+/// In-place signed Cholesky `A = L D Lᵀ` of a small symmetric column-major matrix with the
+/// prescribed pivot signs `D = diag(signs)`; false if a pivot has the wrong sign or
+/// `|pivot| <= tiny`.
+fn small_ldl(a: &mut [f64], k: usize, signs: &[f64], tiny: f64) -> bool {
     for j in 0..k {
-        let mut d = a[j + j * k];
+        let mut t = a[j + j * k];
         for p in 0..j {
-            d -= a[j + p * k] * a[j + p * k];
+            t -= signs[p] * a[j + p * k] * a[j + p * k];
         }
-        if d.is_nan() || d <= 0.0 || !d.is_finite() {
+        if !t.is_finite() || t * signs[j] <= tiny {
             return false;
         }
-        let d = d.sqrt();
-        a[j + j * k] = d;
+        let ljj = t.abs().sqrt();
+        a[j + j * k] = ljj;
+        let inv = 1.0 / (signs[j] * ljj);
         for i in j + 1..k {
             let mut s = a[i + j * k];
             for p in 0..j {
-                s -= a[i + p * k] * a[j + p * k];
+                s -= signs[p] * a[i + p * k] * a[j + p * k];
             }
-            a[i + j * k] = s / d;
+            a[i + j * k] = s * inv;
         }
     }
     true

@@ -135,9 +135,14 @@ impl Gpis {
 
     /// The 0-isosurface over the contacts' padded box.
     pub fn reconstruct(&self) -> Result<ImplicitSurface> {
+        self.reconstruct_with(&self.params.extract)
+    }
+
+    /// [`reconstruct`](Self::reconstruct) with other extraction options.
+    pub fn reconstruct_with(&self, opts: &ExtractOptions) -> Result<ImplicitSurface> {
         let pad = self.params.padding * (0..3).map(|d| self.hi[d] - self.lo[d]).fold(0.0, f64::max);
         let lo = self.lo.map(|v| v - pad);
         let hi = self.hi.map(|v| v + pad);
-        extract(&self.gp, lo, hi, 0.0, &self.params.extract)
+        extract(&self.gp, lo, hi, 0.0, opts)
     }
 }

@@ -225,9 +225,10 @@ impl Ugpis {
     }
 
     /// Adds contacts (O) and free-space points (V) incrementally: the grid points now closer
-    /// than `d` are removed from the GP and the new points appended, both through the
-    /// incremental factor updates of [`ExactGp`] (no refit, no retraining; the grid box stays
-    /// the one chosen at fit time).
+    /// than `d` are removed from the GP and the new points appended, in one block extension of
+    /// the factor by [`ExactGp::update`] (no refit, no retraining; the grid box stays the one
+    /// chosen at fit time). Cost `O(n² (k + r) + n (k + r) m)` for `k` new points, `r` removed
+    /// grid points and an attached variance grid of `m` points.
     pub fn add_observations(&mut self, contacts: &[[f64; 3]], free: &[[f64; 3]]) -> Result<()> {
         check_points(contacts, "contacts")?;
         check_points(free, "free-space points")?;
@@ -240,7 +241,14 @@ impl Ugpis {
         let pts: Vec<[f64; 3]> = grid_pos.iter().map(|&i| self.gp.inputs()[i]).collect();
         let near = near_mask(&obs, &pts, self.d)?;
         let del: Vec<usize> = grid_pos.iter().zip(&near).filter(|(_, n)| **n).map(|(i, _)| *i).collect();
-        self.gp.remove(&del)?;
+        let new_kinds: Vec<PointKind> = contacts
+            .iter()
+            .map(|_| PointKind::Occupied)
+            .chain(free.iter().map(|_| PointKind::Void))
+            .collect();
+        let y: Vec<f64> = new_kinds.iter().map(|k| target(k, self.params.u)).collect();
+        // One block extension of the factor: cancel the removed grid points, append the new ones.
+        self.gp.update(&del, &obs, &y)?;
         let mut it = 0usize;
         let mut is_del = vec![false; self.kinds.len()];
         del.iter().for_each(|&i| is_del[i] = true);
@@ -248,13 +256,6 @@ impl Ugpis {
             it += 1;
             !is_del[it - 1]
         });
-        let new_kinds: Vec<PointKind> = contacts
-            .iter()
-            .map(|_| PointKind::Occupied)
-            .chain(free.iter().map(|_| PointKind::Void))
-            .collect();
-        let y: Vec<f64> = new_kinds.iter().map(|k| target(k, self.params.u)).collect();
-        self.gp.append(&obs, &y)?;
         self.kinds.extend(new_kinds);
         self.contacts.extend_from_slice(contacts);
         self.free.extend_from_slice(free);
@@ -339,6 +340,12 @@ impl Ugpis {
     /// extent (the grid box
     /// when there are no contacts): mesh, normals and the upsampled cloud.
     pub fn reconstruct(&self) -> Result<ImplicitSurface> {
+        self.reconstruct_with(&self.params.extract)
+    }
+
+    /// [`reconstruct`](Self::reconstruct) with other extraction options (resolution, number of
+    /// upsampled points, seed).
+    pub fn reconstruct_with(&self, opts: &ExtractOptions) -> Result<ImplicitSurface> {
         let (lo, hi) = if self.contacts.is_empty() {
             (self.lo, self.hi)
         } else {
@@ -347,7 +354,7 @@ impl Ugpis {
         let pad = self.params.padding * (0..3).map(|d| hi[d] - lo[d]).fold(0.0, f64::max);
         let lo = lo.map(|v| v - pad);
         let hi = hi.map(|v| v + pad);
-        extract(&self.gp, lo, hi, self.iso_level(), &self.params.extract)
+        extract(&self.gp, lo, hi, self.iso_level(), opts)
     }
 }
 

@@ -153,9 +153,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._started = True
         return obs, self._info()
 
-    def step(
-        self, action: np.ndarray
-    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         obs, reward, terminated, truncated = self._core.step(a.tolist())
         return obs, float(reward), terminated, truncated, self._info()

@@ -1,0 +1,126 @@
+//! A validated point cloud with normals, its spatial index and the Darboux frames of Alg. 2.
+use nalgebra::{Matrix3, Point3, Rotation3, SymmetricEigen, Vector3};
+
+use crate::ensure_arg;
+use crate::error::Result;
+use crate::geometry::grid_index::GridIndex;
+
+/// The fewest points a cloud may have for grasp detection.
+pub const MIN_POINTS: usize = 10;
+
+/// Points with unit outward normals, indexed for radius queries.
+pub struct GraspCloud {
+    index: GridIndex,
+    normals: Vec<Vector3<f64>>,
+}
+
+impl GraspCloud {
+    /// Validates and indexes a cloud: equal lengths, at least [`MIN_POINTS`] points, finite values,
+    /// non-zero normals (they are normalised; they must point out of the object).
+    pub fn new(points: Vec<Point3<f64>>, normals: Vec<Vector3<f64>>) -> Result<Self> {
+        ensure_arg!(
+            !normals.is_empty() || points.is_empty(),
+            "grasp detection needs a normal for every point, got {} points and no normals",
+            points.len()
+        );
+        ensure_arg!(
+            points.len() == normals.len(),
+            "points and normals must have the same length, got {} points and {} normals",
+            points.len(),
+            normals.len()
+        );
+        ensure_arg!(
+            points.len() >= MIN_POINTS,
+            "grasp detection needs at least {MIN_POINTS} points with normals, got {}",
+            points.len()
+        );
+        if let Some(i) = points.iter().position(|p| !p.coords.iter().all(|v| v.is_finite())) {
+            return Err(crate::invalid_arg!("point {i} is not finite: {:?}", points[i]));
+        }
+        let mut unit = Vec::with_capacity(normals.len());
+        for (i, n) in normals.iter().enumerate() {
+            ensure_arg!(n.iter().all(|v| v.is_finite()), "normal {i} is not finite: {n:?}");
+            let u = n.try_normalize(1e-9);
+            ensure_arg!(u.is_some(), "normal {i} is zero: every point needs a unit outward normal");
+            unit.push(u.unwrap());
+        }
+        Ok(Self { index: GridIndex::new(points, 0.02), normals: unit })
+    }
+
+    /// The points.
+    pub fn points(&self) -> &[Point3<f64>] {
+        self.index.points()
+    }
+
+    /// The unit normals.
+    pub fn normals(&self) -> &[Vector3<f64>] {
+        &self.normals
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.normals.len()
+    }
+
+    /// Always false: a valid cloud has at least [`MIN_POINTS`] points.
+    pub fn is_empty(&self) -> bool {
+        self.normals.is_empty()
+    }
+
+    /// Indices of the points within `radius` of `q`, ascending.
+    pub fn within(&self, q: &Point3<f64>, radius: f64) -> Vec<u32> {
+        let mut out = Vec::new();
+        self.index.for_each_within(q, radius, |i| out.push(i));
+        out.sort_unstable();
+        out
+    }
+
+    /// The Darboux frame at point `i` (Alg. 2 line 2) as a rotation whose columns are the outward
+    /// normal `n` (the gripper's x axis at roll 0), the first tangent axis `t1` (the gripper's y at
+    /// roll 0) and `t2 = n × t1`.
+    ///
+    /// `t1` is the axis of least normal variation among the neighbours within `radius` (the
+    /// smallest eigenvector of their normals' scatter, projected on the tangent plane, as in GPD's
+    /// curvature axis); on a flat patch, where it is undefined, it is the world axis least aligned
+    /// with `n` made perpendicular to `n`.
+    pub fn darboux_frame(&self, i: usize, radius: f64) -> Rotation3<f64> {
+        let n = self.normals[i];
+        let p = self.points()[i];
+        let mut scatter = Matrix3::zeros();
+        let mut count = 0;
+        self.index.for_each_within(&p, radius, |j| {
+            let m = self.normals[j as usize];
+            scatter += m * m.transpose();
+            count += 1;
+        });
+        let mut t1 = None;
+        if count >= 3 {
+            let eig = SymmetricEigen::new(scatter / count as f64);
+            let mut order = [0usize, 1, 2];
+            order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+            // a curved patch has a clear second eigenvalue; a flat one has only the first
+            if eig.eigenvalues[order[1]] > 1e-3 {
+                let e = eig.eigenvectors.column(order[0]).into_owned();
+                t1 = (e - n * n.dot(&e)).try_normalize(1e-6);
+            }
+        }
+        let t1 = t1.unwrap_or_else(|| {
+            let k = (0..3).min_by(|&a, &b| n[a].abs().total_cmp(&n[b].abs())).unwrap_or(0);
+            let e = Vector3::ith(k, 1.0);
+            (e - n * n.dot(&e)).normalize()
+        });
+        let t1 = canonical_sign(t1);
+        Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[n, t1, n.cross(&t1)]))
+    }
+}
+
+/// Flips `v` so that its largest component is positive (eigenvectors have arbitrary signs; this
+/// keeps frames deterministic and comparable between neighbours).
+fn canonical_sign(v: Vector3<f64>) -> Vector3<f64> {
+    let k = v.iamax();
+    if v[k] < 0.0 {
+        -v
+    } else {
+        v
+    }
+}
