@@ -3,11 +3,11 @@
 //! The crate is free of PyO3 outside [`python`], so every module tests with plain `cargo test`.
 pub mod env;
 pub mod error;
-pub mod grasp;
 pub mod geometry;
+pub mod grasp;
 pub mod objects;
-pub mod recognition;
 mod python;
+pub mod recognition;
 pub mod rng;
 pub mod sim;
 pub mod surface;

@@ -45,6 +45,8 @@ class ExploreCore:
         workspace_radius: float | None = None,
         max_step: float = 0.01,
         coverage_radius: float = 0.01,
+        observe_variance: bool = True,
+        variance_grid: int = 16,
     ) -> None: ...
     @property
     def object_ids(self) -> list[str]: ...

@@ -36,7 +36,7 @@ import numpy as np
 
 from fistd import _core
 
-__all__ = ["GPIS", "UGPIS", "GaussianProcess", "SurfaceMesh"]
+__all__ = ["GPIS", "UGPIS", "GaussianProcess", "SurfaceMesh", "marching_cubes"]
 
 SurfaceMesh = _core.SurfaceMesh
 """A reconstructed mesh: ``vertices`` (V, 3), ``faces`` (F, 3), ``normals`` (V, 3), ``level``,
@@ -422,3 +422,21 @@ class GPIS:
     @property
     def hyper(self) -> dict[str, float]:
         return dict(zip(("lengthscale", "outputscale", "noise", "mean"), self._fitted().hyper(), strict=True))
+
+
+def marching_cubes(
+    volume: Any,
+    level: float,
+    spacing: Any = (1.0, 1.0, 1.0),
+    origin: Any = (0.0, 0.0, 0.0),
+) -> SurfaceMesh:
+    """The ``level`` set of a 3-D array by marching tetrahedra (watertight for a closed level set
+    inside the volume). ``volume[i, j, k]`` sits at ``origin + (i, j, k) * spacing``, the same
+    vertex coordinates as ``skimage.measure.marching_cubes(volume, level, spacing=spacing)`` plus
+    ``origin``. Faces are counter-clockwise seen from the side of lower values."""
+    v = np.asarray(volume, dtype=np.float64)
+    if v.ndim != 3:
+        raise ValueError(f"volume must be a 3-D array, got shape {v.shape}")
+    sp = tuple(float(s) for s in np.broadcast_to(np.asarray(spacing, dtype=np.float64), (3,)))
+    org = tuple(float(s) for s in np.broadcast_to(np.asarray(origin, dtype=np.float64), (3,)))
+    return _core.marching_cubes(v, float(level), sp, org)

@@ -3,6 +3,7 @@ use crate::error::Result;
 use crate::{ensure_arg, invalid_arg};
 
 use super::reward::RewardKind;
+use crate::surface::UgpisParams;
 
 /// How an action moves the probe.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -55,6 +56,12 @@ pub struct ExploreConfig {
     pub max_step: f64,
     /// A surface point counts as covered within this distance of a contact (coverage reward).
     pub coverage_radius: f64,
+    /// Whether the observation holds the uGPIS posterior variance grid (`variance`).
+    pub observe_variance: bool,
+    /// Cells per axis of the variance grid over the workspace cube.
+    pub variance_grid: usize,
+    /// uGPIS parameters of the env's variance field (bounds and training are fixed by the env).
+    pub ugpis: UgpisParams,
 }
 
 impl Default for ExploreConfig {
@@ -70,6 +77,9 @@ impl Default for ExploreConfig {
             workspace_radius: None,
             max_step: 0.01,
             coverage_radius: 0.01,
+            observe_variance: true,
+            variance_grid: 16,
+            ugpis: UgpisParams::default(),
         }
     }
 }
@@ -100,6 +110,11 @@ impl ExploreConfig {
             "coverage_radius must be positive, got {}",
             self.coverage_radius
         );
+        ensure_arg!(
+            (2..=64).contains(&self.variance_grid),
+            "variance_grid must be in 2..=64, got {}",
+            self.variance_grid
+        );
         if let Some(r) = self.workspace_radius {
             ensure_arg!(
                 pos(r) && r > 2.0 * self.probe_radius,
@@ -107,6 +122,11 @@ impl ExploreConfig {
             );
         }
         Ok(())
+    }
+
+    /// Whether episodes need the uGPIS variance field (observed, or rewarded).
+    pub fn needs_variance(&self) -> bool {
+        self.observe_variance || self.reward == RewardKind::Variance
     }
 
     /// The workspace radius for objects whose largest radius (about the centre of mass) is

@@ -11,6 +11,7 @@ use super::contact_buffer::ContactBuffer;
 use super::coverage::CoverageState;
 use super::observation::{KeySpec, Observation, ObservationInput, ObservationLayout};
 use super::reward::StepDelta;
+use super::variance::{VarianceField, VarianceState};
 use crate::error::{FistdError, Result};
 use crate::geometry::Pose;
 use crate::rng::Rng;
@@ -44,6 +45,7 @@ struct Episode {
     buffer: ContactBuffer,
     cloud: TactileCloud,
     coverage: CoverageState,
+    variance: Option<VarianceState>,
     touches: usize,
     over: bool,
 }
@@ -55,6 +57,7 @@ pub struct ExploreEnv {
     layout: ObservationLayout,
     workspace_radius: f64,
     probe: Probe,
+    variance: Option<VarianceField>,
     episode: Option<Episode>,
 }
 
@@ -70,8 +73,22 @@ impl ExploreEnv {
         }
         let largest = objects.iter().map(|o| o.model.radius).fold(0.0, f64::max);
         let workspace_radius = config.workspace_for(largest);
-        let layout = ObservationLayout::new(config.n_max);
-        Ok(Self { config, objects, layout, workspace_radius, probe: Probe::default(), episode: None })
+        let variance = if config.needs_variance() {
+            Some(VarianceField::new(workspace_radius, config.variance_grid, config.ugpis)?)
+        } else {
+            None
+        };
+        let observed_grid = config.observe_variance.then_some(config.variance_grid);
+        let layout = ObservationLayout::new(config.n_max, observed_grid);
+        Ok(Self {
+            config,
+            objects,
+            layout,
+            workspace_radius,
+            probe: Probe::default(),
+            variance,
+            episode: None,
+        })
     }
 
     /// The configuration.
@@ -115,6 +132,7 @@ impl ExploreEnv {
             buffer: ContactBuffer::new(self.config.n_max),
             cloud: TactileCloud::default(),
             coverage: assets.coverage.state(),
+            variance: self.variance.as_ref().map(VarianceField::state),
             touches: 0,
             over: false,
         });
@@ -149,6 +167,14 @@ impl ExploreEnv {
                 (res.contacts, res.free)
             }
         };
+        // The GP update is the one step that can fail (numerically): do it before anything else.
+        let mut variance = (0.0, 0.0);
+        if let (Some(field), Some(state)) = (&self.variance, &mut ep.variance) {
+            variance.0 = field.remaining_share(state);
+            let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
+            state.add(&points, &free)?;
+            variance.1 = field.remaining_share(state);
+        }
         let before = assets.coverage.share(&ep.coverage);
         let to_object = ep.world.object_pose().inverse();
         for c in &contacts {
@@ -160,7 +186,7 @@ impl ExploreEnv {
         ep.cloud.free.extend(free);
         ep.touches += 1;
         ep.over = ep.touches >= self.config.max_touches;
-        let reward = self.config.reward.reward(&StepDelta { coverage: (before, after) });
+        let reward = self.config.reward.reward(&StepDelta { coverage: (before, after), variance });
         let truncated = ep.over;
         Ok(StepOutcome { observation: self.observe(), reward, terminated: false, truncated })
     }
@@ -172,6 +198,10 @@ impl ExploreEnv {
             probe: ep.world.probe_position(),
             touches: (ep.touches, self.config.max_touches),
             workspace: (CENTRE, self.workspace_radius),
+            variance: match (&self.variance, &ep.variance, self.config.observe_variance) {
+                (Some(field), Some(state), true) => Some(field.observe(state)),
+                _ => None,
+            },
         })
     }
 
@@ -190,6 +220,11 @@ impl ExploreEnv {
     pub fn coverage(&self) -> Result<f64> {
         let ep = self.episode()?;
         Ok(self.objects[ep.object].coverage.share(&ep.coverage))
+    }
+
+    /// The current episode's uGPIS, when the env keeps one (variance observed or rewarded).
+    pub fn ugpis(&self) -> Result<Option<&crate::surface::Ugpis>> {
+        Ok(self.episode()?.variance.as_ref().map(VarianceState::ugpis))
     }
 
     /// The world of the current episode.

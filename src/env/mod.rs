@@ -8,6 +8,7 @@ pub mod coverage;
 pub mod episode;
 pub mod observation;
 pub mod reward;
+pub mod variance;
 
 pub use config::{ActionMode, ExploreConfig};
 pub use episode::{ExploreEnv, StepOutcome};

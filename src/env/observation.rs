@@ -20,6 +20,8 @@ pub enum ObservationKey {
     Probe,
     /// `(1,)` share of the touch budget used.
     Budget,
+    /// `(G, G, G)` uGPIS posterior variance over the workspace cube, divided by its prior.
+    Variance,
 }
 
 impl ObservationKey {
@@ -31,6 +33,7 @@ impl ObservationKey {
             Self::Mask => "mask",
             Self::Probe => "probe",
             Self::Budget => "budget",
+            Self::Variance => "variance",
         }
     }
 }
@@ -72,6 +75,8 @@ pub struct ObservationInput<'a> {
     pub touches: (usize, usize),
     /// Workspace centre and radius.
     pub workspace: (Point3<f64>, f64),
+    /// The variance grid, when observed.
+    pub variance: Option<Vec<f32>>,
 }
 
 /// The keys an env observes and how to fill them.
@@ -82,19 +87,20 @@ pub struct ObservationLayout {
 }
 
 impl ObservationLayout {
-    /// The layout with the buffer size `n_max`.
-    pub fn new(n_max: usize) -> Self {
+    /// The layout with the buffer size `n_max`, and a `g`³ variance grid when `variance` is given.
+    pub fn new(n_max: usize, variance: Option<usize>) -> Self {
         let spec = |key, shape: Vec<usize>, low, high| KeySpec { key, shape, low, high };
-        Self {
-            specs: vec![
-                spec(ObservationKey::Points, vec![n_max, 3], -1.0, 1.0),
-                spec(ObservationKey::Normals, vec![n_max, 3], -1.0, 1.0),
-                spec(ObservationKey::Mask, vec![n_max], 0.0, 1.0),
-                spec(ObservationKey::Probe, vec![3], -1.0, 1.0),
-                spec(ObservationKey::Budget, vec![1], 0.0, 1.0),
-            ],
-            n_max,
+        let mut specs = vec![
+            spec(ObservationKey::Points, vec![n_max, 3], -1.0, 1.0),
+            spec(ObservationKey::Normals, vec![n_max, 3], -1.0, 1.0),
+            spec(ObservationKey::Mask, vec![n_max], 0.0, 1.0),
+            spec(ObservationKey::Probe, vec![3], -1.0, 1.0),
+            spec(ObservationKey::Budget, vec![1], 0.0, 1.0),
+        ];
+        if let Some(g) = variance {
+            specs.push(spec(ObservationKey::Variance, vec![g, g, g], 0.0, 1.0));
         }
+        Self { specs, n_max }
     }
 
     /// The spaces, in order.
@@ -133,6 +139,9 @@ impl ObservationLayout {
                     ObservationKey::Probe => scaled(&input.probe).as_slice().to_vec(),
                     ObservationKey::Budget => {
                         vec![(input.touches.0 as f64 / input.touches.1 as f64).min(1.0) as f32]
+                    }
+                    ObservationKey::Variance => {
+                        input.variance.clone().expect("the layout has a variance key only when observed")
                     }
                 };
                 (s.key, data)

@@ -8,16 +8,20 @@ use crate::invalid_arg;
 pub enum RewardKind {
     /// Increase in the share of the true surface within `coverage_radius` of some contact.
     Coverage,
+    /// Reduction of the summed uGPIS variance over the grid, as a share of the episode's
+    /// starting sum (uncertainty-driven exploration).
+    Variance,
 }
 
 impl RewardKind {
     /// Every kind's name, as `parse` accepts it.
-    pub const NAMES: [&'static str; 1] = ["coverage"];
+    pub const NAMES: [&'static str; 2] = ["coverage", "variance"];
 
     /// Parses a reward name.
     pub fn parse(s: &str) -> Result<Self> {
         match s {
             "coverage" => Ok(Self::Coverage),
+            "variance" => Ok(Self::Variance),
             _ => Err(invalid_arg!(
                 "unknown reward {s:?}; valid: {}",
                 Self::NAMES.map(|n| format!("{n:?}")).join(", ")
@@ -29,6 +33,7 @@ impl RewardKind {
     pub fn name(self) -> &'static str {
         match self {
             Self::Coverage => "coverage",
+            Self::Variance => "variance",
         }
     }
 }
@@ -38,6 +43,8 @@ impl RewardKind {
 pub struct StepDelta {
     /// Coverage share before and after the step.
     pub coverage: (f64, f64),
+    /// Remaining share of the summed grid variance before and after the step.
+    pub variance: (f64, f64),
 }
 
 impl RewardKind {
@@ -45,6 +52,7 @@ impl RewardKind {
     pub fn reward(self, d: &StepDelta) -> f64 {
         match self {
             Self::Coverage => d.coverage.1 - d.coverage.0,
+            Self::Variance => d.variance.0 - d.variance.1,
         }
     }
 }

@@ -36,6 +36,11 @@ impl GridIndex {
         i
     }
 
+    /// The cell edge length.
+    pub fn cell(&self) -> f64 {
+        self.cell
+    }
+
     /// The indexed points.
     pub fn points(&self) -> &[Point3<f64>] {
         &self.points

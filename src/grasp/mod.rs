@@ -74,6 +74,9 @@ pub struct DetectParams {
     pub contact_patch: f64,
     /// Neighbourhood radius of the Darboux frame (m).
     pub frame_radius: f64,
+    /// Smallest mean resultant length `|Σn| / k` of a contact patch's normals (0.95): patches on
+    /// sharp edges, where normals disagree, are not contacts with a defined normal.
+    pub min_normal_agreement: f64,
     /// Soft contact criterion distance (0.05 m) and angle (π/3).
     pub soft_contact_distance: f64,
     /// See `soft_contact_distance`.
@@ -97,6 +100,7 @@ impl Default for DetectParams {
             collision_margin: 0.002,
             contact_patch: 0.003,
             frame_radius: 0.01,
+            min_normal_agreement: 0.95,
             soft_contact_distance: 0.05,
             soft_contact_angle: FRAC_PI_3,
             max_volume_ratio: 3.0,
@@ -117,7 +121,10 @@ impl DetectParams {
         );
         ensure_arg!(
             !self.openings.is_empty()
-                && self.openings.iter().all(|o| *o > self.gripper.closed_angle() && *o <= self.gripper.max_opening),
+                && self
+                    .openings
+                    .iter()
+                    .all(|o| *o > self.gripper.closed_angle() && *o <= self.gripper.max_opening),
             "openings must be a non-empty list of angles in ({:.3}, {:.3}] rad, got {:?}",
             self.gripper.closed_angle(),
             self.gripper.max_opening,
@@ -130,14 +137,22 @@ impl DetectParams {
             self.gripper.finger_length,
             self.depths
         );
-        let nonneg = [self.collision_margin, self.contact_patch, self.frame_radius, self.soft_contact_distance];
+        let nonneg =
+            [self.collision_margin, self.contact_patch, self.frame_radius, self.soft_contact_distance];
         ensure_arg!(
-            nonneg.iter().all(|v| v.is_finite() && *v >= 0.0) && self.contact_patch > 0.0 && self.frame_radius > 0.0,
+            nonneg.iter().all(|v| v.is_finite() && *v >= 0.0)
+                && self.contact_patch > 0.0
+                && self.frame_radius > 0.0,
             "collision_margin, soft_contact_distance must be >= 0 and contact_patch, frame_radius > 0 (m)"
         );
         ensure_arg!(
             self.min_score.is_finite() && self.max_angle.is_finite() && self.soft_contact_angle.is_finite(),
             "min_score, max_angle and soft_contact_angle must be finite"
+        );
+        ensure_arg!(
+            (0.0..=1.0).contains(&self.min_normal_agreement),
+            "min_normal_agreement must lie in [0, 1], got {}",
+            self.min_normal_agreement
         );
         ensure_arg!(
             self.max_volume_ratio >= 1.0,
@@ -158,10 +173,8 @@ pub fn detect(cloud: &GraspCloud, com: Option<&Point3<f64>>, params: &DetectPara
     }
     let obb = com.and_then(|_| Obb::from_points(cloud.points()));
     let interest = farthest_point_indices(cloud.points(), params.n_interest.min(cloud.len()), 0);
-    let mut grasps: Vec<Grasp> = interest
-        .par_iter()
-        .flat_map_iter(|&i| grasps_at(cloud, i, com, obb.as_ref(), params))
-        .collect();
+    let mut grasps: Vec<Grasp> =
+        interest.par_iter().flat_map_iter(|&i| grasps_at(cloud, i, com, obb.as_ref(), params)).collect();
     grasps.sort_by(|a, b| b.score.total_cmp(&a.score));
     Ok(grasps)
 }
@@ -180,24 +193,31 @@ fn grasps_at(
     let max_depth = params.depths.iter().copied().fold(0.0, f64::max);
     let reach = g.bounding_radius() + max_depth + params.collision_margin;
     // neighbours in the Darboux frame (origin p, x along the normal)
-    let near: Vec<(Vector3<f64>, u32)> =
-        cloud.within(&p, reach).into_iter().map(|j| (frame.transpose() * (cloud.points()[j as usize] - p), j)).collect();
+    let near: Vec<(Vector3<f64>, u32)> = cloud
+        .within(&p, reach)
+        .into_iter()
+        .map(|j| (frame.transpose() * (cloud.points()[j as usize] - p), j))
+        .collect();
     let z_reach = g.palm_half.z.max(g.finger_width / 2.0) + params.collision_margin;
     let x_top = g.finger_length + 2.0 * g.palm_half.x + params.collision_margin;
+    let x_bottom = -g.finger_thickness - params.collision_margin;
     let mut out = Vec::new();
+    let y_reach = g.pivot_half_separation + g.finger_length + g.finger_thickness + params.collision_margin;
+    let y_reach = y_reach.max(g.palm_half.y + params.collision_margin);
     let mut slab = Vec::with_capacity(near.len());
     for &roll in &params.rolls {
         let (s, c) = roll.sin_cos();
+        let rot = frame * Rotation3::from_axis_angle(&Vector3::x_axis(), roll);
         for &depth in &params.depths {
             slab.clear();
             for (l, j) in &near {
                 let z = -s * l.y + c * l.z;
                 let x = l.x + depth;
-                if z.abs() <= z_reach && x <= x_top && x >= -g.finger_thickness - params.collision_margin {
-                    slab.push(LocalPoint { p: Point3::new(x, c * l.y + s * l.z, z), index: *j });
+                let y = c * l.y + s * l.z;
+                if z.abs() <= z_reach && y.abs() <= y_reach && x <= x_top && x >= x_bottom {
+                    slab.push(LocalPoint { p: Point3::new(x, y, z), index: *j });
                 }
             }
-            let rot = frame * Rotation3::from_axis_angle(&Vector3::x_axis(), roll);
             let pose = Pose::from_parts(
                 Translation3::from(p.coords - frame.matrix().column(0) * depth),
                 UnitQuaternion::from_rotation_matrix(&rot),
@@ -208,7 +228,9 @@ fn grasps_at(
                 else {
                     continue;
                 };
-                if let Some(grasp) = finish(cloud, &pose, &patches, [opening, depth, roll], i, com, obb, params) {
+                if let Some(grasp) =
+                    finish(cloud, &pose, &patches, [opening, depth, roll], i, com, obb, params)
+                {
                     out.push(grasp);
                 }
             }
@@ -229,8 +251,13 @@ fn finish(
     obb: Option<&Obb>,
     params: &DetectParams,
 ) -> Option<Grasp> {
-    let (e1, n1) = refine(cloud.points(), cloud.normals(), &patches[0]);
-    let (e2, n2) = refine(cloud.points(), cloud.normals(), &patches[1]);
+    let (e1, n1, agree1) = refine(cloud.points(), cloud.normals(), &patches[0]);
+    let (e2, n2, agree2) = refine(cloud.points(), cloud.normals(), &patches[1]);
+    // a patch whose normals disagree sits on an edge or corner, where the contact normal is
+    // undefined: not a grasp
+    if agree1.min(agree2) < params.min_normal_agreement {
+        return None;
+    }
     let a = antipodal(&e1, &n1, &e2, &n2)?;
     if !quality_ok(&a, params.min_score, params.max_angle) {
         return None;
@@ -238,7 +265,14 @@ fn finish(
     if let Some(c) = com {
         let mid = Point3::from((e1.coords + e2.coords) / 2.0);
         let y = pose.rotation * Vector3::y();
-        let ok = soft_contact_ok(&mid, c, &params.gravity, &y, params.soft_contact_distance, params.soft_contact_angle);
+        let ok = soft_contact_ok(
+            &mid,
+            c,
+            &params.gravity,
+            &y,
+            params.soft_contact_distance,
+            params.soft_contact_angle,
+        );
         if !ok {
             return None;
         }

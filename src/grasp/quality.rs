@@ -17,7 +17,12 @@ pub struct Antipodal {
 }
 
 /// Scores a contact pair; `None` when the contacts coincide (no closing line).
-pub fn antipodal(e1: &Point3<f64>, n1: &Vector3<f64>, e2: &Point3<f64>, n2: &Vector3<f64>) -> Option<Antipodal> {
+pub fn antipodal(
+    e1: &Point3<f64>,
+    n1: &Vector3<f64>,
+    e2: &Point3<f64>,
+    n2: &Vector3<f64>,
+) -> Option<Antipodal> {
     let line = (e2 - e1).try_normalize(1e-9)?;
     let (n1, n2) = (n1.try_normalize(1e-12)?, n2.try_normalize(1e-12)?);
     let ca = (-n1).dot(&line).clamp(-1.0, 1.0);
@@ -120,7 +125,12 @@ impl Obb {
 /// Mass Distribution Criterion (Section III-C): the gripper's xy plane (through the grasp centre,
 /// normal to the pivot axis z) splits the object's OBB in two; the grasp passes when the larger
 /// part is at most `max_ratio` (3) times the smaller.
-pub fn mass_distribution_ok(obb: &Obb, grasp_centre: &Point3<f64>, z_axis: &Vector3<f64>, max_ratio: f64) -> bool {
+pub fn mass_distribution_ok(
+    obb: &Obb,
+    grasp_centre: &Point3<f64>,
+    z_axis: &Vector3<f64>,
+    max_ratio: f64,
+) -> bool {
     let (a, b) = obb.split_volumes(grasp_centre, z_axis, 16);
     let (big, small) = if a > b { (a, b) } else { (b, a) };
     small > 0.0 && big <= max_ratio * small
@@ -134,12 +144,18 @@ mod tests {
     fn obb_split_matches_the_exact_volume() {
         let pts: Vec<Point3<f64>> = [-1.0, 1.0]
             .iter()
-            .flat_map(|&x| [-1.0, 1.0].into_iter().flat_map(move |y| [-1.0, 1.0].map(|z| Point3::new(x * 0.2, y * 0.1, z * 0.05))))
+            .flat_map(|&x| {
+                [-1.0, 1.0]
+                    .into_iter()
+                    .flat_map(move |y| [-1.0, 1.0].map(|z| Point3::new(x * 0.2, y * 0.1, z * 0.05)))
+            })
             .collect();
         let obb = Obb::from_points(&pts).unwrap();
         let mut half: Vec<f64> = obb.half.iter().copied().collect();
         half.sort_by(f64::total_cmp);
-        assert!((half[0] - 0.05).abs() < 1e-9 && (half[1] - 0.1).abs() < 1e-9 && (half[2] - 0.2).abs() < 1e-9);
+        assert!(
+            (half[0] - 0.05).abs() < 1e-9 && (half[1] - 0.1).abs() < 1e-9 && (half[2] - 0.2).abs() < 1e-9
+        );
         // a plane x = 0.1 leaves 1/4 of the box above it
         let (above, below) = obb.split_volumes(&Point3::new(0.1, 0.0, 0.0), &Vector3::x(), 16);
         let v = 0.4 * 0.2 * 0.1;

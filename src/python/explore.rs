@@ -41,7 +41,7 @@ impl ExploreCore {
     #[new]
     #[pyo3(signature = (objects, ycb_dir=None, action_mode="poke", reward="coverage", probe_radius=0.005,
         max_touches=32, n_max=256, max_offset=0.02, random_rotation=true, workspace_radius=None,
-        max_step=0.01, coverage_radius=0.01))]
+        max_step=0.01, coverage_radius=0.01, observe_variance=true, variance_grid=16))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -57,6 +57,8 @@ impl ExploreCore {
         workspace_radius: Option<f64>,
         max_step: f64,
         coverage_radius: f64,
+        observe_variance: bool,
+        variance_grid: usize,
     ) -> PyResult<Self> {
         let config = ExploreConfig {
             action_mode: ActionMode::parse(action_mode)?,
@@ -69,6 +71,9 @@ impl ExploreCore {
             workspace_radius,
             max_step,
             coverage_radius,
+            observe_variance,
+            variance_grid,
+            ..Default::default()
         };
         config.validate()?;
         let library = ycb_dir.map(YcbLibrary::new).transpose()?;

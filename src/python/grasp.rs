@@ -1,7 +1,396 @@
 //! Grasp detection and trials behind `fistd.grasp`.
+use nalgebra::{Point3, Vector3};
+use numpy::{PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use super::arrays::{points_from, rows_f64, vectors_from};
+use super::mesh::PyMesh;
+use crate::error::Result;
+use crate::geometry::pose::{from_array, to_array};
+use crate::geometry::sampling::sample_surface;
+use crate::grasp::{detect, DetectParams, Grasp, GraspCloud};
+use crate::invalid_arg;
+use crate::rng::Rng;
+use crate::sim::gripper::GripperParams;
+use crate::sim::trial::{convex_decomposition, gripper_collides, run_trial, TrialParams, TrialResult};
+
+/// A grasp of the Taurus gripper: the grasp frame's world pose and the search parameters.
+#[pyclass(name = "Grasp", module = "fistd._core", frozen)]
+#[derive(Clone)]
+pub struct PyGrasp {
+    inner: Grasp,
+}
+
+#[pymethods]
+impl PyGrasp {
+    /// A grasp given by hand: `pose` (x, y, z, qx, qy, qz, qw) of the grasp frame and `opening`.
+    #[new]
+    #[pyo3(signature = (pose, opening, depth = 0.0, roll = 0.0))]
+    fn new(pose: Vec<f64>, opening: f64, depth: f64, roll: f64) -> PyResult<Self> {
+        let pose = from_array(&pose)?;
+        let nan = Point3::new(f64::NAN, f64::NAN, f64::NAN);
+        let inner = Grasp {
+            pose,
+            opening,
+            depth,
+            roll,
+            score: f64::NAN,
+            alpha: f64::NAN,
+            beta: f64::NAN,
+            contacts: [nan; 2],
+            contact_normals: [nan.coords; 2],
+            interest_point: usize::MAX,
+        };
+        Ok(Self { inner })
+    }
+
+    /// Grasp frame to world: (x, y, z, qx, qy, qz, qw).
+    #[getter]
+    fn pose(&self) -> Vec<f64> {
+        to_array(&self.inner.pose).to_vec()
+    }
+    /// Opening λ (rad).
+    #[getter]
+    fn opening(&self) -> f64 {
+        self.inner.opening
+    }
+    /// Depth d (m).
+    #[getter]
+    fn depth(&self) -> f64 {
+        self.inner.depth
+    }
+    /// Roll ψ (rad).
+    #[getter]
+    fn roll(&self) -> f64 {
+        self.inner.roll
+    }
+    /// Antipodal score cos α · cos β (Eq. 7); NaN for a hand-made grasp.
+    #[getter]
+    fn score(&self) -> f64 {
+        self.inner.score
+    }
+    /// α (rad).
+    #[getter]
+    fn alpha(&self) -> f64 {
+        self.inner.alpha
+    }
+    /// β (rad).
+    #[getter]
+    fn beta(&self) -> f64 {
+        self.inner.beta
+    }
+    /// `(2, 3)` contact points E1 (+y finger), E2 (-y finger), world.
+    #[getter]
+    fn contacts<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows_f64(py, self.inner.contacts.iter().map(|p| [p.x, p.y, p.z]))
+    }
+    /// `(2, 3)` unit outward normals at the contacts, world.
+    #[getter]
+    fn contact_normals<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows_f64(py, self.inner.contact_normals.iter().map(|n| [n.x, n.y, n.z]))
+    }
+    /// Index of the interest point in the input cloud (-1 for a hand-made grasp).
+    #[getter]
+    fn interest_point(&self) -> i64 {
+        if self.inner.interest_point == usize::MAX {
+            -1
+        } else {
+            self.inner.interest_point as i64
+        }
+    }
+
+    fn __repr__(&self) -> String {
+        let t = self.inner.pose.translation.vector;
+        format!(
+            "Grasp(score={:.3}, opening={:.3}, depth={:.3}, roll={:.3}, centre=({:.4}, {:.4}, {:.4}))",
+            self.inner.score, self.inner.opening, self.inner.depth, self.inner.roll, t.x, t.y, t.z
+        )
+    }
+}
+
+/// The outcome of a grasp trial.
+#[pyclass(name = "TrialResult", module = "fistd._core", frozen)]
+pub struct PyTrialResult {
+    inner: TrialResult,
+}
+
+#[pymethods]
+impl PyTrialResult {
+    /// Whether the object was still held after the gravity phase.
+    #[getter]
+    fn success(&self) -> bool {
+        self.inner.success
+    }
+    /// Displacement (m) of the object's centre of mass during the gravity phase.
+    #[getter]
+    fn displacement(&self) -> f64 {
+        self.inner.displacement
+    }
+    /// Displacement (m) of the centre of mass over the whole trial.
+    #[getter]
+    fn total_displacement(&self) -> f64 {
+        self.inner.total_displacement
+    }
+    /// Rotation (rad) of the object over the whole trial.
+    #[getter]
+    fn rotation(&self) -> f64 {
+        self.inner.rotation
+    }
+    /// Where each finger (+y, -y) touched the object at the end (world), or None.
+    #[getter]
+    fn contacts(&self) -> Vec<Option<(f64, f64, f64)>> {
+        self.inner.contacts.iter().map(|c| c.map(|p| (p.x, p.y, p.z))).collect()
+    }
+    /// Each finger's angle (rad) when closing ended.
+    #[getter]
+    fn closed_angles(&self) -> (f64, f64) {
+        (self.inner.closed_angles[0], self.inner.closed_angles[1])
+    }
+    /// The object's final pose (x, y, z, qx, qy, qz, qw).
+    #[getter]
+    fn final_pose(&self) -> Vec<f64> {
+        to_array(&self.inner.final_pose).to_vec()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "TrialResult(success={}, displacement={:.4} m, contacts={})",
+            if self.inner.success { "True" } else { "False" },
+            self.inner.displacement,
+            self.inner.contacts.iter().filter(|c| c.is_some()).count()
+        )
+    }
+}
+
+const GRIPPER_KEYS: [&str; 6] = [
+    "palm_half",
+    "finger_length",
+    "finger_thickness",
+    "finger_width",
+    "pivot_half_separation",
+    "max_opening",
+];
+const DETECT_KEYS: [&str; 14] = [
+    "n_interest",
+    "rolls",
+    "openings",
+    "depths",
+    "min_score",
+    "max_angle",
+    "collision_margin",
+    "contact_patch",
+    "frame_radius",
+    "min_normal_agreement",
+    "soft_contact_distance",
+    "soft_contact_angle",
+    "max_volume_ratio",
+    "gravity",
+];
+const TRIAL_KEYS: [&str; 9] = [
+    "dt",
+    "close_time",
+    "hold_time",
+    "gravity",
+    "close_speed",
+    "max_torque",
+    "finger_mass",
+    "friction",
+    "max_displacement",
+];
+
+fn vec3(v: &Bound<'_, PyAny>, key: &str) -> PyResult<Vector3<f64>> {
+    let a: Vec<f64> = v.extract()?;
+    if a.len() != 3 {
+        return Err(invalid_arg!("{key} must have 3 numbers, got {}", a.len()).into());
+    }
+    Ok(Vector3::new(a[0], a[1], a[2]))
+}
+
+/// Applies a gripper key; false if `key` is not one.
+fn gripper_key(g: &mut GripperParams, key: &str, v: &Bound<'_, PyAny>) -> PyResult<bool> {
+    match key {
+        "palm_half" => g.palm_half = vec3(v, key)?,
+        "finger_length" => g.finger_length = v.extract()?,
+        "finger_thickness" => g.finger_thickness = v.extract()?,
+        "finger_width" => g.finger_width = v.extract()?,
+        "pivot_half_separation" => g.pivot_half_separation = v.extract()?,
+        "max_opening" => g.max_opening = v.extract()?,
+        _ => return Ok(false),
+    }
+    Ok(true)
+}
+
+fn unknown(key: &str, valid: &[&str]) -> PyErr {
+    invalid_arg!("unknown parameter {key:?}; valid: {}", valid.join(", ")).into()
+}
+
+fn detect_params(kw: Option<&Bound<'_, PyDict>>) -> PyResult<DetectParams> {
+    let mut p = DetectParams::default();
+    for (k, v) in kw.into_iter().flat_map(|d| d.iter()) {
+        let key: String = k.extract()?;
+        if gripper_key(&mut p.gripper, &key, &v)? {
+            continue;
+        }
+        match key.as_str() {
+            "n_interest" => p.n_interest = v.extract()?,
+            "rolls" => p.rolls = v.extract()?,
+            "openings" => p.openings = v.extract()?,
+            "depths" => p.depths = v.extract()?,
+            "min_score" => p.min_score = v.extract()?,
+            "max_angle" => p.max_angle = v.extract()?,
+            "collision_margin" => p.collision_margin = v.extract()?,
+            "contact_patch" => p.contact_patch = v.extract()?,
+            "frame_radius" => p.frame_radius = v.extract()?,
+            "min_normal_agreement" => p.min_normal_agreement = v.extract()?,
+            "soft_contact_distance" => p.soft_contact_distance = v.extract()?,
+            "soft_contact_angle" => p.soft_contact_angle = v.extract()?,
+            "max_volume_ratio" => p.max_volume_ratio = v.extract()?,
+            "gravity" => p.gravity = vec3(&v, &key)?,
+            _ => return Err(unknown(&key, &[&DETECT_KEYS[..], &GRIPPER_KEYS[..]].concat())),
+        }
+    }
+    p.validate()?;
+    Ok(p)
+}
+
+fn trial_params(kw: Option<&Bound<'_, PyDict>>) -> PyResult<TrialParams> {
+    let mut p = TrialParams::default();
+    for (k, v) in kw.into_iter().flat_map(|d| d.iter()) {
+        let key: String = k.extract()?;
+        if gripper_key(&mut p.gripper, &key, &v)? {
+            continue;
+        }
+        match key.as_str() {
+            "dt" => p.dt = v.extract()?,
+            "close_time" => p.close_time = v.extract()?,
+            "hold_time" => p.hold_time = v.extract()?,
+            "gravity" => p.gravity = vec3(&v, &key)?,
+            "close_speed" => p.close_speed = v.extract()?,
+            "max_torque" => p.max_torque = v.extract()?,
+            "finger_mass" => p.finger_mass = v.extract()?,
+            "friction" => p.friction = v.extract()?,
+            "max_displacement" => p.max_displacement = v.extract()?,
+            _ => return Err(unknown(&key, &[&TRIAL_KEYS[..], &GRIPPER_KEYS[..]].concat())),
+        }
+    }
+    p.validate()?;
+    Ok(p)
+}
+
+fn gripper_params(kw: Option<&Bound<'_, PyDict>>) -> PyResult<GripperParams> {
+    let mut g = GripperParams::default();
+    for (k, v) in kw.into_iter().flat_map(|d| d.iter()) {
+        let key: String = k.extract()?;
+        if !gripper_key(&mut g, &key, &v)? {
+            return Err(unknown(&key, &GRIPPER_KEYS));
+        }
+    }
+    g.validate()?;
+    Ok(g)
+}
+
+/// Grasp detection (Alg. 2) on `(N, 3)` points and outward normals, best first.
+#[pyfunction]
+#[pyo3(signature = (points, normals, com = None, **params))]
+fn grasp_detect(
+    py: Python<'_>,
+    points: PyReadonlyArray2<'_, f64>,
+    normals: PyReadonlyArray2<'_, f64>,
+    com: Option<Vec<f64>>,
+    params: Option<&Bound<'_, PyDict>>,
+) -> PyResult<Vec<PyGrasp>> {
+    let params = detect_params(params)?;
+    let pts = points_from("points", &points)?;
+    let nrm = vectors_from("normals", &normals)?;
+    let com = match com {
+        None => None,
+        Some(c) if c.len() == 3 => Some(Point3::new(c[0], c[1], c[2])),
+        Some(c) => return Err(invalid_arg!("com must have 3 numbers (x, y, z), got {}", c.len()).into()),
+    };
+    let grasps = py.detach(|| -> Result<Vec<Grasp>> {
+        let cloud = GraspCloud::new(pts, nrm)?;
+        detect(&cloud, com.as_ref(), &params)
+    })?;
+    Ok(grasps.into_iter().map(|inner| PyGrasp { inner }).collect())
+}
+
+/// One grasp trial of `mesh` at `object_pose` with `grasp` (pose and opening).
+#[pyfunction]
+#[pyo3(signature = (mesh, object_pose, grasp, **params))]
+fn grasp_trial(
+    py: Python<'_>,
+    mesh: &PyMesh,
+    object_pose: Vec<f64>,
+    grasp: &PyGrasp,
+    params: Option<&Bound<'_, PyDict>>,
+) -> PyResult<PyTrialResult> {
+    let params = trial_params(params)?;
+    let object_pose = from_array(&object_pose)?;
+    let model = mesh.model.clone();
+    let g = grasp.inner.clone();
+    let inner = py.detach(|| run_trial(&model, &object_pose, &g.pose, g.opening, &params))?;
+    Ok(PyTrialResult { inner })
+}
+
+/// Whether the open gripper of `grasp` intersects the true surface of `mesh` at `object_pose`.
+#[pyfunction]
+#[pyo3(signature = (mesh, object_pose, grasp, **params))]
+fn grasp_collides(
+    py: Python<'_>,
+    mesh: &PyMesh,
+    object_pose: Vec<f64>,
+    grasp: &PyGrasp,
+    params: Option<&Bound<'_, PyDict>>,
+) -> PyResult<bool> {
+    let g = gripper_params(params)?;
+    let object_pose = from_array(&object_pose)?;
+    let model = mesh.model.clone();
+    let gr = grasp.inner.clone();
+    Ok(py.detach(|| {
+        let shape = convex_decomposition(&model.mesh);
+        gripper_collides(&g, &gr.pose, gr.opening, &shape, &object_pose)
+    }))
+}
+
+/// `n` points and outward normals sampled uniformly by area on `mesh` at `object_pose` (world).
+#[pyfunction]
+fn grasp_model_cloud<'py>(
+    py: Python<'py>,
+    mesh: &PyMesh,
+    object_pose: Vec<f64>,
+    n: usize,
+    seed: u64,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    let pose = from_array(&object_pose)?;
+    if n == 0 {
+        return Err(invalid_arg!("n must be at least 1").into());
+    }
+    let (p, nn) = sample_surface(&mesh.model.mesh, n, &mut Rng::new(seed));
+    let p = rows_f64(
+        py,
+        p.iter().map(|q| {
+            let w = pose * q;
+            [w.x, w.y, w.z]
+        }),
+    );
+    let nn = rows_f64(
+        py,
+        nn.iter().map(|v| {
+            let w = pose.rotation * v;
+            [w.x, w.y, w.z]
+        }),
+    );
+    Ok((p, nn))
+}
 
 /// Adds the grasp classes and functions to the `_core` module.
-pub fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyGrasp>()?;
+    m.add_class::<PyTrialResult>()?;
+    m.add_function(wrap_pyfunction!(grasp_detect, m)?)?;
+    m.add_function(wrap_pyfunction!(grasp_trial, m)?)?;
+    m.add_function(wrap_pyfunction!(grasp_collides, m)?)?;
+    m.add_function(wrap_pyfunction!(grasp_model_cloud, m)?)?;
     Ok(())
 }

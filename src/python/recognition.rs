@@ -1,7 +1,321 @@
-//! Augmentation, classification and registration behind `fistd.Recognizer`.
+//! Augmentation, classification and registration behind `fistd.Recognizer` (the documented
+//! Python classes live in `fistd/recognition/`; these are their cores).
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use nalgebra::{Point3, Vector3};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
 
+use super::arrays::{f32_array, points_from, vectors_from};
+use super::mesh::PyMesh;
+use crate::recognition::augment::{AugmentParams, Augmenter};
+use crate::recognition::classifier::{IncrementalClassifier, TriangleNet};
+use crate::recognition::descriptor::{cloud_descriptors, descriptors, sample_triplets, DESCRIPTOR_LEN};
+use crate::recognition::registration::{register, ModelCloud, Registration, RegistrationParams};
+use crate::rng::Rng;
+use crate::{ensure_arg, Result};
+
+fn cloud(
+    points: &PyReadonlyArray2<'_, f64>,
+    normals: &PyReadonlyArray2<'_, f64>,
+) -> Result<(Vec<Point3<f64>>, Vec<Vector3<f64>>)> {
+    let p = points_from("points", points)?;
+    let n = vectors_from("normals", normals)?;
+    ensure_arg!(
+        p.len() == n.len(),
+        "points and normals must have the same length, got {} and {}",
+        p.len(),
+        n.len()
+    );
+    Ok((p, n))
+}
+
+/// Alg. 1 samples of a mesh: `(points, normals)`, each `(n, n_points, 3)` float32.
+#[pyfunction]
+#[pyo3(signature = (mesh, n, seed, partial=true, rotate=true, n_points=512, expand_ratio=0.6, erode_ratio=0.4))]
+#[allow(clippy::too_many_arguments)]
+fn augment_samples<'py>(
+    py: Python<'py>,
+    mesh: &Bound<'py, PyMesh>,
+    n: usize,
+    seed: u64,
+    partial: bool,
+    rotate: bool,
+    n_points: usize,
+    expand_ratio: f64,
+    erode_ratio: f64,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let model = mesh.get().model.clone();
+    let params =
+        AugmentParams { partial, rotate, n_points, expand_ratio, erode_ratio, ..AugmentParams::default() };
+    let (p, nn) = py.detach(|| -> Result<(Vec<f32>, Vec<f32>)> {
+        params.validate()?;
+        let aug = Augmenter::new(&model.mesh)?;
+        let mut rng = Rng::new(seed);
+        let (mut p, mut nn) = (Vec::with_capacity(n * n_points * 3), Vec::with_capacity(n * n_points * 3));
+        for _ in 0..n {
+            let c = aug.sample(&params, &mut rng)?;
+            p.extend(c.points.iter().flat_map(|q| [q.x as f32, q.y as f32, q.z as f32]));
+            nn.extend(c.normals.iter().flat_map(|q| [q.x as f32, q.y as f32, q.z as f32]));
+        }
+        Ok((p, nn))
+    })?;
+    Ok((f32_array(py, p, &[n, n_points, 3])?, f32_array(py, nn, &[n, n_points, 3])?))
+}
+
+/// Expand then erode one mesh's vertices: `(expanded, kept)` int64 vertex indices.
+#[pyfunction]
+#[pyo3(signature = (mesh, anchors, erosion_anchors, expand_ratio=0.6, erode_ratio=0.4, seed=0))]
+fn expand_erode<'py>(
+    py: Python<'py>,
+    mesh: &Bound<'py, PyMesh>,
+    anchors: Vec<u32>,
+    erosion_anchors: Vec<u32>,
+    expand_ratio: f64,
+    erode_ratio: f64,
+    seed: u64,
+) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>)> {
+    let model = mesh.get().model.clone();
+    let aug = Augmenter::new(&model.mesh)?;
+    let v = aug.graph().len() as u32;
+    ensure_arg!(
+        anchors.iter().chain(&erosion_anchors).all(|&a| a < v),
+        "anchors must be vertex indices below {v}"
+    );
+    let mut rng = Rng::new(seed);
+    let s = aug.graph().expand(&anchors, expand_ratio, &mut rng);
+    let k = aug.graph().erode(&s, &erosion_anchors, erode_ratio, &mut rng);
+    let f = |x: Vec<u32>| PyArray1::from_vec(py, x.into_iter().map(i64::from).collect());
+    Ok((f(s), f(k)))
+}
+
+/// Triangle-Net descriptors of one cloud: `(descriptors (T, 24) float32, triplets (T, 3) int64)`.
+#[pyfunction]
+#[pyo3(signature = (points, normals, triplets_per_point=2, scale_invariant=false, seed=0))]
+fn triangle_descriptors<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    normals: PyReadonlyArray2<'py, f64>,
+    triplets_per_point: usize,
+    scale_invariant: bool,
+    seed: u64,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyArray2<i64>>)> {
+    let (p, n) = cloud(&points, &normals)?;
+    let (d, t) = cloud_descriptors(&p, &n, triplets_per_point, scale_invariant, &mut Rng::new(seed))?;
+    let rows = t.len();
+    let tri =
+        Array2::from_shape_vec((rows, 3), t.iter().flat_map(|x| x.map(i64::from)).collect()).expect("T rows");
+    Ok((f32_array(py, d, &[rows, DESCRIPTOR_LEN])?, tri.into_pyarray(py)))
+}
+
+/// Descriptors of a batch `(B, P, 3)` of clouds (float32 in): `(B, P·triplets_per_point, 24)`.
+#[pyfunction]
+#[pyo3(signature = (points, normals, triplets_per_point=2, scale_invariant=false, seed=0))]
+fn batch_descriptors<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray3<'py, f32>,
+    normals: PyReadonlyArray3<'py, f32>,
+    triplets_per_point: usize,
+    scale_invariant: bool,
+    seed: u64,
+) -> PyResult<Bound<'py, PyAny>> {
+    let (p, n) = (points.as_array(), normals.as_array());
+    ensure_arg!(p.shape() == n.shape() && p.shape()[2] == 3, "points and normals must both be (B, P, 3)");
+    ensure_arg!(p.shape()[1] >= 3, "clouds need at least 3 points");
+    let (b, np) = (p.shape()[0], p.shape()[1]);
+    let pv: Vec<Vec<Point3<f64>>> = (0..b)
+        .map(|i| {
+            (0..np)
+                .map(|j| Point3::new(p[[i, j, 0]] as f64, p[[i, j, 1]] as f64, p[[i, j, 2]] as f64))
+                .collect()
+        })
+        .collect();
+    let nv: Vec<Vec<Vector3<f64>>> = (0..b)
+        .map(|i| {
+            (0..np)
+                .map(|j| Vector3::new(n[[i, j, 0]] as f64, n[[i, j, 1]] as f64, n[[i, j, 2]] as f64))
+                .collect()
+        })
+        .collect();
+    let out = py.detach(|| -> Result<Vec<f32>> {
+        let mut rng = Rng::new(seed);
+        let mut out = Vec::with_capacity(b * np * triplets_per_point * DESCRIPTOR_LEN);
+        for (pp, nn) in pv.iter().zip(&nv) {
+            let t = sample_triplets(0, np, triplets_per_point, &mut rng);
+            out.extend(descriptors(pp, nn, &t, scale_invariant)?);
+        }
+        Ok(out)
+    })?;
+    f32_array(py, out, &[b, np * triplets_per_point, DESCRIPTOR_LEN])
+}
+
+/// A Triangle-Net loaded from folded safetensors weights.
+#[pyclass(name = "TriangleNet", module = "fistd._core", frozen)]
+pub struct PyTriangleNet {
+    net: Arc<TriangleNet>,
+}
+
+#[pymethods]
+impl PyTriangleNet {
+    #[new]
+    fn new(path: PathBuf) -> PyResult<Self> {
+        Ok(Self { net: Arc::new(TriangleNet::load(&path)?) })
+    }
+
+    #[getter]
+    fn classes(&self) -> Vec<String> {
+        self.net.classes().to_vec()
+    }
+
+    #[getter]
+    fn triplets_per_point(&self) -> usize {
+        self.net.triplets_per_point()
+    }
+
+    #[getter]
+    fn scale_invariant(&self) -> bool {
+        self.net.scale_invariant()
+    }
+
+    /// Logits from `(T, 24)` float32 descriptors.
+    fn logits_from_descriptors<'py>(
+        &self,
+        py: Python<'py>,
+        desc: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let d = desc.as_array();
+        ensure_arg!(d.ncols() == DESCRIPTOR_LEN, "descriptors must be (T, {DESCRIPTOR_LEN})");
+        let flat: Vec<f32> = d.iter().copied().collect();
+        let l = py.detach(|| self.net.logits_from_descriptors(&flat))?;
+        Ok(PyArray1::from_vec(py, l))
+    }
+
+    /// Class probabilities of a cloud (triplets drawn from `seed`).
+    #[pyo3(signature = (points, normals, seed=0))]
+    fn classify<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        normals: PyReadonlyArray2<'py, f64>,
+        seed: u64,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let (p, n) = cloud(&points, &normals)?;
+        let pr = py.detach(|| self.net.classify(&p, &n, seed))?;
+        Ok(PyArray1::from_vec(py, pr))
+    }
+
+    /// A per-episode incremental classifier sharing these weights.
+    #[pyo3(signature = (seed=0))]
+    fn incremental(&self, seed: u64) -> PyIncremental {
+        PyIncremental { inner: IncrementalClassifier::new(self.net.clone(), seed) }
+    }
+}
+
+/// Incremental classifier: `add(points, normals)` after each touch, then `probabilities()`.
+#[pyclass(name = "IncrementalClassifier", module = "fistd._core")]
+pub struct PyIncremental {
+    inner: IncrementalClassifier,
+}
+
+#[pymethods]
+impl PyIncremental {
+    fn add(&mut self, points: PyReadonlyArray2<'_, f64>, normals: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        let (p, n) = cloud(&points, &normals)?;
+        Ok(self.inner.add(&p, &n)?)
+    }
+
+    fn probabilities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        PyArray1::from_vec(py, self.inner.probabilities())
+    }
+
+    #[pyo3(signature = (seed=0))]
+    fn reset(&mut self, seed: u64) {
+        self.inner.reset(seed)
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+}
+
+fn reg_tuple<'py>(py: Python<'py>, r: &Registration) -> (Bound<'py, PyArray2<f64>>, f64, f64) {
+    let m = r.transform.matrix();
+    let a = Array2::from_shape_vec((4, 4), m.iter().flatten().copied().collect()).expect("4x4");
+    (a.into_pyarray(py), r.transform.scale, r.loss)
+}
+
+/// Registration targets (the support set's models) for scaled registration.
+#[pyclass(name = "RegistrationTargets", module = "fistd._core", frozen)]
+pub struct PyTargets {
+    targets: Vec<ModelCloud>,
+    params: RegistrationParams,
+}
+
+#[pymethods]
+impl PyTargets {
+    /// One target per mesh (vertices plus `extra_samples` surface points each).
+    #[new]
+    #[pyo3(signature = (meshes, extra_samples=4000, restarts=48, scale_range=(0.8, 1.25), seed=7))]
+    fn new(
+        meshes: Vec<PyRef<'_, PyMesh>>,
+        extra_samples: usize,
+        restarts: usize,
+        scale_range: (f64, f64),
+        seed: u64,
+    ) -> PyResult<Self> {
+        let targets = meshes
+            .iter()
+            .map(|m| ModelCloud::from_mesh(&m.model.mesh, extra_samples))
+            .collect::<Result<Vec<_>>>()?;
+        ensure_arg!(restarts >= 1, "restarts must be at least 1");
+        let params = RegistrationParams { restarts, scale_range, seed, ..RegistrationParams::default() };
+        Ok(Self { targets, params })
+    }
+
+    fn __len__(&self) -> usize {
+        self.targets.len()
+    }
+
+    /// Registers the tactile cloud to the targets `indices` (in parallel): a list of
+    /// `(4×4 matrix tactile→object frame, scale, Eq. 1 loss)`.
+    fn register<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        indices: Vec<usize>,
+    ) -> PyResult<Vec<(Bound<'py, PyArray2<f64>>, f64, f64)>> {
+        let p = points_from("points", &points)?;
+        ensure_arg!(
+            indices.iter().all(|&i| i < self.targets.len()),
+            "indices must be below {}",
+            self.targets.len()
+        );
+        let regs = py.detach(|| {
+            use rayon::prelude::*;
+            indices
+                .par_iter()
+                .map(|&i| register(&p, &self.targets[i], &self.params))
+                .collect::<Result<Vec<_>>>()
+        })?;
+        Ok(regs.iter().map(|r| reg_tuple(py, r)).collect())
+    }
+}
+
 /// Adds the recognition classes and functions to the `_core` module.
-pub fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+pub fn register_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(augment_samples, m)?)?;
+    m.add_function(wrap_pyfunction!(expand_erode, m)?)?;
+    m.add_function(wrap_pyfunction!(triangle_descriptors, m)?)?;
+    m.add_function(wrap_pyfunction!(batch_descriptors, m)?)?;
+    m.add_class::<PyTriangleNet>()?;
+    m.add_class::<PyIncremental>()?;
+    m.add_class::<PyTargets>()?;
     Ok(())
+}
+
+/// Called by the module init.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    register_module(m)
 }

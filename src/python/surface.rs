@@ -4,14 +4,14 @@ use std::path::PathBuf;
 
 use nalgebra::Point3;
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
 
 use super::arrays::{points_from, rows_f64};
 use crate::geometry::{io, TriMesh as GeoMesh};
 use crate::surface::{
-    ExactGp, ExtractOptions, GpHyper, Gpis, GpisParams, ImplicitSurface, TrainOptions, Ugpis,
-    UgpisParams,
+    marching_cubes as mc, ExactGp, ExtractOptions, GpHyper, Gpis, GpisParams, Grid3, ImplicitSurface,
+    TrainOptions, Ugpis, UgpisParams,
 };
 use crate::{ensure_arg, Result};
 
@@ -69,7 +69,11 @@ impl PyGp {
     }
 
     /// Gradient of the posterior mean, `(M, 3)`.
-    fn gradient<'py>(&self, py: Python<'py>, xq: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn gradient<'py>(
+        &self,
+        py: Python<'py>,
+        xq: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = pts("xq", &xq)?;
         let g = py.detach(|| self.gp.mean_gradient(&q))?;
         Ok(rows(py, &g))
@@ -107,7 +111,14 @@ impl PyGp {
         [h.lengthscale, h.outputscale, h.noise, h.mean]
     }
 
-    fn set_hyper(&mut self, py: Python<'_>, lengthscale: f64, outputscale: f64, noise: f64, mean: f64) -> PyResult<()> {
+    fn set_hyper(
+        &mut self,
+        py: Python<'_>,
+        lengthscale: f64,
+        outputscale: f64,
+        noise: f64,
+        mean: f64,
+    ) -> PyResult<()> {
         let h = GpHyper { lengthscale, outputscale, noise, mean };
         let gp = &mut self.gp;
         Ok(py.detach(|| gp.set_hyper(h))?)
@@ -301,13 +312,23 @@ impl PyUgpis {
         Ok((vec1(py, m), vec1(py, v)))
     }
 
-    fn normals<'py>(&self, py: Python<'py>, xq: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn normals<'py>(
+        &self,
+        py: Python<'py>,
+        xq: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = pts("xq", &xq)?;
         let n = py.detach(|| self.m.normals(&q))?;
         Ok(rows(py, &n))
     }
 
-    fn reconstruct(&self, py: Python<'_>, resolution: usize, n_points: usize, seed: u64) -> PyResult<PySurfaceMesh> {
+    fn reconstruct(
+        &self,
+        py: Python<'_>,
+        resolution: usize,
+        n_points: usize,
+        seed: u64,
+    ) -> PyResult<PySurfaceMesh> {
         let opts = extract_opts(resolution, n_points, seed)?;
         let s = py.detach(|| self.m.reconstruct_with(&opts))?;
         Ok(PySurfaceMesh { s })
@@ -427,7 +448,13 @@ impl PyGpis {
         Ok((vec1(py, m), vec1(py, v)))
     }
 
-    fn reconstruct(&self, py: Python<'_>, resolution: usize, n_points: usize, seed: u64) -> PyResult<PySurfaceMesh> {
+    fn reconstruct(
+        &self,
+        py: Python<'_>,
+        resolution: usize,
+        n_points: usize,
+        seed: u64,
+    ) -> PyResult<PySurfaceMesh> {
         let opts = extract_opts(resolution, n_points, seed)?;
         let s = py.detach(|| self.m.reconstruct_with(&opts))?;
         Ok(PySurfaceMesh { s })
@@ -451,8 +478,35 @@ impl PyGpis {
     }
 }
 
+/// The `level` set of a `(nx, ny, nz)` volume (`volume[i, j, k]` at `origin + (i, j, k) *
+/// spacing`) by marching tetrahedra; faces point towards lower values.
+#[pyfunction]
+fn marching_cubes(
+    py: Python<'_>,
+    volume: PyReadonlyArray3<'_, f64>,
+    level: f64,
+    spacing: [f64; 3],
+    origin: [f64; 3],
+) -> PyResult<PySurfaceMesh> {
+    let a = volume.as_array();
+    let [nx, ny, nz] = [a.shape()[0], a.shape()[1], a.shape()[2]];
+    let mut values = Vec::with_capacity(nx * ny * nz);
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                values.push(a[[i, j, k]]);
+            }
+        }
+    }
+    let grid = Grid3 { origin, spacing, dims: [nx, ny, nz] };
+    let mesh = py.detach(|| mc(&values, &grid, level))?;
+    let vertex_normals = mesh.vertex_normals();
+    Ok(PySurfaceMesh { s: ImplicitSurface { level, mesh, vertex_normals, ..Default::default() } })
+}
+
 /// Adds the surface classes to the `_core` module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(marching_cubes, m)?)?;
     m.add_class::<PyGp>()?;
     m.add_class::<PySurfaceMesh>()?;
     m.add_class::<PyUgpis>()?;

@@ -1,2 +1,8 @@
 //! Recognition from touch (Section III-A): Alg. 1 augmentation, Triangle-Net descriptors and
 //! inference, and scaled registration against the support set.
+pub mod augment;
+pub mod classifier;
+pub mod descriptor;
+pub mod registration;
+
+pub use augment::{AugmentParams, Augmenter, MeshGraph, OrientedCloud};

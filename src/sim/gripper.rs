@@ -172,7 +172,11 @@ impl GripperParams {
         let centre = self.pivot(side) + u * (self.finger_length / 2.0) + out * (self.finger_thickness / 2.0);
         GripperBox {
             pose: Isometry3::from_parts(Translation3::from(centre.coords), rot),
-            half: Vector3::new(self.finger_length / 2.0, self.finger_thickness / 2.0, self.finger_width / 2.0),
+            half: Vector3::new(
+                self.finger_length / 2.0,
+                self.finger_thickness / 2.0,
+                self.finger_width / 2.0,
+            ),
         }
     }
 
@@ -206,7 +210,8 @@ impl GripperParams {
     /// Radius of a sphere about the grasp centre that holds the whole gripper at any opening up to
     /// `max_opening`.
     pub fn bounding_radius(&self) -> f64 {
-        let palm_far = Vector3::new(self.finger_length + 2.0 * self.palm_half.x, self.palm_half.y, self.palm_half.z);
+        let palm_far =
+            Vector3::new(self.finger_length + 2.0 * self.palm_half.x, self.palm_half.y, self.palm_half.z);
         let reach = self.pivot_half_separation + self.finger_length + self.finger_thickness;
         palm_far.norm().max(Vector3::new(self.finger_length, reach, self.finger_width / 2.0).norm())
     }

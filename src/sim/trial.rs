@@ -1,1 +1,310 @@
-//! Grasp trials in rapier.
+//! Grasp trials in rapier: the paper's V-Rep test (Section IV-D), "a grasp is successful if the
+//! object does not fall under gravity".
+//!
+//! The object becomes a free dynamic body (its convex decomposition, computed once per mesh and
+//! cached process-wide), the palm is fixed at the grasp pose with the fingers at the grasp's
+//! opening, the fingers close under motor control with gravity off, and then gravity acts while the
+//! motors keep squeezing. The grasp **holds** when, over the gravity phase, the object's centre of
+//! mass moves at most [`TrialParams::max_displacement`] (2 cm) and both fingers still touch it.
+//! Trials are deterministic: one thread, fixed step, no randomness.
+use std::collections::HashMap;
+use std::hash::{DefaultHasher, Hash, Hasher};
+use std::sync::{Mutex, OnceLock};
+
+use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
+use parry3d::math::{Matrix as PMatrix, Vector as PVector};
+use parry3d::query;
+use parry3d::shape::{Cuboid, SharedShape};
+use rapier3d::prelude::{
+    ColliderBuilder, ColliderHandle, MassProperties, MotorModel, PhysicsWorld, RevoluteJointBuilder,
+    RigidBodyBuilder, RigidBodyHandle,
+};
+
+use crate::ensure_arg;
+use crate::error::{FistdError, Result};
+use crate::geometry::pose::{point_from_parry, point_to_parry, to_parry, vec_to_parry};
+use crate::geometry::{Pose, TriMesh};
+use crate::objects::ObjectModel;
+use crate::sim::gripper::{GripperBox, GripperParams, Side};
+
+/// Settings of a grasp trial. SI units.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrialParams {
+    /// Gripper geometry.
+    pub gripper: GripperParams,
+    /// Physics step (s).
+    pub dt: f64,
+    /// Closing phase, gravity off (s).
+    pub close_time: f64,
+    /// Gravity phase (s), at least 1 s for the paper's test.
+    pub hold_time: f64,
+    /// Gravity (world, m/s²).
+    pub gravity: Vector3<f64>,
+    /// Finger closing speed (rad/s) commanded to the joint motors.
+    pub close_speed: f64,
+    /// Largest motor torque per finger (N·m).
+    pub max_torque: f64,
+    /// Mass of each finger (kg).
+    pub finger_mass: f64,
+    /// Friction coefficient of finger pads and object (rapier averages the two).
+    pub friction: f64,
+    /// Largest displacement (m) of the object's centre of mass during the gravity phase for the
+    /// grasp to count as held.
+    pub max_displacement: f64,
+}
+
+impl Default for TrialParams {
+    fn default() -> Self {
+        Self {
+            gripper: GripperParams::default(),
+            dt: 1.0 / 200.0,
+            close_time: 0.4,
+            hold_time: 1.0,
+            gravity: Vector3::new(0.0, 0.0, -9.81),
+            close_speed: 4.0,
+            max_torque: 1.0,
+            finger_mass: 0.04,
+            friction: 1.0,
+            max_displacement: 0.02,
+        }
+    }
+}
+
+impl TrialParams {
+    /// Checks every parameter's domain.
+    pub fn validate(&self) -> Result<()> {
+        self.gripper.validate()?;
+        let pos =
+            [self.dt, self.close_time, self.hold_time, self.close_speed, self.max_torque, self.finger_mass];
+        ensure_arg!(
+            pos.iter().all(|v| v.is_finite() && *v > 0.0),
+            "dt, close_time, hold_time, close_speed, max_torque and finger_mass must be positive: {self:?}"
+        );
+        ensure_arg!(self.dt <= 0.02, "dt must be at most 0.02 s for stable contacts, got {}", self.dt);
+        ensure_arg!(
+            self.friction.is_finite() && self.friction >= 0.0,
+            "friction must be >= 0, got {}",
+            self.friction
+        );
+        ensure_arg!(
+            self.max_displacement.is_finite() && self.max_displacement > 0.0,
+            "max_displacement must be positive (m), got {}",
+            self.max_displacement
+        );
+        ensure_arg!(self.gravity.iter().all(|v| v.is_finite()), "gravity must be finite");
+        Ok(())
+    }
+}
+
+/// The outcome of one trial.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrialResult {
+    /// Whether the object was still held after the gravity phase.
+    pub success: bool,
+    /// Displacement (m) of the object's centre of mass during the gravity phase.
+    pub displacement: f64,
+    /// Displacement (m) of the centre of mass from its start, over the whole trial.
+    pub total_displacement: f64,
+    /// Rotation (rad) of the object from its start, over the whole trial.
+    pub rotation: f64,
+    /// Where each finger (`+y`, `-y`) touched the object at the end (world), if it did.
+    pub contacts: [Option<Point3<f64>>; 2],
+    /// Each finger's joint angle at the end of the closing phase (rad, the opening convention).
+    pub closed_angles: [f64; 2],
+    /// The object's final pose (object frame to world).
+    pub final_pose: Pose,
+}
+
+/// The convex decomposition (VHACD, parry's defaults) of `mesh`, object frame, computed once per
+/// distinct mesh per process and shared.
+pub fn convex_decomposition(mesh: &TriMesh) -> SharedShape {
+    static CACHE: OnceLock<Mutex<HashMap<u64, SharedShape>>> = OnceLock::new();
+    let mut h = DefaultHasher::new();
+    for v in mesh.vertices() {
+        v.coords.iter().for_each(|c| c.to_bits().hash(&mut h));
+    }
+    mesh.faces().hash(&mut h);
+    let key = h.finish();
+    let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
+    if let Some(s) = cache.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+        return s.clone();
+    }
+    // computed outside the lock: two threads may both compute a new mesh once, harmlessly
+    let verts: Vec<PVector> = mesh.vertices().iter().map(point_to_parry).collect();
+    let shape = SharedShape::convex_decomposition(&verts, mesh.faces());
+    cache.lock().unwrap_or_else(|e| e.into_inner()).entry(key).or_insert(shape).clone()
+}
+
+/// Whether the open gripper at `grasp_pose` (fingers at `opening`) intersects the object's true
+/// surface `shape` at `object_pose` (Table II's "collision free" test).
+pub fn gripper_collides(
+    gripper: &GripperParams,
+    grasp_pose: &Pose,
+    opening: f64,
+    shape: &SharedShape,
+    object_pose: &Pose,
+) -> bool {
+    let obj = to_parry(object_pose);
+    gripper.boxes(opening).iter().any(|b| {
+        let pose = to_parry(&(grasp_pose * b.pose));
+        let cuboid = Cuboid::new(vec_to_parry(&b.half));
+        query::intersection_test(&pose, &cuboid, &obj, &*shape.0).map(|r| r.intersecting).unwrap_or(false)
+    })
+}
+
+struct Rig {
+    world: PhysicsWorld,
+    object: RigidBodyHandle,
+    object_collider: ColliderHandle,
+    fingers: [(RigidBodyHandle, ColliderHandle); 2],
+    finger_boxes: [GripperBox; 2],
+}
+
+/// Runs one grasp trial of `object` (at `object_pose`) with the gripper at `grasp_pose` (the grasp
+/// frame of [`crate::sim::gripper`]) closing from `opening`.
+pub fn run_trial(
+    object: &ObjectModel,
+    object_pose: &Pose,
+    grasp_pose: &Pose,
+    opening: f64,
+    params: &TrialParams,
+) -> Result<TrialResult> {
+    params.validate()?;
+    let g = &params.gripper;
+    ensure_arg!(
+        opening.is_finite() && opening > g.closed_angle() && opening <= g.max_opening,
+        "opening must lie in ({:.3}, {:.3}] rad, got {opening}",
+        g.closed_angle(),
+        g.max_opening
+    );
+    let shape = convex_decomposition(&object.mesh);
+    let mut rig = build(object, &shape, object_pose, grasp_pose, opening, params)?;
+    let steps = |t: f64| (t / params.dt).round().max(1.0) as usize;
+    for _ in 0..steps(params.close_time) {
+        rig.world.step();
+    }
+    let start = centre(&rig);
+    let closed_angles = [0, 1].map(|k| finger_angle(&rig, grasp_pose, g, k, opening));
+    rig.world.gravity = vec_to_parry(&params.gravity);
+    for _ in 0..steps(params.hold_time) {
+        rig.world.step();
+    }
+    let end = centre(&rig);
+    let body = &rig.world.bodies[rig.object];
+    let final_pose = pose_from_parry(body.position());
+    let contacts = [0, 1].map(|k| finger_contact(&rig, k, &shape));
+    let displacement = (end - start).norm();
+    let success = displacement <= params.max_displacement && contacts.iter().all(Option::is_some);
+    Ok(TrialResult {
+        success,
+        displacement,
+        total_displacement: (final_pose.translation.vector - object_pose.translation.vector).norm(),
+        rotation: final_pose.rotation.angle_to(&object_pose.rotation),
+        contacts,
+        closed_angles,
+        final_pose,
+    })
+}
+
+fn build(
+    object: &ObjectModel,
+    shape: &SharedShape,
+    object_pose: &Pose,
+    grasp_pose: &Pose,
+    opening: f64,
+    params: &TrialParams,
+) -> Result<Rig> {
+    let g = &params.gripper;
+    let mut world = PhysicsWorld::new();
+    world.gravity = PVector::ZERO;
+    world.integration_parameters.dt = params.dt as f32;
+    let mu = params.friction as f32;
+
+    let i = object.inertia;
+    let inertia = PMatrix::from_cols_array(&std::array::from_fn(|k| i[(k % 3, k / 3)] as f32));
+    let mprops = MassProperties::with_inertia_matrix(PVector::ZERO, object.mass as f32, inertia);
+    let (obj_body, obj_col) = world.insert(
+        RigidBodyBuilder::dynamic()
+            .pose(to_parry(object_pose))
+            .additional_mass_properties(mprops)
+            .can_sleep(false),
+        ColliderBuilder::new(shape.clone()).density(0.0).friction(mu),
+    );
+
+    let palm_box = g.palm_box();
+    let (palm, _) = world.insert(
+        RigidBodyBuilder::fixed().pose(to_parry(grasp_pose)),
+        ColliderBuilder::cuboid(palm_box.half.x as f32, palm_box.half.y as f32, palm_box.half.z as f32)
+            .position(to_parry(&palm_box.pose))
+            .friction(mu),
+    );
+    let finger_boxes = [g.finger_box(Side::Pos, opening), g.finger_box(Side::Neg, opening)];
+    let fingers = [0, 1].map(|k| {
+        let side = Side::BOTH[k];
+        let pivot = g.pivot(side);
+        // the finger body's frame: the grasp frame's orientation, at the pivot
+        let body_pose = grasp_pose * Translation3::from(pivot.coords);
+        let local = Translation3::from(-pivot.coords) * finger_boxes[k].pose;
+        let b = finger_boxes[k].half;
+        let volume = 8.0 * b.x * b.y * b.z;
+        let (body, col) = world.insert(
+            RigidBodyBuilder::dynamic().pose(to_parry(&body_pose)).can_sleep(false),
+            ColliderBuilder::cuboid(b.x as f32, b.y as f32, b.z as f32)
+                .position(to_parry(&local))
+                .density((params.finger_mass / volume) as f32)
+                .friction(mu),
+        );
+        // positive joint angle closes the finger: about +z for the +y finger, -z for the other
+        let axis = PVector::new(0.0, 0.0, side.sign() as f32);
+        let joint = RevoluteJointBuilder::new(axis)
+            .local_anchor1(point_to_parry(&pivot))
+            .local_anchor2(PVector::ZERO)
+            .limits([0.0, (opening - g.closed_angle()) as f32])
+            .motor_model(MotorModel::ForceBased)
+            .motor_velocity(params.close_speed as f32, (params.max_torque / params.close_speed) as f32 * 4.0)
+            .motor_max_force(params.max_torque as f32)
+            .contacts_enabled(false);
+        (body, col, joint)
+    });
+    let mut out = [(obj_body, obj_col); 2];
+    for (k, (body, col, joint)) in fingers.into_iter().enumerate() {
+        world
+            .insert_multibody_joint(palm, body, joint)
+            .ok_or_else(|| FistdError::InvalidState("rapier refused the finger joint".into()))?;
+        out[k] = (body, col);
+    }
+    Ok(Rig { world, object: obj_body, object_collider: obj_col, fingers: out, finger_boxes })
+}
+
+/// Finger `k`'s current angle in the opening convention of [`crate::sim::gripper`].
+fn finger_angle(rig: &Rig, grasp_pose: &Pose, g: &GripperParams, k: usize, opening: f64) -> f64 {
+    let body = pose_from_parry(rig.world.bodies[rig.fingers[k].0].position());
+    let side = Side::BOTH[k];
+    let u = grasp_pose.rotation.inverse() * body.rotation * g.finger_dir(side, opening);
+    (side.sign() * u.y).atan2(-u.x)
+}
+
+fn centre(rig: &Rig) -> Point3<f64> {
+    point_from_parry(rig.world.bodies[rig.object].translation())
+}
+
+fn pose_from_parry(p: &parry3d::math::Pose) -> Pose {
+    let t = p.translation;
+    let q = p.rotation;
+    Pose::from_parts(
+        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
+        UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+            q.w as f64, q.x as f64, q.y as f64, q.z as f64,
+        )),
+    )
+}
+
+/// Where finger `k` touches the object (world), from an exact query with a 1 mm tolerance.
+fn finger_contact(rig: &Rig, k: usize, shape: &SharedShape) -> Option<Point3<f64>> {
+    let finger = &rig.world.colliders[rig.fingers[k].1];
+    let object = &rig.world.colliders[rig.object_collider];
+    let b = rig.finger_boxes[k].half;
+    let cuboid = Cuboid::new(vec_to_parry(&b));
+    let c = query::contact(finger.position(), &cuboid, object.position(), &*shape.0, 1e-3).ok()??;
+    Some(point_from_parry(c.point2))
+}

@@ -690,7 +690,9 @@ impl ExactGp {
         // beta2 = L22^-1 (y2 - m - L21 beta1).
         let m = self.hyper.mean;
         let mut b2: Vec<f64> = (0..k)
-            .map(|a| yb[a] - m - zs[a * n..(a + 1) * n].iter().zip(&self.beta).map(|(p, q)| p * q).sum::<f64>())
+            .map(|a| {
+                yb[a] - m - zs[a * n..(a + 1) * n].iter().zip(&self.beta).map(|(p, q)| p * q).sum::<f64>()
+            })
             .collect();
         small_forward(&s, k, &mut b2, 1);
         self.beta.extend_from_slice(&b2);
@@ -865,6 +867,8 @@ impl ExactGp {
                 }
             });
         }
+        // Room for the rows later touches append (amortised growth without 65 MB copies).
+        v.reserve(mq * (n / 4 + 64));
         let mut ssq = vec![0.0; mq];
         for (row, sg) in v.chunks(mq.max(1)).zip(&self.sign) {
             for (acc, t) in ssq.iter_mut().zip(row) {

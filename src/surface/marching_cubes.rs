@@ -105,6 +105,30 @@ impl TriMesh {
         self.faces.iter().map(|f| tri_area(&self.vertices, f)).sum()
     }
 
+    /// Area-weighted unit vertex normals from the face normals (outward for outward-oriented
+    /// faces; `[0, 0, 0]` for a vertex without a face of positive area).
+    pub fn vertex_normals(&self) -> Vec<[f64; 3]> {
+        let mut n = vec![[0.0; 3]; self.vertices.len()];
+        for f in &self.faces {
+            let [a, b, c] = f.map(|i| self.vertices[i as usize]);
+            let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+            let w = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+            let fnrm = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+            for i in f {
+                for d in 0..3 {
+                    n[*i as usize][d] += fnrm[d];
+                }
+            }
+        }
+        for v in &mut n {
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            if l > 0.0 {
+                v.iter_mut().for_each(|c| *c /= l);
+            }
+        }
+        n
+    }
+
     /// Signed enclosed volume (divergence theorem); positive for an outward-oriented closed mesh.
     pub fn signed_volume(&self) -> f64 {
         self.faces

@@ -43,7 +43,11 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     - ``normals`` ``(n_max, 3)``: their unit outward normals (world frame), zero-padded;
     - ``mask`` ``(n_max,)``: 1 for a filled row;
     - ``probe`` ``(3,)``: the probe centre;
-    - ``budget`` ``(1,)``: the share of the touch budget used.
+    - ``budget`` ``(1,)``: the share of the touch budget used;
+    - ``variance`` ``(G, G, G)`` (unless ``observe_variance=False``): the uGPIS posterior variance
+      (Section III-B) at the cell centres of a G×G×G grid over the workspace cube, divided by the
+      kernel's prior variance, so in [0, 1]; indexed ``[ix, iy, iz]``. It is updated incrementally
+      after every touch from the contacts (occupied) and the probe's free-space points (void).
 
     Until ``n_max`` contacts have arrived the buffer holds them all in order; after that it keeps
     a spatially even subset (a new contact replaces one of the closest kept pair when it lies
@@ -52,6 +56,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     ## Rewards
     ``reward="coverage"``: the increase in the share of the object's true surface within
     ``coverage_radius`` (1 cm) of some contact.
+    ``reward="variance"``: the reduction of the summed uGPIS grid variance, as a share of its sum
+    at the start of the episode (uncertainty-driven exploration).
 
     ## Starting State
     The object's orientation is uniform on SO(3) (``random_rotation``) and its centre is offset
@@ -65,7 +71,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     - ``object_id``: one YCB id (default ``"025_mug"``) or a ``fistd.objects.Mesh``;
     - ``objects``: a list of ids/meshes, or ``"ycb"`` for all 78, sampled uniformly per reset
       (overrides ``object_id``);
-    - ``action_mode``: ``"poke"`` or ``"move"``; ``reward``: ``"coverage"``;
+    - ``action_mode``: ``"poke"`` or ``"move"``; ``reward``: ``"coverage"`` or ``"variance"``;
+    - ``observe_variance`` (True) and ``variance_grid`` (G = 16);
     - ``probe_radius`` (0.005 m), ``max_touches`` (32), ``n_max`` (256), ``max_offset`` (0.02 m),
       ``random_rotation`` (True), ``workspace_radius`` (None: the largest candidate's radius plus
       the offset, a probe diameter and 1 cm), ``max_step`` (0.01 m), ``coverage_radius`` (0.01 m).
@@ -90,6 +97,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         workspace_radius: float | None = None,
         max_step: float = 0.01,
         coverage_radius: float = 0.01,
+        observe_variance: bool = True,
+        variance_grid: int = 16,
         render_mode: str | None = None,
     ) -> None:
         if render_mode is not None:
@@ -122,6 +131,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             workspace_radius=None if workspace_radius is None else float(workspace_radius),
             max_step=float(max_step),
             coverage_radius=float(coverage_radius),
+            observe_variance=bool(observe_variance),
+            variance_grid=int(variance_grid),
         )
         self.render_mode = render_mode
         self.object_ids: list[str] = self._core.object_ids

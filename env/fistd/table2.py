@@ -1,0 +1,169 @@
+"""Table II of the paper (Section IV-D): grasps detected on (1) raw tactile clouds, (2) uGPIS upsampled
+clouds and (3) the full object model, for the mug (A), the scissors (B) and the Phillips
+screwdriver (C).
+
+For each object one episode of ``fistd/TactileExplore-v0`` is run with ``SpreadPokes(pokes, seed)``
+(64 pokes by default). Its tactile cloud (contacts and outward normals, world) is row (1); uGPIS
+fitted on the contacts and free-space points and sampled with 16,384 points is row (2); 16,384
+area-uniform samples of the true mesh at the true pose, with the centre of mass known, are row (3).
+Columns: ① grasps detected (Alg. 2 with the paper's search grid), ② of them collision free against
+the true object (the open gripper's boxes against the mesh's convex decomposition), ③ success of
+the best-ranked (up to) 30 collision-free grasps in rapier trials, ④ = ③ × ② / ①.
+
+Run ``fistd table2`` (or ``python -m fistd.table2``); ``--help`` lists options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+OBJECTS = {"A": "025_mug", "B": "037_scissors", "C": "043_phillips_screwdriver"}
+ROWS = ["(1) Raw points", "(2) uGPIS", "(3) Full model"]
+N_UPSAMPLED = 16384
+MAX_TRIALS = 30
+
+# The paper's Table II: (total, collision free, successes, trials) per row and object.
+PAPER = {
+    ("(1) Raw points", "A"): (101, 29, 18, 29),
+    ("(1) Raw points", "B"): (64, 21, 13, 21),
+    ("(1) Raw points", "C"): (269, 44, 25, 30),
+    ("(2) uGPIS", "A"): (204, 80, 17, 30),
+    ("(2) uGPIS", "B"): (993, 668, 22, 30),
+    ("(2) uGPIS", "C"): (844, 276, 23, 30),
+    ("(3) Full model", "A"): (74, 74, 26, 30),
+    ("(3) Full model", "B"): (1816, 1816, 26, 30),
+    ("(3) Full model", "C"): (1085, 1085, 25, 30),
+}
+
+
+def _ugpis() -> Any:
+    """The uGPIS class if the surface module has landed, else None."""
+    try:
+        from fistd.surface import UGPIS
+    except ImportError:
+        return None
+    return UGPIS
+
+
+def evaluate(grasps: list[Any], mesh: Any, pose: np.ndarray, max_trials: int = MAX_TRIALS) -> dict[str, Any]:
+    """Columns ①–④ for a list of detected grasps (best first) on ``mesh`` at ``pose``."""
+    from fistd import grasp as fg
+
+    free = [g for g in grasps if not fg.collides(mesh, pose, g)]
+    tried = free[:max_trials]
+    wins = sum(fg.trial(mesh, pose, g).success for g in tried)
+    total = len(grasps)
+    overall = (wins / len(tried)) * len(free) / total if total and tried else 0.0
+    return {"total": total, "free": len(free), "wins": wins, "tried": len(tried), "overall": overall}
+
+
+def clouds(object_id: str, pokes: int, seed: int) -> tuple[dict[str, Any], np.ndarray]:
+    """Runs the scripted exploration; returns the tactile cloud and the true object pose."""
+    from fistd.envs.tactile_explore import TactileExploreEnv
+    from fistd.policies import SpreadPokes
+
+    env = TactileExploreEnv(object_id=object_id, max_touches=pokes)
+    policy = SpreadPokes(pokes, seed=seed)
+    obs, info = env.reset(seed=seed)
+    for _ in range(pokes):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        if terminated or truncated:
+            break
+    return env.tactile_cloud(), np.asarray(info["object_pose"], dtype=np.float64)
+
+
+def run(pokes: int = 64, seed: int = 0, max_trials: int = MAX_TRIALS, progress: bool = True) -> dict:
+    """Computes the table: ``{(row, letter): result or None (pending)}``."""
+    from tqdm import tqdm
+
+    from fistd import grasp as fg
+    from fistd import objects
+
+    ugpis = _ugpis()
+    results: dict[tuple[str, str], Any] = {}
+    bar = tqdm(total=len(OBJECTS) * len(ROWS), desc="table2", disable=not progress)
+    for letter, object_id in OBJECTS.items():
+        mesh = objects.load(object_id)
+        bar.set_postfix_str(f"{object_id}: exploring")
+        cloud, pose = clouds(object_id, pokes, seed)
+        pts, nrm = cloud["points"], cloud["normals"]
+        bar.set_postfix_str(f"{object_id}: raw")
+        raw = fg.detect(pts, nrm) if len(pts) >= 10 else []
+        results[(ROWS[0], letter)] = evaluate(raw, mesh, pose, max_trials)
+        bar.update()
+        if ugpis is None:
+            results[(ROWS[1], letter)] = None
+        else:
+            bar.set_postfix_str(f"{object_id}: uGPIS")
+            model = ugpis(pts, cloud["free"]).fit()
+            up, un = model.sample_surface(N_UPSAMPLED)
+            results[(ROWS[1], letter)] = evaluate(fg.detect(up, un), mesh, pose, max_trials)
+        bar.update()
+        bar.set_postfix_str(f"{object_id}: full model")
+        fp, fn = fg.model_cloud(mesh, pose, N_UPSAMPLED, seed)
+        results[(ROWS[2], letter)] = evaluate(fg.detect(fp, fn, com=pose[:3]), mesh, pose, max_trials)
+        bar.update()
+    bar.close()
+    return results
+
+
+def format_table(results: dict) -> str:
+    """Markdown: ours beside the paper's numbers."""
+    lines = [
+        "| Data type | Object | ① Total (paper) | ② Collision free (paper) | ③ Success (paper) | ④ ③×②/① (paper) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for row in ROWS:
+        for letter, object_id in OBJECTS.items():
+            pt, pf, pw, pn = PAPER[(row, letter)]
+            paper4 = 100.0 * pw / pn * pf / pt
+            r = results.get((row, letter))
+            name = f"{letter} {object_id}"
+            if r is None:
+                lines.append(
+                    f"| {row} | {name} | pending uGPIS ({pt}) | pending uGPIS ({pf}) | "
+                    f"pending uGPIS ({pw}/{pn}) | pending uGPIS ({paper4:.1f}%) |"
+                )
+                continue
+            lines.append(
+                f"| {row} | {name} | {r['total']} ({pt}) | {r['free']} ({pf}) | "
+                f"{r['wins']}/{r['tried']} ({pw}/{pn}) | {100.0 * r['overall']:.1f}% ({paper4:.1f}%) |"
+            )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``fistd table2``: reproduces Table II and prints it beside the paper's numbers."""
+    ap = argparse.ArgumentParser(prog="fistd table2", description=__doc__.splitlines()[0])
+    ap.add_argument("--pokes", type=int, default=64, help="scripted pokes per object (default 64)")
+    ap.add_argument("--seed", type=int, default=0, help="episode and policy seed (default 0)")
+    ap.add_argument("--trials", type=int, default=MAX_TRIALS, help="trials per cell (default 30)")
+    ap.add_argument("--out", help="also write the markdown table to this file")
+    ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    args = ap.parse_args(argv)
+    if args.pokes < 1 or args.trials < 1:
+        ap.error("--pokes and --trials must be at least 1")
+    t0 = time.perf_counter()
+    try:
+        results = run(args.pokes, args.seed, args.trials, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    table = format_table(results)
+    print(table)
+    print(f"\n{args.pokes} pokes, seed {args.seed}, {time.perf_counter() - t0:.0f} s")
+    if results.get((ROWS[1], "A"), 0) is None:
+        print("row (2) is pending uGPIS (fistd.surface.UGPIS is not available)")
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as f:
+            f.write(table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
