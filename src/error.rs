@@ -41,6 +41,10 @@ macro_rules! invalid_arg {
 #[macro_export]
 macro_rules! ensure_arg {
     ($cond:expr, $($t:tt)*) => {
-        if !$cond { return Err($crate::invalid_arg!($($t)*).into()); }
+        // `!(x > 0.0)` is deliberate: it also rejects NaN.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
+        if !($cond) {
+            return Err($crate::invalid_arg!($($t)*).into());
+        }
     };
 }

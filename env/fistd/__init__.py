@@ -3,11 +3,11 @@
 Importing the package registers ``fistd/TactileExplore-v0`` with Gymnasium.
 """
 
-from fistd import objects
+from fistd import grasp, objects
 from fistd._core import __version__
 from fistd.envs.tactile_explore import TactileExploreEnv
 
-__all__ = ["TactileExploreEnv", "__version__", "objects"]
+__all__ = ["TactileExploreEnv", "__version__", "grasp", "objects"]
 
 
 def _register() -> None:

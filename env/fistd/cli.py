@@ -75,7 +75,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_demo)
-    args = parser.parse_args(argv)
+    p = sub.add_parser("table2", help="Table II: grasps on raw, uGPIS and full-model clouds", add_help=False)
+    p.set_defaults(run=None, module="fistd.table2")
+    args, rest = parser.parse_known_args(argv)
+    if args.run is None:
+        import importlib
+
+        return importlib.import_module(args.module).main(rest)
+    if rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
     try:
         return args.run(args)
     except KeyboardInterrupt:

@@ -15,6 +15,9 @@ use crate::env::{ActionMode, ExploreConfig, ExploreEnv, Observation, RewardKind}
 use crate::geometry::pose;
 use crate::objects::YcbLibrary;
 
+/// Ray-cast answers: distances and normals.
+type RayHits<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>);
+
 /// One exploration env: candidate objects, world, probe, observation and reward.
 #[pyclass(module = "fistd._core")]
 pub struct ExploreCore {
@@ -164,7 +167,7 @@ impl ExploreCore {
         origins: PyReadonlyArray2<'py, f64>,
         directions: PyReadonlyArray2<'py, f64>,
         max_distance: f64,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+    ) -> PyResult<RayHits<'py>> {
         let (o, d) = (points_from("origins", &origins)?, vectors_from("directions", &directions)?);
         crate::ensure_arg!(
             o.len() == d.len(),
