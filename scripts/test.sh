@@ -10,13 +10,12 @@ python3 -m pip install --quiet -e ".[train,test]"
 YCB_DIR=$(python3 -c "import fistd.objects as o; print(o.ycb_dir())")
 export FISTD_YCB_DIR="$YCB_DIR"
 
-echo "== lint"
+echo "== lint (clippy, which needs a build of its own, is in scripts/lint.sh)"
 cargo fmt --check
 python3 -m ruff check env agents tests benches
-cargo clippy --quiet --all-targets -- -D warnings
 
 echo "== cargo test"
-cargo test --quiet 2>&1 | tail -n 40
+cargo test --quiet 2>&1 | tail -n 60
 
 echo "== pytest"
 python3 -m pytest -q tests
