@@ -35,13 +35,17 @@ def main() -> None:
     p.add_argument("--no-rust", action="store_true")
     args = p.parse_args()
     print(f"fistd {fistd.__version__}, one process, one thread")
-    for object_id, mode in [("025_mug", "poke"), ("037_scissors", "poke"), ("025_mug", "move")]:
+    runs = [("025_mug", "poke", False), ("037_scissors", "poke", False), ("025_mug", "move", False),
+            ("025_mug", "poke", True)]
+    for object_id, mode, variance in runs:
         dim = 4 if mode == "poke" else 3
-        wrapped = gym.make("fistd/TactileExplore-v0", object_id=object_id, action_mode=mode)
+        steps = args.steps if not variance else max(args.steps // 100, 200)
+        wrapped = gym.make("fistd/TactileExplore-v0", object_id=object_id, action_mode=mode,
+                           observe_variance=variance)
         bare = wrapped.unwrapped
-        w = python_steps_per_second(wrapped, args.steps, dim)
-        b = python_steps_per_second(bare, args.steps, dim)
-        print(f"python env steps/s {object_id} {mode}: gym.make {w:.0f}, unwrapped {b:.0f}")
+        w = python_steps_per_second(wrapped, steps, dim)
+        b = python_steps_per_second(bare, steps, dim)
+        print(f"python env steps/s {object_id} {mode} variance={variance}: gym.make {w:.0f}, unwrapped {b:.0f}")
     if not args.no_rust:
         env = dict(os.environ, FISTD_YCB_DIR=str(objects.ycb_dir()))
         out = subprocess.run(

@@ -6,8 +6,9 @@ Importing the package registers ``fistd/TactileExplore-v0`` with Gymnasium.
 from fistd import grasp, objects
 from fistd._core import __version__
 from fistd.envs.tactile_explore import TactileExploreEnv
+from fistd.surface import GPIS, UGPIS, GaussianProcess
 
-__all__ = ["TactileExploreEnv", "__version__", "grasp", "objects"]
+__all__ = ["GPIS", "UGPIS", "GaussianProcess", "TactileExploreEnv", "__version__", "grasp", "objects"]
 
 
 def _register() -> None:

@@ -77,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(run=_demo)
     p = sub.add_parser("table2", help="Table II: grasps on raw, uGPIS and full-model clouds", add_help=False)
     p.set_defaults(run=None, module="fistd.table2")
+    p = sub.add_parser("reconstruction", help="uGPIS vs GPIS Chamfer table after scripted pokes", add_help=False)
+    p.set_defaults(run=None, module="fistd.reconstruction")
     args, rest = parser.parse_known_args(argv)
     if args.run is None:
         import importlib
