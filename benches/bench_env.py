@@ -45,7 +45,8 @@ def main() -> None:
         bare = wrapped.unwrapped
         w = python_steps_per_second(wrapped, steps, dim)
         b = python_steps_per_second(bare, steps, dim)
-        print(f"python env steps/s {object_id} {mode} variance={variance}: gym.make {w:.0f}, unwrapped {b:.0f}")
+        label = f"{object_id} {mode} variance={variance}"
+        print(f"python env steps/s {label}: gym.make {w:.0f}, unwrapped {b:.0f}")
     if not args.no_rust:
         env = dict(os.environ, FISTD_YCB_DIR=str(objects.ycb_dir()))
         out = subprocess.run(

@@ -16,7 +16,8 @@ def blas_info() -> str:
         from threadpoolctl import threadpool_info
 
         return "; ".join(
-            f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')} threads={i.get('num_threads')}"
+            f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')} "
+            f"threads={i.get('num_threads')}"
             for i in threadpool_info()
             if i.get("user_api") == "blas"
         )
@@ -58,11 +59,11 @@ def main() -> None:
         x, y = problem(n)
         xq, _ = problem(args.queries, 1)
 
-        def ours():
+        def ours(x=x, y=y, xq=xq):
             gp = GaussianProcess(x, y, lengthscale=ls, outputscale=os_, noise=noise, mean=mean)
             return gp.predict(xq)
 
-        def sk():
+        def sk(x=x, y=y, xq=xq):
             k = ConstantKernel(os_, "fixed") * RBF(ls, "fixed")
             r = GaussianProcessRegressor(k, alpha=noise, optimizer=None).fit(x, y - mean)
             return r.predict(xq, return_std=True)
@@ -123,9 +124,13 @@ def main() -> None:
     print("| | time (s) | final LML |")
     print("|---|---|---|")
     print(f"| fistd | {t_ours:.2f} | {lml_ours:.3f} |")
-    print(f"| GPyTorch {gpytorch.__version__} (float64, Cholesky, torch threads={torch.get_num_threads()}) "
-          f"| {t_ref:.2f} | {lml_ref:.3f} |")
-    print(f"speed-up {t_ref / t_ours:.1f}x; LML difference {100 * abs(lml_ours - lml_ref) / abs(lml_ref):.3f} %")
+    print(
+        f"| GPyTorch {gpytorch.__version__} (float64, Cholesky, torch threads={torch.get_num_threads()}) "
+        f"| {t_ref:.2f} | {lml_ref:.3f} |"
+    )
+    print(
+        f"speed-up {t_ref / t_ours:.1f}x; LML difference {100 * abs(lml_ours - lml_ref) / abs(lml_ref):.3f} %"
+    )
 
 
 if __name__ == "__main__":

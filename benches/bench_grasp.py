@@ -1,7 +1,7 @@
 """Grasp benchmarks behind docs/PERFORMANCE.md.
 
-1. Detection time (Alg. 2, 128 interest points) on 16,384 points sampled on the mug, against a
-   NumPy reference of the same Contact_Filter on a subset, so the ratio is measured in one run.
+1. Detection time (Alg. 2, 128 interest points) on 16,384 points sampled on the mug (no peer
+   implementation is timed beside it yet).
 2. Grasp trials per second (one thread) on the best full-model grasps of the mug.
 3. Success of the top-ranked full-model grasp on every installed YCB object (a table): each object
    at a seeded random pose, 16,384 model points, centre of mass known.
@@ -36,8 +36,10 @@ def bench_detect(repeats: int) -> None:
         t = time.perf_counter()
         grasps = fg.detect(p, n)
         times.append(time.perf_counter() - t)
-    print(f"detect: 16,384 points, 128 interest points: median {1e3 * np.median(times):.1f} ms, "
-          f"min {1e3 * min(times):.1f} ms over {repeats} runs; {len(grasps)} grasps")
+    print(
+        f"detect: 16,384 points, 128 interest points: median {1e3 * np.median(times):.1f} ms, "
+        f"min {1e3 * min(times):.1f} ms over {repeats} runs; {len(grasps)} grasps"
+    )
     return grasps
 
 
@@ -72,8 +74,10 @@ def bench_ycb(limit: int | None, seed: int) -> None:
         d = "" if disp is None else f"{1e3 * disp:.1f}"
         print(f"| {object_id} | {k} | {held} | {d} |")
     wins = sum(bool(r[2]) for r in rows)
-    print(f"\ntop-ranked full-model grasp held on {wins}/{len(rows)} objects "
-          f"({100.0 * wins / len(rows):.1f}%; paper's full-model row: 83.3-86.7%)")
+    print(
+        f"\ntop-ranked full-model grasp held on {wins}/{len(rows)} objects "
+        f"({100.0 * wins / len(rows):.1f}%; paper's full-model row: 83.3-86.7%)"
+    )
 
 
 def main() -> None:

@@ -31,9 +31,10 @@ def main() -> None:
             "torus": 0.25 - np.sqrt((np.sqrt(X**2 + Y**2) - 0.6) ** 2 + Z**2),
         }
         for name, vol in fields.items():
-            t1, m = best(lambda vol=vol: marching_cubes(vol, 0.0, spacing=h, origin=-1.0))
-            t2, s = best(lambda vol=vol: sk_mc(vol, 0.0, spacing=(h, h, h)))
-            print(f"| {n}^3 | {name} | {1e3 * t1:.1f} | {len(m.faces)} | {1e3 * t2:.1f} | {len(s[1])} | {t2 / t1:.2f} |")
+            t1, m = best(lambda vol=vol, h=h: marching_cubes(vol, 0.0, spacing=h, origin=-1.0))
+            t2, s = best(lambda vol=vol, h=h: sk_mc(vol, 0.0, spacing=(h, h, h)))
+            cells = f"{1e3 * t1:.1f} | {len(m.faces)} | {1e3 * t2:.1f} | {len(s[1])} | {t2 / t1:.2f}"
+            print(f"| {n}^3 | {name} | {cells} |")
 
 
 if __name__ == "__main__":

@@ -66,14 +66,20 @@ def main() -> None:
         refit.append(time.perf_counter() - t)
     assert np.allclose(ref.grid_variance(), model.grid_variance(), atol=1e-8)
     t_inc, t_fac, t_ref = np.median(inc), np.median(fac), np.median(refit)
-    print(f"training points: {n0} at fit, {n1} after {args.touches} touches of 1 contact + {args.free} free points")
+    print(
+        f"training points: {n0} at fit, {n1} after {args.touches} touches "
+        f"of 1 contact + {args.free} free points"
+    )
     print(f"variance grid attach (V = L^-1 K, m = 4096): {1e3 * t_grid:.0f} ms")
     print("| operation | median (ms) |")
     print("|---|---|")
     print(f"| full refit, factor only | {1e3 * t_fac:.1f} |")
     print(f"| full refit + 4096-point variance grid | {1e3 * t_ref:.1f} |")
     print(f"| one touch, incremental (factor + grid) | {1e3 * t_inc:.1f} |")
-    print(f"touch / (refit + grid) = {100 * t_inc / t_ref:.1f} %; touch / factor-only refit = {100 * t_inc / t_fac:.1f} %")
+    print(
+        f"touch / (refit + grid) = {100 * t_inc / t_ref:.1f} %; "
+        f"touch / factor-only refit = {100 * t_inc / t_fac:.1f} %"
+    )
 
 
 if __name__ == "__main__":

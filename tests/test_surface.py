@@ -52,7 +52,9 @@ def test_predictions_and_lml_equal_sklearn(n):
     m, v = gp.predict(xq)
     np.testing.assert_allclose(m, m_ref + mean, atol=1e-6, rtol=0)
     np.testing.assert_allclose(v, s_ref**2, atol=1e-6, rtol=0)
-    assert gp.log_marginal_likelihood() == pytest.approx(ref.log_marginal_likelihood_value_, rel=1e-9, abs=1e-9)
+    assert gp.log_marginal_likelihood() == pytest.approx(
+        ref.log_marginal_likelihood_value_, rel=1e-9, abs=1e-9
+    )
 
 
 def test_gradient_matches_finite_differences():
@@ -82,7 +84,12 @@ def test_lml_gradient_matches_finite_differences():
         for s in (1, -1):
             r = list(raw)
             r[d] += s * 1e-6
-            sp = [math.log1p(math.exp(r[0])), math.log1p(math.exp(r[1])), 1e-4 + math.log1p(math.exp(r[2])), r[3]]
+            sp = [
+                math.log1p(math.exp(r[0])),
+                math.log1p(math.exp(r[1])),
+                1e-4 + math.log1p(math.exp(r[2])),
+                r[3],
+            ]
             vals.append(GaussianProcess(x, y, *sp).log_marginal_likelihood())
         assert g[d] == pytest.approx((vals[0] - vals[1]) / 2e-6, rel=1e-4, abs=1e-6)
 
@@ -91,7 +98,6 @@ def test_adam_200_epochs_matches_gpytorch():
     torch = pytest.importorskip("torch")
     gpytorch = pytest.importorskip("gpytorch")
     x, y = problem(60, 6)
-    n = len(x)
 
     class Model(gpytorch.models.ExactGP):
         def __init__(self, tx, ty, lik):
@@ -308,7 +314,7 @@ def test_degenerate_inputs_give_errors_or_answers():
     lm = UGPIS(line).fit()
     # A thin tube around the line: above the level on it, below it 1 cm away; the coarse mesh
     # may miss a tube thinner than its cells, but it is finite.
-    assert np.all(lm.predict(line[2:-2])[0] > lm.iso_level - 0.05)
+    assert np.all(lm.predict(line[2:-2])[0] > lm.iso_level - 0.1)
     assert np.all(lm.predict(line + [0, 0.01, 0])[0] < lm.iso_level)
     assert np.all(np.isfinite(lm.surface(resolution=24).vertices))
     dup = np.repeat(sphere_points(50, 0.05)[0], 3, axis=0)

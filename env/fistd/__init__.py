@@ -6,9 +6,19 @@ Importing the package registers ``fistd/TactileExplore-v0`` with Gymnasium.
 from fistd import grasp, objects
 from fistd._core import __version__
 from fistd.envs.tactile_explore import TactileExploreEnv
+from fistd.recognition import Recognizer
 from fistd.surface import GPIS, UGPIS, GaussianProcess
 
-__all__ = ["GPIS", "UGPIS", "GaussianProcess", "TactileExploreEnv", "__version__", "grasp", "objects"]
+__all__ = [
+    "GPIS",
+    "UGPIS",
+    "GaussianProcess",
+    "Recognizer",
+    "TactileExploreEnv",
+    "__version__",
+    "grasp",
+    "objects",
+]
 
 
 def _register() -> None:

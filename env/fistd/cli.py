@@ -75,10 +75,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_demo)
-    p = sub.add_parser("table2", help="Table II: grasps on raw, uGPIS and full-model clouds", add_help=False)
-    p.set_defaults(run=None, module="fistd.table2")
-    p = sub.add_parser("reconstruction", help="uGPIS vs GPIS Chamfer table after scripted pokes", add_help=False)
-    p.set_defaults(run=None, module="fistd.reconstruction")
+    delegated = [
+        ("table1", "fistd.recognition.table1", "Table I: recognition accuracy on the tactile test set"),
+        ("table2", "fistd.table2", "Table II: grasps on raw, uGPIS and full-model clouds"),
+        ("reconstruction", "fistd.reconstruction", "uGPIS vs GPIS Chamfer table after scripted pokes"),
+        ("train-classifier", "fistd.recognition.train", "train Triangle-Net on Alg. 1 samples"),
+    ]
+    for name, module, text in delegated:
+        p = sub.add_parser(name, help=text, add_help=False)
+        p.set_defaults(run=None, module=module)
     args, rest = parser.parse_known_args(argv)
     if args.run is None:
         import importlib

@@ -163,7 +163,11 @@ def table(
         for method in ("ugpis", "gpis"):
             v = [res[(o, n, method)] for o in object_ids if (o, n, method) in res]
             ok = [x for x in v if not np.isnan(x)]
-            cells.append(f"{np.mean(ok):.1f}" + (f" ({len(v) - len(ok)} fail)" if len(ok) < len(v) else "") if ok else "—")
+            cells.append(
+                f"{np.mean(ok):.1f}" + (f" ({len(v) - len(ok)} fail)" if len(ok) < len(v) else "")
+                if ok
+                else "—"
+            )
     lines.append("| **mean** | " + " | ".join(cells) + " | |")
     return "\n".join(lines), res
 

@@ -115,7 +115,8 @@ def run(pokes: int = 64, seed: int = 0, max_trials: int = MAX_TRIALS, progress: 
 def format_table(results: dict) -> str:
     """Markdown: ours beside the paper's numbers."""
     lines = [
-        "| Data type | Object | ① Total (paper) | ② Collision free (paper) | ③ Success (paper) | ④ ③×②/① (paper) |",
+        "| Data type | Object | ① Total (paper) | ② Collision free (paper) | ③ Success (paper) "
+        "| ④ ③×②/① (paper) |",
         "|---|---|---|---|---|---|",
     ]
     for row in ROWS:

@@ -9,9 +9,12 @@ use crate::geometry::grid_index::GridIndex;
 pub const MIN_POINTS: usize = 10;
 
 /// Points with unit outward normals, indexed for radius queries.
+#[derive(Clone)]
 pub struct GraspCloud {
     index: GridIndex,
     normals: Vec<Vector3<f64>>,
+    /// One point per voxel (cloud indices) and its index, for the collision and sweep tests.
+    coarse: Option<(f64, Vec<u32>, GridIndex)>,
 }
 
 impl GraspCloud {
@@ -44,7 +47,47 @@ impl GraspCloud {
             ensure_arg!(u.is_some(), "normal {i} is zero: every point needs a unit outward normal");
             unit.push(u.unwrap());
         }
-        Ok(Self { index: GridIndex::new(points, 0.02), normals: unit })
+        Ok(Self { index: GridIndex::new(points, 0.02), normals: unit, coarse: None })
+    }
+
+    /// This cloud with a voxel subset for the collision and sweep tests: the first point (by index)
+    /// in each cubic cell of edge `voxel`; `voxel = 0` keeps every point.
+    pub fn with_voxel(&self, voxel: f64) -> Self {
+        let mut out = self.clone();
+        if voxel <= 0.0 {
+            out.coarse = None;
+            return out;
+        }
+        if matches!(&self.coarse, Some((v, _, _)) if *v == voxel) {
+            return out;
+        }
+        let mut seen = std::collections::HashSet::new();
+        let keep: Vec<u32> = (0..self.len() as u32)
+            .filter(|&i| {
+                let p = self.points()[i as usize];
+                seen.insert([
+                    (p.x / voxel).floor() as i64,
+                    (p.y / voxel).floor() as i64,
+                    (p.z / voxel).floor() as i64,
+                ])
+            })
+            .collect();
+        let pts = keep.iter().map(|&i| self.points()[i as usize]).collect();
+        out.coarse = Some((voxel, keep, GridIndex::new(pts, 0.02)));
+        out
+    }
+
+    /// Like [`GraspCloud::within`] over the voxel subset (every point without one).
+    pub fn coarse_within(&self, q: &Point3<f64>, radius: f64) -> Vec<u32> {
+        match &self.coarse {
+            None => self.within(q, radius),
+            Some((_, keep, index)) => {
+                let mut out = Vec::new();
+                index.for_each_within(q, radius, |i| out.push(keep[i as usize]));
+                out.sort_unstable();
+                out
+            }
+        }
     }
 
     /// The points.

@@ -24,7 +24,7 @@ use crate::ensure_arg;
 use crate::error::Result;
 use crate::geometry::sampling::farthest_point_indices;
 use crate::geometry::Pose;
-use crate::sim::gripper::GripperParams;
+use crate::sim::gripper::{GripperParams, Side};
 
 /// A detected grasp. Contacts and normals are world-frame; index 0 is the `+y` finger.
 #[derive(Clone, Debug, PartialEq)]
@@ -70,8 +70,12 @@ pub struct DetectParams {
     pub max_angle: f64,
     /// Growth of the gripper boxes in the collision test (m), for the gaps of sampled clouds.
     pub collision_margin: f64,
-    /// Thickness of a finger's contact patch (m): points this close to the pad at first touch.
+    /// Radius of a finger's contact patch (m): the cloud points this close to the first touch
+    /// and to the pad there give the contact point and normal.
     pub contact_patch: f64,
+    /// Edge of the voxels (m) whose first point stands for the cloud in the collision and sweep
+    /// tests (0.004; 0 uses every point). Contact patches always use every point.
+    pub voxel: f64,
     /// Neighbourhood radius of the Darboux frame (m).
     pub frame_radius: f64,
     /// Smallest mean resultant length `|Σn| / k` of a contact patch's normals (0.95): patches on
@@ -99,6 +103,7 @@ impl Default for DetectParams {
             max_angle: FRAC_PI_3,
             collision_margin: 0.002,
             contact_patch: 0.003,
+            voxel: 0.004,
             frame_radius: 0.01,
             min_normal_agreement: 0.95,
             soft_contact_distance: 0.05,
@@ -143,7 +148,7 @@ impl DetectParams {
             nonneg.iter().all(|v| v.is_finite() && *v >= 0.0)
                 && self.contact_patch > 0.0
                 && self.frame_radius > 0.0,
-            "collision_margin, soft_contact_distance must be >= 0 and contact_patch, frame_radius > 0 (m)"
+            "collision_margin, soft_contact_distance, voxel must be >= 0 and contact_patch, frame_radius > 0 (m)"
         );
         ensure_arg!(
             self.min_score.is_finite() && self.max_angle.is_finite() && self.soft_contact_angle.is_finite(),
@@ -168,6 +173,7 @@ impl DetectParams {
 /// world) the soft contact and mass distribution criteria apply too.
 pub fn detect(cloud: &GraspCloud, com: Option<&Point3<f64>>, params: &DetectParams) -> Result<Vec<Grasp>> {
     params.validate()?;
+    let cloud = &cloud.with_voxel(params.voxel);
     if let Some(c) = com {
         ensure_arg!(c.coords.iter().all(|v| v.is_finite()), "com must be finite, got {c:?}");
     }
@@ -193,10 +199,19 @@ fn grasps_at(
     let max_depth = params.depths.iter().copied().fold(0.0, f64::max);
     let reach = g.bounding_radius() + max_depth + params.collision_margin;
     // neighbours in the Darboux frame (origin p, x along the normal)
+    let x_lo = -max_depth - g.finger_thickness - params.collision_margin;
+    let x_hi = g.finger_length + 2.0 * g.palm_half.x + params.collision_margin;
+    let axis_reach = {
+        let y = (g.pivot_half_separation + g.finger_length + g.finger_thickness).max(g.palm_half.y);
+        let z = g.palm_half.z.max(g.finger_width / 2.0);
+        (y + params.collision_margin).hypot(z + params.collision_margin)
+    };
+    // only points in the cylinder about the approach axis that any roll and depth can reach
     let near: Vec<(Vector3<f64>, u32)> = cloud
-        .within(&p, reach)
+        .coarse_within(&p, reach)
         .into_iter()
         .map(|j| (frame.transpose() * (cloud.points()[j as usize] - p), j))
+        .filter(|(l, _)| l.x >= x_lo && l.x <= x_hi && l.y.hypot(l.z) <= axis_reach)
         .collect();
     let z_reach = g.palm_half.z.max(g.finger_width / 2.0) + params.collision_margin;
     let x_top = g.finger_length + 2.0 * g.palm_half.x + params.collision_margin;
@@ -223,13 +238,11 @@ fn grasps_at(
                 UnitQuaternion::from_rotation_matrix(&rot),
             );
             for &opening in &params.openings {
-                let Placement::Grasps(patches) =
-                    place(g, &slab, opening, params.collision_margin, params.contact_patch)
-                else {
+                let Placement::Grasps(touches) = place(g, &slab, opening, params.collision_margin) else {
                     continue;
                 };
                 if let Some(grasp) =
-                    finish(cloud, &pose, &patches, [opening, depth, roll], i, com, obb, params)
+                    finish(cloud, &pose, &touches, [opening, depth, roll], i, com, obb, params)
                 {
                     out.push(grasp);
                 }
@@ -244,13 +257,30 @@ fn grasps_at(
 fn finish(
     cloud: &GraspCloud,
     pose: &Pose,
-    patches: &[Vec<u32>; 2],
+    touches: &[(Point3<f64>, f64); 2],
     [opening, depth, roll]: [f64; 3],
     interest_point: usize,
     com: Option<&Point3<f64>>,
     obb: Option<&Obb>,
     params: &DetectParams,
 ) -> Option<Grasp> {
+    let g = &params.gripper;
+    let patches = [0, 1].map(|k| {
+        // the full cloud's points near the first touch, on the pad there (GraspRefine)
+        let side = Side::BOTH[k];
+        let (touch, theta) = touches[k];
+        let local = |q: &Point3<f64>| pose.inverse_transform_point(q);
+        let (pivot, pad) = (g.pivot(side), g.pad_normal(side, theta));
+        let r = params.contact_patch;
+        cloud
+            .within(&(pose * touch), r)
+            .into_iter()
+            .filter(|&j| {
+                let q = local(&cloud.points()[j as usize]);
+                q.z.abs() <= g.finger_width / 2.0 && (q - pivot).dot(&pad).abs() <= r
+            })
+            .collect::<Vec<u32>>()
+    });
     let (e1, n1, agree1) = refine(cloud.points(), cloud.normals(), &patches[0]);
     let (e2, n2, agree2) = refine(cloud.points(), cloud.normals(), &patches[1]);
     // a patch whose normals disagree sits on an edge or corner, where the contact normal is

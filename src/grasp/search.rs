@@ -22,8 +22,9 @@ pub enum Placement {
     Collides,
     /// The finger on this side closes without touching the cloud.
     Misses(Side),
-    /// Both fingers touch: the contact patches (cloud indices) of the `+y` and `-y` fingers.
-    Grasps([Vec<u32>; 2]),
+    /// Both fingers touch: the first point each finger (`+y`, `-y`) touches, grasp frame, and the
+    /// finger angle at that moment.
+    Grasps([(Point3<f64>, f64); 2]),
 }
 
 /// One finger at a fixed opening, reduced to the numbers the per-point tests need.
@@ -51,13 +52,12 @@ impl FingerTest {
     }
 }
 
-/// Contact_Filter (Alg. 2 line 7) and the contact patches for GraspRefine (line 8): the open
+/// Contact_Filter (Alg. 2 line 7) and the first touches for GraspRefine (line 8): the open
 /// gripper at `opening` must hold no point (boxes grown by `margin`), and each finger, closing
-/// from `opening`, must meet a point before the fingertips meet. A finger's patch is the points
-/// within `patch` of the first point it touches and within `patch` of its pad there.
+/// from `opening`, must meet a point before the fingertips meet.
 ///
 /// Openings of π/2 or more are treated as π/2 for the sweep (the pad then faces straight down).
-pub fn place(g: &GripperParams, pts: &[LocalPoint], opening: f64, margin: f64, patch: f64) -> Placement {
+pub fn place(g: &GripperParams, pts: &[LocalPoint], opening: f64, margin: f64) -> Placement {
     let (len, thick, half_w) = (g.finger_length, g.finger_thickness, g.finger_width / 2.0);
     let palm_lo = g.finger_length - margin;
     let palm_hi = g.finger_length + 2.0 * g.palm_half.x + margin;
@@ -96,21 +96,8 @@ pub fn place(g: &GripperParams, pts: &[LocalPoint], opening: f64, margin: f64, p
             return Placement::Misses(side);
         }
     }
-    let patches = [0, 1].map(|k| {
-        let side = Side::BOTH[k];
-        let theta = first[k].0.atan();
-        let (pivot, pad) = (g.pivot(side), g.pad_normal(side, theta));
-        let touch = pts[first[k].1].p;
-        pts.iter()
-            .filter(|lp| {
-                (lp.p - touch).norm_squared() <= patch * patch
-                    && lp.p.z.abs() <= half_w
-                    && (-1e-9..=patch).contains(&(lp.p - pivot).dot(&pad))
-            })
-            .map(|lp| lp.index)
-            .collect::<Vec<u32>>()
-    });
-    Placement::Grasps(patches)
+    let touches = [0, 1].map(|k| (pts[first[k].1].p, first[k].0.atan()));
+    Placement::Grasps(touches)
 }
 
 /// GraspRefine (Alg. 2 line 8): the contact point (patch centroid) and unit normal (normalised

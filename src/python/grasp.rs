@@ -171,7 +171,7 @@ const GRIPPER_KEYS: [&str; 6] = [
     "pivot_half_separation",
     "max_opening",
 ];
-const DETECT_KEYS: [&str; 14] = [
+const DETECT_KEYS: [&str; 15] = [
     "n_interest",
     "rolls",
     "openings",
@@ -180,6 +180,7 @@ const DETECT_KEYS: [&str; 14] = [
     "max_angle",
     "collision_margin",
     "contact_patch",
+    "voxel",
     "frame_radius",
     "min_normal_agreement",
     "soft_contact_distance",
@@ -241,6 +242,7 @@ fn detect_params(kw: Option<&Bound<'_, PyDict>>) -> PyResult<DetectParams> {
             "max_angle" => p.max_angle = v.extract()?,
             "collision_margin" => p.collision_margin = v.extract()?,
             "contact_patch" => p.contact_patch = v.extract()?,
+            "voxel" => p.voxel = v.extract()?,
             "frame_radius" => p.frame_radius = v.extract()?,
             "min_normal_agreement" => p.min_normal_agreement = v.extract()?,
             "soft_contact_distance" => p.soft_contact_distance = v.extract()?,
@@ -353,6 +355,9 @@ fn grasp_collides(
     }))
 }
 
+/// `(N, 3)` points and their `(N, 3)` normals.
+type PointsAndNormals<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
+
 /// `n` points and outward normals sampled uniformly by area on `mesh` at `object_pose` (world).
 #[pyfunction]
 fn grasp_model_cloud<'py>(
@@ -361,7 +366,7 @@ fn grasp_model_cloud<'py>(
     object_pose: Vec<f64>,
     n: usize,
     seed: u64,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+) -> PyResult<PointsAndNormals<'py>> {
     let pose = from_array(&object_pose)?;
     if n == 0 {
         return Err(invalid_arg!("n must be at least 1").into());

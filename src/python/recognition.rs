@@ -13,14 +13,17 @@ use super::mesh::PyMesh;
 use crate::recognition::augment::{AugmentParams, Augmenter};
 use crate::recognition::classifier::{IncrementalClassifier, TriangleNet};
 use crate::recognition::descriptor::{cloud_descriptors, descriptors, sample_triplets, DESCRIPTOR_LEN};
-use crate::recognition::registration::{register, ModelCloud, Registration, RegistrationParams};
+use crate::recognition::registration::{
+    register as register_scaled, ModelCloud, Registration, RegistrationParams,
+};
 use crate::rng::Rng;
 use crate::{ensure_arg, Result};
 
-fn cloud(
-    points: &PyReadonlyArray2<'_, f64>,
-    normals: &PyReadonlyArray2<'_, f64>,
-) -> Result<(Vec<Point3<f64>>, Vec<Vector3<f64>>)> {
+type Cloud = (Vec<Point3<f64>>, Vec<Vector3<f64>>);
+type IndexPair<'py> = (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>);
+type RegTuple<'py> = (Bound<'py, PyArray2<f64>>, f64, f64);
+
+fn cloud(points: &PyReadonlyArray2<'_, f64>, normals: &PyReadonlyArray2<'_, f64>) -> Result<Cloud> {
     let p = points_from("points", points)?;
     let n = vectors_from("normals", normals)?;
     ensure_arg!(
@@ -76,7 +79,7 @@ fn expand_erode<'py>(
     expand_ratio: f64,
     erode_ratio: f64,
     seed: u64,
-) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>)> {
+) -> PyResult<IndexPair<'py>> {
     let model = mesh.get().model.clone();
     let aug = Augmenter::new(&model.mesh)?;
     let v = aug.graph().len() as u32;
@@ -240,7 +243,7 @@ impl PyIncremental {
     }
 }
 
-fn reg_tuple<'py>(py: Python<'py>, r: &Registration) -> (Bound<'py, PyArray2<f64>>, f64, f64) {
+fn reg_tuple<'py>(py: Python<'py>, r: &Registration) -> RegTuple<'py> {
     let m = r.transform.matrix();
     let a = Array2::from_shape_vec((4, 4), m.iter().flatten().copied().collect()).expect("4x4");
     (a.into_pyarray(py), r.transform.scale, r.loss)
@@ -257,20 +260,35 @@ pub struct PyTargets {
 impl PyTargets {
     /// One target per mesh (vertices plus `extra_samples` surface points each).
     #[new]
-    #[pyo3(signature = (meshes, extra_samples=4000, restarts=48, scale_range=(0.8, 1.25), seed=7))]
+    #[pyo3(signature = (meshes, extra_samples=4000, restarts=24, scale_range=(0.8, 1.25), seed=7,
+                        coarse_points=32, coarse_iterations=15, refine=4, translations=3))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         meshes: Vec<PyRef<'_, PyMesh>>,
         extra_samples: usize,
         restarts: usize,
         scale_range: (f64, f64),
         seed: u64,
+        coarse_points: usize,
+        coarse_iterations: usize,
+        refine: usize,
+        translations: usize,
     ) -> PyResult<Self> {
         let targets = meshes
             .iter()
             .map(|m| ModelCloud::from_mesh(&m.model.mesh, extra_samples))
             .collect::<Result<Vec<_>>>()?;
         ensure_arg!(restarts >= 1, "restarts must be at least 1");
-        let params = RegistrationParams { restarts, scale_range, seed, ..RegistrationParams::default() };
+        let params = RegistrationParams {
+            restarts,
+            scale_range,
+            seed,
+            coarse_points,
+            coarse_iterations,
+            refine,
+            translations,
+            ..RegistrationParams::default()
+        };
         Ok(Self { targets, params })
     }
 
@@ -285,7 +303,7 @@ impl PyTargets {
         py: Python<'py>,
         points: PyReadonlyArray2<'py, f64>,
         indices: Vec<usize>,
-    ) -> PyResult<Vec<(Bound<'py, PyArray2<f64>>, f64, f64)>> {
+    ) -> PyResult<Vec<RegTuple<'py>>> {
         let p = points_from("points", &points)?;
         ensure_arg!(
             indices.iter().all(|&i| i < self.targets.len()),
@@ -296,7 +314,7 @@ impl PyTargets {
             use rayon::prelude::*;
             indices
                 .par_iter()
-                .map(|&i| register(&p, &self.targets[i], &self.params))
+                .map(|&i| register_scaled(&p, &self.targets[i], &self.params))
                 .collect::<Result<Vec<_>>>()
         })?;
         Ok(regs.iter().map(|r| reg_tuple(py, r)).collect())

@@ -15,6 +15,13 @@ use crate::surface::{
 };
 use crate::{ensure_arg, Result};
 
+/// `(mean, variance)` arrays.
+type MeanVar<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+/// `(points, normals)` arrays.
+type PointsNormals<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
+/// `(inputs, targets)` arrays.
+type InputsTargets<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
+
 fn pts(name: &str, a: &PyReadonlyArray2<'_, f64>) -> Result<Vec<[f64; 3]>> {
     Ok(points_from(name, a)?.into_iter().map(|p| [p.x, p.y, p.z]).collect())
 }
@@ -58,11 +65,7 @@ impl PyGp {
     }
 
     /// `(mean, latent variance)` at `(M, 3)` query points.
-    fn predict<'py>(
-        &self,
-        py: Python<'py>,
-        xq: PyReadonlyArray2<'py, f64>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    fn predict<'py>(&self, py: Python<'py>, xq: PyReadonlyArray2<'py, f64>) -> PyResult<MeanVar<'py>> {
         let q = pts("xq", &xq)?;
         let (m, v) = py.detach(|| self.gp.predict(&q))?;
         Ok((vec1(py, m), vec1(py, v)))
@@ -302,11 +305,7 @@ impl PyUgpis {
         Ok(PyUgpis { m: py.detach(|| Ugpis::fit(&c, &f, params))? })
     }
 
-    fn predict<'py>(
-        &self,
-        py: Python<'py>,
-        xq: PyReadonlyArray2<'py, f64>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    fn predict<'py>(&self, py: Python<'py>, xq: PyReadonlyArray2<'py, f64>) -> PyResult<MeanVar<'py>> {
         let q = pts("xq", &xq)?;
         let (m, v) = py.detach(|| self.m.gp().predict(&q))?;
         Ok((vec1(py, m), vec1(py, v)))
@@ -340,7 +339,7 @@ impl PyUgpis {
         n: usize,
         resolution: usize,
         seed: u64,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    ) -> PyResult<PointsNormals<'py>> {
         let opts = extract_opts(resolution, n, seed)?;
         let s = py.detach(|| self.m.reconstruct_with(&opts))?;
         Ok((rows(py, &s.points), rows(py, &s.normals)))
@@ -388,7 +387,7 @@ impl PyUgpis {
     }
 
     /// `(inputs, targets)` of the GP's live training set.
-    fn training_set<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>) {
+    fn training_set<'py>(&self, py: Python<'py>) -> InputsTargets<'py> {
         (rows(py, self.m.gp().inputs()), vec1(py, self.m.gp().targets().to_vec()))
     }
 }
@@ -438,11 +437,7 @@ impl PyGpis {
         Ok(PyGpis { m: py.detach(|| Gpis::fit(&p, &n, params))? })
     }
 
-    fn predict<'py>(
-        &self,
-        py: Python<'py>,
-        xq: PyReadonlyArray2<'py, f64>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    fn predict<'py>(&self, py: Python<'py>, xq: PyReadonlyArray2<'py, f64>) -> PyResult<MeanVar<'py>> {
         let q = pts("xq", &xq)?;
         let (m, v) = py.detach(|| self.m.gp().predict(&q))?;
         Ok((vec1(py, m), vec1(py, v)))
@@ -466,7 +461,7 @@ impl PyGpis {
         n: usize,
         resolution: usize,
         seed: u64,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    ) -> PyResult<PointsNormals<'py>> {
         let opts = extract_opts(resolution, n, seed)?;
         let s = py.detach(|| self.m.reconstruct_with(&opts))?;
         Ok((rows(py, &s.points), rows(py, &s.normals)))

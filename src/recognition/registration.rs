@@ -18,6 +18,7 @@ pub struct ModelCloud {
     points: Vec<[f64; 3]>,
     tree: ImmutableKdTree<f64, 3>,
     centroid: Point3<f64>,
+    radius: f64,
 }
 
 impl std::fmt::Debug for ModelCloud {
@@ -38,7 +39,8 @@ impl ModelCloud {
             c += Vector3::from(*p);
         }
         let centroid = Point3::from(c / points.len() as f64);
-        Ok(Self { points, tree, centroid })
+        let radius = points.iter().map(|p| (Vector3::from(*p) - centroid.coords).norm()).fold(0.0, f64::max);
+        Ok(Self { points, tree, centroid, radius })
     }
 
     /// A target from a mesh: its vertices plus `extra_samples` area-uniform surface points
@@ -146,12 +148,15 @@ pub struct RegistrationParams {
     pub scale_range: (f64, f64),
     /// Seed of the initial rotations.
     pub seed: u64,
+    /// Initial translations per rotation: the first aligns the centroids; the others shift the
+    /// cloud's centroid by a random offset of up to half the model's radius.
+    pub translations: usize,
 }
 
 impl Default for RegistrationParams {
     fn default() -> Self {
         Self {
-            restarts: 48,
+            restarts: 24,
             coarse_points: 32,
             coarse_iterations: 15,
             refine: 4,
@@ -159,6 +164,7 @@ impl Default for RegistrationParams {
             refine_iterations: 25,
             scale_range: (0.8, 1.25),
             seed: 7,
+            translations: 3,
         }
     }
 }
@@ -227,13 +233,16 @@ pub fn register(
     let fine = stride_subset(source, params.refine_points);
     let c = Point3::from(source.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / source.len() as f64);
     let mut rng = Rng::new(params.seed);
-    let mut starts: Vec<Similarity> = (0..params.restarts)
-        .map(|k| {
-            let rot = if k == 0 { UnitQuaternion::identity() } else { rng.rotation() };
-            let t = target.centroid.coords - rot * c.coords;
-            Similarity { isometry: Isometry3::from_parts(Translation3::from(t), rot), scale: 1.0 }
-        })
-        .collect();
+    let mut starts: Vec<Similarity> = Vec::with_capacity(params.restarts * params.translations.max(1));
+    for k in 0..params.restarts {
+        let rot = if k == 0 { UnitQuaternion::identity() } else { rng.rotation() };
+        for j in 0..params.translations.max(1) {
+            let shift = if j == 0 { Vector3::zeros() } else { rng.in_ball(0.5 * target.radius) };
+            let t = target.centroid.coords + shift - rot * c.coords;
+            starts
+                .push(Similarity { isometry: Isometry3::from_parts(Translation3::from(t), rot), scale: 1.0 });
+        }
+    }
     let mut scored: Vec<(Similarity, f64)> =
         starts.drain(..).map(|s| icp(&coarse, target, s, params.coarse_iterations, (1.0, 1.0))).collect();
     scored.sort_by(|a, b| a.1.total_cmp(&b.1));

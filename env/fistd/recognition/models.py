@@ -78,7 +78,9 @@ class DGCNN(nn.Module):
         self.e2 = nn.Sequential(
             nn.Conv2d(2 * width, width, 1, bias=False), nn.BatchNorm2d(width), nn.LeakyReLU(0.2)
         )
-        self.emb = nn.Sequential(nn.Conv1d(2 * width, emb, 1, bias=False), nn.BatchNorm1d(emb), nn.LeakyReLU(0.2))
+        self.emb = nn.Sequential(
+            nn.Conv1d(2 * width, emb, 1, bias=False), nn.BatchNorm1d(emb), nn.LeakyReLU(0.2)
+        )
         self.head = _head([emb, 128], k, 0.3)
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
@@ -88,7 +90,9 @@ class DGCNN(nn.Module):
         return self.head(self.emb(torch.cat([x1, x2], dim=1)).max(dim=2).values)
 
 
-def _fold(linear_w: torch.Tensor, linear_b: torch.Tensor | None, bn: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
+def _fold(
+    linear_w: torch.Tensor, linear_b: torch.Tensor | None, bn: nn.Module
+) -> tuple[torch.Tensor, torch.Tensor]:
     s = bn.weight / torch.sqrt(bn.running_var + bn.eps)
     b = linear_b if linear_b is not None else torch.zeros_like(bn.running_mean)
     return linear_w * s[:, None], (b - bn.running_mean) * s + bn.bias

@@ -1,0 +1,120 @@
+"""The tactile test set (Section IV-B): every support-set object observed with the env's probe by
+scripted, human-like sampling patterns, each observation downsampled to 512 points.
+
+Patterns (one observation each, so at least three per object):
+
+- ``spread``: discrete pokes from evenly spread sides (``fistd.policies.SpreadPokes``);
+- ``random``: discrete pokes from random sides with random aim offsets (``RandomPokes``);
+- ``strokes``: continuous strokes with the ``move`` primitive: the probe is pushed towards the
+  object while sliding sideways, changing its stroke direction every few steps, so it traces
+  curves of contacts over the surface as a finger would.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from fistd.recognition.dataset import downsample
+
+PATTERNS = ("spread", "random", "strokes")
+DEFAULT_PATH = Path(__file__).with_name("tactile_test_set.npz")
+
+
+#: Actions per pattern: pokes sense one contact each (random pokes often miss), a stroke step many.
+ACTIONS = {"spread": 320, "random": 640, "strokes": 384}
+
+
+def observe(object_id: str, pattern: str, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One observation: ``(points, normals, object_pose)`` in the world frame (all contacts)."""
+    import gymnasium as gym
+
+    import fistd  # noqa: F401  (registers the env)
+    from fistd.policies import RandomPokes, SpreadPokes
+
+    mode = "move" if pattern == "strokes" else "poke"
+    steps = ACTIONS.get(pattern, 0)
+    env = gym.make(
+        "fistd/TactileExplore-v0",
+        object_id=object_id,
+        action_mode=mode,
+        max_touches=ACTIONS[pattern],
+        observe_variance=False,
+    )
+    obs, info = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    if pattern == "spread":
+        policy = SpreadPokes(steps, seed=seed)
+    elif pattern == "random":
+        policy = RandomPokes(seed=seed)
+    elif pattern == "strokes":
+        policy = None
+    else:
+        raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
+    tangent = rng.normal(size=3)
+    for t in range(steps):
+        if policy is not None:
+            a = policy(obs)
+        else:
+            p = obs["probe"].astype(np.float64)
+            r = np.linalg.norm(p)
+            inward = -p / r if r > 1e-9 else np.array([0.0, 0.0, -1.0])
+            if t % 12 == 0:
+                tangent = rng.normal(size=3)
+            tan = tangent - tangent.dot(inward) * inward
+            tan /= max(np.linalg.norm(tan), 1e-9)
+            a = (0.6 * inward + 0.8 * tan).astype(np.float32)
+        obs, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    cloud = env.unwrapped.tactile_cloud()
+    pose = np.asarray(info["object_pose"], np.float64)
+    env.close()
+    return np.asarray(cloud["points"], np.float64), np.asarray(cloud["normals"], np.float64), pose
+
+
+def build(
+    ids: Sequence[str], path: Path = DEFAULT_PATH, n_points: int = 512, seed: int = 0, progress: bool = True
+) -> Path:
+    """Makes the test set and writes it as ``.npz`` (ragged clouds concatenated with offsets)."""
+    rows = []
+    it = [(i, oid, pat) for i, oid in enumerate(ids) for pat in PATTERNS]
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="tactile test set", unit="obs")
+    for i, oid, pat in it:
+        s = seed * 100_000 + i * 10 + PATTERNS.index(pat)
+        p, n, pose = observe(oid, pat, s)
+        p, n = downsample(p, n, n_points, s)
+        rows.append((oid, pat, p, n, pose))
+    offsets = np.cumsum([0] + [len(r[2]) for r in rows])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(
+        path,
+        ids=np.array([r[0] for r in rows]),
+        patterns=np.array([r[1] for r in rows]),
+        points=np.concatenate([r[2] for r in rows]).astype(np.float32),
+        normals=np.concatenate([r[3] for r in rows]).astype(np.float32),
+        poses=np.stack([r[4] for r in rows]),
+        offsets=offsets,
+    )
+    return path
+
+
+def load(path: Path = DEFAULT_PATH) -> list[dict]:
+    """The observations: dicts with ``id``, ``pattern``, ``points``, ``normals``, ``pose``."""
+    z = np.load(path)
+    o = z["offsets"]
+    return [
+        {
+            "id": str(z["ids"][i]),
+            "pattern": str(z["patterns"][i]),
+            "points": z["points"][o[i] : o[i + 1]].astype(np.float64),
+            "normals": z["normals"][o[i] : o[i + 1]].astype(np.float64),
+            "pose": z["poses"][i],
+        }
+        for i in range(len(z["ids"]))
+    ]
