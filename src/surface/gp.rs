@@ -18,6 +18,8 @@ use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 use faer::{Accum, MatMut, MatRef, Par};
+
+use super::vector_state::{settle, settle_here};
 use rayon::prelude::*;
 use std::sync::OnceLock;
 
@@ -242,7 +244,10 @@ impl ExactGp {
             fill_lower(&self.hyper, &self.x, &mut self.l, ld, dadd);
             let a = MatMut::from_column_major_slice_with_stride_mut(&mut self.l[..], n, n, ld);
             let stack = MemStack::new(&mut mem);
-            if llt::factor::cholesky_in_place(a, Default::default(), par, stack, Default::default()).is_ok() {
+            let factored =
+                llt::factor::cholesky_in_place(a, Default::default(), par, stack, Default::default());
+            settle(par);
+            if factored.is_ok() {
                 ok = true;
                 break;
             }
@@ -270,6 +275,7 @@ impl ExactGp {
         if n > 0 {
             let rhs = MatMut::from_column_major_slice_mut(&mut b[..], n, 1);
             solve_lower_triangular_in_place(self.lref(), rhs, Par::Seq);
+            settle(Par::Seq);
         }
         b
     }
@@ -285,6 +291,7 @@ impl ExactGp {
             if n > 0 {
                 let rhs = MatMut::from_column_major_slice_mut(&mut a[..], n, 1);
                 solve_upper_triangular_in_place(self.lref().transpose(), rhs, Par::Seq);
+                settle(Par::Seq);
             }
             if self.live.len() == n {
                 a
@@ -329,7 +336,9 @@ impl ExactGp {
             let mut v = vec![0.0; n * chunk.len()];
             self.hyper.fill_cross(&self.x, chunk, &mut v, n);
             let rhs = MatMut::from_column_major_slice_mut(&mut v[..], n, chunk.len());
-            solve_lower_triangular_in_place(self.lref(), rhs, par_for(n * n * chunk.len()));
+            let par = par_for(n * n * chunk.len());
+            solve_lower_triangular_in_place(self.lref(), rhs, par);
+            settle(par);
             let sg = &self.sign;
             out.extend(
                 v.chunks(n).map(|c| (os - c.iter().zip(sg).map(|(t, s)| s * t * t).sum::<f64>()).max(0.0)),
@@ -416,6 +425,7 @@ impl ExactGp {
             let l = MatRef::from_column_major_slice(&lhs[..], nx, n);
             let dst = MatMut::from_column_major_slice_mut(slice, nx, ny);
             faer::linalg::matmul::matmul(dst, Accum::Replace, l, eyt, 1.0, Par::Seq);
+            settle_here();
             slice.iter_mut().for_each(|v| *v += h.mean);
         });
         out
@@ -455,6 +465,7 @@ impl ExactGp {
         let mut ainv = faer::Mat::<f64>::zeros(n, n);
         let mut mem = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, par));
         llt::inverse::inverse(ainv.as_mut(), self.lref(), par, MemStack::new(&mut mem));
+        settle(par);
         let alpha = self.alpha();
         let h = self.hyper;
         let il2 = 1.0 / (h.lengthscale * h.lengthscale);
@@ -651,7 +662,9 @@ impl ExactGp {
         self.hyper.fill_cross(&self.x, xb, &mut z, n);
         {
             let rhs = MatMut::from_column_major_slice_mut(&mut z[..], n, k);
-            solve_lower_triangular_in_place(self.lref(), rhs, par_for(n * n * k));
+            let par = par_for(n * n * k);
+            solve_lower_triangular_in_place(self.lref(), rhs, par);
+            settle(par);
         }
         let mut zs = z.clone();
         if self.sign.iter().any(|s| *s < 0.0) {
@@ -671,7 +684,9 @@ impl ExactGp {
             let dst = MatMut::from_column_major_slice_mut(&mut s[..], k, k);
             let zr = MatRef::from_column_major_slice(&z[..], n, k);
             let zsr = MatRef::from_column_major_slice(&zs[..], n, k);
-            faer::linalg::matmul::matmul(dst, Accum::Add, zr.transpose(), zsr, -1.0, par_for(n * k * k));
+            let par = par_for(n * k * k);
+            faer::linalg::matmul::matmul(dst, Accum::Add, zr.transpose(), zsr, -1.0, par);
+            settle(par);
         }
         let scale = self.hyper.outputscale + dadd;
         if !small_ldl(&mut s, k, sb, 1e-12 * scale) {
@@ -704,7 +719,9 @@ impl ExactGp {
             let v1t = MatRef::from_column_major_slice(&g.v[..], mq, n);
             let zr = MatRef::from_column_major_slice(&zs[..], n, k);
             let dst = MatMut::from_column_major_slice_mut(&mut bt[..], mq, k);
-            faer::linalg::matmul::matmul(dst, Accum::Add, v1t, zr, -1.0, par_for(mq * n * k));
+            let par = par_for(mq * n * k);
+            faer::linalg::matmul::matmul(dst, Accum::Add, v1t, zr, -1.0, par);
+            settle(par);
             small_forward(&s, k, &mut bt, mq);
             for (col, sg) in bt.chunks(mq).zip(sb) {
                 for (acc, v) in g.ssq.iter_mut().zip(col) {
@@ -860,7 +877,9 @@ impl ExactGp {
             let mut vc = vec![0.0; n * mq];
             self.hyper.fill_cross(&self.x, q, &mut vc, n);
             let rhs = MatMut::from_column_major_slice_mut(&mut vc[..], n, mq);
-            solve_lower_triangular_in_place(self.lref(), rhs, par_for(n * n * mq));
+            let par = par_for(n * n * mq);
+            solve_lower_triangular_in_place(self.lref(), rhs, par);
+            settle(par);
             v.par_chunks_mut(mq).enumerate().for_each(|(i, row)| {
                 for (j, r) in row.iter_mut().enumerate() {
                     *r = vc[i + j * n];
