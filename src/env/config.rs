@@ -3,6 +3,7 @@ use crate::error::Result;
 use crate::{ensure_arg, invalid_arg};
 
 use super::reward::RewardKind;
+use crate::pipeline::GraspPlanParams;
 use crate::surface::UgpisParams;
 
 /// How an action moves the probe.
@@ -62,6 +63,11 @@ pub struct ExploreConfig {
     pub variance_grid: usize,
     /// uGPIS parameters of the env's variance field (bounds and training are fixed by the env).
     pub ugpis: UgpisParams,
+    /// The model-free grasp path of `reward = Grasp`.
+    pub grasp: GraspPlanParams,
+    /// With `reward = Recognition`: the episode terminates once the classifier's probability of
+    /// the true object reaches this (in (0, 1]); `None` never ends it early.
+    pub confidence_threshold: Option<f64>,
 }
 
 impl Default for ExploreConfig {
@@ -80,6 +86,8 @@ impl Default for ExploreConfig {
             observe_variance: true,
             variance_grid: 16,
             ugpis: UgpisParams::default(),
+            grasp: GraspPlanParams::default(),
+            confidence_threshold: None,
         }
     }
 }
@@ -121,7 +129,10 @@ impl ExploreConfig {
                 "workspace_radius must exceed the probe diameter, got {r}"
             );
         }
-        Ok(())
+        if let Some(c) = self.confidence_threshold {
+            ensure_arg!(c > 0.0 && c <= 1.0, "confidence_threshold must be in (0, 1], got {c}");
+        }
+        self.grasp.validate()
     }
 
     /// Whether episodes need the uGPIS variance field (observed, or rewarded).

@@ -10,10 +10,13 @@ use super::config::{ActionMode, ExploreConfig};
 use super::contact_buffer::ContactBuffer;
 use super::coverage::CoverageState;
 use super::observation::{KeySpec, Observation, ObservationInput, ObservationLayout};
+use super::reward::RewardKind;
 use super::reward::StepDelta;
 use super::variance::{VarianceField, VarianceState};
 use crate::error::{FistdError, Result};
 use crate::geometry::Pose;
+use crate::pipeline::{attempt_grasp, GraspAttempt};
+use crate::recognition::classifier::{IncrementalClassifier, TriangleNet};
 use crate::rng::Rng;
 use crate::sim::{Contact, Probe, TactileWorld};
 
@@ -24,7 +27,7 @@ pub struct StepOutcome {
     pub observation: Observation,
     /// The reward for the step.
     pub reward: f64,
-    /// Whether the episode reached a terminal state (never, for coverage alone).
+    /// Whether the episode reached a terminal state (only with a `confidence_threshold`).
     pub terminated: bool,
     /// Whether the touch budget ran out.
     pub truncated: bool,
@@ -46,8 +49,25 @@ struct Episode {
     cloud: TactileCloud,
     coverage: CoverageState,
     variance: Option<VarianceState>,
+    recognition: Option<IncrementalClassifier>,
+    grasp: Option<GraspAttempt>,
     touches: usize,
     over: bool,
+}
+
+/// The classifier of `reward = Recognition` and each candidate's class index in it.
+struct Recognition {
+    net: Arc<TriangleNet>,
+    class_of: Vec<usize>,
+}
+
+/// The classifier's view of an episode (`reward = Recognition`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecognitionView {
+    /// Probability of the true object.
+    pub confidence: f64,
+    /// The five most probable classes (id, probability), most probable first.
+    pub top5: Vec<(String, f64)>,
 }
 
 /// The exploration env over a fixed set of candidate objects.
@@ -58,6 +78,7 @@ pub struct ExploreEnv {
     workspace_radius: f64,
     probe: Probe,
     variance: Option<VarianceField>,
+    recognition: Option<Recognition>,
     episode: Option<Episode>,
 }
 
@@ -65,8 +86,19 @@ pub struct ExploreEnv {
 const CENTRE: Point3<f64> = Point3::new(0.0, 0.0, 0.0);
 
 impl ExploreEnv {
-    /// An env over `objects` (at least one) with `config`.
+    /// An env over `objects` (at least one) with `config`; `reward = Recognition` needs
+    /// [`with_classifier`](Self::with_classifier).
     pub fn new(config: ExploreConfig, objects: Vec<Arc<ObjectAssets>>) -> Result<Self> {
+        Self::with_classifier(config, objects, None)
+    }
+
+    /// An env whose recognition reward uses `classifier`, whose classes must include every
+    /// candidate object (by name).
+    pub fn with_classifier(
+        config: ExploreConfig,
+        objects: Vec<Arc<ObjectAssets>>,
+        classifier: Option<Arc<TriangleNet>>,
+    ) -> Result<Self> {
         config.validate()?;
         if objects.is_empty() {
             return Err(crate::invalid_arg!("the env needs at least one object"));
@@ -78,6 +110,29 @@ impl ExploreEnv {
         } else {
             None
         };
+        let recognition = match (config.reward, classifier) {
+            (RewardKind::Recognition, None) => {
+                return Err(crate::invalid_arg!(
+                    "reward \"recognition\" needs a classifier (ExploreEnv::with_classifier)"
+                ))
+            }
+            (RewardKind::Recognition, Some(net)) => {
+                let class_of = objects
+                    .iter()
+                    .map(|o| {
+                        net.classes().iter().position(|c| *c == o.model.name).ok_or_else(|| {
+                            crate::invalid_arg!(
+                                "object {:?} is not in the classifier's support set; valid: {}",
+                                o.model.name,
+                                net.classes().join(", ")
+                            )
+                        })
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                Some(Recognition { net, class_of })
+            }
+            _ => None,
+        };
         let observed_grid = config.observe_variance.then_some(config.variance_grid);
         let layout = ObservationLayout::new(config.n_max, observed_grid);
         Ok(Self {
@@ -87,6 +142,7 @@ impl ExploreEnv {
             workspace_radius,
             probe: Probe::default(),
             variance,
+            recognition,
             episode: None,
         })
     }
@@ -133,6 +189,12 @@ impl ExploreEnv {
             cloud: TactileCloud::default(),
             coverage: assets.coverage.state(),
             variance: self.variance.as_ref().map(VarianceField::state),
+            // its own stream: the triplet draws must not shift with the pose draws
+            recognition: self
+                .recognition
+                .as_ref()
+                .map(|r| IncrementalClassifier::new(r.net.clone(), seed ^ 0x7269)),
+            grasp: None,
             touches: 0,
             over: false,
         });
@@ -149,7 +211,7 @@ impl ExploreEnv {
         let a = action::clipped(raw_action, mode.action_dim())?;
         if self.episode()?.over {
             return Err(FistdError::InvalidState(
-                "the episode is over (touch budget spent); call reset()".into(),
+                "the episode is over (touch budget spent or confidence reached); call reset()".into(),
             ));
         }
         let (r, max_step) = (self.workspace_radius, self.config.max_step);
@@ -182,13 +244,45 @@ impl ExploreEnv {
             ep.buffer.push(*c);
         }
         let after = assets.coverage.share(&ep.coverage);
+        let mut confidence = (0.0, 0.0);
+        let mut terminated = false;
+        if let (Some(r), Some(clf)) = (&self.recognition, &mut ep.recognition) {
+            let class = r.class_of[ep.object];
+            confidence.0 = f64::from(clf.probabilities()[class]);
+            let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
+            let normals: Vec<_> = contacts.iter().map(|c| c.normal).collect();
+            clf.add(&points, &normals)?;
+            confidence.1 = f64::from(clf.probabilities()[class]);
+            terminated = self.config.confidence_threshold.is_some_and(|c| confidence.1 >= c);
+        }
         ep.cloud.contacts.extend(contacts);
         ep.cloud.free.extend(free);
         ep.touches += 1;
-        ep.over = ep.touches >= self.config.max_touches;
-        let reward = self.config.reward.reward(&StepDelta { coverage: (before, after), variance });
-        let truncated = ep.over;
-        Ok(StepOutcome { observation: self.observe(), reward, terminated: false, truncated })
+        let truncated = ep.touches >= self.config.max_touches;
+        ep.over = truncated || terminated;
+        let mut grasp_success = None;
+        if ep.over && self.config.reward == RewardKind::Grasp {
+            // The touch has happened: a planning failure (a degenerate GP fit, say) is this
+            // episode's outcome, reported in the attempt, not an error that would lose the step.
+            let attempt = attempt_grasp(
+                &ep.cloud.contacts,
+                &ep.cloud.free,
+                &assets.model,
+                ep.world.object_pose(),
+                &self.config.grasp,
+            )
+            .unwrap_or_else(|e| GraspAttempt::planning_failed(self.config.grasp.source, e.to_string()));
+            grasp_success = Some(attempt.success());
+            ep.grasp = Some(attempt);
+        }
+        let delta = StepDelta { coverage: (before, after), variance, confidence, grasp_success };
+        let reward = self.config.reward.reward(&delta);
+        Ok(StepOutcome {
+            observation: self.observe(),
+            reward,
+            terminated,
+            truncated: truncated && !terminated,
+        })
     }
 
     fn observe(&self) -> Observation {
@@ -225,6 +319,26 @@ impl ExploreEnv {
     /// The current episode's uGPIS, when the env keeps one (variance observed or rewarded).
     pub fn ugpis(&self) -> Result<Option<&crate::surface::Ugpis>> {
         Ok(self.episode()?.variance.as_ref().map(VarianceState::ugpis))
+    }
+
+    /// The grasp the model-free path planned and tried at the end of the episode
+    /// (`reward = Grasp`; `None` before the last step).
+    pub fn grasp_attempt(&self) -> Result<Option<&GraspAttempt>> {
+        Ok(self.episode()?.grasp.as_ref())
+    }
+
+    /// The classifier's confidence in the true object and its top 5 (`reward = Recognition`).
+    pub fn recognition(&self) -> Result<Option<RecognitionView>> {
+        let ep = self.episode()?;
+        let (Some(r), Some(clf)) = (&self.recognition, &ep.recognition) else { return Ok(None) };
+        let p = clf.probabilities();
+        let mut order: Vec<usize> = (0..p.len()).collect();
+        order.sort_by(|&a, &b| p[b].total_cmp(&p[a]));
+        let classes = r.net.classes();
+        Ok(Some(RecognitionView {
+            confidence: f64::from(p[r.class_of[ep.object]]),
+            top5: order.iter().take(5).map(|&i| (classes[i].clone(), f64::from(p[i]))).collect(),
+        }))
     }
 
     /// The world of the current episode.

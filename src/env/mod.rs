@@ -11,6 +11,6 @@ pub mod reward;
 pub mod variance;
 
 pub use config::{ActionMode, ExploreConfig};
-pub use episode::{ExploreEnv, StepOutcome};
+pub use episode::{ExploreEnv, RecognitionView, StepOutcome};
 pub use observation::{Observation, ObservationKey};
 pub use reward::RewardKind;

@@ -1,5 +1,4 @@
-//! The reward interface. Each kind turns what a step changed into one number; later capabilities
-//! (uGPIS variance, recognition confidence, grasp success) add variants here.
+//! The reward interface: each kind turns what a step changed into one number.
 use crate::error::Result;
 use crate::invalid_arg;
 
@@ -11,17 +10,25 @@ pub enum RewardKind {
     /// Reduction of the summed uGPIS variance over the grid, as a share of the episode's
     /// starting sum (uncertainty-driven exploration).
     Variance,
+    /// 1 when the grasp planned from the episode's observation (model-free path of
+    /// [`crate::pipeline`]) holds the object in a physics trial, given at the episode's last
+    /// step; 0 otherwise.
+    Grasp,
+    /// Change in the classifier's probability of the true object over the step (TANDEM-style).
+    Recognition,
 }
 
 impl RewardKind {
     /// Every kind's name, as `parse` accepts it.
-    pub const NAMES: [&'static str; 2] = ["coverage", "variance"];
+    pub const NAMES: [&'static str; 4] = ["coverage", "variance", "grasp", "recognition"];
 
     /// Parses a reward name.
     pub fn parse(s: &str) -> Result<Self> {
         match s {
             "coverage" => Ok(Self::Coverage),
             "variance" => Ok(Self::Variance),
+            "grasp" => Ok(Self::Grasp),
+            "recognition" => Ok(Self::Recognition),
             _ => Err(invalid_arg!(
                 "unknown reward {s:?}; valid: {}",
                 Self::NAMES.map(|n| format!("{n:?}")).join(", ")
@@ -34,6 +41,8 @@ impl RewardKind {
         match self {
             Self::Coverage => "coverage",
             Self::Variance => "variance",
+            Self::Grasp => "grasp",
+            Self::Recognition => "recognition",
         }
     }
 }
@@ -45,6 +54,10 @@ pub struct StepDelta {
     pub coverage: (f64, f64),
     /// Remaining share of the summed grid variance before and after the step.
     pub variance: (f64, f64),
+    /// The true object's class probability before and after the step.
+    pub confidence: (f64, f64),
+    /// Whether the episode's planned grasp held (set on the step that ends the episode).
+    pub grasp_success: Option<bool>,
 }
 
 impl RewardKind {
@@ -53,6 +66,8 @@ impl RewardKind {
         match self {
             Self::Coverage => d.coverage.1 - d.coverage.0,
             Self::Variance => d.variance.0 - d.variance.1,
+            Self::Grasp => f64::from(u8::from(d.grasp_success == Some(true))),
+            Self::Recognition => d.confidence.1 - d.confidence.0,
         }
     }
 }

@@ -9,11 +9,14 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use super::arrays::{f32_array, points_from, rows_f64, vectors_from};
+use super::grasp::{PyGrasp, PyTrialResult};
 use super::mesh::PyMesh;
 use crate::env::assets::{ycb_assets, ObjectAssets};
 use crate::env::{ActionMode, ExploreConfig, ExploreEnv, Observation, RewardKind};
 use crate::geometry::pose;
 use crate::objects::YcbLibrary;
+use crate::pipeline::{GraspPlanParams, GraspSource};
+use crate::recognition::classifier::TriangleNet;
 
 /// Ray-cast answers: distances and normals.
 type RayHits<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>);
@@ -40,11 +43,13 @@ fn observation_dict<'py>(
 
 #[pymethods]
 impl ExploreCore {
-    /// `objects` holds YCB ids (looked up in `ycb_dir`) and/or `Mesh` objects.
+    /// `objects` holds YCB ids (looked up in `ycb_dir`) and/or `Mesh` objects;
+    /// `classifier_weights` (a Triangle-Net safetensors file) is needed by `reward="recognition"`.
     #[new]
     #[pyo3(signature = (objects, ycb_dir=None, action_mode="poke", reward="coverage", probe_radius=0.005,
         max_touches=32, n_max=256, max_offset=0.02, random_rotation=true, workspace_radius=None,
-        max_step=0.01, coverage_radius=0.01, observe_variance=true, variance_grid=16))]
+        max_step=0.01, coverage_radius=0.01, observe_variance=true, variance_grid=16,
+        grasp_source="ugpis", classifier_weights=None, confidence_threshold=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -62,6 +67,9 @@ impl ExploreCore {
         coverage_radius: f64,
         observe_variance: bool,
         variance_grid: usize,
+        grasp_source: &str,
+        classifier_weights: Option<PathBuf>,
+        confidence_threshold: Option<f64>,
     ) -> PyResult<Self> {
         let config = ExploreConfig {
             action_mode: ActionMode::parse(action_mode)?,
@@ -76,9 +84,15 @@ impl ExploreCore {
             coverage_radius,
             observe_variance,
             variance_grid,
+            grasp: GraspPlanParams { source: GraspSource::parse(grasp_source)?, ..Default::default() },
+            confidence_threshold,
             ..Default::default()
         };
         config.validate()?;
+        let classifier = match (config.reward, classifier_weights) {
+            (RewardKind::Recognition, Some(path)) => Some(Arc::new(TriangleNet::load(&path)?)),
+            _ => None,
+        };
         let library = ycb_dir.map(YcbLibrary::new).transpose()?;
         let mut assets: Vec<Arc<ObjectAssets>> = Vec::new();
         let mut ids = Vec::new();
@@ -100,7 +114,7 @@ impl ExploreCore {
                 )));
             }
         }
-        Ok(Self { env: ExploreEnv::new(config, assets)?, ids })
+        Ok(Self { env: ExploreEnv::with_classifier(config, assets, classifier)?, ids })
     }
 
     /// The candidate object ids, in index order.
@@ -147,6 +161,28 @@ impl ExploreCore {
         let (i, p) = self.env.object()?;
         let n = self.env.tactile_cloud()?.contacts.len();
         Ok((self.ids[i].clone(), pose::to_array(&p), n, self.env.coverage()?))
+    }
+
+    /// After the last step with `reward="grasp"`: a dict with `source`, `cloud_points`,
+    /// `candidates`, `grasp` (a `Grasp` or None), `collides`, `trial` (a `TrialResult` or None)
+    /// and `failure` (why there was no trial, or None); None before.
+    fn grasp_attempt<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(a) = self.env.grasp_attempt()? else { return Ok(None) };
+        let d = PyDict::new(py);
+        d.set_item("source", a.source.name())?;
+        d.set_item("cloud_points", a.cloud_points)?;
+        d.set_item("candidates", a.candidates)?;
+        d.set_item("grasp", a.grasp.clone().map(|inner| PyGrasp { inner }))?;
+        d.set_item("collides", a.collides)?;
+        d.set_item("trial", a.trial.clone().map(|inner| PyTrialResult { inner }))?;
+        d.set_item("failure", a.failure.clone())?;
+        d.set_item("success", a.success())?;
+        Ok(Some(d))
+    }
+
+    /// With `reward="recognition"`: `(confidence in the true object, [(id, probability)] top 5)`.
+    fn recognition(&self) -> PyResult<Option<(f64, Vec<(String, f64)>)>> {
+        Ok(self.env.recognition()?.map(|v| (v.confidence, v.top5)))
     }
 
     /// Everything sensed so far, world metres: `points`, `normals` (N, 3) and `free` (M, 3).

@@ -19,7 +19,7 @@ use crate::sim::trial::{convex_decomposition, gripper_collides, run_trial, Trial
 #[pyclass(name = "Grasp", module = "fistd._core", frozen)]
 #[derive(Clone)]
 pub struct PyGrasp {
-    inner: Grasp,
+    pub(crate) inner: Grasp,
 }
 
 #[pymethods]
@@ -112,7 +112,7 @@ impl PyGrasp {
 /// The outcome of a grasp trial.
 #[pyclass(name = "TrialResult", module = "fistd._core", frozen)]
 pub struct PyTrialResult {
-    inner: TrialResult,
+    pub(crate) inner: TrialResult,
 }
 
 #[pymethods]

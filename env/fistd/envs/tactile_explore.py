@@ -58,6 +58,13 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     ``coverage_radius`` (1 cm) of some contact.
     ``reward="variance"``: the reduction of the summed uGPIS grid variance, as a share of its sum
     at the start of the episode (uncertainty-driven exploration).
+    ``reward="grasp"``: 0 on every step but the last; there the FIST-D model-free path plans a grasp
+    from what was touched (Alg. 2 on the uGPIS surface upsampled to 16,384 points, or on the raw
+    contacts with ``grasp_source="raw"``) and tries the top-ranked one on the true object in a
+    rapier trial: 1 if it holds, else 0 (also 0 when the open gripper would strike the object).
+    ``reward="recognition"``: the change over the step in Triangle-Net's probability of the true
+    object, computed incrementally from the new contacts (TANDEM-style); every candidate must be
+    in the classifier's support set.
 
     ## Starting State
     The object's orientation is uniform on SO(3) (``random_rotation``) and its centre is offset
@@ -65,20 +72,29 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     the workspace sphere; in move mode it starts at a random point on it.
 
     ## Episode End
-    The episode is truncated after ``max_touches`` actions (default 32). It never terminates.
+    The episode is truncated after ``max_touches`` actions (default 32). With
+    ``reward="recognition"`` and a ``confidence_threshold`` it terminates once the probability of
+    the true object reaches the threshold.
 
     ## Arguments
     - ``object_id``: one YCB id (default ``"025_mug"``) or a ``fistd.objects.Mesh``;
     - ``objects``: a list of ids/meshes, or ``"ycb"`` for all 78, sampled uniformly per reset
       (overrides ``object_id``);
-    - ``action_mode``: ``"poke"`` or ``"move"``; ``reward``: ``"coverage"`` or ``"variance"``;
+    - ``action_mode``: ``"poke"`` or ``"move"``; ``reward``: ``"coverage"``, ``"variance"``,
+      ``"grasp"`` or ``"recognition"``;
+    - ``grasp_source`` (``"ugpis"`` or ``"raw"``), ``classifier_weights`` (None: the shipped
+      ``fistd.recognition.DEFAULT_WEIGHTS``) and ``confidence_threshold`` (None);
     - ``observe_variance`` (True) and ``variance_grid`` (G = 16);
     - ``probe_radius`` (0.005 m), ``max_touches`` (32), ``n_max`` (256), ``max_offset`` (0.02 m),
       ``random_rotation`` (True), ``workspace_radius`` (None: the largest candidate's radius plus
       the offset, a probe diameter and 1 cm), ``max_step`` (0.01 m), ``coverage_radius`` (0.01 m).
 
     ``info`` holds ``object_id``, ``object_pose`` (x, y, z, qx, qy, qz, qw: object frame to world),
-    ``n_contacts`` and ``coverage``. ``reset(options={"object_id": ...})`` picks a candidate.
+    ``n_contacts`` and ``coverage``; with ``reward="recognition"`` also ``confidence`` and ``top5``
+    (``[(id, probability)]``); with ``reward="grasp"``, on the last step, ``grasp_attempt``: a dict
+    with ``grasp`` (a ``fistd.grasp.Grasp`` or None), ``trial`` (a ``TrialResult`` or None),
+    ``success``, ``collides``, ``candidates``, ``source``, ``cloud_points`` and ``failure``.
+    ``reset(options={"object_id": ...})`` picks a candidate.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
@@ -99,6 +115,9 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         coverage_radius: float = 0.01,
         observe_variance: bool = True,
         variance_grid: int = 16,
+        grasp_source: str = "ugpis",
+        classifier_weights: str | None = None,
+        confidence_threshold: float | None = None,
         render_mode: str | None = None,
     ) -> None:
         if render_mode is not None:
@@ -118,6 +137,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         for c in candidates:
             if isinstance(c, str) and c not in library.available():
                 library.load(c)  # raises KeyError naming the closest valid ids
+        if reward == "recognition" and classifier_weights is None:
+            from fistd.recognition import DEFAULT_WEIGHTS
+
+            classifier_weights = str(DEFAULT_WEIGHTS)
         self._core = _core.ExploreCore(
             candidates,
             ycb_dir=library.ycb_dir(),
@@ -133,6 +156,9 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             coverage_radius=float(coverage_radius),
             observe_variance=bool(observe_variance),
             variance_grid=int(variance_grid),
+            grasp_source=grasp_source,
+            classifier_weights=None if classifier_weights is None else str(classifier_weights),
+            confidence_threshold=None if confidence_threshold is None else float(confidence_threshold),
         )
         self.render_mode = render_mode
         self.object_ids: list[str] = self._core.object_ids
@@ -171,12 +197,19 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     def _info(self) -> dict[str, Any]:
         object_id, pose, n_contacts, coverage = self._core.info()
-        return {
+        info: dict[str, Any] = {
             "object_id": object_id,
             "object_pose": np.array(pose, dtype=np.float64),
             "n_contacts": n_contacts,
             "coverage": coverage,
         }
+        recognition = self._core.recognition()
+        if recognition is not None:
+            info["confidence"], info["top5"] = recognition
+        attempt = self._core.grasp_attempt()
+        if attempt is not None:
+            info["grasp_attempt"] = attempt
+        return info
 
     def tactile_cloud(self) -> dict[str, np.ndarray]:
         """Everything sensed this episode, world metres: ``points``, ``normals`` (N, 3) and
