@@ -47,9 +47,10 @@ impl VarianceField {
         start.gp_mut().set_variance_grid(&cube_grid(r, g))?;
         let prior_sum = start.gp().grid_variance().map_or(0.0, |v| v.iter().sum());
         let outputscale = start.gp().hyper().outputscale;
-        // Free-space points closer than half a grid spacing to one already in the GP add almost
-        // nothing to it but cost a full row of the factor and of the variance cache.
-        let thin = 0.5 * 2.0 * r / params.grid_divisions as f64;
+        // Free-space points closer than one grid spacing (= the default lengthscale) to one already
+        // in the GP add little to it but cost a full row of the factor and of the variance cache
+        // (the n·k·m product per touch dominates a step); half a spacing made steps 30% slower.
+        let thin = 2.0 * r / params.grid_divisions as f64;
         Ok(Self { start, side: g, prior_sum, outputscale, thin })
     }
 
