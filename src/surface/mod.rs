@@ -6,7 +6,7 @@ pub mod isosurface;
 pub mod kernel;
 pub mod marching_cubes;
 pub mod ugpis;
-mod vector_state;
+pub mod vector_state;
 
 pub use gp::{ExactGp, TrainOptions, TrainReport};
 pub use gpis::{Gpis, GpisParams};

@@ -9,7 +9,7 @@ use faer::Par;
 
 /// Clears the upper register halves on this thread (a no-op without AVX).
 #[inline]
-pub(crate) fn settle_here() {
+pub fn settle_here() {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: the CPU has AVX (checked above), which is all `vzeroupper` needs.
@@ -25,7 +25,7 @@ unsafe fn zero_upper() {
 
 /// Clears the upper register halves on this thread and, after a parallel faer call, on every
 /// rayon worker too.
-pub(crate) fn settle(par: Par) {
+pub fn settle(par: Par) {
     settle_here();
     if matches!(par, Par::Rayon(_)) {
         rayon::broadcast(|_| settle_here());
