@@ -78,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     delegated = [
         ("table1", "fistd.recognition.table1", "Table I: recognition accuracy on the tactile test set"),
         ("table2", "fistd.table2", "Table II: grasps on raw, uGPIS and full-model clouds"),
+        ("table3", "fistd.table3", "Table III: the whole framework, touch to a held grasp"),
         ("reconstruction", "fistd.reconstruction", "uGPIS vs GPIS Chamfer table after scripted pokes"),
         ("train-classifier", "fistd.recognition.train", "train Triangle-Net on Alg. 1 samples"),
     ]

@@ -29,6 +29,13 @@ ACTIONS = {"spread": 320, "random": 640, "strokes": 384}
 
 def observe(object_id: str, pattern: str, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One observation: ``(points, normals, object_pose)`` in the world frame (all contacts)."""
+    cloud, pose = observe_cloud(object_id, pattern, seed)
+    return cloud["points"], cloud["normals"], pose
+
+
+def observe_cloud(object_id: str, pattern: str, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """One observation with everything sensed: the env's ``tactile_cloud()`` (``points``,
+    ``normals``, ``free``; world, float64) and the object pose."""
     import gymnasium as gym
 
     import fistd  # noqa: F401  (registers the env)
@@ -69,10 +76,10 @@ def observe(object_id: str, pattern: str, seed: int) -> tuple[np.ndarray, np.nda
         obs, _, term, trunc, info = env.step(a)
         if term or trunc:
             break
-    cloud = env.unwrapped.tactile_cloud()
+    cloud = {k: np.asarray(v, np.float64) for k, v in env.unwrapped.tactile_cloud().items()}
     pose = np.asarray(info["object_pose"], np.float64)
     env.close()
-    return np.asarray(cloud["points"], np.float64), np.asarray(cloud["normals"], np.float64), pose
+    return cloud, pose
 
 
 def build(
