@@ -70,7 +70,8 @@ def main() -> None:
     print("| reward | env step (ms) | from-scratch classification of the cloud (ms) |")
     print("|---|---|---|")
     print(f"| coverage | {med(t0):.3f} | |")
-    print(f"| recognition | {med(t1):.3f} (+{med(t1) - med(t0):.3f} for the classifier) | {med(t_full):.3f} |")
+    extra = med(t1) - med(t0)
+    print(f"| recognition | {med(t1):.3f} (+{extra:.3f} for the classifier) | {med(t_full):.3f} |")
     for source in ("raw", "ugpis"):
         env = gym.make("fistd/TactileExplore-v0", reward="grasp", grasp_source=source, **kw)
         last = [episode_times(env, a.touches, e, a.mode)[0][-1] for e in range(a.episodes)]
