@@ -1,6 +1,6 @@
 //! Timings of the GP at the environment's scale (n = 2000 training points, a 16³ = 4096-point
-//! variance grid, touches of k = 31 new points that remove r = 8 early points). Run with
-//! `cargo test --release --test surface_timing -- --ignored --nocapture`.
+//! variance grid, touches of k = 31 new points that remove r = 8 early points): a touch's
+//! incremental update against a full refit. Run: `cargo bench --bench gp_touch`.
 use _core::surface::{ExactGp, GpHyper};
 use std::time::{Duration, Instant};
 
@@ -20,9 +20,7 @@ fn median(mut v: Vec<Duration>) -> Duration {
     v[v.len() / 2]
 }
 
-#[test]
-#[ignore]
-fn gp_timings_n2000() {
+fn main() {
     let h = GpHyper { lengthscale: 0.02, outputscale: 0.25, noise: 0.01, mean: 0.5 };
     let x = points(2000, 1);
     let y: Vec<f64> = x.iter().map(|p| p[0] * 5.0).collect();
