@@ -10,8 +10,9 @@ Fig. 2:
 2. **model-based path**, when registration succeeds (loss below the calibrated threshold): the
    recognised CAD model is placed where registration put it (the inverse of the tactile → model
    similarity), sampled with 16,384 points, and Alg. 2 runs on it with its centre of mass;
-3. **model-free path** otherwise: uGPIS on all contacts and free-space points, upsampled to
-   16,384 points, and Alg. 2 without a centre of mass;
+3. **model-free path** otherwise: uGPIS on all contacts and free-space points (fixed
+   hyper-parameters; ``--train`` runs the paper's 200 Adam epochs), upsampled to 16,384 points,
+   and Alg. 2 without a centre of mass;
 4. the best ``grasps`` (3, as the paper: "each observation is evaluated for three grasps") are
    tried on the *true* object at its true pose in rapier trials; a grasp whose open gripper
    intersects the true object counts as a failure (it could not be executed).
@@ -77,7 +78,9 @@ def model_in_world(mesh: Any, transform: np.ndarray, scale: float, n: int, seed:
     return world, normals, com
 
 
-def run_observation(recognizer: Any, object_id: str, pattern: str, seed: int, grasps: int) -> Outcome:
+def run_observation(
+    recognizer: Any, object_id: str, pattern: str, seed: int, grasps: int, train: bool = False
+) -> Outcome:
     """Observes ``object_id`` with ``pattern`` and runs the framework on it."""
     from fistd import grasp as fg
     from fistd import objects
@@ -98,7 +101,7 @@ def run_observation(recognizer: Any, object_id: str, pattern: str, seed: int, gr
     else:
         path, recognised = "free", ""
         try:
-            up, un = UGPIS(pts, cloud["free"]).fit().sample_surface(N_POINTS)
+            up, un = UGPIS(pts, cloud["free"]).fit(train=train).sample_surface(N_POINTS)
             found = fg.detect(up, un) if len(up) >= 10 else []
         except (ValueError, RuntimeError):
             found = []
@@ -111,7 +114,12 @@ def run_observation(recognizer: Any, object_id: str, pattern: str, seed: int, gr
 
 
 def run(
-    support: list[str], novel: list[str], grasps: int = GRASPS, seed: int = 0, progress: bool = True
+    support: list[str],
+    novel: list[str],
+    grasps: int = GRASPS,
+    seed: int = 0,
+    progress: bool = True,
+    train: bool = False,
 ) -> dict[str, list[Outcome]]:
     """Both scenarios: ``{"support": [...], "novel": [...]}``."""
     from tqdm import tqdm
@@ -127,7 +135,7 @@ def run(
         for scenario, oid in jobs:
             for k, pattern in enumerate(PATTERNS):
                 bar.set_postfix_str(f"{oid} {pattern}")
-                out[scenario].append(run_observation(recognizer, oid, pattern, seed + k, grasps))
+                out[scenario].append(run_observation(recognizer, oid, pattern, seed + k, grasps, train))
                 bar.update()
     except KeyboardInterrupt:
         print("interrupted: the table covers the observations done so far", file=sys.stderr)
@@ -188,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--novel", nargs="*", default=None, help="novel ids (default: 10 outside the set)")
     ap.add_argument("--grasps", type=int, default=GRASPS, help="grasps tried per observation (3)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--train", action="store_true", help="train uGPIS (Adam, 200 epochs, lr 0.1) as the paper")
     ap.add_argument("--out", default=None, help="also write the markdown table to this file")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
@@ -202,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     if inside:
         ap.error(f"novel objects must lie outside the support set, got {inside}")
     t = time.time()
-    results = run(support, novel, args.grasps, args.seed, not args.no_progress)
+    results = run(support, novel, args.grasps, args.seed, not args.no_progress, args.train)
     table = format_table(results) + f"\n\nseed {args.seed}, {time.time() - t:.0f} s"
     print(table)
     if args.out:
