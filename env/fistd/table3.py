@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--novel", nargs="*", default=None, help="novel ids (default: 10 outside the set)")
     ap.add_argument("--grasps", type=int, default=GRASPS, help="grasps tried per observation (3)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--train", action="store_true", help="train uGPIS (Adam, 200 epochs, lr 0.1) as the paper")
+    ap.add_argument("--train", action="store_true", help="train uGPIS as the paper (Adam, 200 epochs)")
     ap.add_argument("--out", default=None, help="also write the markdown table to this file")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
