@@ -18,6 +18,9 @@ use crate::objects::YcbLibrary;
 use crate::pipeline::{GraspPlanParams, GraspSource};
 use crate::recognition::classifier::TriangleNet;
 
+/// The classifier's confidence in the true object and its top 5 `(id, probability)`.
+type RecognitionInfo = (f64, Vec<(String, f64)>);
+
 /// Ray-cast answers: distances and normals.
 type RayHits<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>);
 
@@ -181,7 +184,7 @@ impl ExploreCore {
     }
 
     /// With `reward="recognition"`: `(confidence in the true object, [(id, probability)] top 5)`.
-    fn recognition(&self) -> PyResult<Option<(f64, Vec<(String, f64)>)>> {
+    fn recognition(&self) -> PyResult<Option<RecognitionInfo>> {
         Ok(self.env.recognition()?.map(|v| (v.confidence, v.top5)))
     }
 
