@@ -19,6 +19,7 @@ use faer::linalg::cholesky::llt;
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 use faer::{Accum, MatMut, MatRef, Par};
 
+use super::kernel_sums::WeightedPoints;
 use super::vector_state::{settle, settle_here};
 use rayon::prelude::*;
 use std::sync::OnceLock;
@@ -304,15 +305,15 @@ impl ExactGp {
     /// Posterior mean (Eq. 3, plus the constant mean) at each query point.
     pub fn predict_mean(&self, q: &[[f64; 3]]) -> Result<Vec<f64>> {
         check_points(q, "query points")?;
-        let alpha = self.alpha();
         let h = self.hyper;
         let g = -0.5 / (h.lengthscale * h.lengthscale);
-        let x = &self.live_x;
-        let f = |p: &[f64; 3]| {
-            let s: f64 = x.iter().zip(alpha).map(|(xi, a)| a * (g * sq_dist(p, xi)).exp()).sum();
-            h.mean + h.outputscale * s
-        };
-        Ok(if q.len() * x.len() > 20_000 { q.par_iter().map(f).collect() } else { q.iter().map(f).collect() })
+        let wx = WeightedPoints::new(&self.live_x, self.alpha());
+        let f = |p: &[f64; 3]| h.mean + h.outputscale * wx.sum(p, g);
+        Ok(if q.len() * self.len() > 20_000 {
+            q.par_iter().map(f).collect()
+        } else {
+            q.iter().map(f).collect()
+        })
     }
 
     /// Posterior mean and latent variance (Eqs. 3–4; no noise term) at each query point.
@@ -351,42 +352,28 @@ impl ExactGp {
     /// `sum_i alpha_i k(q, x_i) (x_i - q) / lengthscale^2`. uGPIS normals are its negation.
     pub fn mean_gradient(&self, q: &[[f64; 3]]) -> Result<Vec<[f64; 3]>> {
         check_points(q, "query points")?;
-        let alpha = self.alpha();
         let h = self.hyper;
         let il2 = 1.0 / (h.lengthscale * h.lengthscale);
-        let x = &self.live_x;
-        let f = |p: &[f64; 3]| {
-            let mut gr = [0.0; 3];
-            for (xi, a) in x.iter().zip(alpha) {
-                let w = a * (-0.5 * il2 * sq_dist(p, xi)).exp();
-                for d in 0..3 {
-                    gr[d] += w * (xi[d] - p[d]);
-                }
-            }
-            gr.map(|g| g * h.outputscale * il2)
-        };
-        Ok(if q.len() * x.len() > 20_000 { q.par_iter().map(f).collect() } else { q.iter().map(f).collect() })
+        let wx = WeightedPoints::new(&self.live_x, self.alpha());
+        let f = |p: &[f64; 3]| wx.sum_and_moment(p, -0.5 * il2).1.map(|g| g * h.outputscale * il2);
+        Ok(if q.len() * self.len() > 20_000 {
+            q.par_iter().map(f).collect()
+        } else {
+            q.iter().map(f).collect()
+        })
     }
 
     /// Posterior mean and its gradient at each query point in one pass over the training set.
     pub fn mean_and_gradient(&self, q: &[[f64; 3]]) -> Result<(Vec<f64>, Vec<[f64; 3]>)> {
         check_points(q, "query points")?;
-        let alpha = self.alpha();
         let h = self.hyper;
         let il2 = 1.0 / (h.lengthscale * h.lengthscale);
-        let x = &self.live_x;
+        let wx = WeightedPoints::new(&self.live_x, self.alpha());
         let f = |p: &[f64; 3]| {
-            let (mut s, mut gr) = (0.0, [0.0; 3]);
-            for (xi, a) in x.iter().zip(alpha) {
-                let w = a * (-0.5 * il2 * sq_dist(p, xi)).exp();
-                s += w;
-                for d in 0..3 {
-                    gr[d] += w * (xi[d] - p[d]);
-                }
-            }
+            let (s, gr) = wx.sum_and_moment(p, -0.5 * il2);
             (h.mean + h.outputscale * s, gr.map(|g| g * h.outputscale * il2))
         };
-        Ok(if q.len() * x.len() > 20_000 { q.par_iter().map(f).unzip() } else { q.iter().map(f).unzip() })
+        Ok(if q.len() * self.len() > 20_000 { q.par_iter().map(f).unzip() } else { q.iter().map(f).unzip() })
     }
 
     /// Posterior mean on every sample of a regular grid, using the separability of the RBF
@@ -933,12 +920,10 @@ fn fill_lower(h: &GpHyper, x: &[[f64; 3]], out: &mut [f64], ld: usize, d: f64) {
     }
     let g = -0.5 / (h.lengthscale * h.lengthscale);
     let os = h.outputscale;
+    let sx = WeightedPoints::new(x, &vec![os; n]);
     let f = |(j, col): (usize, &mut [f64])| {
-        let xj = &x[j];
         col[j] = os + d;
-        for i in j + 1..n {
-            col[i] = os * (g * sq_dist(&x[i], xj)).exp();
-        }
+        sx.column(&x[j], g, j + 1, &mut col[j + 1..n]);
     };
     let cols = &mut out[..ld * n];
     if n * n > 40_000 {

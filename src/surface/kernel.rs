@@ -6,6 +6,8 @@
 use faer::Mat;
 use rayon::prelude::*;
 
+use super::kernel_sums::WeightedPoints;
+
 /// Lower bound of the likelihood noise, as GPyTorch's `GaussianLikelihood` default
 /// `GreaterThan(1e-4)` constraint.
 pub const NOISE_LOWER_BOUND: f64 = 1e-4;
@@ -127,13 +129,8 @@ impl GpHyper {
             return;
         }
         let g = -0.5 / (self.lengthscale * self.lengthscale);
-        let s = self.outputscale;
-        let f = |(j, col): (usize, &mut [f64])| {
-            let bj = &b[j];
-            for (c, ai) in col.iter_mut().zip(a) {
-                *c = s * (g * sq_dist(ai, bj)).exp();
-            }
-        };
+        let sa = WeightedPoints::new(a, &vec![self.outputscale; a.len()]);
+        let f = |(j, col): (usize, &mut [f64])| sa.column(&b[j], g, 0, &mut col[..a.len()]);
         let end = (ld * b.len()).min(out.len());
         let out = &mut out[..end];
         if a.len() * b.len() > 20_000 {

@@ -1,9 +1,11 @@
 //! Implicit surfaces from touch: the GP core, uGPIS (Section III-B), the GPIS baseline and
 //! marching cubes.
+pub mod fast_exp;
 pub mod gp;
 pub mod gpis;
 pub mod isosurface;
 pub mod kernel;
+pub mod kernel_sums;
 pub mod marching_cubes;
 pub mod ugpis;
 pub mod vector_state;
