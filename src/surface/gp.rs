@@ -459,21 +459,26 @@ impl ExactGp {
         let x = &self.x;
         let ainv = ainv.as_ref();
         // Only the lower triangle of A^-1 is computed; off-diagonal terms count twice.
+        let unit = WeightedPoints::new(x, &vec![1.0; n]);
         let (g_ls, g_os, tr) = (0..n)
             .into_par_iter()
-            .map(|j| {
-                let col = ainv.col(j);
-                let (mut gl, mut go) = (0.0, 0.0);
-                let tr = col[j];
-                for i in j..n {
-                    let d2 = sq_dist(&x[i], &x[j]);
-                    let kr = (-0.5 * il2 * d2).exp();
-                    let w = if i == j { 1.0 } else { 2.0 } * (alpha[i] * alpha[j] - col[i]);
-                    gl += w * kr * d2;
-                    go += w * kr;
-                }
-                (gl, go, tr)
-            })
+            .map_init(
+                || vec![0.0; n],
+                |kr, j| {
+                    let col = ainv.col(j);
+                    let (mut gl, mut go) = (0.0, 0.0);
+                    let tr = col[j];
+                    let kr = &mut kr[..n - j];
+                    unit.column(&x[j], -0.5 * il2, j, kr);
+                    for (i, k) in (j..n).zip(kr.iter()) {
+                        let d2 = sq_dist(&x[i], &x[j]);
+                        let w = if i == j { 1.0 } else { 2.0 } * (alpha[i] * alpha[j] - col[i]);
+                        gl += w * k * d2;
+                        go += w * k;
+                    }
+                    (gl, go, tr)
+                },
+            )
             .reduce(|| (0.0, 0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
         let aa: f64 = alpha.iter().map(|a| a * a).sum();
         // dK/dl = os * kr * d2 / l^3 ; dK/dos = kr ; dA/dnoise = I.
