@@ -1,12 +1,18 @@
-"""Recognition timings, side by side with peers (docs/PERFORMANCE.md):
+"""Recognition timings and accuracy, side by side with peers (docs/PERFORMANCE.md, docs/recognition.md):
 
-1. Triangle-Net on one 512-point cloud: Rust inference (fistd._core.TriangleNet) vs the PyTorch
+1. ``inference``: Triangle-Net on one 512-point cloud, Rust (fistd._core.TriangleNet) vs the PyTorch
    model on the same descriptors (outputs compared too);
-2. the incremental classifier: cost of one touch adding `--touch-points` contacts;
-3. registration of one tactile cloud with 5 candidates: fistd (48 restarts each) vs trimesh's ICP
-   (`trimesh.registration.icp`, scale on) from the same 48 starts.
+2. ``incremental``: one touch adding 1-10 contacts to an episode's cloud, IncrementalClassifier
+   (only the new points' triplets) vs rerunning the whole network on all points, and the incremental
+   result against the from-scratch network on the same triplets;
+3. ``registration``: every observation of the shipped tactile test set is classified and its top-5
+   candidates registered (the Recognizer's path): time per top-5 call, how often the lowest loss is
+   the true object, and the loss-threshold calibration (docs/recognition.md);
+4. ``open3d``: Open3D's point-to-point ICP with scaling (open3d.pipelines.registration) on the same
+   (cloud, candidate) pairs from the same starts, on the same model points, best start by the same
+   Eq. 1 loss; time ratio and accuracy.
 
-Run: nice -n 10 python benches/bench_recognition.py
+Run: nice -n 10 python benches/bench_recognition.py [--only inference incremental registration open3d]
 """
 
 from __future__ import annotations
@@ -25,14 +31,8 @@ def timeit(f, reps: int) -> float:
     return (time.perf_counter() - t0) / reps
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--touch-points", type=int, default=4)
-    ap.add_argument("--threads", type=int, default=1)
-    a = ap.parse_args()
+def bench_inference(threads: int) -> None:
     import torch
-
-    torch.set_num_threads(a.threads)
     from fistd import _core
     from fistd import objects as library
     from fistd.recognition import DEFAULT_WEIGHTS, SUPPORT_SET
@@ -43,8 +43,6 @@ def main() -> None:
     p64, n64 = p[0].astype(np.float64), n[0].astype(np.float64)
     for label, size in (("shipped-size", None), ("paper-size", ((64, 128, 1024), (512, 256), 8))):
         if size is None:
-            if not DEFAULT_WEIGHTS.is_file():
-                continue
             net = _core.TriangleNet(str(DEFAULT_WEIGHTS))
             tm = None
             tpp = net.triplets_per_point
@@ -56,65 +54,226 @@ def main() -> None:
             net = _core.TriangleNet(path)
         d, _ = _core.triangle_descriptors(p64, n64, tpp, False, 0)
         rust = timeit(lambda net=net, d=d: net.logits_from_descriptors(d), 5)
-        line = f"{label} ({len(d)} triplets): Rust {1000 * rust:.2f} ms"
+        line = f"inference {label} ({len(d)} triplets): Rust {1000 * rust:.2f} ms"
         if tm is not None:
             x = torch.from_numpy(d)[None]
             with torch.no_grad():
                 py = timeit(lambda tm=tm, x=x: tm(x), 5)
                 diff = np.abs(tm(x)[0].numpy() - net.logits_from_descriptors(d)).max()
-            line += f", PyTorch ({a.threads} thread) {1000 * py:.2f} ms, ratio {py / rust:.2f}"
+            line += f", PyTorch ({threads} thread) {1000 * py:.2f} ms, ratio {py / rust:.2f}"
             line += f", max |diff| {diff:.1e}"
-        print(line)
-        inc = net.incremental(0)
-        inc.add(p64[:256], n64[:256])
-        k = a.touch_points
-        state = {"i": 256}
+        print(line, flush=True)
 
-        def touch(inc=inc, state=state, k=k):
-            i = state["i"] % 500
-            inc.add(p64[i : i + k], n64[i : i + k])
-            inc.probabilities()
-            state["i"] += k
 
-        print(f"  incremental touch adding {k} contacts: {1000 * timeit(touch, 50):.3f} ms")
+def bench_incremental() -> None:
+    """Per-touch cost: the env adds a touch's contacts to a cloud of `base` points."""
+    from fistd import _core
+    from fistd.recognition import DEFAULT_WEIGHTS
 
-    # Registration: 5 candidates, a partial cloud of the first.
-    import trimesh
-
-    ids = ["035_power_drill", "025_mug", "011_banana", "048_hammer", "006_mustard_bottle"]
-    meshes = [library.load(i) for i in ids]
-    targets = _core.RegistrationTargets(meshes)
-    c, _ = _core.augment_samples(meshes[0], 1, 3, n_points=256)
-    src = c[0].astype(np.float64)
-    ours = timeit(lambda: targets.register(src, list(range(5))), 3)
-    regs = targets.register(src, list(range(5)))
-    print(
-        f"fistd top-5 registration ({len(src)} points): {1000 * ours:.1f} ms; losses",
-        [f"{r[2]:.2e}" for r in regs],
-    )
-    tms = [trimesh.Trimesh(m.vertices, m.faces) for m in meshes]
-    rots = [np.eye(3)] + [
-        trimesh.transformations.random_rotation_matrix(np.random.default_rng(s).random(3))[:3, :3]
-        for s in range(47)
-    ]
-    t0 = time.perf_counter()
-    best = []
-    for tmesh in tms:
-        b = np.inf
-        for r in rots:
-            init = np.eye(4)
-            init[:3, :3] = r
-            init[:3, 3] = tmesh.centroid - r @ src.mean(axis=0)
-            _, _, cost = trimesh.registration.icp(
-                src, tmesh, initial=init, threshold=1e-6, max_iterations=15, scale=True
+    obs = _load_test_set()
+    o = max(obs, key=lambda o: len(o["points"]))
+    pts, nrm = o["points"], o["normals"]
+    net = _core.TriangleNet(str(DEFAULT_WEIGHTS))
+    for base in (64, 256, len(pts) - 10):
+        for k in (1, 4, 10):
+            reps = 200
+            ts = []
+            for r in range(reps):
+                inc = _core.IncrementalClassifier(net, r)
+                inc.add(pts[:base], nrm[:base])
+                t0 = time.perf_counter()
+                inc.add(pts[base : base + k], nrm[base : base + k])
+                inc.probabilities()
+                ts.append(time.perf_counter() - t0)
+            full = timeit(lambda b=base, k=k: net.classify(pts[: b + k], nrm[: b + k], 0), 20)
+            t = float(np.median(ts))
+            print(
+                f"incremental touch: {k:2d} new contacts on {base:3d}: {1000 * t:.3f} ms (median of {reps}); "
+                f"full rerun on {base + k} points {1000 * full:.2f} ms; ratio {full / t:.0f}",
+                flush=True,
             )
-            b = min(b, cost)
-        best.append(b)
-    peer = time.perf_counter() - t0
+    # The incremental result equals the network run from scratch on the same points and triplets.
+    inc = _core.IncrementalClassifier(net, 5)
+    for s in range(0, len(pts), 7):
+        inc.add(pts[s : s + 7], nrm[s : s + 7])
+    d = _core.triplet_descriptors(pts, nrm, inc.triplets(), net.scale_invariant)
+    lg = net.logits_from_descriptors(d)
+    e = np.exp(lg - lg.max())
     print(
-        f"trimesh ICP, same 48 starts x 5 candidates: {1000 * peer:.0f} ms (ratio {peer / ours:.1f}); costs",
-        [f"{x:.2e}" for x in best],
+        f"incremental ({len(pts)} points in touches of 7) vs from scratch on the same triplets: "
+        f"max |diff| {np.abs(inc.probabilities() - e / e.sum()).max():.1e}",
+        flush=True,
     )
+
+
+def _load_test_set():
+    from fistd.recognition import testset
+
+    return testset.load(testset.DEFAULT_PATH)
+
+
+def _eq1(tree, pts: np.ndarray, m: np.ndarray) -> float:
+    """Eq. 1 in the tactile frame for the 4x4 similarity `m` (tactile -> model)."""
+    s = float(np.cbrt(np.linalg.det(m[:3, :3])))
+    d, _ = tree.query(pts @ m[:3, :3].T + m[:3, 3])
+    return float(np.mean(d**2) / s**2)
+
+
+def calibrate(losses: np.ndarray, correct: np.ndarray) -> tuple[float, float]:
+    """The threshold (geometric midpoint between neighbouring sorted losses) that best separates
+    right picks (loss below) from wrong ones, and its accuracy."""
+    order = np.sort(losses)
+    cands = np.concatenate([[order[0] / 2], np.sqrt(order[:-1] * order[1:]), [order[-1] * 2]])
+    acc = [np.mean((losses < c) == correct) for c in cands]
+    i = int(np.argmax(acc))
+    return float(cands[i]), float(acc[i])
+
+
+def _register_all(rec, targets, obs: list[dict]) -> list[dict]:
+    """The Recognizer's path on every observation: classify, register the top-5, pick the lowest."""
+    rows = []
+    for i, o in enumerate(obs):
+        prob = rec.classify(o["points"], o["normals"])
+        top5 = [int(j) for j in np.argsort(-prob)[:5]]
+        t0 = time.perf_counter()
+        regs = targets.register(o["points"], top5)
+        dt = time.perf_counter() - t0
+        b = int(np.argmin([r[2] for r in regs]))
+        truth = rec.classes.index(o["id"])
+        rows.append(dict(i=i, top5=top5, regs=regs, ms=1000 * dt, pick=top5[b], truth=truth))
+    return rows
+
+
+def _best_and_correct(rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    best = np.array([min(reg[2] for reg in r["regs"]) for r in rows])
+    return best, np.array([r["pick"] == r["truth"] for r in rows])
+
+
+def bench_registration(o3d_obs: int, o3d_iters: int, calibration_seeds: list[int]) -> None:
+    import tempfile
+    from pathlib import Path
+
+    from fistd.recognition import SUPPORT_SET, Recognizer, testset
+    from scipy.spatial import cKDTree
+
+    obs = _load_test_set()
+    rec = Recognizer.default()
+    targets = rec._support()
+    print(f"registration parameters: {targets.params}", flush=True)
+    t0 = time.perf_counter()
+    targets.prepare()
+    print(f"support set: {len(rec.classes)} targets prepared in {time.perf_counter() - t0:.2f} s", flush=True)
+    rows = _register_all(rec, targets, obs)
+    ms = np.array([r["ms"] for r in rows])
+    in5 = [r for r in rows if r["truth"] in r["top5"]]
+    hit = sum(r["pick"] == r["truth"] for r in in5)
+    print(
+        f"top-5 registration on the tactile test set ({len(obs)} observations, "
+        f"{np.mean([len(o['points']) for o in obs]):.0f} points on average): "
+        f"median {np.median(ms):.1f} ms, mean {ms.mean():.1f} ms, max {ms.max():.1f} ms per call",
+        flush=True,
+    )
+    print(
+        f"registration picks the true object for {hit}/{len(in5)} observations whose true object is "
+        f"in the top-5 ({100 * hit / max(len(in5), 1):.1f} %)",
+        flush=True,
+    )
+    for r in in5:
+        if r["pick"] != r["truth"]:
+            losses = {rec.classes[j]: f"{reg[2]:.2e}" for j, reg in zip(r["top5"], r["regs"], strict=True)}
+            print(f"  miss: obs {r['i']} {rec.classes[r['truth']]} -> {rec.classes[r['pick']]} {losses}")
+    # Loss threshold: a recognition counts as a success when the lowest loss is below it; the
+    # right decision is "success" exactly when the pick is the true object. Calibrated on fresh
+    # tactile observations (the test set's patterns with other seeds), checked on the test set.
+    rms = lambda x: 1000 * np.sqrt(x)  # noqa: E731
+    best, correct = _best_and_correct(rows)
+    if calibration_seeds:
+        cal = []
+        with tempfile.TemporaryDirectory() as td:
+            for seed in calibration_seeds:
+                path = testset.build(
+                    list(SUPPORT_SET), Path(td) / f"cal{seed}.npz", seed=seed, progress=False
+                )
+                cal += testset.load(path)
+        cb, cc = _best_and_correct(_register_all(rec, targets, cal))
+        thr, acc = calibrate(cb, cc)
+        print(
+            f"calibration set (seeds {calibration_seeds}, {len(cal)} observations, {100 * cc.mean():.1f} % "
+            f"right picks): right picks' lowest loss median {np.median(cb[cc]):.2e} m^2, wrong picks' "
+            f"median {np.median(cb[~cc]):.2e}; threshold {thr:.2e} m^2 (RMS {rms(thr):.2f} mm) decides "
+            f"right for {100 * acc:.1f} %",
+            flush=True,
+        )
+    else:
+        thr = rec.loss_threshold
+    ok = best < thr
+    print(
+        f"test set with threshold {thr:.2e} m^2: success decision right for "
+        f"{100 * np.mean(ok == correct):.1f} % of {len(rows)} observations "
+        f"(always 'success': {100 * correct.mean():.1f} %); precision "
+        f"{100 * np.mean(correct[ok]):.1f} %, recall {100 * np.mean(ok[correct]):.1f} %",
+        flush=True,
+    )
+    if o3d_obs == 0:
+        return
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    est = reg.TransformationEstimationPointToPoint(with_scaling=True)
+    crit = reg.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-4, max_iteration=o3d_iters)
+    trees: dict[int, object] = {}
+    clouds: dict[int, object] = {}
+    t_ours = t_o3d = 0.0
+    hit_o = hit_f = tot = 0
+    for r in in5[:o3d_obs]:
+        o = obs[r["i"]]
+        src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(o["points"]))
+        t0 = time.perf_counter()
+        targets.register(o["points"], r["top5"])
+        t_ours += time.perf_counter() - t0
+        losses = []
+        for j in r["top5"]:
+            if j not in clouds:
+                mp = targets.points(j)
+                clouds[j] = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(mp))
+                trees[j] = cKDTree(mp)
+            starts = targets.starts(o["points"], j)
+            dist = 2.0 * float(np.ptp(targets.points(j), axis=0).max())  # every pair is a correspondence
+            t0 = time.perf_counter()
+            res = [reg.registration_icp(src, clouds[j], dist, s, est, crit) for s in starts]
+            t_o3d += time.perf_counter() - t0
+            losses.append(min(_eq1(trees[j], o["points"], np.asarray(x.transformation)) for x in res))
+        tot += 1
+        hit_o += r["top5"][int(np.argmin(losses))] == r["truth"]
+        hit_f += r["pick"] == r["truth"]
+    print(
+        f"Open3D ICP (point-to-point, with scaling, <= {o3d_iters} iterations) from the same "
+        f"{len(starts)} starts on the same {tot} x 5 pairs: {1000 * t_o3d / tot:.0f} ms per top-5 call vs "
+        f"fistd {1000 * t_ours / tot:.1f} ms (fistd {t_o3d / t_ours:.0f}x faster); right object "
+        f"{hit_o}/{tot} (Open3D) vs {hit_f}/{tot} (fistd)",
+        flush=True,
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--only", nargs="+", default=["inference", "incremental", "registration", "open3d"])
+    ap.add_argument("--o3d-obs", type=int, default=1000, help="observations for the Open3D comparison")
+    ap.add_argument("--o3d-iters", type=int, default=30)
+    ap.add_argument(
+        "--calibration-seeds", type=int, nargs="*", default=[1, 2, 3], help="seeds of the calibration sets"
+    )
+    a = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(a.threads)
+    if "inference" in a.only:
+        bench_inference(a.threads)
+    if "incremental" in a.only:
+        bench_incremental()
+    if "registration" in a.only or "open3d" in a.only:
+        bench_registration(a.o3d_obs if "open3d" in a.only else 0, a.o3d_iters, a.calibration_seeds)
 
 
 if __name__ == "__main__":

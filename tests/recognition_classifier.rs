@@ -15,7 +15,9 @@ fn bytes(v: &[f32]) -> Vec<u8> {
 }
 
 /// mlp: 24 -> 3, head: 3 -> 2, random weights; returns (file bytes, weights).
-fn tiny(rng: &mut Rng, classes: &str) -> (Vec<u8>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+type Tiny = (Vec<u8>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
+
+fn tiny(rng: &mut Rng, classes: &str) -> Tiny {
     let mut r = |n: usize| (0..n).map(|_| rng.normal() as f32).collect::<Vec<f32>>();
     let (w0, b0, w1, b1) = (r(3 * 24), r(3), r(2 * 3), r(2));
     let (bw0, bb0, bw1, bb1) = (bytes(&w0), bytes(&b0), bytes(&w1), bytes(&b1));

@@ -147,6 +147,51 @@ def test_incremental_classifier_matches_batch_and_accumulates(tmp_path, mug):
         inc.add(np.full((1, 3), np.nan), np.zeros((1, 3)))
 
 
+def test_incremental_touches_equal_the_network_from_scratch(tmp_path, mug):
+    """Touch by touch (1-10 contacts each), the incremental probabilities equal the PyTorch
+    network run once on all the points with the same triplets; only new points get triplets."""
+    torch = pytest.importorskip("torch")
+    m, path, classes = _random_net(tmp_path)
+    p, n = _core.augment_samples(mug, 1, 4, n_points=300)
+    p, n = p[0].astype(np.float64), n[0].astype(np.float64)
+    inc = _core.IncrementalClassifier(str(path), 7)  # from a path, or a TriangleNet
+    assert inc.classes == classes and len(inc) == 0 and inc.triplets().shape == (0, 3)
+    rng = np.random.default_rng(0)
+    s = 0
+    while s < len(p):
+        k = int(rng.integers(1, 11))
+        before = inc.triplets()
+        inc.add(p[s : s + k], n[s : s + k])
+        s = min(s + k, len(p))
+        t = inc.triplets()
+        # Earlier triplets are kept; the new ones start at the new points and index only points
+        # seen so far.
+        np.testing.assert_array_equal(t[: len(before)], before)
+        if s >= 3:
+            new = t[len(before) :]
+            assert new[:, 0].min() >= (len(before) // 2 if len(before) else 0) and t.max() < s
+            d = _core.triplet_descriptors(p[:s], n[:s], t, False)
+            with torch.no_grad():
+                ref = torch.softmax(m(torch.from_numpy(d)[None]), 1)[0].numpy()
+            np.testing.assert_allclose(inc.probabilities(), ref, atol=1e-4, rtol=0)
+    assert len(inc) == len(p) and len(inc.triplets()) == 2 * len(p)
+    # The check can fail: a pooling that forgot earlier touches (only the last 20 triplets) differs.
+    d = _core.triplet_descriptors(p, n, inc.triplets()[-20:], False)
+    with torch.no_grad():
+        ref = torch.softmax(m(torch.from_numpy(d)[None]), 1)[0].numpy()
+    assert np.abs(inc.probabilities() - ref).max() > 1e-4
+    net = _core.TriangleNet(str(path))
+    inc2 = _core.IncrementalClassifier(net)
+    inc2.add(p[:2], n[:2])
+    assert np.allclose(inc2.probabilities(), 1 / len(classes)) and len(inc2.triplets()) == 0
+    inc2.reset(7)
+    assert len(inc2) == 0
+    with pytest.raises(TypeError, match="TriangleNet or a path"):
+        _core.IncrementalClassifier(3.5)
+    with pytest.raises(OSError):
+        _core.IncrementalClassifier(str(tmp_path / "missing.safetensors"))
+
+
 def test_registration_recovers_known_rigid_motions():
     drill = library.load("035_power_drill")
     targets = _core.RegistrationTargets([drill, library.load("025_mug")])
@@ -161,7 +206,7 @@ def test_registration_recovers_known_rigid_motions():
         if np.abs(back - x).max() < 0.01:
             ok += 1
             assert abs(s - 1.0) < 0.02 and loss < 1e-5 < loss_mug
-    assert ok >= 4, f"{ok} of 6 partial clouds registered (measured: 5-6 of 6)"
+    assert ok >= 4, f"{ok} of 6 partial clouds registered (measured: 4 of 6, the misses 2 cm off)"
 
 
 def test_recognizer_default_api():

@@ -14,7 +14,7 @@ use crate::recognition::augment::{AugmentParams, Augmenter};
 use crate::recognition::classifier::{IncrementalClassifier, TriangleNet};
 use crate::recognition::descriptor::{cloud_descriptors, descriptors, sample_triplets, DESCRIPTOR_LEN};
 use crate::recognition::registration::{
-    register as register_scaled, ModelCloud, Registration, RegistrationParams,
+    initial_starts, register as register_scaled, ModelCloud, Registration, RegistrationParams,
 };
 use crate::rng::Rng;
 use crate::{ensure_arg, Result};
@@ -111,6 +111,29 @@ fn triangle_descriptors<'py>(
     let tri =
         Array2::from_shape_vec((rows, 3), t.iter().flat_map(|x| x.map(i64::from)).collect()).expect("T rows");
     Ok((f32_array(py, d, &[rows, DESCRIPTOR_LEN])?, tri.into_pyarray(py)))
+}
+
+/// Triangle-Net descriptors of given triplets `(T, 3)` (indices into `points`): `(T, 24)` float32.
+#[pyfunction]
+#[pyo3(signature = (points, normals, triplets, scale_invariant=false))]
+fn triplet_descriptors<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    normals: PyReadonlyArray2<'py, f64>,
+    triplets: PyReadonlyArray2<'py, i64>,
+    scale_invariant: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let (p, n) = cloud(&points, &normals)?;
+    let t = triplets.as_array();
+    ensure_arg!(t.ncols() == 3, "triplets must be (T, 3), got {:?}", t.shape());
+    ensure_arg!(
+        t.iter().all(|&i| i >= 0 && (i as usize) < p.len()),
+        "triplet indices must lie in [0, {})",
+        p.len()
+    );
+    let tri: Vec<[u32; 3]> = t.rows().into_iter().map(|r| [r[0] as u32, r[1] as u32, r[2] as u32]).collect();
+    let d = descriptors(&p, &n, &tri, scale_invariant)?;
+    f32_array(py, d, &[tri.len(), DESCRIPTOR_LEN])
 }
 
 /// Descriptors of a batch `(B, P, 3)` of clouds (float32 in): `(B, P·triplets_per_point, 24)`.
@@ -216,7 +239,9 @@ impl PyTriangleNet {
     }
 }
 
-/// Incremental classifier: `add(points, normals)` after each touch, then `probabilities()`.
+/// Incremental classifier (one per episode): `add(points, normals)` after each touch, then
+/// `probabilities()`; only the new points' triplets run through the shared MLP, the max pooling
+/// keeps the rest (Section III-A).
 #[pyclass(name = "IncrementalClassifier", module = "fistd._core")]
 pub struct PyIncremental {
     inner: IncrementalClassifier,
@@ -224,20 +249,56 @@ pub struct PyIncremental {
 
 #[pymethods]
 impl PyIncremental {
+    /// `net` is a `TriangleNet` (its weights are shared, not copied) or a path to its
+    /// safetensors file; `seed` drives the triplet draws.
+    #[new]
+    #[pyo3(signature = (net, seed=0))]
+    fn new(net: &Bound<'_, PyAny>, seed: u64) -> PyResult<Self> {
+        let net = if let Ok(n) = net.cast::<PyTriangleNet>() {
+            n.get().net.clone()
+        } else if let Ok(path) = net.extract::<PathBuf>() {
+            Arc::new(TriangleNet::load(&path)?)
+        } else {
+            return Err(pyo3::exceptions::PyTypeError::new_err(format!(
+                "IncrementalClassifier takes a TriangleNet or a path to its weights, got {}",
+                net.get_type().name()?
+            )));
+        };
+        Ok(Self { inner: IncrementalClassifier::new(net, seed) })
+    }
+
+    /// Adds a touch's contacts `(k, 3)` and their normals `(k, 3)` (float64, any `k >= 0`).
     fn add(&mut self, points: PyReadonlyArray2<'_, f64>, normals: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
         let (p, n) = cloud(&points, &normals)?;
         Ok(self.inner.add(&p, &n)?)
     }
 
+    /// Class probabilities, float32, aligned with `TriangleNet.classes` (uniform below 3 points).
     fn probabilities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
         PyArray1::from_vec(py, self.inner.probabilities())
     }
 
+    /// Forgets every point (a new episode) and reseeds the triplet draws.
     #[pyo3(signature = (seed=0))]
     fn reset(&mut self, seed: u64) {
         self.inner.reset(seed)
     }
 
+    /// Every triplet drawn so far, `(T, 3)` int64 indices into the points in the order added.
+    fn triplets<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
+        let t = self.inner.triplets();
+        Array2::from_shape_vec((t.len(), 3), t.iter().flat_map(|x| x.map(i64::from)).collect())
+            .expect("T rows")
+            .into_pyarray(py)
+    }
+
+    /// The class ids, in the order of `probabilities()`.
+    #[getter]
+    fn classes(&self) -> Vec<String> {
+        self.inner.net().classes().to_vec()
+    }
+
+    /// Points added so far.
     fn __len__(&self) -> usize {
         self.inner.len()
     }
@@ -252,48 +313,180 @@ fn reg_tuple<'py>(py: Python<'py>, r: &Registration) -> RegTuple<'py> {
 /// Registration targets (the support set's models) for scaled registration.
 #[pyclass(name = "RegistrationTargets", module = "fistd._core", frozen)]
 pub struct PyTargets {
-    targets: Vec<ModelCloud>,
+    targets: Arc<Vec<ModelCloud>>,
     params: RegistrationParams,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn params_from(
+    d: &RegistrationParams,
+    restarts: Option<usize>,
+    scale_range: Option<(f64, f64)>,
+    seed: Option<u64>,
+    coarse_points: Option<usize>,
+    coarse_iterations: Option<usize>,
+    keep: Option<usize>,
+    refine: Option<usize>,
+    refine_points: Option<usize>,
+    refine_iterations: Option<usize>,
+    translations: Option<usize>,
+) -> Result<RegistrationParams> {
+    let params = RegistrationParams {
+        restarts: restarts.unwrap_or(d.restarts),
+        translations: translations.unwrap_or(d.translations),
+        coarse_points: coarse_points.unwrap_or(d.coarse_points),
+        coarse_iterations: coarse_iterations.unwrap_or(d.coarse_iterations),
+        keep: keep.unwrap_or(d.keep),
+        refine: refine.unwrap_or(d.refine),
+        refine_points: refine_points.unwrap_or(d.refine_points),
+        refine_iterations: refine_iterations.unwrap_or(d.refine_iterations),
+        scale_range: scale_range.unwrap_or(d.scale_range),
+        seed: seed.unwrap_or(d.seed),
+    };
+    params.validate()?;
+    Ok(params)
 }
 
 #[pymethods]
 impl PyTargets {
-    /// One target per mesh (vertices plus `extra_samples` surface points each).
+    /// One target per mesh (vertices plus `extra_samples` surface points each); the other
+    /// arguments are the fields of `RegistrationParams` (docs/recognition.md).
     #[new]
-    #[pyo3(signature = (meshes, extra_samples=4000, restarts=24, scale_range=(0.8, 1.25), seed=7,
-                        coarse_points=32, coarse_iterations=15, refine=4, translations=3))]
+    #[pyo3(signature = (meshes, extra_samples=4000, restarts=None, scale_range=None, seed=None,
+                        coarse_points=None, coarse_iterations=None, keep=None, refine=None,
+                        refine_points=None, refine_iterations=None, translations=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         meshes: Vec<PyRef<'_, PyMesh>>,
         extra_samples: usize,
-        restarts: usize,
-        scale_range: (f64, f64),
-        seed: u64,
-        coarse_points: usize,
-        coarse_iterations: usize,
-        refine: usize,
-        translations: usize,
+        restarts: Option<usize>,
+        scale_range: Option<(f64, f64)>,
+        seed: Option<u64>,
+        coarse_points: Option<usize>,
+        coarse_iterations: Option<usize>,
+        keep: Option<usize>,
+        refine: Option<usize>,
+        refine_points: Option<usize>,
+        refine_iterations: Option<usize>,
+        translations: Option<usize>,
     ) -> PyResult<Self> {
-        let targets = meshes
-            .iter()
-            .map(|m| ModelCloud::from_mesh(&m.model.mesh, extra_samples))
-            .collect::<Result<Vec<_>>>()?;
-        ensure_arg!(restarts >= 1, "restarts must be at least 1");
-        let params = RegistrationParams {
+        let params = params_from(
+            &RegistrationParams::default(),
             restarts,
             scale_range,
             seed,
             coarse_points,
             coarse_iterations,
+            keep,
             refine,
+            refine_points,
+            refine_iterations,
             translations,
-            ..RegistrationParams::default()
-        };
+        )?;
+        let targets = meshes
+            .iter()
+            .map(|m| ModelCloud::from_mesh(&m.model.mesh, extra_samples))
+            .collect::<Result<Vec<_>>>()?;
+        let targets = Arc::new(targets);
         Ok(Self { targets, params })
     }
 
     fn __len__(&self) -> usize {
         self.targets.len()
+    }
+
+    /// The same targets (their points and grids shared, not copied) with some registration
+    /// parameters changed.
+    #[pyo3(signature = (restarts=None, scale_range=None, seed=None, coarse_points=None,
+                        coarse_iterations=None, keep=None, refine=None, refine_points=None,
+                        refine_iterations=None, translations=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn configure(
+        &self,
+        restarts: Option<usize>,
+        scale_range: Option<(f64, f64)>,
+        seed: Option<u64>,
+        coarse_points: Option<usize>,
+        coarse_iterations: Option<usize>,
+        keep: Option<usize>,
+        refine: Option<usize>,
+        refine_points: Option<usize>,
+        refine_iterations: Option<usize>,
+        translations: Option<usize>,
+    ) -> PyResult<Self> {
+        let params = params_from(
+            &self.params,
+            restarts,
+            scale_range,
+            seed,
+            coarse_points,
+            coarse_iterations,
+            keep,
+            refine,
+            refine_points,
+            refine_iterations,
+            translations,
+        )?;
+        Ok(Self { targets: self.targets.clone(), params })
+    }
+
+    /// The registration parameters, as a dict.
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let p = &self.params;
+        let d = pyo3::types::PyDict::new(py);
+        d.set_item("restarts", p.restarts)?;
+        d.set_item("translations", p.translations)?;
+        d.set_item("coarse_points", p.coarse_points)?;
+        d.set_item("coarse_iterations", p.coarse_iterations)?;
+        d.set_item("keep", p.keep)?;
+        d.set_item("refine", p.refine)?;
+        d.set_item("refine_points", p.refine_points)?;
+        d.set_item("refine_iterations", p.refine_iterations)?;
+        d.set_item("scale_range", p.scale_range)?;
+        d.set_item("seed", p.seed)?;
+        Ok(d)
+    }
+
+    /// The model points of target `index` (object frame), `(M, 3)` float64.
+    fn points<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        ensure_arg!(index < self.targets.len(), "index must be below {}", self.targets.len());
+        let p = self.targets[index].points();
+        let a = Array2::from_shape_vec((p.len(), 3), p.iter().flatten().copied().collect()).expect("M rows");
+        Ok(a.into_pyarray(py))
+    }
+
+    /// The initial poses `register` starts from for `points` and target `index`: `(S, 4, 4)`
+    /// tactile → object-frame matrices.
+    fn starts<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        index: usize,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        ensure_arg!(index < self.targets.len(), "index must be below {}", self.targets.len());
+        let p = points_from("points", &points)?;
+        let s = initial_starts(&p, &self.targets[index], &self.params);
+        let flat: Vec<f64> = s.iter().flat_map(|x| x.matrix().into_iter().flatten()).collect();
+        let a = numpy::ndarray::Array3::from_shape_vec((s.len(), 4, 4), flat).expect("S x 4 x 4");
+        Ok(a.into_pyarray(py).into_any())
+    }
+
+    /// Builds the nearest-point grids of the targets `indices` (all by default) now rather than
+    /// on their first registration.
+    #[pyo3(signature = (indices=None))]
+    fn prepare(&self, py: Python<'_>, indices: Option<Vec<usize>>) -> PyResult<()> {
+        let idx = indices.unwrap_or_else(|| (0..self.targets.len()).collect());
+        ensure_arg!(
+            idx.iter().all(|&i| i < self.targets.len()),
+            "indices must be below {}",
+            self.targets.len()
+        );
+        py.detach(|| {
+            use rayon::prelude::*;
+            idx.par_iter().for_each(|&i| self.targets[i].prepare());
+        });
+        Ok(())
     }
 
     /// Registers the tactile cloud to the targets `indices` (in parallel): a list of
@@ -327,6 +520,7 @@ pub fn register_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(expand_erode, m)?)?;
     m.add_function(wrap_pyfunction!(triangle_descriptors, m)?)?;
     m.add_function(wrap_pyfunction!(batch_descriptors, m)?)?;
+    m.add_function(wrap_pyfunction!(triplet_descriptors, m)?)?;
     m.add_class::<PyTriangleNet>()?;
     m.add_class::<PyIncremental>()?;
     m.add_class::<PyTargets>()?;

@@ -210,6 +210,7 @@ pub struct IncrementalClassifier {
     normals: Vec<Vector3<f64>>,
     pooled: Vec<f32>,
     described: usize,
+    triplets: Vec<[u32; 3]>,
     rng: Rng,
 }
 
@@ -217,7 +218,15 @@ impl IncrementalClassifier {
     /// An empty state; `seed` drives the triplet draws.
     pub fn new(net: Arc<TriangleNet>, seed: u64) -> Self {
         let pooled = vec![f32::NEG_INFINITY; net.feature_len()];
-        Self { net, points: Vec::new(), normals: Vec::new(), pooled, described: 0, rng: Rng::new(seed) }
+        Self {
+            net,
+            points: Vec::new(),
+            normals: Vec::new(),
+            pooled,
+            described: 0,
+            triplets: Vec::new(),
+            rng: Rng::new(seed),
+        }
     }
 
     /// Forgets every point (a new episode).
@@ -226,6 +235,7 @@ impl IncrementalClassifier {
         self.normals.clear();
         self.pooled.fill(f32::NEG_INFINITY);
         self.described = 0;
+        self.triplets.clear();
         self.rng = Rng::new(seed);
     }
 
@@ -245,6 +255,7 @@ impl IncrementalClassifier {
             let t = sample_triplets(self.described, n, self.net.triplets_per_point, &mut self.rng);
             let d = descriptors(&self.points, &self.normals, &t, self.net.scale_invariant)?;
             self.net.pool_into(&d, &mut self.pooled);
+            self.triplets.extend_from_slice(&t);
             self.described = n;
         }
         Ok(())
@@ -267,6 +278,12 @@ impl IncrementalClassifier {
             return vec![1.0 / k as f32; k];
         }
         softmax(&self.net.head_logits(&self.pooled))
+    }
+
+    /// Every triplet drawn so far (indices into the points in the order they were added): the
+    /// pooled feature is the max of the shared MLP over exactly these.
+    pub fn triplets(&self) -> &[[u32; 3]] {
+        &self.triplets
     }
 
     /// The network.

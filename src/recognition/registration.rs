@@ -1,11 +1,22 @@
 //! Rigid registration with scale (Section III-A): the tactile cloud (source) is aligned to a
 //! support-set model (target) by ICP whose M-step is Umeyama's similarity estimate, restarted
-//! from many initial rotations; the best restart by the Eq. 1 loss wins.
+//! from many initial poses; the best restart by the Eq. 1 loss wins.
 //!
-//! Eq. 1: `L = (1/N) Σ_i min_j |s R x_i + t - y_j|²`, the mean squared nearest-neighbour distance
-//! from the transformed tactile points `x_i` to the model points `y_j` (metres²).
+//! Eq. 1 of the paper, `L = (1/n) Σ |p - T q|²` over nearest-neighbour pairs, measures the
+//! residual in the frame of the tactile cloud `p` (the model `q` is mapped onto it). Here `T⁻¹`
+//! is estimated (tactile → model, `x -> s R x + t`), so the loss is computed in the model frame and
+//! divided by `s²`: `L = (1/N) Σ_i min_j |s R x_i + t - y_j|² / s²` (metres², tactile frame). In
+//! the model frame alone a scale below 1 would shrink the residuals by `s²`, and a large object's
+//! cloud shrunk onto a smaller model would win.
+//!
+//! Speed comes from three things (docs/recognition.md): the restart stage looks nearest model
+//! points up in a grid precomputed once per model (an upper bound on the true distance, exact to
+//! within the cell's diagonal), starts are pruned by successive halving (hopeless ones stop after
+//! a few iterations), and only the few survivors are refined against the exact k-d tree.
+use std::sync::OnceLock;
+
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
-use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
 use crate::geometry::sampling::sample_surface;
@@ -13,12 +24,63 @@ use crate::geometry::TriMesh;
 use crate::rng::Rng;
 use crate::{ensure_arg, FistdError, Result};
 
-/// A registration target: model points in the object frame behind a k-d tree.
+/// Cells of a model's nearest-point grid (at most; 2^19 cells of 4 bytes = 2 MiB).
+pub const GRID_CELLS: usize = 1 << 19;
+
+/// Nearest model point of every cell centre of a box around the model.
+struct NearestGrid {
+    lo: Vector3<f64>,
+    inv_h: f64,
+    dims: [usize; 3],
+    nearest: Vec<u32>,
+}
+
+impl NearestGrid {
+    fn build(points: &[[f64; 3]], tree: &ImmutableKdTree<f64, 3>, radius: f64, max_cells: usize) -> Self {
+        let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
+        for p in points {
+            lo = lo.inf(&Vector3::from(*p));
+            hi = hi.sup(&Vector3::from(*p));
+        }
+        // Pad so that clouds hanging over the model's edge still look up their own cell.
+        let pad = 0.15 * radius + 1e-3;
+        lo -= Vector3::repeat(pad);
+        hi += Vector3::repeat(pad);
+        let ext = hi - lo;
+        let h = (ext.x * ext.y * ext.z / max_cells as f64).cbrt().max(1e-9);
+        let dims = [0, 1, 2].map(|a| ((ext[a] / h).ceil() as usize).max(1));
+        let nearest: Vec<u32> = (0..dims[2])
+            .into_par_iter()
+            .flat_map_iter(|z| {
+                (0..dims[1]).flat_map(move |y| {
+                    (0..dims[0]).map(move |x| {
+                        let c = lo + Vector3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * h;
+                        tree.query(&[c.x, c.y, c.z]).nearest_one::<SquaredEuclidean<f64>>().execute().item
+                    })
+                })
+            })
+            .collect();
+        Self { lo, inv_h: 1.0 / h, dims, nearest }
+    }
+
+    /// The model point stored for the cell holding `q` (clamped into the box).
+    #[inline]
+    fn lookup(&self, q: &Point3<f64>) -> u32 {
+        let cell =
+            |a: usize| (((q[a] - self.lo[a]) * self.inv_h) as isize).clamp(0, self.dims[a] as isize - 1);
+        let (x, y, z) = (cell(0) as usize, cell(1) as usize, cell(2) as usize);
+        self.nearest[(z * self.dims[1] + y) * self.dims[0] + x]
+    }
+}
+
+/// A registration target: model points in the object frame behind a k-d tree, and (built on
+/// first use, then kept) a nearest-point grid for the restart stage.
 pub struct ModelCloud {
     points: Vec<[f64; 3]>,
     tree: ImmutableKdTree<f64, 3>,
     centroid: Point3<f64>,
     radius: f64,
+    grid: OnceLock<NearestGrid>,
 }
 
 impl std::fmt::Debug for ModelCloud {
@@ -40,7 +102,7 @@ impl ModelCloud {
         }
         let centroid = Point3::from(c / points.len() as f64);
         let radius = points.iter().map(|p| (Vector3::from(*p) - centroid.coords).norm()).fold(0.0, f64::max);
-        Ok(Self { points, tree, centroid, radius })
+        Ok(Self { points, tree, centroid, radius, grid: OnceLock::new() })
     }
 
     /// A target from a mesh: its vertices plus `extra_samples` area-uniform surface points
@@ -57,16 +119,43 @@ impl ModelCloud {
         &self.points
     }
 
-    /// Nearest model point to `q` and the squared distance.
-    pub fn nearest(&self, q: &Point3<f64>) -> (Point3<f64>, f64) {
-        let nn = self.tree.query(&[q.x, q.y, q.z]).nearest_one::<SquaredEuclidean<f64>>().execute();
-        let p = self.points[nn.item as usize];
-        (Point3::new(p[0], p[1], p[2]), nn.distance)
+    /// Largest distance of a model point from the model's centroid.
+    pub fn radius(&self) -> f64 {
+        self.radius
     }
 
-    /// Eq. 1 for `source` mapped by `x -> s R x + t`.
+    /// Builds the nearest-point grid now (otherwise the first registration does; ~0.1 s).
+    pub fn prepare(&self) {
+        self.grid();
+    }
+
+    fn grid(&self) -> &NearestGrid {
+        self.grid.get_or_init(|| NearestGrid::build(&self.points, &self.tree, self.radius, GRID_CELLS))
+    }
+
+    fn point(&self, i: u32) -> Point3<f64> {
+        let p = self.points[i as usize];
+        Point3::new(p[0], p[1], p[2])
+    }
+
+    /// Nearest model point to `q` and the squared distance (exact, k-d tree).
+    pub fn nearest(&self, q: &Point3<f64>) -> (Point3<f64>, f64) {
+        let nn = self.tree.query(&[q.x, q.y, q.z]).nearest_one::<SquaredEuclidean<f64>>().execute();
+        (self.point(nn.item), nn.distance)
+    }
+
+    /// A model point near `q` from the grid and its squared distance: never closer than the true
+    /// nearest, and farther by at most about one cell diagonal.
+    pub fn nearest_approx(&self, q: &Point3<f64>) -> (Point3<f64>, f64) {
+        let p = self.point(self.grid().lookup(q));
+        (p, (p - q).norm_squared())
+    }
+
+    /// Eq. 1 for `source` mapped by `sim` (tactile-frame metres², see the module docs).
     pub fn loss(&self, source: &[Point3<f64>], sim: &Similarity) -> f64 {
-        source.iter().map(|p| self.nearest(&sim.apply(p)).1).sum::<f64>() / source.len().max(1) as f64
+        let (m, t) = sim.linear();
+        let sum: f64 = source.iter().map(|p| self.nearest(&Point3::from(m * p.coords + t)).1).sum();
+        sum / source.len().max(1) as f64 / (sim.scale * sim.scale)
     }
 }
 
@@ -84,6 +173,14 @@ impl Similarity {
     pub fn apply(&self, p: &Point3<f64>) -> Point3<f64> {
         let r = self.isometry.rotation * (p.coords * self.scale);
         Point3::from(r + self.isometry.translation.vector)
+    }
+
+    /// `(sR, t)`: the map as a matrix and a vector (cheaper per point than the quaternion).
+    pub fn linear(&self) -> (Matrix3<f64>, Vector3<f64>) {
+        (
+            self.isometry.rotation.to_rotation_matrix().into_inner() * self.scale,
+            self.isometry.translation.vector,
+        )
     }
 
     /// Row-major 4×4 matrix `[[sR, t], [0, 1]]`.
@@ -124,48 +221,101 @@ pub fn umeyama(p: &[Point3<f64>], q: &[Point3<f64>], scale_range: (f64, f64)) ->
     let trace: f64 = (0..3).map(|i| svd.singular_values[i] * d[(i, i)]).sum();
     let s = if var > 1e-300 { trace / var } else { 1.0 };
     let s = s.clamp(scale_range.0, scale_range.1);
-    let rot = UnitQuaternion::from_matrix(&r);
+    // `r` is orthonormal already (U D Vᵀ); `from_matrix` would run an iterative projection.
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     let t = mq - (rot * mp) * s;
     Similarity { isometry: Isometry3::from_parts(Translation3::from(t), rot), scale: s }
 }
 
-/// Restarts, iterations and bounds of [`register`].
+/// `n` rotations spread evenly over SO(3) (super-Fibonacci spirals, Alexa 2022): a deterministic
+/// cover with no clusters and no holes, unlike `n` random draws.
+pub fn spread_rotations(n: usize) -> Vec<UnitQuaternion<f64>> {
+    let phi = std::f64::consts::SQRT_2;
+    let psi = 1.533_751_168_755_204_3;
+    (0..n)
+        .map(|i| {
+            let s = i as f64 + 0.5;
+            let t = s / n as f64;
+            let (r, rr) = (t.sqrt(), (1.0 - t).sqrt());
+            let (a, b) = (std::f64::consts::TAU * s / phi, std::f64::consts::TAU * s / psi);
+            UnitQuaternion::new_normalize(Quaternion::new(
+                rr * b.cos(),
+                r * a.sin(),
+                r * a.cos(),
+                rr * b.sin(),
+            ))
+        })
+        .collect()
+}
+
+/// Restarts, pruning and refinement of [`register`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct RegistrationParams {
-    /// Initial rotations (the first is the identity; the rest are uniform draws from `seed`).
+    /// Initial rotations, spread evenly over SO(3) ([`spread_rotations`]).
     pub restarts: usize,
-    /// Source points used in the restart stage (an even stride through the cloud).
-    pub coarse_points: usize,
-    /// ICP iterations per restart.
-    pub coarse_iterations: usize,
-    /// Best restarts carried on to refinement.
-    pub refine: usize,
-    /// Source points used in refinement.
-    pub refine_points: usize,
-    /// ICP iterations in refinement.
-    pub refine_iterations: usize,
-    /// Bounds on the scale (the Eq. 1 loss alone would shrink the source onto a patch).
-    pub scale_range: (f64, f64),
-    /// Seed of the initial rotations.
-    pub seed: u64,
     /// Initial translations per rotation: the first aligns the centroids; the others shift the
-    /// cloud's centroid by a random offset of up to half the model's radius.
+    /// cloud's centroid by a seeded random offset of up to half the model's radius (a partial
+    /// cloud's centroid is not the model's).
     pub translations: usize,
+    /// Source points used while pruning (an even stride through the cloud).
+    pub coarse_points: usize,
+    /// Rigid ICP iterations (grid look-ups) every start runs before the first pruning.
+    pub coarse_iterations: usize,
+    /// Starts that survive the first pruning and run `2 · coarse_iterations` more iterations on
+    /// `2 · coarse_points` points.
+    pub keep: usize,
+    /// Best starts carried on to refinement.
+    pub refine: usize,
+    /// Source points used in refinement (exact nearest neighbours, free scale).
+    pub refine_points: usize,
+    /// ICP iterations in refinement (it stops earlier once the loss no longer falls).
+    pub refine_iterations: usize,
+    /// Bounds on the scale.
+    pub scale_range: (f64, f64),
+    /// Seed of the translation offsets.
+    pub seed: u64,
 }
 
 impl Default for RegistrationParams {
     fn default() -> Self {
         Self {
-            restarts: 24,
+            restarts: 64,
+            translations: 3,
             coarse_points: 32,
-            coarse_iterations: 15,
-            refine: 4,
-            refine_points: 192,
-            refine_iterations: 25,
+            coarse_iterations: 8,
+            keep: 16,
+            refine: 3,
+            refine_points: 160,
+            refine_iterations: 12,
             scale_range: (0.8, 1.25),
             seed: 7,
-            translations: 3,
         }
+    }
+}
+
+impl RegistrationParams {
+    /// Checks the ranges; the error names the valid ones.
+    pub fn validate(&self) -> Result<()> {
+        ensure_arg!(
+            self.restarts >= 1 && self.translations >= 1 && self.keep >= 1 && self.refine >= 1,
+            "restarts, translations, keep and refine must be at least 1, got {}, {}, {}, {}",
+            self.restarts,
+            self.translations,
+            self.keep,
+            self.refine
+        );
+        ensure_arg!(
+            self.coarse_points >= 3 && self.refine_points >= 3,
+            "coarse_points and refine_points must be at least 3, got {} and {}",
+            self.coarse_points,
+            self.refine_points
+        );
+        ensure_arg!(
+            self.scale_range.0 > 0.0 && self.scale_range.0 <= self.scale_range.1,
+            "scale_range must satisfy 0 < lo <= hi, got {:?}",
+            self.scale_range
+        );
+        Ok(())
     }
 }
 
@@ -174,7 +324,7 @@ impl Default for RegistrationParams {
 pub struct Registration {
     /// Tactile → model map.
     pub transform: Similarity,
-    /// Eq. 1 on all source points (metres²).
+    /// Eq. 1 on all source points (tactile-frame metres²).
     pub loss: f64,
 }
 
@@ -185,24 +335,29 @@ fn stride_subset(src: &[Point3<f64>], k: usize) -> Vec<Point3<f64>> {
     (0..k).map(|i| src[i * src.len() / k]).collect()
 }
 
+/// ICP from `sim`: up to `iters` rounds of nearest neighbours (grid or exact) and Umeyama;
+/// returns the last estimate and the mean squared distance it was matched with (model frame).
 fn icp(
     src: &[Point3<f64>],
     target: &ModelCloud,
     mut sim: Similarity,
     iters: usize,
     sr: (f64, f64),
+    exact: bool,
 ) -> (Similarity, f64) {
     let mut matched = vec![Point3::origin(); src.len()];
     let mut last = f64::INFINITY;
     for _ in 0..iters {
         let mut loss = 0.0;
+        let (sr_m, t) = sim.linear();
         for (m, p) in matched.iter_mut().zip(src) {
-            let (q, d) = target.nearest(&sim.apply(p));
-            *m = q;
+            let q = Point3::from(sr_m * p.coords + t);
+            let (y, d) = if exact { target.nearest(&q) } else { target.nearest_approx(&q) };
+            *m = y;
             loss += d;
         }
         loss /= src.len() as f64;
-        let converged = last.is_finite() && last - loss <= 1e-6 * last;
+        let converged = last.is_finite() && last - loss <= 1e-4 * last;
         last = loss;
         if converged {
             break;
@@ -212,49 +367,77 @@ fn icp(
     (sim, last)
 }
 
-/// Registers `source` (the tactile cloud, any frame) to `target` with scale, from
-/// `params.restarts` initial rotations (each starting with the centroids aligned). The restarts
-/// run rigid ICP (scale 1: a free scale lets bad starts shrink onto a patch); the best
-/// `params.refine` of them are refined with the scale free within `params.scale_range`.
+/// Runs every start for `iters` iterations and keeps the `keep` lowest losses, best first.
+fn prune(
+    starts: Vec<Similarity>,
+    src: &[Point3<f64>],
+    target: &ModelCloud,
+    iters: usize,
+    keep: usize,
+) -> Vec<Similarity> {
+    let mut scored: Vec<(Similarity, f64)> =
+        starts.into_iter().map(|s| icp(src, target, s, iters, (1.0, 1.0), false)).collect();
+    scored.sort_by(|a, b| a.1.total_cmp(&b.1));
+    scored.truncate(keep);
+    scored.into_iter().map(|s| s.0).collect()
+}
+
+/// The `restarts × translations` initial poses of [`register`] (scale 1): every rotation of
+/// [`spread_rotations`], each with the cloud's centroid on the model's and then shifted by
+/// `translations - 1` seeded offsets of up to half the model's radius.
+pub fn initial_starts(
+    source: &[Point3<f64>],
+    target: &ModelCloud,
+    params: &RegistrationParams,
+) -> Vec<Similarity> {
+    let c = source.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / source.len().max(1) as f64;
+    let mut rng = Rng::new(params.seed);
+    let mut starts = Vec::with_capacity(params.restarts * params.translations);
+    for rot in spread_rotations(params.restarts) {
+        for j in 0..params.translations {
+            let shift = if j == 0 { Vector3::zeros() } else { rng.in_ball(0.5 * target.radius) };
+            let t = target.centroid.coords + shift - rot * c;
+            starts
+                .push(Similarity { isometry: Isometry3::from_parts(Translation3::from(t), rot), scale: 1.0 });
+        }
+    }
+    starts
+}
+
+/// Registers `source` (the tactile cloud, any frame) to `target` with scale.
+///
+/// `restarts × translations` starts run rigid ICP on `coarse_points` points with grid look-ups
+/// for `coarse_iterations` iterations (scale 1: tactile clouds come at the true size, and a free
+/// scale lets bad starts shrink onto a patch); the best `keep` run twice as long on twice the
+/// points; the best `refine` are refined on `refine_points` points against the exact k-d tree
+/// with the scale free within `scale_range`. The lowest Eq. 1 loss on all points wins.
 pub fn register(
     source: &[Point3<f64>],
     target: &ModelCloud,
     params: &RegistrationParams,
 ) -> Result<Registration> {
     ensure_arg!(source.len() >= 3, "registration needs at least 3 source points, got {}", source.len());
-    ensure_arg!(params.restarts >= 1 && params.refine >= 1, "restarts and refine must be at least 1");
     ensure_arg!(
-        params.scale_range.0 > 0.0 && params.scale_range.0 <= params.scale_range.1,
-        "scale_range must satisfy 0 < lo <= hi, got {:?}",
-        params.scale_range
+        source.iter().all(|p| p.coords.iter().all(|x| x.is_finite())),
+        "registration source points must be finite"
     );
+    params.validate()?;
     let sr = params.scale_range;
-    let coarse = stride_subset(source, params.coarse_points);
+    let starts = initial_starts(source, target, params);
+    let it = params.coarse_iterations;
+    let starts = prune(starts, &stride_subset(source, params.coarse_points), target, it, params.keep);
+    let starts =
+        prune(starts, &stride_subset(source, 2 * params.coarse_points), target, 2 * it, params.refine);
     let fine = stride_subset(source, params.refine_points);
-    let c = Point3::from(source.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / source.len() as f64);
-    let mut rng = Rng::new(params.seed);
-    let mut starts: Vec<Similarity> = Vec::with_capacity(params.restarts * params.translations.max(1));
-    for k in 0..params.restarts {
-        let rot = if k == 0 { UnitQuaternion::identity() } else { rng.rotation() };
-        for j in 0..params.translations.max(1) {
-            let shift = if j == 0 { Vector3::zeros() } else { rng.in_ball(0.5 * target.radius) };
-            let t = target.centroid.coords + shift - rot * c.coords;
-            starts
-                .push(Similarity { isometry: Isometry3::from_parts(Translation3::from(t), rot), scale: 1.0 });
-        }
-    }
-    let mut scored: Vec<(Similarity, f64)> =
-        starts.drain(..).map(|s| icp(&coarse, target, s, params.coarse_iterations, (1.0, 1.0))).collect();
-    scored.sort_by(|a, b| a.1.total_cmp(&b.1));
     let mut best: Option<Registration> = None;
-    for (s, _) in scored.into_iter().take(params.refine) {
-        let (s, _) = icp(&fine, target, s, params.refine_iterations, sr);
+    for s in starts {
+        let (s, _) = icp(&fine, target, s, params.refine_iterations, sr, true);
         let loss = target.loss(source, &s);
         if best.is_none_or(|b| loss < b.loss) {
             best = Some(Registration { transform: s, loss });
         }
     }
-    Ok(best.expect("refine >= 1"))
+    best.ok_or_else(|| FistdError::Numerical("registration produced no candidate".into()))
 }
 
 /// [`register`] against several targets in parallel.
@@ -264,4 +447,53 @@ pub fn register_all(
     params: &RegistrationParams,
 ) -> Result<Vec<Registration>> {
     targets.par_iter().map(|t| register(source, t, params)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_rotations_cover_so3_without_clusters() {
+        let r = spread_rotations(64);
+        // Measured with 20,000 probes: every rotation lies within 57.6° of one of the 64, and no
+        // two are closer than 37.6°; 64 uniform draws leave holes of 68-71° and pairs 10-14° apart.
+        let mut rng = Rng::new(3);
+        for _ in 0..2000 {
+            let q = rng.rotation();
+            let best = r.iter().map(|p| p.angle_to(&q)).fold(f64::MAX, f64::min);
+            assert!(best < 60f64.to_radians(), "a hole of {:.1}°", best.to_degrees());
+        }
+        for (i, a) in r.iter().enumerate() {
+            for b in &r[i + 1..] {
+                assert!(a.angle_to(b) > 30f64.to_radians(), "{:.1}°", a.angle_to(b).to_degrees());
+            }
+        }
+    }
+
+    #[test]
+    fn grid_lookup_is_an_upper_bound_within_a_cell_diagonal() {
+        let mut rng = Rng::new(5);
+        let pts: Vec<[f64; 3]> = (0..3000)
+            .map(|_| {
+                let v = rng.on_sphere() * 0.05;
+                [v.x, v.y * 2.0, v.z]
+            })
+            .collect();
+        let m = ModelCloud::from_points(pts).unwrap();
+        let g = m.grid();
+        let diag = 3f64.sqrt() / g.inv_h;
+        for _ in 0..2000 {
+            let q = Point3::from(rng.in_ball(0.12));
+            let (_, exact) = m.nearest(&q);
+            let (_, approx) = m.nearest_approx(&q);
+            assert!(approx >= exact - 1e-15);
+            // Inside the box the error is at most one cell diagonal; outside, the clamped cell's
+            // point is still returned with its true distance.
+            let inside = (0..3).all(|a| q[a] >= g.lo[a] && q[a] <= g.lo[a] + g.dims[a] as f64 / g.inv_h);
+            if inside {
+                assert!(approx.sqrt() <= exact.sqrt() + diag + 1e-12);
+            }
+        }
+    }
 }

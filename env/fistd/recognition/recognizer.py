@@ -72,7 +72,7 @@ class Recognizer:
         self,
         weights: str | Path = DEFAULT_WEIGHTS,
         loss_threshold: float = DEFAULT_LOSS_THRESHOLD,
-        restarts: int = 24,
+        **registration: object,
     ) -> None:
         p = Path(weights)
         if not p.is_file():
@@ -82,7 +82,7 @@ class Recognizer:
         self.net = _core.TriangleNet(str(p))
         self.classes: list[str] = list(self.net.classes)
         self.loss_threshold = float(loss_threshold)
-        self._restarts = restarts
+        self._registration = registration
         self._targets = None
 
     @classmethod
@@ -93,7 +93,7 @@ class Recognizer:
     def _support(self):
         if self._targets is None:
             meshes = [library.load(i) for i in self.classes]
-            self._targets = _core.RegistrationTargets(meshes, restarts=self._restarts)
+            self._targets = _core.RegistrationTargets(meshes, **self._registration)
         return self._targets
 
     def classify(self, points: np.ndarray, normals: np.ndarray, seed: int = 0) -> np.ndarray:
