@@ -13,11 +13,14 @@
    Eq. 1 loss; time ratio and accuracy.
 
 Run: nice -n 10 python benches/bench_recognition.py [--only inference incremental registration open3d]
+     [--params '{"coarse_iterations": 4}'] [--set-seeds 1 2 3] [--calibration-seeds 1 2 3] [--o3d-obs 10]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import time
 
 import numpy as np
@@ -135,12 +138,12 @@ def _register_all(rec, targets, obs: list[dict]) -> list[dict]:
     for i, o in enumerate(obs):
         prob = rec.classify(o["points"], o["normals"])
         top5 = [int(j) for j in np.argsort(-prob)[:5]]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         regs = targets.register(o["points"], top5)
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         b = int(np.argmin([r[2] for r in regs]))
         truth = rec.classes.index(o["id"])
-        rows.append(dict(i=i, top5=top5, regs=regs, ms=1000 * dt, pick=top5[b], truth=truth))
+        rows.append(dict(i=i, top5=top5, regs=regs, ms=1000 * dt, cpu=1000 * dc, pick=top5[b], truth=truth))
     return rows
 
 
@@ -149,16 +152,33 @@ def _best_and_correct(rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
     return best, np.array([r["pick"] == r["truth"] for r in rows])
 
 
-def bench_registration(o3d_obs: int, o3d_iters: int, calibration_seeds: list[int]) -> None:
+def _fresh_sets(seeds: list[int]) -> list[dict]:
+    """Observations made exactly like the tactile test set, with other seeds."""
     import tempfile
     from pathlib import Path
 
-    from fistd.recognition import SUPPORT_SET, Recognizer, testset
+    from fistd.recognition import SUPPORT_SET, testset
+
+    out = []
+    with tempfile.TemporaryDirectory() as td:
+        for seed in seeds:
+            path = testset.build(list(SUPPORT_SET), Path(td) / f"set{seed}.npz", seed=seed, progress=False)
+            out += testset.load(path)
+    return out
+
+
+def bench_registration(
+    o3d_obs: int, o3d_iters: int, calibration_seeds: list[int], params: dict, set_seeds: list[int]
+) -> None:
+    from fistd.recognition import Recognizer
     from scipy.spatial import cKDTree
 
-    obs = _load_test_set()
+    obs = _fresh_sets(set_seeds) if set_seeds else _load_test_set()
+    name = f"fresh sets {set_seeds}" if set_seeds else "the tactile test set"
     rec = Recognizer.default()
     targets = rec._support()
+    if params:
+        targets = targets.configure(**{k: tuple(v) if isinstance(v, list) else v for k, v in params.items()})
     print(f"registration parameters: {targets.params}", flush=True)
     t0 = time.perf_counter()
     targets.prepare()
@@ -168,9 +188,11 @@ def bench_registration(o3d_obs: int, o3d_iters: int, calibration_seeds: list[int
     in5 = [r for r in rows if r["truth"] in r["top5"]]
     hit = sum(r["pick"] == r["truth"] for r in in5)
     print(
-        f"top-5 registration on the tactile test set ({len(obs)} observations, "
+        f"top-5 registration on {name} ({len(obs)} observations, "
         f"{np.mean([len(o['points']) for o in obs]):.0f} points on average): "
-        f"median {np.median(ms):.1f} ms, mean {ms.mean():.1f} ms, max {ms.max():.1f} ms per call",
+        f"median {np.median(ms):.1f} ms, mean {ms.mean():.1f} ms, max {ms.max():.1f} ms per call; "
+        f"CPU time (all threads) median {np.median([r['cpu'] for r in rows]):.1f} ms "
+        f"(load average {os.getloadavg()[0]:.1f})",
         flush=True,
     )
     print(
@@ -188,13 +210,7 @@ def bench_registration(o3d_obs: int, o3d_iters: int, calibration_seeds: list[int
     rms = lambda x: 1000 * np.sqrt(x)  # noqa: E731
     best, correct = _best_and_correct(rows)
     if calibration_seeds:
-        cal = []
-        with tempfile.TemporaryDirectory() as td:
-            for seed in calibration_seeds:
-                path = testset.build(
-                    list(SUPPORT_SET), Path(td) / f"cal{seed}.npz", seed=seed, progress=False
-                )
-                cal += testset.load(path)
+        cal = _fresh_sets(calibration_seeds)
         cb, cc = _best_and_correct(_register_all(rec, targets, cal))
         thr, acc = calibrate(cb, cc)
         print(
@@ -208,7 +224,7 @@ def bench_registration(o3d_obs: int, o3d_iters: int, calibration_seeds: list[int
         thr = rec.loss_threshold
     ok = best < thr
     print(
-        f"test set with threshold {thr:.2e} m^2: success decision right for "
+        f"{name} with threshold {thr:.2e} m^2: success decision right for "
         f"{100 * np.mean(ok == correct):.1f} % of {len(rows)} observations "
         f"(always 'success': {100 * correct.mean():.1f} %); precision "
         f"{100 * np.mean(correct[ok]):.1f} %, recall {100 * np.mean(ok[correct]):.1f} %",
@@ -261,6 +277,10 @@ def main() -> None:
     ap.add_argument("--only", nargs="+", default=["inference", "incremental", "registration", "open3d"])
     ap.add_argument("--o3d-obs", type=int, default=1000, help="observations for the Open3D comparison")
     ap.add_argument("--o3d-iters", type=int, default=30)
+    ap.add_argument("--params", type=json.loads, default={}, help="registration parameters (JSON)")
+    ap.add_argument(
+        "--set-seeds", type=int, nargs="*", default=[], help="measure on fresh sets, not the test set"
+    )
     ap.add_argument(
         "--calibration-seeds", type=int, nargs="*", default=[1, 2, 3], help="seeds of the calibration sets"
     )
@@ -273,7 +293,9 @@ def main() -> None:
     if "incremental" in a.only:
         bench_incremental()
     if "registration" in a.only or "open3d" in a.only:
-        bench_registration(a.o3d_obs if "open3d" in a.only else 0, a.o3d_iters, a.calibration_seeds)
+        bench_registration(
+            a.o3d_obs if "open3d" in a.only else 0, a.o3d_iters, a.calibration_seeds, a.params, a.set_seeds
+        )
 
 
 if __name__ == "__main__":

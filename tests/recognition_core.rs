@@ -132,7 +132,7 @@ fn registration_recovers_a_known_transform_and_scale() {
             ok += 1;
         }
     }
-    // Measured 4 of 8 with the default restarts (docs/recognition.md); a regression fails here.
+    // Measured 6 of 8 with the default parameters (docs/recognition.md); a regression fails here.
     assert!(ok >= 4, "{ok} of {trials} recovered");
 }
 

@@ -43,9 +43,10 @@ SUPPORT_SET: tuple[str, ...] = (
 #: The shipped Triangle-Net weights (trained on :data:`SUPPORT_SET`).
 DEFAULT_WEIGHTS = Path(__file__).with_name("triangle_net.safetensors")
 
-#: Registration succeeds when the best Eq. 1 loss is below this (m²; RMS 3 mm). See
-#: docs/recognition.md for its calibration.
-DEFAULT_LOSS_THRESHOLD = 9e-6
+#: Registration succeeds when the best Eq. 1 loss (tactile frame) is below this (m²; RMS 2.2 mm):
+#: the threshold that best separated right from wrong picks on 216 fresh tactile observations
+#: (``python benches/bench_recognition.py --only registration``; docs/recognition.md).
+DEFAULT_LOSS_THRESHOLD = 4.7e-6
 
 
 @dataclass
