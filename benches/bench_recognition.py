@@ -71,15 +71,31 @@ def bench_inference(threads: int) -> None:
 def bench_incremental() -> None:
     """Per-touch cost: the env adds a touch's contacts to a cloud of `base` points."""
     from fistd import _core
-    from fistd.recognition import DEFAULT_WEIGHTS
+    from fistd.recognition import DEFAULT_WEIGHTS, SUPPORT_SET
+    from fistd.recognition.models import TriangleNet, export_triangle_net
 
     obs = _load_test_set()
     o = max(obs, key=lambda o: len(o["points"]))
     pts, nrm = o["points"], o["normals"]
-    net = _core.TriangleNet(str(DEFAULT_WEIGHTS))
-    for base in (64, 256, len(pts) - 10):
+
+    path = "/tmp/bench_tn_paper.safetensors"
+    export_triangle_net(
+        TriangleNet(24, (64, 128, 1024), (512, 256)).eval(), list(SUPPORT_SET), path, 8, False
+    )
+    nets = [("shipped", _core.TriangleNet(str(DEFAULT_WEIGHTS)), (64, 256, len(pts) - 10))]
+    nets.append(("paper-size", _core.TriangleNet(path), (len(pts) - 10,)))
+    for label, net, bases in nets:
+        _bench_touches(label, net, pts, nrm, bases)
+    net = nets[0][1]
+    _check_incremental(net, pts, nrm)
+
+
+def _bench_touches(label: str, net, pts: np.ndarray, nrm: np.ndarray, bases) -> None:
+    from fistd import _core
+
+    for base in bases:
         for k in (1, 4, 10):
-            reps = 200
+            reps = 200 if label == "shipped" else 30
             ts = []
             for r in range(reps):
                 inc = _core.IncrementalClassifier(net, r)
@@ -91,11 +107,17 @@ def bench_incremental() -> None:
             full = timeit(lambda b=base, k=k: net.classify(pts[: b + k], nrm[: b + k], 0), 20)
             t = float(np.median(ts))
             print(
-                f"incremental touch: {k:2d} new contacts on {base:3d}: {1000 * t:.3f} ms (median of {reps}); "
+                f"incremental touch, {label} net: {k:2d} new contacts on {base:3d}: {1000 * t:.3f} ms "
+                f"(median of {reps}); "
                 f"full rerun on {base + k} points {1000 * full:.2f} ms; ratio {full / t:.0f}",
                 flush=True,
             )
-    # The incremental result equals the network run from scratch on the same points and triplets.
+
+
+def _check_incremental(net, pts: np.ndarray, nrm: np.ndarray) -> None:
+    """The incremental result equals the network run from scratch on the same points and triplets."""
+    from fistd import _core
+
     inc = _core.IncrementalClassifier(net, 5)
     for s in range(0, len(pts), 7):
         inc.add(pts[s : s + 7], nrm[s : s + 7])

@@ -13,6 +13,8 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
 use nalgebra::{Point3, Vector3};
 use safetensors::{Dtype, SafeTensors};
 
@@ -29,7 +31,30 @@ pub struct Dense {
     n_out: usize,
 }
 
+/// Triplets pushed through the shared MLP together (one matrix product per layer).
+const BLOCK: usize = 256;
+
 impl Dense {
+    /// `y = x Wᵀ + b` (then ReLU) for `rows` inputs at once; `x` is row-major `(rows, n_in)`, `y`
+    /// row-major `(rows, n_out)`.
+    fn forward_rows(&self, x: &[f32], rows: usize, y: &mut Vec<f32>, relu: bool) {
+        y.clear();
+        y.resize(rows * self.n_out, 0.0);
+        // Row-major (rows, k) is column-major (k, rows): Yᵀ = W Xᵀ.
+        let xt = MatRef::from_column_major_slice(x, self.n_in, rows);
+        let w = MatRef::from_row_major_slice(&self.w, self.n_out, self.n_in);
+        let yt = MatMut::from_column_major_slice_mut(&mut y[..], self.n_out, rows);
+        matmul(yt, Accum::Replace, w, xt, 1.0f32, Par::Seq);
+        for r in y.chunks_exact_mut(self.n_out) {
+            for (v, b) in r.iter_mut().zip(&self.b) {
+                *v += b;
+                if relu {
+                    *v = v.max(0.0);
+                }
+            }
+        }
+    }
+
     fn forward(&self, x: &[f32], y: &mut Vec<f32>, relu: bool) {
         y.clear();
         for o in 0..self.n_out {
@@ -146,17 +171,21 @@ impl TriangleNet {
     }
 
     /// Folds the shared-MLP features of `desc` (row-major `(T, 24)`) into `pooled` by maximum.
+    /// Blocks of [`BLOCK`] triplets go through each layer as one matrix product.
     pub fn pool_into(&self, desc: &[f32], pooled: &mut [f32]) {
         let (mut a, mut b) = (Vec::new(), Vec::new());
-        for d in desc.chunks_exact(DESCRIPTOR_LEN) {
+        for d in desc.chunks(BLOCK * DESCRIPTOR_LEN) {
+            let rows = d.len() / DESCRIPTOR_LEN;
             a.clear();
-            a.extend_from_slice(d);
+            a.extend_from_slice(&d[..rows * DESCRIPTOR_LEN]);
             for layer in &self.mlp {
-                layer.forward(&a, &mut b, true);
+                layer.forward_rows(&a, rows, &mut b, true);
                 std::mem::swap(&mut a, &mut b);
             }
-            for (p, x) in pooled.iter_mut().zip(&a) {
-                *p = p.max(*x);
+            for row in a.chunks_exact(pooled.len()) {
+                for (p, x) in pooled.iter_mut().zip(row) {
+                    *p = p.max(*x);
+                }
             }
         }
     }
@@ -289,5 +318,48 @@ impl IncrementalClassifier {
     /// The network.
     pub fn net(&self) -> &Arc<TriangleNet> {
         &self.net
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dense(rng: &mut Rng, n_in: usize, n_out: usize) -> Dense {
+        let mut v = |n: usize| (0..n).map(|_| rng.uniform_range(-0.5, 0.5) as f32).collect::<Vec<f32>>();
+        Dense { w: v(n_in * n_out), b: v(n_out), n_in, n_out }
+    }
+
+    #[test]
+    fn blocked_pooling_equals_one_triplet_at_a_time() {
+        let mut rng = Rng::new(8);
+        let net = TriangleNet {
+            mlp: vec![dense(&mut rng, DESCRIPTOR_LEN, 40), dense(&mut rng, 40, 72)],
+            head: vec![dense(&mut rng, 72, 5)],
+            classes: (0..5).map(|i| i.to_string()).collect(),
+            triplets_per_point: 2,
+            scale_invariant: false,
+        };
+        // 2.5 blocks, so full and partial blocks are both exercised.
+        let t = BLOCK * 5 / 2;
+        let desc: Vec<f32> = (0..t * DESCRIPTOR_LEN).map(|_| rng.uniform_range(-1.0, 1.0) as f32).collect();
+        let mut blocked = vec![f32::NEG_INFINITY; 72];
+        net.pool_into(&desc, &mut blocked);
+        let mut want = vec![f32::NEG_INFINITY; 72];
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for d in desc.chunks_exact(DESCRIPTOR_LEN) {
+            a.clear();
+            a.extend_from_slice(d);
+            for layer in &net.mlp {
+                layer.forward(&a, &mut b, true);
+                std::mem::swap(&mut a, &mut b);
+            }
+            for (p, x) in want.iter_mut().zip(&a) {
+                *p = p.max(*x);
+            }
+        }
+        for (x, y) in blocked.iter().zip(&want) {
+            assert!((x - y).abs() <= 1e-5 * (1.0 + y.abs()), "{x} vs {y}");
+        }
     }
 }
