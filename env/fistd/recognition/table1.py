@@ -68,7 +68,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="evaluate these Triangle-Net weights as 'aug' instead of training",
     )
     ap.add_argument("--no-doc", action="store_true", help="print only; do not rewrite docs/recognition.md")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads for training (default 1)")
     a = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(a.threads)
     from fistd.recognition.train import train_model
 
     classes = list(SUPPORT_SET)
