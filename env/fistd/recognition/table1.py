@@ -69,6 +69,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--no-doc", action="store_true", help="print only; do not rewrite docs/recognition.md")
     ap.add_argument("--threads", type=int, default=1, help="torch threads for training (default 1)")
+    ap.add_argument("--dgcnn-per-class", type=int, default=None, help="DGCNN's samples per object")
+    ap.add_argument("--dgcnn-epochs", type=int, default=None, help="DGCNN's epochs")
     a = ap.parse_args(argv)
     import torch
 
@@ -82,6 +84,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     obs = testset.load(a.test_set)
     truth = [classes.index(o["id"]) for o in obs]
     rows: dict[tuple[str, bool], tuple[float, float, float]] = {}
+    budgets: dict[tuple[str, bool], str] = {}
     reg_line = ""
     with tempfile.TemporaryDirectory() as td:
         jobs = [(kind, aug) for aug in (False, True) for kind in a.models if kind != "none"]
@@ -95,7 +98,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 net = _core.TriangleNet(str(path))
                 probs, secs = [net.classify(o["points"], o["normals"], 0) for o in obs], float("nan")
             else:
-                model, secs = train_model(kind, classes, partial=aug, per_class=a.per_class, epochs=a.epochs)
+                per_class, epochs = a.per_class, a.epochs
+                if kind == "dgcnn":
+                    per_class = a.dgcnn_per_class or per_class
+                    epochs = a.dgcnn_epochs or epochs
+                model, secs = train_model(kind, classes, partial=aug, per_class=per_class, epochs=epochs)
+                budgets[(kind, aug)] = f"{per_class} samples/object × {epochs} epochs, {secs:.0f} s"
                 probs, path = evaluate(kind, model, classes, obs, Path(td))
             t1 = 100 * np.mean([_topk(p, 1)[0] == t for p, t in zip(probs, truth, strict=True)])
             t5 = 100 * np.mean([t in _topk(p, 5) for p, t in zip(probs, truth, strict=True)])
@@ -130,7 +138,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 val = f"{ours[j]:.1f}" if ours else "—"
                 cells.append(f"{val} (paper {PAPER[(kind, aug)][j]})")
             lines.append(f"| {name} Acc ({'aug' if aug else 'w/o aug'}) | " + " | ".join(cells) + " |")
-    table = "\n".join(lines) + f"\n\n{len(obs)} test observations. {reg_line}\n"
+    trained = "; ".join(f"{NAMES[k]} {'aug' if g else 'w/o aug'}: {b}" for (k, g), b in budgets.items())
+    if a.weights is not None:
+        trained += f"; Triangle-Net aug: the weights {a.weights.name} (not retrained)"
+    table = "\n".join(lines) + f"\n\n{len(obs)} test observations. {reg_line}\n\nTraining: {trained}.\n"
     print(table)
     if not a.no_doc and DOC.is_file():  # run from the repository root to update the docs
         s = DOC.read_text()
