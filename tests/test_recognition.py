@@ -209,6 +209,31 @@ def test_registration_recovers_known_rigid_motions():
     assert ok >= 4, f"{ok} of 6 partial clouds registered (measured: 4 of 6, the misses 2 cm off)"
 
 
+def test_registration_parameters_starts_and_errors():
+    mug = library.load("025_mug")
+    t = _core.RegistrationTargets([mug], restarts=8, translations=2)
+    assert t.params["restarts"] == 8 and t.params["keep"] == 16
+    p, _ = _core.augment_samples(mug, 1, 2, n_points=100)
+    src = p[0].astype(np.float64)
+    s = t.starts(src, 0)
+    assert s.shape == (16, 4, 4)
+    r = s[:, :3, :3]
+    np.testing.assert_allclose(r @ r.transpose(0, 2, 1), np.broadcast_to(np.eye(3), r.shape), atol=1e-9)
+    # The first translation of every rotation puts the cloud's centroid on the model's.
+    model_c = t.points(0).mean(axis=0)
+    np.testing.assert_allclose((r[0] @ src.mean(axis=0)) + s[0, :3, 3], model_c, atol=1e-9)
+    u = t.configure(restarts=4)
+    assert u.params["restarts"] == 4 and t.params["restarts"] == 8 and len(u.starts(src, 0)) == 8
+    assert u.register(src, [0])[0][2] >= 0
+    for bad in ({"keep": 0}, {"scale_range": (1.2, 0.9)}, {"coarse_points": 2}):
+        with pytest.raises(ValueError, match="must"):
+            t.configure(**bad)
+    with pytest.raises(ValueError, match="below 1"):
+        t.register(src, [1])
+    with pytest.raises(ValueError, match="finite"):
+        t.register(np.full((5, 3), np.nan), [0])
+
+
 def test_recognizer_default_api():
     from fistd.recognition import DEFAULT_WEIGHTS, SUPPORT_SET, Recognizer
 
@@ -222,6 +247,7 @@ def test_recognizer_default_api():
     out = rec.recognize(p[0], n[0])
     assert len(out.top5) == 5 and out.transform.shape == (4, 4) and out.object_id in rec.classes
     assert out.loss == min(out.losses)
+    assert out.success == (out.loss < rec.loss_threshold)
 
 
 def test_baselines_run_forward_and_backward():
