@@ -112,6 +112,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"{NAMES[kind]} {tag}: top-1 {t1:.1f} %, top-5 {t5:.1f} % ({secs:.0f} s)")
             if kind == "triangle" and aug and path is not None:
                 rec = Recognizer(path)
+                t0 = time.perf_counter()
+                rec._support().prepare()  # the grids are built once, not per call
+                prep = time.perf_counter() - t0
                 hit = tot = 0
                 t0 = time.perf_counter()
                 for o, t in zip(obs, truth, strict=True):
@@ -123,7 +126,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 reg_line = (
                     f"Registration picks the true object for {hit}/{tot} observations whose true "
                     f"object is in the top-5 ({100 * hit / max(tot, 1):.1f} %); "
-                    f"{ms:.0f} ms per recognize() call."
+                    f"{ms:.0f} ms per recognize() call (after {prep:.0f} s building the "
+                    "registration grids once)."
                 )
                 print(reg_line)
     lines = [
