@@ -124,7 +124,8 @@ impl ModelCloud {
         self.radius
     }
 
-    /// Builds the nearest-point grid now (otherwise the first registration does; ~0.1 s).
+    /// Builds the nearest-point grid now (otherwise the first registration does; 0.5-1.5 s on the
+    /// shared 2-core machine).
     pub fn prepare(&self) {
         self.grid();
     }
