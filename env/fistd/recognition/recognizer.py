@@ -97,6 +97,11 @@ class Recognizer:
             self._targets = _core.RegistrationTargets(meshes, **self._registration)
         return self._targets
 
+    def prepare(self) -> None:
+        """Builds every support-set model's registration grid now (19-33 s for the 24 models on
+        the shared 2-core machine) instead of on the first registration against that model."""
+        self._support().prepare()
+
     def classify(self, points: np.ndarray, normals: np.ndarray, seed: int = 0) -> np.ndarray:
         """Probabilities aligned with :attr:`classes`, float32."""
         return self.net.classify(np.asarray(points, np.float64), np.asarray(normals, np.float64), seed)
