@@ -43,9 +43,10 @@ SUPPORT_SET: tuple[str, ...] = (
 #: The shipped Triangle-Net weights (trained on :data:`SUPPORT_SET`).
 DEFAULT_WEIGHTS = Path(__file__).with_name("triangle_net.safetensors")
 
-#: Registration succeeds when the best Eq. 1 loss is below this (m²; RMS 3 mm). See
-#: docs/recognition.md for its calibration.
-DEFAULT_LOSS_THRESHOLD = 9e-6
+#: Registration succeeds when the best Eq. 1 loss (tactile frame) is below this (m²; RMS 2.2 mm):
+#: the threshold that best separated right from wrong picks on 216 fresh tactile observations
+#: (``python benches/bench_recognition.py --only registration``; docs/recognition.md).
+DEFAULT_LOSS_THRESHOLD = 4.7e-6
 
 
 @dataclass
@@ -72,7 +73,7 @@ class Recognizer:
         self,
         weights: str | Path = DEFAULT_WEIGHTS,
         loss_threshold: float = DEFAULT_LOSS_THRESHOLD,
-        restarts: int = 24,
+        **registration: object,
     ) -> None:
         p = Path(weights)
         if not p.is_file():
@@ -82,7 +83,7 @@ class Recognizer:
         self.net = _core.TriangleNet(str(p))
         self.classes: list[str] = list(self.net.classes)
         self.loss_threshold = float(loss_threshold)
-        self._restarts = restarts
+        self._registration = registration
         self._targets = None
 
     @classmethod
@@ -93,8 +94,13 @@ class Recognizer:
     def _support(self):
         if self._targets is None:
             meshes = [library.load(i) for i in self.classes]
-            self._targets = _core.RegistrationTargets(meshes, restarts=self._restarts)
+            self._targets = _core.RegistrationTargets(meshes, **self._registration)
         return self._targets
+
+    def prepare(self) -> None:
+        """Builds every support-set model's registration grid now (19-33 s for the 24 models on
+        the shared 2-core machine) instead of on the first registration against that model."""
+        self._support().prepare()
 
     def classify(self, points: np.ndarray, normals: np.ndarray, seed: int = 0) -> np.ndarray:
         """Probabilities aligned with :attr:`classes`, float32."""
