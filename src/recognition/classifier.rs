@@ -45,6 +45,8 @@ impl Dense {
         let w = MatRef::from_row_major_slice(&self.w, self.n_out, self.n_in);
         let yt = MatMut::from_column_major_slice_mut(&mut y[..], self.n_out, rows);
         matmul(yt, Accum::Replace, w, xt, 1.0f32, Par::Seq);
+        // faer's kernels can leave the vector registers dirty for the SSE code that follows
+        crate::surface::vector_state::settle_here();
         for r in y.chunks_exact_mut(self.n_out) {
             for (v, b) in r.iter_mut().zip(&self.b) {
                 *v += b;
