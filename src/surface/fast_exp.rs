@@ -8,9 +8,9 @@
 //! 3e-308, so this flushes only what would be subnormal); NaN stays NaN.
 
 /// `ln 2` split so that `k * LN2_HI` is exact for `|k| < 2^11`.
-pub(crate) const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+pub(crate) const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
 /// The rest of `ln 2`.
-pub(crate) const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+pub(crate) const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
 /// 1.5 · 2^52: adding it rounds to the nearest integer, kept in the low mantissa bits.
 pub(crate) const SHIFT: f64 = 6_755_399_441_055_744.0;
 /// Below this the result is flushed to 0.
