@@ -13,8 +13,6 @@ pub const MIN_POINTS: usize = 10;
 pub struct GraspCloud {
     index: GridIndex,
     normals: Vec<Vector3<f64>>,
-    /// One point per voxel (cloud indices) and its index, for the collision and sweep tests.
-    coarse: Option<(f64, Vec<u32>, GridIndex)>,
 }
 
 impl GraspCloud {
@@ -47,47 +45,7 @@ impl GraspCloud {
             ensure_arg!(u.is_some(), "normal {i} is zero: every point needs a unit outward normal");
             unit.push(u.unwrap());
         }
-        Ok(Self { index: GridIndex::new(points, 0.02), normals: unit, coarse: None })
-    }
-
-    /// This cloud with a voxel subset for the collision and sweep tests: the first point (by index)
-    /// in each cubic cell of edge `voxel`; `voxel = 0` keeps every point.
-    pub fn with_voxel(&self, voxel: f64) -> Self {
-        let mut out = self.clone();
-        if voxel <= 0.0 {
-            out.coarse = None;
-            return out;
-        }
-        if matches!(&self.coarse, Some((v, _, _)) if *v == voxel) {
-            return out;
-        }
-        let mut seen = std::collections::HashSet::new();
-        let keep: Vec<u32> = (0..self.len() as u32)
-            .filter(|&i| {
-                let p = self.points()[i as usize];
-                seen.insert([
-                    (p.x / voxel).floor() as i64,
-                    (p.y / voxel).floor() as i64,
-                    (p.z / voxel).floor() as i64,
-                ])
-            })
-            .collect();
-        let pts = keep.iter().map(|&i| self.points()[i as usize]).collect();
-        out.coarse = Some((voxel, keep, GridIndex::new(pts, 0.02)));
-        out
-    }
-
-    /// Like [`GraspCloud::within`] over the voxel subset (every point without one).
-    pub fn coarse_within(&self, q: &Point3<f64>, radius: f64) -> Vec<u32> {
-        match &self.coarse {
-            None => self.within(q, radius),
-            Some((_, keep, index)) => {
-                let mut out = Vec::new();
-                index.for_each_within(q, radius, |i| out.push(keep[i as usize]));
-                out.sort_unstable();
-                out
-            }
-        }
+        Ok(Self { index: GridIndex::new(points, 0.02), normals: unit })
     }
 
     /// The points.
@@ -157,6 +115,50 @@ impl GraspCloud {
     }
 }
 
+/// The first point (by index) in each cubic cell of edge `voxel` (> 0), ascending.
+pub(crate) fn voxel_subset(points: &[Point3<f64>], voxel: f64) -> Vec<u32> {
+    let mut seen = std::collections::HashSet::with_capacity(points.len());
+    (0..points.len() as u32)
+        .filter(|&i| {
+            let p = points[i as usize];
+            seen.insert([
+                (p.x / voxel).floor() as i64,
+                (p.y / voxel).floor() as i64,
+                (p.z / voxel).floor() as i64,
+            ])
+        })
+        .collect()
+}
+
+/// Farthest point sampling of `k` indices starting from index 0 — the same picks, in the same order,
+/// as [`crate::geometry::sampling::farthest_point_indices`] (same arithmetic, earliest index among
+/// equally far points), on coordinate arrays with a branch-free inner loop: this pass over the whole
+/// cloud per pick runs before the parallel search, so its time counts in full.
+pub(crate) fn farthest_points(points: &[Point3<f64>], k: usize) -> Vec<usize> {
+    let n = points.len();
+    let k = k.min(n);
+    if k == 0 {
+        return Vec::new();
+    }
+    let [xs, ys, zs] = [0, 1, 2].map(|a| points.iter().map(|p| p[a]).collect::<Vec<f64>>());
+    let mut dist = vec![f64::INFINITY; n];
+    let mut picks = Vec::with_capacity(k);
+    let mut cur = 0;
+    for _ in 0..k {
+        picks.push(cur);
+        let (cx, cy, cz) = (xs[cur], ys[cur], zs[cur]);
+        let mut best = (0.0, cur);
+        for (i, (((d, &x), &y), &z)) in dist.iter_mut().zip(&xs).zip(&ys).zip(&zs).enumerate() {
+            let (dx, dy, dz) = (x - cx, y - cy, z - cz);
+            let e = dx * dx + dy * dy + dz * dz;
+            *d = if e < *d { e } else { *d };
+            best = if *d > best.0 { (*d, i) } else { best };
+        }
+        cur = best.1;
+    }
+    picks
+}
+
 /// Flips `v` so that its largest component is positive (eigenvectors have arbitrary signs; this
 /// keeps frames deterministic and comparable between neighbours).
 fn canonical_sign(v: Vector3<f64>) -> Vector3<f64> {
@@ -165,5 +167,27 @@ fn canonical_sign(v: Vector3<f64>) -> Vector3<f64> {
         -v
     } else {
         v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::sampling::farthest_point_indices;
+    use crate::rng::Rng;
+
+    #[test]
+    fn farthest_points_match_the_reference_sampler() {
+        let mut rng = Rng::new(4);
+        let mut pts: Vec<Point3<f64>> = (0..3000).map(|_| Point3::from(rng.in_ball(0.1))).collect();
+        // duplicates and a lattice give exact ties in distance, broken by the earliest index
+        pts.extend(pts[..200].to_vec());
+        pts.extend((0..216).map(|i| Point3::new((i % 6) as f64, ((i / 6) % 6) as f64, (i / 36) as f64)));
+        for k in [0, 1, 2, 64, 500, pts.len(), pts.len() + 5] {
+            assert_eq!(farthest_points(&pts, k), farthest_point_indices(&pts, k, 0), "k = {k}");
+        }
+        let lattice = &pts[pts.len() - 216..];
+        assert_eq!(farthest_points(lattice, 216), farthest_point_indices(lattice, 216, 0));
+        assert!(farthest_points(&[], 3).is_empty());
     }
 }

@@ -8,6 +8,7 @@
 //! patches into contact points `E1, E2` and normals, scored by Eq. 7 and filtered by the criteria.
 //! See [`crate::sim::gripper`] for the frame and parameter conventions.
 pub mod cloud;
+pub mod grid;
 pub mod quality;
 pub mod search;
 
@@ -17,12 +18,12 @@ use nalgebra::{Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
 pub use cloud::{GraspCloud, MIN_POINTS};
+use grid::DenseGrid;
 pub use quality::{antipodal, mass_distribution_ok, quality_ok, soft_contact_ok, Antipodal, Obb};
-use search::{place, refine, LocalPoint, Placement};
+use search::{place_fingers, refine, PalmTest, Placement, Slab};
 
 use crate::ensure_arg;
 use crate::error::Result;
-use crate::geometry::sampling::farthest_point_indices;
 use crate::geometry::Pose;
 use crate::sim::gripper::{GripperParams, Side};
 
@@ -173,31 +174,86 @@ impl DetectParams {
 /// world) the soft contact and mass distribution criteria apply too.
 pub fn detect(cloud: &GraspCloud, com: Option<&Point3<f64>>, params: &DetectParams) -> Result<Vec<Grasp>> {
     params.validate()?;
-    let cloud = &cloud.with_voxel(params.voxel);
     if let Some(c) = com {
         ensure_arg!(c.coords.iter().all(|v| v.is_finite()), "com must be finite, got {c:?}");
     }
+    let prep = Prepared::new(cloud, params);
     let obb = com.and_then(|_| Obb::from_points(cloud.points()));
-    let interest = farthest_point_indices(cloud.points(), params.n_interest.min(cloud.len()), 0);
+    let interest = cloud::farthest_points(cloud.points(), params.n_interest);
     let mut grasps: Vec<Grasp> =
-        interest.par_iter().flat_map_iter(|&i| grasps_at(cloud, i, com, obb.as_ref(), params)).collect();
+        interest.par_iter().flat_map_iter(|&i| grasps_at(&prep, i, com, obb.as_ref(), params)).collect();
     grasps.sort_by(|a, b| b.score.total_cmp(&a.score));
     Ok(grasps)
 }
 
+/// What every interest point's search reads, built once per cloud: the voxel subset that stands
+/// for the cloud in the collision and sweep tests (with a grid of its own) and a fine grid of every
+/// point for the contact patches.
+struct Prepared<'a> {
+    cloud: &'a GraspCloud,
+    /// Positions of the voxel subset's points, ascending by cloud index.
+    coarse_points: Vec<Point3<f64>>,
+    coarse_grid: DenseGrid,
+    fine_grid: DenseGrid,
+}
+
+impl<'a> Prepared<'a> {
+    fn new(cloud: &'a GraspCloud, params: &DetectParams) -> Self {
+        let coarse_points: Vec<Point3<f64>> = match params.voxel > 0.0 {
+            true => cloud::voxel_subset(cloud.points(), params.voxel)
+                .into_iter()
+                .map(|j| cloud.points()[j as usize])
+                .collect(),
+            false => cloud.points().to_vec(),
+        };
+        let coarse_grid = DenseGrid::new(&coarse_points, search_reach(params) / 2.0);
+        let fine_grid = DenseGrid::new(cloud.points(), params.contact_patch);
+        Self { cloud, coarse_points, coarse_grid, fine_grid }
+    }
+}
+
+impl Prepared<'_> {
+    /// Indices (into the voxel subset) of its points within `radius` of `q`, ascending.
+    fn ball(&self, q: &Point3<f64>, radius: f64) -> Vec<u32> {
+        let n = self.coarse_points.len();
+        if n <= BRUTE_FORCE_BALL {
+            // the ball holds most of a small subset: one ordered pass beats gathering and sorting
+            let r2 = radius * radius;
+            (0..n as u32).filter(|&k| (self.coarse_points[k as usize] - q).norm_squared() <= r2).collect()
+        } else {
+            self.coarse_grid.within(&self.coarse_points, q, radius)
+        }
+    }
+}
+
+/// Voxel subsets up to this size are searched point by point for an interest point's neighbours.
+const BRUTE_FORCE_BALL: usize = 20_000;
+
+/// Radius about an interest point beyond which no cloud point can meet any candidate gripper.
+fn search_reach(params: &DetectParams) -> f64 {
+    let max_depth = params.depths.iter().copied().fold(0.0, f64::max);
+    params.gripper.bounding_radius() + max_depth + params.collision_margin
+}
+
 /// The accepted grasps at interest point `i` (Alg. 2 lines 2–9).
+///
+/// The neighbourhood within the gripper's reach is gathered and expressed in the Darboux frame once;
+/// each roll then rotates it about the approach axis (a 2-D rotation of y and z) and each depth
+/// shifts it along x, keeping only the slab the gripper's boxes and sweeps can reach. The points stay
+/// in ascending cloud order throughout, so every test sees them as the direct search would.
 fn grasps_at(
-    cloud: &GraspCloud,
+    prep: &Prepared<'_>,
     i: usize,
     com: Option<&Point3<f64>>,
     obb: Option<&Obb>,
     params: &DetectParams,
 ) -> Vec<Grasp> {
     let g = &params.gripper;
+    let cloud = prep.cloud;
     let p = cloud.points()[i];
     let frame = cloud.darboux_frame(i, params.frame_radius);
     let max_depth = params.depths.iter().copied().fold(0.0, f64::max);
-    let reach = g.bounding_radius() + max_depth + params.collision_margin;
+    let reach = search_reach(params);
     // neighbours in the Darboux frame (origin p, x along the normal)
     let x_lo = -max_depth - g.finger_thickness - params.collision_margin;
     let x_hi = g.finger_length + 2.0 * g.palm_half.x + params.collision_margin;
@@ -206,43 +262,67 @@ fn grasps_at(
         let z = g.palm_half.z.max(g.finger_width / 2.0);
         (y + params.collision_margin).hypot(z + params.collision_margin)
     };
+    let axis_reach2 = axis_reach * axis_reach;
     // only points in the cylinder about the approach axis that any roll and depth can reach
-    let near: Vec<(Vector3<f64>, u32)> = cloud
-        .coarse_within(&p, reach)
-        .into_iter()
-        .map(|j| (frame.transpose() * (cloud.points()[j as usize] - p), j))
-        .filter(|(l, _)| l.x >= x_lo && l.x <= x_hi && l.y.hypot(l.z) <= axis_reach)
-        .collect();
-    let z_reach = g.palm_half.z.max(g.finger_width / 2.0) + params.collision_margin;
+    let frame_t = frame.transpose();
+    let mut near = Slab::default();
+    for k in prep.ball(&p, reach) {
+        let l = frame_t * (prep.coarse_points[k as usize] - p);
+        if l.x >= x_lo && l.x <= x_hi && l.y * l.y + l.z * l.z <= axis_reach2 {
+            near.push(l.x, l.y, l.z);
+        }
+    }
     let x_top = g.finger_length + 2.0 * g.palm_half.x + params.collision_margin;
     let x_bottom = -g.finger_thickness - params.collision_margin;
     let mut out = Vec::new();
     let y_reach = g.pivot_half_separation + g.finger_length + g.finger_thickness + params.collision_margin;
     let y_reach = y_reach.max(g.palm_half.y + params.collision_margin);
-    let mut slab = Vec::with_capacity(near.len());
+    let palm = PalmTest::new(g, params.collision_margin);
+    let finger_z = g.finger_width / 2.0 + params.collision_margin;
+    // per roll: the points in the fingers' closing plane, and whether the palm holds a point at each
+    // depth
+    let mut fingers = Slab::zeros(near.len());
+    let mut palm_hit = vec![false; params.depths.len()];
+    let mut palm_x = vec![0.0; near.len()];
     for &roll in &params.rolls {
         let (s, c) = roll.sin_cos();
+        let (mut kept, mut in_palm) = (0, 0);
+        let [fx, fy, fz] = [&mut fingers.x, &mut fingers.y, &mut fingers.z];
+        for ((&lx, &ly), &lz) in near.x.iter().zip(&near.y).zip(&near.z) {
+            let z = -s * ly + c * lz;
+            let y = c * ly + s * lz;
+            // the points across the palm's face, tested per depth below
+            palm_x[in_palm] = lx;
+            in_palm += usize::from((y.abs() <= palm.y()) & (z.abs() <= palm.z()));
+            // branch-free compaction of the points the fingers can reach (`kept` < near.len())
+            fx[kept] = lx;
+            fy[kept] = y;
+            fz[kept] = z;
+            kept += usize::from((z.abs() <= finger_z) & (y.abs() <= y_reach));
+        }
+        let slab = fingers.coords(kept);
+        // the palm does not depend on the opening: one test per depth serves both
+        let palm_x = &palm_x[..in_palm];
+        for (hit, &depth) in palm_hit.iter_mut().zip(&params.depths) {
+            *hit = palm_x.iter().any(|&x| palm.hits_x(x + depth));
+        }
         let rot = frame * Rotation3::from_axis_angle(&Vector3::x_axis(), roll);
-        for &depth in &params.depths {
-            slab.clear();
-            for (l, j) in &near {
-                let z = -s * l.y + c * l.z;
-                let x = l.x + depth;
-                let y = c * l.y + s * l.z;
-                if z.abs() <= z_reach && y.abs() <= y_reach && x <= x_top && x >= x_bottom {
-                    slab.push(LocalPoint { p: Point3::new(x, y, z), index: *j });
-                }
+        for (&depth, &hit) in params.depths.iter().zip(&palm_hit) {
+            if hit {
+                continue;
             }
             let pose = Pose::from_parts(
                 Translation3::from(p.coords - frame.matrix().column(0) * depth),
                 UnitQuaternion::from_rotation_matrix(&rot),
             );
             for &opening in &params.openings {
-                let Placement::Grasps(touches) = place(g, &slab, opening, params.collision_margin) else {
+                let placement =
+                    place_fingers(g, slab, depth, [x_bottom, x_top], opening, params.collision_margin);
+                let Placement::Grasps(touches) = placement else {
                     continue;
                 };
                 if let Some(grasp) =
-                    finish(cloud, &pose, &touches, [opening, depth, roll], i, com, obb, params)
+                    finish(prep, &pose, &touches, [opening, depth, roll], i, com, obb, params)
                 {
                     out.push(grasp);
                 }
@@ -255,7 +335,7 @@ fn grasps_at(
 /// GraspRefine, the score and the criteria for one placement that passed Contact_Filter.
 #[allow(clippy::too_many_arguments)]
 fn finish(
-    cloud: &GraspCloud,
+    prep: &Prepared<'_>,
     pose: &Pose,
     touches: &[(Point3<f64>, f64); 2],
     [opening, depth, roll]: [f64; 3],
@@ -265,6 +345,7 @@ fn finish(
     params: &DetectParams,
 ) -> Option<Grasp> {
     let g = &params.gripper;
+    let cloud = prep.cloud;
     let patches = [0, 1].map(|k| {
         // the full cloud's points near the first touch, on the pad there (GraspRefine)
         let side = Side::BOTH[k];
@@ -272,8 +353,8 @@ fn finish(
         let local = |q: &Point3<f64>| pose.inverse_transform_point(q);
         let (pivot, pad) = (g.pivot(side), g.pad_normal(side, theta));
         let r = params.contact_patch;
-        cloud
-            .within(&(pose * touch), r)
+        prep.fine_grid
+            .within(cloud.points(), &(pose * touch), r)
             .into_iter()
             .filter(|&j| {
                 let q = local(&cloud.points()[j as usize]);
@@ -326,4 +407,136 @@ fn finish(
         contact_normals: [n1, n2],
         interest_point,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::search::{place, LocalPoint};
+    use super::*;
+    use crate::geometry::sampling::sample_surface;
+    use crate::geometry::TriMesh;
+    use crate::rng::Rng;
+
+    /// Alg. 2 lines 2–9 written directly: for every roll and depth the voxel neighbourhood is
+    /// rotated and shifted point by point and handed to [`place`] whole (palm and fingers in one
+    /// test). The culled, struct-of-arrays search of [`grasps_at`] must give exactly this.
+    fn reference_grasps_at(
+        prep: &Prepared<'_>,
+        i: usize,
+        com: Option<&Point3<f64>>,
+        obb: Option<&Obb>,
+        params: &DetectParams,
+    ) -> Vec<Grasp> {
+        let (g, m) = (&params.gripper, params.collision_margin);
+        let p = prep.cloud.points()[i];
+        let frame = prep.cloud.darboux_frame(i, params.frame_radius);
+        let max_depth = params.depths.iter().copied().fold(0.0, f64::max);
+        let x_lo = -max_depth - g.finger_thickness - m;
+        let x_top = g.finger_length + 2.0 * g.palm_half.x + m;
+        let x_bottom = -g.finger_thickness - m;
+        let y_reach =
+            (g.pivot_half_separation + g.finger_length + g.finger_thickness + m).max(g.palm_half.y + m);
+        let z_reach = g.palm_half.z.max(g.finger_width / 2.0) + m;
+        let near: Vec<Vector3<f64>> = prep
+            .ball(&p, search_reach(params))
+            .into_iter()
+            .map(|k| frame.transpose() * (prep.coarse_points[k as usize] - p))
+            .filter(|l| l.x >= x_lo && l.x <= x_top && l.y.hypot(l.z) <= y_reach.hypot(z_reach))
+            .collect();
+        let mut out = Vec::new();
+        for &roll in &params.rolls {
+            let (s, c) = roll.sin_cos();
+            let rot = frame * Rotation3::from_axis_angle(&Vector3::x_axis(), roll);
+            for &depth in &params.depths {
+                let slab: Vec<LocalPoint> = near
+                    .iter()
+                    .map(|l| Point3::new(l.x + depth, c * l.y + s * l.z, -s * l.y + c * l.z))
+                    .filter(|q| {
+                        q.z.abs() <= z_reach && q.y.abs() <= y_reach && q.x <= x_top && q.x >= x_bottom
+                    })
+                    .map(|p| LocalPoint { p, index: 0 })
+                    .collect();
+                let pose = Pose::from_parts(
+                    Translation3::from(p.coords - frame.matrix().column(0) * depth),
+                    UnitQuaternion::from_rotation_matrix(&rot),
+                );
+                for &opening in &params.openings {
+                    if let Placement::Grasps(touches) = place(g, &slab, opening, m) {
+                        out.extend(finish(
+                            prep,
+                            &pose,
+                            &touches,
+                            [opening, depth, roll],
+                            i,
+                            com,
+                            obb,
+                            params,
+                        ));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_culled_search_equals_the_direct_one() {
+        let shapes = [
+            TriMesh::cuboid(Vector3::new(0.03, 0.02, 0.015)),
+            TriMesh::cylinder(0.035, 0.05, 40).unwrap(),
+            TriMesh::cuboid(Vector3::new(0.12, 0.015, 0.015)),
+        ];
+        let small = DetectParams { voxel: 0.0, n_interest: 24, ..Default::default() };
+        let wide = DetectParams {
+            openings: vec![0.3, 0.7, 1.2],
+            depths: vec![0.0, 0.015, 0.03, 0.05],
+            n_interest: 24,
+            ..Default::default()
+        };
+        let mut clouds: Vec<_> = shapes
+            .iter()
+            .enumerate()
+            .map(|(s, mesh)| sample_surface(mesh, 6000, &mut Rng::new(11 + s as u64)))
+            .collect();
+        // a post standing on a plate: grasps on the plate beside the post meet it with the palm
+        let (mut p, mut n) =
+            sample_surface(&TriMesh::cuboid(Vector3::new(0.06, 0.06, 0.005)), 5000, &mut Rng::new(3));
+        let (q, m) =
+            sample_surface(&TriMesh::cuboid(Vector3::new(0.01, 0.012, 0.05)), 3000, &mut Rng::new(4));
+        p.extend(q.iter().map(|q| q + Vector3::new(0.02, 0.0, 0.055)));
+        n.extend(m);
+        clouds.push((p, n));
+        let (mut total, mut palm_decides) = (0, false);
+        for (s, (p, n)) in clouds.into_iter().enumerate() {
+            let cloud = GraspCloud::new(p, n).unwrap();
+            let com = Point3::new(0.004, -0.002, 0.001);
+            for (params, com) in [(&DetectParams::default(), None), (&small, Some(&com)), (&wide, None)] {
+                let prep = Prepared::new(&cloud, params);
+                let obb = com.and_then(|_| Obb::from_points(cloud.points()));
+                let mut picks = cloud::farthest_points(cloud.points(), params.n_interest);
+                // on the post's sides just above the plate the palm meets the plate while the
+                // fingers, closing across the post, clear it
+                picks.extend((0..cloud.len()).step_by(7).filter(|&j| {
+                    let (q, n) = (cloud.points()[j], cloud.normals()[j]);
+                    s == 3 && n.z.abs() < 0.1 && q.z > 0.02 && q.z < 0.03
+                }));
+                for &i in &picks {
+                    let fast = grasps_at(&prep, i, com, obb.as_ref(), params);
+                    let direct = reference_grasps_at(&prep, i, com, obb.as_ref(), params);
+                    assert_eq!(fast, direct, "shape {s}, interest point {i}");
+                    total += fast.len();
+                    // the same search without the palm finds more: the palm test was exercised
+                    let g = GripperParams {
+                        palm_half: Vector3::new(0.015, 1e-6, 1e-6),
+                        ..params.gripper.clone()
+                    };
+                    let no_palm = DetectParams { gripper: g, ..params.clone() };
+                    palm_decides |=
+                        reference_grasps_at(&prep, i, com, obb.as_ref(), &no_palm).len() > fast.len();
+                }
+            }
+        }
+        assert!(total > 200, "the comparison must cover many grasps, got {total}");
+        assert!(palm_decides, "no placement was decided by the palm alone");
+    }
 }
