@@ -20,7 +20,7 @@ use rayon::prelude::*;
 pub use cloud::{GraspCloud, MIN_POINTS};
 use grid::DenseGrid;
 pub use quality::{antipodal, mass_distribution_ok, quality_ok, soft_contact_ok, Antipodal, Obb};
-use search::{place_fingers, refine, PalmTest, Placement, Slab};
+use search::{place, place_fingers, refine, LocalPoint, PalmTest, Placement, Slab};
 
 use crate::ensure_arg;
 use crate::error::Result;
@@ -38,6 +38,9 @@ pub struct Grasp {
     pub depth: f64,
     /// Roll ψ (rad) about the approach axis, from the Darboux frame's first tangent.
     pub roll: f64,
+    /// Shift (m) of the grasp centre along the closing axis y by GraspRefine's centring (0 when
+    /// the placement was not moved): the centre is `p − d n + offset · y`.
+    pub offset: f64,
     /// Antipodal score `cos α · cos β` (Eq. 7).
     pub score: f64,
     /// α (rad) at contact 0.
@@ -82,6 +85,10 @@ pub struct DetectParams {
     /// Smallest mean resultant length `|Σn| / k` of a contact patch's normals (0.95): patches on
     /// sharp edges, where normals disagree, are not contacts with a defined normal.
     pub min_normal_agreement: f64,
+    /// GraspRefine centres the fingers on the contacts: a placement whose contacts' midpoint lies
+    /// more than this (m) off the approach axis is moved along y to put it on the axis, if the moved
+    /// gripper passes Contact_Filter too (0.002; infinity never moves a placement).
+    pub centring_tolerance: f64,
     /// Soft contact criterion distance (0.05 m) and angle (π/3).
     pub soft_contact_distance: f64,
     /// See `soft_contact_distance`.
@@ -107,6 +114,7 @@ impl Default for DetectParams {
             voxel: 0.004,
             frame_radius: 0.01,
             min_normal_agreement: 0.95,
+            centring_tolerance: 0.002,
             soft_contact_distance: 0.05,
             soft_contact_angle: FRAC_PI_3,
             max_volume_ratio: 3.0,
@@ -154,6 +162,11 @@ impl DetectParams {
         ensure_arg!(
             self.min_score.is_finite() && self.max_angle.is_finite() && self.soft_contact_angle.is_finite(),
             "min_score, max_angle and soft_contact_angle must be finite"
+        );
+        ensure_arg!(
+            self.centring_tolerance >= 0.0,
+            "centring_tolerance must be >= 0 (m; infinity turns centring off), got {}",
+            self.centring_tolerance
         );
         ensure_arg!(
             (0.0..=1.0).contains(&self.min_normal_agreement),
@@ -321,49 +334,142 @@ fn grasps_at(
                 let Placement::Grasps(touches) = placement else {
                     continue;
                 };
-                if let Some(grasp) =
-                    finish(prep, &pose, &touches, [opening, depth, roll], i, com, obb, params)
-                {
-                    out.push(grasp);
-                }
+                let at = [opening, depth, roll];
+                out.extend(grasp_refine(prep, &pose, touches, at, i, com, obb, params));
             }
         }
     }
     out
 }
 
-/// GraspRefine, the score and the criteria for one placement that passed Contact_Filter.
-#[allow(clippy::too_many_arguments)]
-fn finish(
+/// GraspRefine's contacts for first touches `touches` (grasp frame of `pose`): per finger the
+/// full cloud's points within `contact_patch` of the touch, on the pad there and facing it (outward
+/// normal against the pad normal), reduced to their centroid, mean normal and normal agreement (see
+/// [`refine`]).
+fn contacts(
     prep: &Prepared<'_>,
     pose: &Pose,
     touches: &[(Point3<f64>, f64); 2],
+    params: &DetectParams,
+) -> [(Point3<f64>, Vector3<f64>, f64); 2] {
+    let g = &params.gripper;
+    let cloud = prep.cloud;
+    [0, 1].map(|k| {
+        let side = Side::BOTH[k];
+        let (touch, theta) = touches[k];
+        let local = |q: &Point3<f64>| pose.inverse_transform_point(q);
+        let (pivot, pad) = (g.pivot(side), g.pad_normal(side, theta));
+        let r = params.contact_patch;
+        let patch: Vec<u32> = prep
+            .fine_grid
+            .within(cloud.points(), &(pose * touch), r)
+            .into_iter()
+            .filter(|&j| {
+                // on the pad, and facing it: the far side of a wall thinner than the patch is
+                // not where this finger touches
+                let q = local(&cloud.points()[j as usize]);
+                let facing = pose.inverse_transform_vector(&cloud.normals()[j as usize]).dot(&pad) < 0.0;
+                facing && q.z.abs() <= g.finger_width / 2.0 && (q - pivot).dot(&pad).abs() <= r
+            })
+            .collect();
+        refine(cloud.points(), cloud.normals(), &patch)
+    })
+}
+
+/// GraspRefine's centring: the placement at `pose` moved along its closing axis y so that the
+/// contacts' midpoint lies on the approach axis, when it is more than `centring_tolerance` off and
+/// the moved gripper (at `opening`) passes Contact_Filter. Returns the pose, first touches and
+/// shift to use.
+///
+/// Alg. 2 aligns the approach axis with the normal at the interest point, so one finger can meet
+/// the object at once and the other only near the closed position; GraspRefine is not spelt out
+/// in the paper, and here it puts the object between the fingers, as a gripper closing both
+/// fingers on a resting object would (docs/DEVIATIONS.md).
+fn centre(
+    prep: &Prepared<'_>,
+    pose: &Pose,
+    opening: f64,
+    touches: [(Point3<f64>, f64); 2],
+    params: &DetectParams,
+) -> (Pose, [(Point3<f64>, f64); 2], f64) {
+    let unmoved = (*pose, touches, 0.0);
+    if !params.centring_tolerance.is_finite() {
+        return unmoved;
+    }
+    let [(e1, ..), (e2, ..)] = contacts(prep, pose, &touches, params);
+    let offset = pose.inverse_transform_point(&Point3::from((e1.coords + e2.coords) / 2.0)).y;
+    if offset.abs() <= params.centring_tolerance {
+        return unmoved;
+    }
+    let (g, m) = (&params.gripper, params.collision_margin);
+    let moved = pose * Translation3::new(0.0, offset, 0.0);
+    let [x_bottom, x_top, y_reach, z_reach] = slab_bounds(params);
+    let centre = Point3::from(moved.translation.vector);
+    let pts: Vec<LocalPoint> = prep
+        .ball(&centre, g.bounding_radius() + m)
+        .into_iter()
+        .map(|k| moved.inverse_transform_point(&prep.coarse_points[k as usize]))
+        .filter(|q| q.z.abs() <= z_reach && q.y.abs() <= y_reach && q.x <= x_top && q.x >= x_bottom)
+        .map(|p| LocalPoint { p, index: 0 })
+        .collect();
+    match place(g, &pts, opening, m) {
+        Placement::Grasps(touches) => (moved, touches, offset),
+        _ => unmoved,
+    }
+}
+
+/// GraspRefine (Alg. 2 line 8) for a placement that passed Contact_Filter: the centred placement
+/// (see [`centre`]) if it makes an accepted grasp, else the placement as found, scored and filtered
+/// by [`finish`].
+#[allow(clippy::too_many_arguments)]
+fn grasp_refine(
+    prep: &Prepared<'_>,
+    pose: &Pose,
+    touches: [(Point3<f64>, f64); 2],
     [opening, depth, roll]: [f64; 3],
     interest_point: usize,
     com: Option<&Point3<f64>>,
     obb: Option<&Obb>,
     params: &DetectParams,
 ) -> Option<Grasp> {
-    let g = &params.gripper;
-    let cloud = prep.cloud;
-    let patches = [0, 1].map(|k| {
-        // the full cloud's points near the first touch, on the pad there (GraspRefine)
-        let side = Side::BOTH[k];
-        let (touch, theta) = touches[k];
-        let local = |q: &Point3<f64>| pose.inverse_transform_point(q);
-        let (pivot, pad) = (g.pivot(side), g.pad_normal(side, theta));
-        let r = params.contact_patch;
-        prep.fine_grid
-            .within(cloud.points(), &(pose * touch), r)
-            .into_iter()
-            .filter(|&j| {
-                let q = local(&cloud.points()[j as usize]);
-                q.z.abs() <= g.finger_width / 2.0 && (q - pivot).dot(&pad).abs() <= r
-            })
-            .collect::<Vec<u32>>()
-    });
-    let (e1, n1, agree1) = refine(cloud.points(), cloud.normals(), &patches[0]);
-    let (e2, n2, agree2) = refine(cloud.points(), cloud.normals(), &patches[1]);
+    let (moved, moved_touches, offset) = centre(prep, pose, opening, touches, params);
+    let attempt = |pose: &Pose, touches: &[(Point3<f64>, f64); 2], offset: f64| {
+        finish(prep, pose, touches, [opening, depth, roll, offset], interest_point, com, obb, params)
+    };
+    if offset != 0.0 {
+        if let Some(grasp) = attempt(&moved, &moved_touches, offset) {
+            return Some(grasp);
+        }
+    }
+    attempt(pose, &touches, 0.0)
+}
+
+/// The grasp-frame box that holds every point a gripper placement's tests can meet:
+/// `[x_bottom, x_top, y_reach, z_reach]` (x within `[x_bottom, x_top]`, |y| and |z| within the
+/// reaches).
+fn slab_bounds(params: &DetectParams) -> [f64; 4] {
+    let (g, m) = (&params.gripper, params.collision_margin);
+    let x_top = g.finger_length + 2.0 * g.palm_half.x + m;
+    let x_bottom = -g.finger_thickness - m;
+    let y_reach = (g.pivot_half_separation + g.finger_length + g.finger_thickness + m).max(g.palm_half.y + m);
+    let z_reach = g.palm_half.z.max(g.finger_width / 2.0) + m;
+    [x_bottom, x_top, y_reach, z_reach]
+}
+
+/// The score and the criteria for one placement that passed Contact_Filter (GraspRefine's contacts
+/// at its first touches).
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    prep: &Prepared<'_>,
+    pose: &Pose,
+    touches: &[(Point3<f64>, f64); 2],
+    [opening, depth, roll, offset]: [f64; 4],
+    interest_point: usize,
+    com: Option<&Point3<f64>>,
+    obb: Option<&Obb>,
+    params: &DetectParams,
+) -> Option<Grasp> {
+    let [(e1, n1, agree1), (e2, n2, agree2)] = contacts(prep, pose, touches, params);
     // a patch whose normals disagree sits on an edge or corner, where the contact normal is
     // undefined: not a grasp
     if agree1.min(agree2) < params.min_normal_agreement {
@@ -400,6 +506,7 @@ fn finish(
         opening,
         depth,
         roll: roll.rem_euclid(2.0 * PI),
+        offset,
         score: a.score,
         alpha: a.alpha,
         beta: a.beta,
@@ -411,7 +518,6 @@ fn finish(
 
 #[cfg(test)]
 mod tests {
-    use super::search::{place, LocalPoint};
     use super::*;
     use crate::geometry::sampling::sample_surface;
     use crate::geometry::TriMesh;
@@ -462,16 +568,8 @@ mod tests {
                 );
                 for &opening in &params.openings {
                     if let Placement::Grasps(touches) = place(g, &slab, opening, m) {
-                        out.extend(finish(
-                            prep,
-                            &pose,
-                            &touches,
-                            [opening, depth, roll],
-                            i,
-                            com,
-                            obb,
-                            params,
-                        ));
+                        let at = [opening, depth, roll];
+                        out.extend(grasp_refine(prep, &pose, touches, at, i, com, obb, params));
                     }
                 }
             }

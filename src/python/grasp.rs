@@ -35,6 +35,7 @@ impl PyGrasp {
             opening,
             depth,
             roll,
+            offset: 0.0,
             score: f64::NAN,
             alpha: f64::NAN,
             beta: f64::NAN,
@@ -64,6 +65,11 @@ impl PyGrasp {
     #[getter]
     fn roll(&self) -> f64 {
         self.inner.roll
+    }
+    /// Shift (m) of the grasp centre along the closing axis by GraspRefine's centring.
+    #[getter]
+    fn offset(&self) -> f64 {
+        self.inner.offset
     }
     /// Antipodal score cos α · cos β (Eq. 7); NaN for a hand-made grasp.
     #[getter]
@@ -171,7 +177,7 @@ const GRIPPER_KEYS: [&str; 6] = [
     "pivot_half_separation",
     "max_opening",
 ];
-const DETECT_KEYS: [&str; 15] = [
+const DETECT_KEYS: [&str; 16] = [
     "n_interest",
     "rolls",
     "openings",
@@ -183,12 +189,13 @@ const DETECT_KEYS: [&str; 15] = [
     "voxel",
     "frame_radius",
     "min_normal_agreement",
+    "centring_tolerance",
     "soft_contact_distance",
     "soft_contact_angle",
     "max_volume_ratio",
     "gravity",
 ];
-const TRIAL_KEYS: [&str; 9] = [
+const TRIAL_KEYS: [&str; 12] = [
     "dt",
     "close_time",
     "hold_time",
@@ -198,6 +205,9 @@ const TRIAL_KEYS: [&str; 9] = [
     "finger_mass",
     "friction",
     "max_displacement",
+    "fix_while_closing",
+    "hold_stiffness",
+    "hold_max_torque",
 ];
 
 fn vec3(v: &Bound<'_, PyAny>, key: &str) -> PyResult<Vector3<f64>> {
@@ -245,6 +255,7 @@ fn detect_params(kw: Option<&Bound<'_, PyDict>>) -> PyResult<DetectParams> {
             "voxel" => p.voxel = v.extract()?,
             "frame_radius" => p.frame_radius = v.extract()?,
             "min_normal_agreement" => p.min_normal_agreement = v.extract()?,
+            "centring_tolerance" => p.centring_tolerance = v.extract()?,
             "soft_contact_distance" => p.soft_contact_distance = v.extract()?,
             "soft_contact_angle" => p.soft_contact_angle = v.extract()?,
             "max_volume_ratio" => p.max_volume_ratio = v.extract()?,
@@ -273,6 +284,9 @@ fn trial_params(kw: Option<&Bound<'_, PyDict>>) -> PyResult<TrialParams> {
             "finger_mass" => p.finger_mass = v.extract()?,
             "friction" => p.friction = v.extract()?,
             "max_displacement" => p.max_displacement = v.extract()?,
+            "fix_while_closing" => p.fix_while_closing = v.extract()?,
+            "hold_stiffness" => p.hold_stiffness = v.extract()?,
+            "hold_max_torque" => p.hold_max_torque = v.extract()?,
             _ => return Err(unknown(&key, &[&TRIAL_KEYS[..], &GRIPPER_KEYS[..]].concat())),
         }
     }

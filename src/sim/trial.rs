@@ -16,8 +16,8 @@ use parry3d::math::{Matrix as PMatrix, Vector as PVector};
 use parry3d::query;
 use parry3d::shape::{Cuboid, SharedShape};
 use rapier3d::prelude::{
-    ColliderBuilder, ColliderHandle, MassProperties, MotorModel, PhysicsWorld, RevoluteJointBuilder,
-    RigidBodyBuilder, RigidBodyHandle,
+    ColliderBuilder, ColliderHandle, JointAxis, MassProperties, MotorModel, MultibodyJointHandle,
+    PhysicsWorld, RevoluteJointBuilder, RigidBodyBuilder, RigidBodyHandle, RigidBodyType,
 };
 
 use crate::ensure_arg;
@@ -42,7 +42,8 @@ pub struct TrialParams {
     pub gravity: Vector3<f64>,
     /// Finger closing speed (rad/s) commanded to the joint motors.
     pub close_speed: f64,
-    /// Largest motor torque per finger (N·m).
+    /// Largest closing torque per finger (N·m): 3 N·m is about 37 N at the 8 cm fingertip, the grip
+    /// of a small electric gripper (the paper gives none).
     pub max_torque: f64,
     /// Mass of each finger (kg).
     pub finger_mass: f64,
@@ -51,6 +52,17 @@ pub struct TrialParams {
     /// Largest displacement (m) of the object's centre of mass during the gravity phase for the
     /// grasp to count as held.
     pub max_displacement: f64,
+    /// Stiffness (N·m/rad) of the finger servos during the gravity phase: when the fingers have
+    /// closed, each joint holds a target `max_torque / hold_stiffness` past the angle where its
+    /// finger stopped (a squeeze of `max_torque`), as a position-controlled gripper does; 0 keeps the
+    /// closing velocity motors, whose equal saturated torques let the object drift along the
+    /// closing axis under any load along it.
+    pub hold_stiffness: f64,
+    /// Largest servo torque per finger (N·m) during the gravity phase.
+    pub hold_max_torque: f64,
+    /// Whether the object stays fixed while the fingers close (as if resting on a support) and is
+    /// released for the gravity phase; otherwise it floats free, without gravity, from the start.
+    pub fix_while_closing: bool,
 }
 
 impl Default for TrialParams {
@@ -62,10 +74,13 @@ impl Default for TrialParams {
             hold_time: 1.0,
             gravity: Vector3::new(0.0, 0.0, -9.81),
             close_speed: 4.0,
-            max_torque: 1.0,
+            max_torque: 3.0,
             finger_mass: 0.04,
             friction: 1.0,
             max_displacement: 0.02,
+            hold_stiffness: 20.0,
+            hold_max_torque: 6.0,
+            fix_while_closing: true,
         }
     }
 }
@@ -90,6 +105,15 @@ impl TrialParams {
             self.max_displacement.is_finite() && self.max_displacement > 0.0,
             "max_displacement must be positive (m), got {}",
             self.max_displacement
+        );
+        ensure_arg!(
+            self.hold_stiffness.is_finite()
+                && self.hold_stiffness >= 0.0
+                && self.hold_max_torque.is_finite()
+                && self.hold_max_torque > 0.0,
+            "hold_stiffness must be >= 0 (N·m/rad) and hold_max_torque > 0 (N·m), got {} and {}",
+            self.hold_stiffness,
+            self.hold_max_torque
         );
         ensure_arg!(self.gravity.iter().all(|v| v.is_finite()), "gravity must be finite");
         Ok(())
@@ -152,8 +176,13 @@ pub fn gripper_collides(
     })
 }
 
+/// Damping (N·m·s/rad) of the finger servos in the gravity phase, about critical for a 40 g, 8 cm
+/// finger at the default stiffness.
+const HOLD_DAMPING: f32 = 0.1;
+
 struct Rig {
     world: PhysicsWorld,
+    joints: [MultibodyJointHandle; 2],
     object: RigidBodyHandle,
     object_collider: ColliderHandle,
     fingers: [(RigidBodyHandle, ColliderHandle); 2],
@@ -183,8 +212,27 @@ pub fn run_trial(
     for _ in 0..steps(params.close_time) {
         rig.world.step();
     }
+    if params.fix_while_closing {
+        rig.world.bodies[rig.object].set_body_type(RigidBodyType::Dynamic, true);
+    }
     let start = centre(&rig);
     let closed_angles = [0, 1].map(|k| finger_angle(&rig, grasp_pose, g, k, opening));
+    if params.hold_stiffness > 0.0 {
+        let squeeze = params.max_torque / params.hold_stiffness;
+        for (k, theta) in closed_angles.iter().enumerate() {
+            // joint angle 0 is the opening, positive closes
+            let target = (opening - theta + squeeze) as f32;
+            let (multibody, link) = rig.world.multibody_joints.get_mut(rig.joints[k]).ok_or_else(|| {
+                FistdError::InvalidState("the finger joint vanished from the rapier world".into())
+            })?;
+            if let Some(link) = multibody.link_mut(link) {
+                link.joint
+                    .data
+                    .set_motor_position(JointAxis::AngX, target, params.hold_stiffness as f32, HOLD_DAMPING)
+                    .set_motor_max_force(JointAxis::AngX, params.hold_max_torque as f32);
+            }
+        }
+    }
     rig.world.gravity = vec_to_parry(&params.gravity);
     for _ in 0..steps(params.hold_time) {
         rig.world.step();
@@ -224,10 +272,14 @@ fn build(
     let inertia = PMatrix::from_cols_array(&std::array::from_fn(|k| i[(k % 3, k / 3)] as f32));
     let mprops = MassProperties::with_inertia_matrix(PVector::ZERO, object.mass as f32, inertia);
     let (obj_body, obj_col) = world.insert(
-        RigidBodyBuilder::dynamic()
-            .pose(to_parry(object_pose))
-            .additional_mass_properties(mprops)
-            .can_sleep(false),
+        RigidBodyBuilder::new(if params.fix_while_closing {
+            RigidBodyType::Fixed
+        } else {
+            RigidBodyType::Dynamic
+        })
+        .pose(to_parry(object_pose))
+        .additional_mass_properties(mprops)
+        .can_sleep(false),
         ColliderBuilder::new(shape.clone()).density(0.0).friction(mu),
     );
 
@@ -267,13 +319,16 @@ fn build(
         (body, col, joint)
     });
     let mut out = [(obj_body, obj_col); 2];
+    let mut joints = Vec::with_capacity(2);
     for (k, (body, col, joint)) in fingers.into_iter().enumerate() {
-        world
+        let handle = world
             .insert_multibody_joint(palm, body, joint)
             .ok_or_else(|| FistdError::InvalidState("rapier refused the finger joint".into()))?;
+        joints.push(handle);
         out[k] = (body, col);
     }
-    Ok(Rig { world, object: obj_body, object_collider: obj_col, fingers: out, finger_boxes })
+    let joints = [joints[0], joints[1]];
+    Ok(Rig { world, joints, object: obj_body, object_collider: obj_col, fingers: out, finger_boxes })
 }
 
 /// Finger `k`'s current angle in the opening convention of [`crate::sim::gripper`].
