@@ -4,7 +4,8 @@
    implementation is timed beside it yet).
 2. Grasp trials per second (one thread) on the best full-model grasps of the mug.
 3. Success of the top-ranked full-model grasp on every installed YCB object (a table): each object
-   at a seeded random pose, 16,384 model points, centre of mass known.
+   at a seeded random pose, 16,384 model points, centre of mass known (``fistd.grasp.ycb_table``,
+   also ``fistd grasp-table``).
 
 Run: ``python benches/bench_grasp.py [--objects N] [--repeats R]``.
 """
@@ -17,13 +18,6 @@ import time
 import numpy as np
 from fistd import grasp as fg
 from fistd import objects
-from scipy.spatial.transform import Rotation
-from tqdm import tqdm
-
-
-def random_pose(rng: np.random.Generator) -> np.ndarray:
-    q = Rotation.random(random_state=rng).as_quat()
-    return np.concatenate([rng.uniform(-0.02, 0.02, 3), q])
 
 
 def bench_detect(repeats: int) -> None:
@@ -55,29 +49,8 @@ def bench_trials(grasps: list, count: int) -> None:
 
 
 def bench_ycb(limit: int | None, seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    ids = objects.available()[:limit]
-    rows = []
-    for object_id in tqdm(ids, desc="top grasp per YCB object"):
-        mesh = objects.load(object_id)
-        pose = random_pose(rng)
-        p, n = fg.model_cloud(mesh, pose, 16384, seed)
-        grasps = fg.detect(p, n, com=pose[:3])
-        if not grasps:
-            rows.append((object_id, 0, None, None))
-            continue
-        r = fg.trial(mesh, pose, grasps[0])
-        rows.append((object_id, len(grasps), r.success, r.displacement))
-    print("\n| object | grasps | top grasp held | displacement (mm) |\n|---|---|---|---|")
-    for object_id, k, ok, disp in rows:
-        held = "no grasp" if ok is None else ("yes" if ok else "no")
-        d = "" if disp is None else f"{1e3 * disp:.1f}"
-        print(f"| {object_id} | {k} | {held} | {d} |")
-    wins = sum(bool(r[2]) for r in rows)
-    print(
-        f"\ntop-ranked full-model grasp held on {wins}/{len(rows)} objects "
-        f"({100.0 * wins / len(rows):.1f}%; paper's full-model row: 83.3-86.7%)"
-    )
+    print()
+    print(fg.format_ycb_table(fg.ycb_table(limit, seed)))
 
 
 def main() -> None:

@@ -84,6 +84,32 @@ fn detected_grasps_hold_and_trials_are_fast() {
     assert!(!gripper_collides(&g, &(pose * top_grasp(0.0, -0.005)), FRAC_PI_6, &shape, &pose));
 }
 
+/// Grasp frame approaching the block's −x end face along +x (its x axis is world −x), closing along
+/// world z, so the block's weight pushes along the closing axis, with the grasp centre at world
+/// (`x`, 0, 0).
+fn side_grasp_closing_vertically(x: f64) -> Pose {
+    let (ax, cl) = (-Vector3::x(), Vector3::z());
+    let rot = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[ax, cl, ax.cross(&cl)]));
+    Pose::from_parts(Translation3::new(x, 0.0, 0.0), UnitQuaternion::from_rotation_matrix(&rot))
+}
+
+#[test]
+fn servoed_fingers_carry_a_load_along_the_closing_axis() {
+    // the 3 cm thick block, held across its thickness (world z) by its −x end: the lower finger
+    // carries the weight. Servoed fingers hold their angles; the closing velocity motors, both
+    // saturated at the same torque, cannot tell the weight from the squeeze and let it sink.
+    let obj = ObjectModel::from_mesh("block", TriMesh::cuboid(Vector3::new(0.03, 0.02, 0.015)), 0.6).unwrap();
+    let pose = side_grasp_closing_vertically(-0.01);
+    let servo = TrialParams::default();
+    let held = run_trial(&obj, &Pose::identity(), &pose, FRAC_PI_6, &servo).unwrap();
+    assert!(held.success && held.displacement < 0.005, "{held:?}");
+    let motors = TrialParams { hold_stiffness: 0.0, ..Default::default() };
+    let sank = run_trial(&obj, &Pose::identity(), &pose, FRAC_PI_6, &motors).unwrap();
+    assert!(sank.displacement > held.displacement, "{sank:?} vs {held:?}");
+    let bad = TrialParams { hold_max_torque: 0.0, ..Default::default() };
+    assert!(run_trial(&obj, &Pose::identity(), &pose, FRAC_PI_6, &bad).is_err());
+}
+
 #[test]
 fn bad_trial_arguments_are_rejected() {
     let obj = block();

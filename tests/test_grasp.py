@@ -91,3 +91,27 @@ def test_detected_full_model_grasp_holds_the_mug():
     assert grasps
     results = [fg.trial(mesh, pose, g) for g in grasps[:3]]
     assert sum(r.success for r in results) >= 2, results
+
+
+def test_grasp_refine_centres_the_fingers_on_the_contacts():
+    from scipy.spatial.transform import Rotation
+
+    p, n = box_cloud(n=4000, seed=1)
+    grasps = fg.detect(p, n)
+    moved = [g for g in grasps if g.offset != 0.0]
+    assert len(moved) > len(grasps) // 4, "most placements on a 6 cm box start off-centre"
+    for g in moved:
+        local = Rotation.from_quat(g.pose[3:]).inv().apply(g.contacts.mean(axis=0) - np.asarray(g.pose[:3]))
+        assert abs(local[1]) < 1e-3, f"contacts' midpoint {local[1]} m off the approach axis"
+    # centring off: every grasp has its centre on the interest point's normal line
+    assert all(g.offset == 0.0 for g in fg.detect(p, n, centring_tolerance=math.inf))
+
+
+@pytest.mark.parametrize("object_id", ["024_bowl", "065-a_cups"])
+def test_thin_walled_objects_get_grasps(object_id):
+    # the far side of a wall thinner than the 3 mm contact patch faces away from the finger and is
+    # left out of the patch; mixing both sides' normals made every such patch look like an edge
+    mesh = objects.load(object_id)
+    p, n = fg.model_cloud(mesh, [0, 0, 0, 0, 0, 0, 1.0], 16384, 0)
+    grasps = fg.detect(p, n, com=[0, 0, 0])
+    assert len(grasps) > 100 and grasps[0].score > 0.7

@@ -78,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     delegated = [
         ("table1", "fistd.recognition.table1", "Table I: recognition accuracy on the tactile test set"),
         ("table2", "fistd.table2", "Table II: grasps on raw, uGPIS and full-model clouds"),
+        ("grasp-table", "fistd.grasp", "top-ranked full-model grasp on every YCB object, held or not"),
         ("reconstruction", "fistd.reconstruction", "uGPIS vs GPIS Chamfer table after scripted pokes"),
         ("train-classifier", "fistd.recognition.train", "train Triangle-Net on Alg. 1 samples"),
     ]

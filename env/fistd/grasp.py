@@ -20,7 +20,7 @@ from fistd import _core
 from fistd import objects as _objects
 from fistd._core import Grasp, TrialResult
 
-__all__ = ["Grasp", "TrialResult", "collides", "detect", "model_cloud", "trial"]
+__all__ = ["Grasp", "TrialResult", "collides", "detect", "model_cloud", "trial", "ycb_table"]
 
 
 def _mesh(obj: str | _objects.Mesh) -> _objects.Mesh:
@@ -91,3 +91,96 @@ def model_cloud(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``n`` points and outward normals sampled uniformly by area on the object's surface, world."""
     return _core.grasp_model_cloud(_mesh(object_id), _pose(object_pose), int(n), int(seed))
+
+
+def _random_pose(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly random orientation and a position within 2 cm of the origin, as 7 floats."""
+    from scipy.spatial.transform import Rotation
+
+    q = Rotation.random(random_state=rng).as_quat()
+    return np.concatenate([rng.uniform(-0.02, 0.02, 3), q])
+
+
+def ycb_table(
+    limit: int | None = None, seed: int = 0, n_points: int = 16384, progress: bool = True
+) -> list[dict[str, Any]]:
+    """The top-ranked full-model grasp of every installed YCB object, tried in rapier.
+
+    Each object (in ``objects.available()`` order, the first ``limit`` of them) is put at a pose
+    drawn from one ``numpy`` generator seeded with ``seed``; ``n_points`` area-uniform samples of
+    its mesh there (with outward normals) are the cloud, its centre of mass is known (so the soft
+    contact and mass distribution criteria apply), and the best-scored grasp is tried with
+    :func:`trial`. Returns one row per object: ``object``, ``grasps`` (how many were detected),
+    ``score``, ``held`` (None when there was no grasp) and ``displacement`` (m).
+    """
+    from tqdm import tqdm
+
+    rng = np.random.default_rng(seed)
+    rows = []
+    ids = _objects.available()[:limit]
+    for object_id in tqdm(ids, desc="top grasp per YCB object", disable=not progress):
+        mesh = _objects.load(object_id)
+        pose = _random_pose(rng)
+        p, n = model_cloud(mesh, pose, n_points, seed)
+        grasps = detect(p, n, com=pose[:3])
+        row: dict[str, Any] = {"object": object_id, "grasps": len(grasps), "score": None}
+        row.update(held=None, displacement=None)
+        if grasps:
+            r = trial(mesh, pose, grasps[0])
+            row.update(score=grasps[0].score, held=r.success, displacement=r.displacement)
+        rows.append(row)
+    return rows
+
+
+def format_ycb_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown for :func:`ycb_table` rows, with the overall success rate last."""
+    lines = ["| object | grasps | top score | top grasp held | displacement (mm) |", "|---|---|---|---|---|"]
+    for r in rows:
+        held = "no grasp" if r["held"] is None else ("yes" if r["held"] else "no")
+        score = "" if r["score"] is None else f"{r['score']:.3f}"
+        disp = "" if r["displacement"] is None else f"{1e3 * r['displacement']:.1f}"
+        lines.append(f"| {r['object']} | {r['grasps']} | {score} | {held} | {disp} |")
+    wins = sum(bool(r["held"]) for r in rows)
+    lines.append(
+        f"\ntop-ranked full-model grasp held on {wins}/{len(rows)} objects "
+        f"({100.0 * wins / max(len(rows), 1):.1f}%; the paper's full-model row of Table II: 83.3-86.7%)"
+    )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``fistd grasp-table``: the top-ranked full-model grasp of every YCB object, held or not."""
+    import argparse
+    import sys
+    import time
+
+    ap = argparse.ArgumentParser(
+        prog="fistd grasp-table",
+        description="Success of the top-ranked full-model grasp (Alg. 2, centre of mass known) on every "
+        "installed YCB object at a seeded random pose, tried in rapier.",
+    )
+    ap.add_argument("--objects", type=int, default=None, help="only the first N objects (default: all)")
+    ap.add_argument("--seed", type=int, default=0, help="pose and sampling seed (default 0)")
+    ap.add_argument("--points", type=int, default=16384, help="model points per object (default 16384)")
+    ap.add_argument("--out", help="also write the markdown table to this file")
+    ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    args = ap.parse_args(argv)
+    if args.points < 10 or (args.objects is not None and args.objects < 1):
+        ap.error("--points must be at least 10 and --objects at least 1")
+    t0 = time.perf_counter()
+    try:
+        rows = ycb_table(args.objects, args.seed, args.points, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    table = format_ycb_table(rows)
+    print(table)
+    print(f"seed {args.seed}, {args.points} points per object, {time.perf_counter() - t0:.0f} s")
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as f:
+            f.write(table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
