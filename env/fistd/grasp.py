@@ -102,7 +102,12 @@ def _random_pose(rng: np.random.Generator) -> np.ndarray:
 
 
 def ycb_table(
-    limit: int | None = None, seed: int = 0, n_points: int = 16384, progress: bool = True
+    limit: int | None = None,
+    seed: int = 0,
+    n_points: int = 16384,
+    progress: bool = True,
+    detect_params: dict[str, Any] | None = None,
+    trial_params: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """The top-ranked full-model grasp of every installed YCB object, tried in rapier.
 
@@ -110,7 +115,8 @@ def ycb_table(
     drawn from one ``numpy`` generator seeded with ``seed``; ``n_points`` area-uniform samples of
     its mesh there (with outward normals) are the cloud, its centre of mass is known (so the soft
     contact and mass distribution criteria apply), and the best-scored grasp is tried with
-    :func:`trial`. Returns one row per object: ``object``, ``grasps`` (how many were detected),
+    :func:`trial`; ``detect_params`` and ``trial_params`` override their defaults. Returns one row
+    per object: ``object``, ``grasps`` (how many were detected),
     ``score``, ``held`` (None when there was no grasp) and ``displacement`` (m).
     """
     from tqdm import tqdm
@@ -122,11 +128,11 @@ def ycb_table(
         mesh = _objects.load(object_id)
         pose = _random_pose(rng)
         p, n = model_cloud(mesh, pose, n_points, seed)
-        grasps = detect(p, n, com=pose[:3])
+        grasps = detect(p, n, com=pose[:3], **(detect_params or {}))
         row: dict[str, Any] = {"object": object_id, "grasps": len(grasps), "score": None}
         row.update(held=None, displacement=None)
         if grasps:
-            r = trial(mesh, pose, grasps[0])
+            r = trial(mesh, pose, grasps[0], **(trial_params or {}))
             row.update(score=grasps[0].score, held=r.success, displacement=r.displacement)
         rows.append(row)
     return rows
@@ -148,6 +154,29 @@ def format_ycb_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _key_value(text: str) -> tuple[str, Any]:
+    """``key=value`` with the value read as a bool (true/false), an integer, a number (inf allowed) or a
+    comma-separated list of numbers."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise ValueError(f"expected KEY=VALUE, got {text!r}")
+    low = value.strip().lower()
+    if low in ("true", "false"):
+        return key, low == "true"
+    try:
+        return key, int(value)
+    except ValueError:
+        pass
+    try:
+        return key, float(value)
+    except ValueError:
+        pass
+    try:
+        return key, [float(v) for v in value.strip("[]").split(",")]
+    except ValueError:
+        raise ValueError(f"{key}: {value!r} is not a bool, a number or a comma-separated list") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     """``fistd grasp-table``: the top-ranked full-model grasp of every YCB object, held or not."""
     import argparse
@@ -162,20 +191,46 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--objects", type=int, default=None, help="only the first N objects (default: all)")
     ap.add_argument("--seed", type=int, default=0, help="pose and sampling seed (default 0)")
     ap.add_argument("--points", type=int, default=16384, help="model points per object (default 16384)")
+    ap.add_argument(
+        "--detect",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a detection parameter of fistd.grasp.detect (repeatable), e.g. centring_tolerance=inf",
+    )
+    ap.add_argument(
+        "--trial",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a trial parameter of fistd.grasp.trial (repeatable), e.g. max_torque=1",
+    )
     ap.add_argument("--out", help="also write the markdown table to this file")
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = ap.parse_args(argv)
+    try:
+        detect_params = dict(_key_value(s) for s in args.detect)
+        trial_params = dict(_key_value(s) for s in args.trial)
+    except ValueError as e:
+        ap.error(str(e))
     if args.points < 10 or (args.objects is not None and args.objects < 1):
         ap.error("--points must be at least 10 and --objects at least 1")
     t0 = time.perf_counter()
     try:
-        rows = ycb_table(args.objects, args.seed, args.points, progress=not args.no_progress)
+        rows = ycb_table(
+            args.objects, args.seed, args.points, not args.no_progress, detect_params, trial_params
+        )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except ValueError as e:
+        print(f"fistd grasp-table: {e}", file=sys.stderr)
+        return 2
     table = format_ycb_table(rows)
     print(table)
-    print(f"seed {args.seed}, {args.points} points per object, {time.perf_counter() - t0:.0f} s")
+    overrides = " ".join([f"--detect {s}" for s in args.detect] + [f"--trial {s}" for s in args.trial])
+    took = time.perf_counter() - t0
+    print(f"seed {args.seed}, {args.points} points per object, {overrides or 'defaults'}, {took:.0f} s")
     if args.out:
         with open(args.out, "w", encoding="utf-8") as f:
             f.write(table + "\n")
