@@ -20,7 +20,7 @@ use rayon::prelude::*;
 pub use cloud::{GraspCloud, MIN_POINTS};
 use grid::DenseGrid;
 pub use quality::{antipodal, mass_distribution_ok, quality_ok, soft_contact_ok, Antipodal, Obb};
-use search::{place, place_fingers, refine, LocalPoint, PalmTest, Placement, Slab};
+use search::{place_fingers, refine, PalmTest, Placement, Slab};
 
 use crate::ensure_arg;
 use crate::error::Result;
@@ -248,6 +248,41 @@ fn search_reach(params: &DetectParams) -> f64 {
     params.gripper.bounding_radius() + max_depth + params.collision_margin
 }
 
+/// How far (m) GraspRefine's centring may move a placement along its closing axis: the
+/// neighbourhood of an interest point is gathered this much wider than the unmoved gripper reaches.
+const CENTRING_REACH: f64 = 0.04;
+
+/// The voxel points near interest point `p` in its Darboux frame `frame` (origin p, x along the
+/// normal), ascending by cloud index: those in the cylinder about the approach axis that any roll,
+/// depth and centring shift of the gripper can reach.
+fn neighbourhood(
+    prep: &Prepared<'_>,
+    p: &Point3<f64>,
+    frame: &Rotation3<f64>,
+    params: &DetectParams,
+) -> Slab {
+    let (g, m) = (&params.gripper, params.collision_margin);
+    let max_depth = params.depths.iter().copied().fold(0.0, f64::max);
+    let shift = if params.centring_tolerance.is_finite() { CENTRING_REACH } else { 0.0 };
+    let x_lo = -max_depth - g.finger_thickness - m;
+    let x_hi = g.finger_length + 2.0 * g.palm_half.x + m;
+    let axis_reach = {
+        let y = (g.pivot_half_separation + g.finger_length + g.finger_thickness).max(g.palm_half.y);
+        let z = g.palm_half.z.max(g.finger_width / 2.0);
+        (y + m).hypot(z + m) + shift
+    };
+    let axis_reach2 = axis_reach * axis_reach;
+    let frame_t = frame.transpose();
+    let mut near = Slab::default();
+    for k in prep.ball(p, search_reach(params) + shift) {
+        let l = frame_t * (prep.coarse_points[k as usize] - p);
+        if l.x >= x_lo && l.x <= x_hi && l.y * l.y + l.z * l.z <= axis_reach2 {
+            near.push(l.x, l.y, l.z);
+        }
+    }
+    near
+}
+
 /// The accepted grasps at interest point `i` (Alg. 2 lines 2–9).
 ///
 /// The neighbourhood within the gripper's reach is gathered and expressed in the Darboux frame once;
@@ -265,26 +300,7 @@ fn grasps_at(
     let cloud = prep.cloud;
     let p = cloud.points()[i];
     let frame = cloud.darboux_frame(i, params.frame_radius);
-    let max_depth = params.depths.iter().copied().fold(0.0, f64::max);
-    let reach = search_reach(params);
-    // neighbours in the Darboux frame (origin p, x along the normal)
-    let x_lo = -max_depth - g.finger_thickness - params.collision_margin;
-    let x_hi = g.finger_length + 2.0 * g.palm_half.x + params.collision_margin;
-    let axis_reach = {
-        let y = (g.pivot_half_separation + g.finger_length + g.finger_thickness).max(g.palm_half.y);
-        let z = g.palm_half.z.max(g.finger_width / 2.0);
-        (y + params.collision_margin).hypot(z + params.collision_margin)
-    };
-    let axis_reach2 = axis_reach * axis_reach;
-    // only points in the cylinder about the approach axis that any roll and depth can reach
-    let frame_t = frame.transpose();
-    let mut near = Slab::default();
-    for k in prep.ball(&p, reach) {
-        let l = frame_t * (prep.coarse_points[k as usize] - p);
-        if l.x >= x_lo && l.x <= x_hi && l.y * l.y + l.z * l.z <= axis_reach2 {
-            near.push(l.x, l.y, l.z);
-        }
-    }
+    let near = neighbourhood(prep, &p, &frame, params);
     let x_top = g.finger_length + 2.0 * g.palm_half.x + params.collision_margin;
     let x_bottom = -g.finger_thickness - params.collision_margin;
     let mut out = Vec::new();
@@ -335,7 +351,7 @@ fn grasps_at(
                     continue;
                 };
                 let at = [opening, depth, roll];
-                out.extend(grasp_refine(prep, &pose, touches, at, i, com, obb, params));
+                out.extend(grasp_refine(prep, &near, [s, c], &pose, touches, at, i, com, obb, params));
             }
         }
     }
@@ -377,9 +393,10 @@ fn contacts(
 }
 
 /// GraspRefine's centring: the placement at `pose` moved along its closing axis y so that the
-/// contacts' midpoint lies on the approach axis, when it is more than `centring_tolerance` off and
-/// the moved gripper (at `opening`) passes Contact_Filter. Returns the pose, first touches and
-/// shift to use.
+/// contacts' midpoint lies on the approach axis, when it is more than `centring_tolerance` and at
+/// most [`CENTRING_REACH`] off and the moved gripper (at `opening`) passes Contact_Filter; `near` is
+/// the interest point's [`neighbourhood`], `s`, `c` the roll's sine and cosine. Returns the pose,
+/// first touches and shift to use.
 ///
 /// Alg. 2 aligns the approach axis with the normal at the interest point, so one finger can meet
 /// the object at once and the other only near the closed position; GraspRefine is not spelt out
@@ -387,8 +404,9 @@ fn contacts(
 /// fingers on a resting object would (docs/DEVIATIONS.md).
 fn centre(
     prep: &Prepared<'_>,
+    near: &Slab,
+    [s, c, depth, opening]: [f64; 4],
     pose: &Pose,
-    opening: f64,
     touches: [(Point3<f64>, f64); 2],
     params: &DetectParams,
 ) -> (Pose, [(Point3<f64>, f64); 2], f64) {
@@ -398,32 +416,40 @@ fn centre(
     }
     let [(e1, ..), (e2, ..)] = contacts(prep, pose, &touches, params);
     let offset = pose.inverse_transform_point(&Point3::from((e1.coords + e2.coords) / 2.0)).y;
-    if offset.abs() <= params.centring_tolerance {
+    if offset.abs() <= params.centring_tolerance || offset.abs() > CENTRING_REACH {
         return unmoved;
     }
-    let (g, m) = (&params.gripper, params.collision_margin);
-    let moved = pose * Translation3::new(0.0, offset, 0.0);
+    // the neighbourhood in the moved grasp frame (the roll's rotation, the depth and the shift),
+    // tested as `place` does: the palm first, then the fingers
     let [x_bottom, x_top, y_reach, z_reach] = slab_bounds(params);
-    let centre = Point3::from(moved.translation.vector);
-    let pts: Vec<LocalPoint> = prep
-        .ball(&centre, g.bounding_radius() + m)
-        .into_iter()
-        .map(|k| moved.inverse_transform_point(&prep.coarse_points[k as usize]))
-        .filter(|q| q.z.abs() <= z_reach && q.y.abs() <= y_reach && q.x <= x_top && q.x >= x_bottom)
-        .map(|p| LocalPoint { p, index: 0 })
-        .collect();
-    match place(g, &pts, opening, m) {
-        Placement::Grasps(touches) => (moved, touches, offset),
+    let (g, margin) = (&params.gripper, params.collision_margin);
+    let palm = PalmTest::new(g, margin);
+    let mut pts = Slab::default();
+    for i in 0..near.len() {
+        let (ly, lz) = (near.y[i], near.z[i]);
+        let q = Point3::new(near.x[i] + depth, c * ly + s * lz - offset, -s * ly + c * lz);
+        if q.z.abs() <= z_reach && q.y.abs() <= y_reach && q.x <= x_top && q.x >= x_bottom {
+            if palm.hits(&q) {
+                return unmoved;
+            }
+            pts.push(q.x, q.y, q.z);
+        }
+    }
+    let all = [f64::NEG_INFINITY, f64::INFINITY];
+    match place_fingers(g, pts.coords(pts.len()), 0.0, all, opening, margin) {
+        Placement::Grasps(moved) => (pose * Translation3::new(0.0, offset, 0.0), moved, offset),
         _ => unmoved,
     }
 }
 
-/// GraspRefine (Alg. 2 line 8) for a placement that passed Contact_Filter: the centred placement
-/// (see [`centre`]) if it makes an accepted grasp, else the placement as found, scored and filtered
-/// by [`finish`].
+/// GraspRefine (Alg. 2 line 8) for a placement that passed Contact_Filter: scored and filtered by
+/// [`finish`] as found and, if accepted, replaced by the centred placement (see [`centre`]) when
+/// that is accepted too.
 #[allow(clippy::too_many_arguments)]
 fn grasp_refine(
     prep: &Prepared<'_>,
+    near: &Slab,
+    [s, c]: [f64; 2],
     pose: &Pose,
     touches: [(Point3<f64>, f64); 2],
     [opening, depth, roll]: [f64; 3],
@@ -432,16 +458,18 @@ fn grasp_refine(
     obb: Option<&Obb>,
     params: &DetectParams,
 ) -> Option<Grasp> {
-    let (moved, moved_touches, offset) = centre(prep, pose, opening, touches, params);
     let attempt = |pose: &Pose, touches: &[(Point3<f64>, f64); 2], offset: f64| {
         finish(prep, pose, touches, [opening, depth, roll, offset], interest_point, com, obb, params)
     };
+    // only an accepted placement is centred, and the centred one replaces it only if accepted too
+    let found = attempt(pose, &touches, 0.0)?;
+    let (moved, moved_touches, offset) = centre(prep, near, [s, c, depth, opening], pose, touches, params);
     if offset != 0.0 {
         if let Some(grasp) = attempt(&moved, &moved_touches, offset) {
             return Some(grasp);
         }
     }
-    attempt(pose, &touches, 0.0)
+    Some(found)
 }
 
 /// The grasp-frame box that holds every point a gripper placement's tests can meet:
@@ -518,6 +546,7 @@ fn finish(
 
 #[cfg(test)]
 mod tests {
+    use super::search::{place, LocalPoint};
     use super::*;
     use crate::geometry::sampling::sample_surface;
     use crate::geometry::TriMesh;
@@ -569,7 +598,19 @@ mod tests {
                 for &opening in &params.openings {
                     if let Placement::Grasps(touches) = place(g, &slab, opening, m) {
                         let at = [opening, depth, roll];
-                        out.extend(grasp_refine(prep, &pose, touches, at, i, com, obb, params));
+                        let wide = neighbourhood(prep, &p, &frame, params);
+                        out.extend(grasp_refine(
+                            prep,
+                            &wide,
+                            [s, c],
+                            &pose,
+                            touches,
+                            at,
+                            i,
+                            com,
+                            obb,
+                            params,
+                        ));
                     }
                 }
             }
