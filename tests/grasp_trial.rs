@@ -105,7 +105,7 @@ fn servoed_fingers_carry_a_load_along_the_closing_axis() {
     assert!(held.success && held.displacement < 0.005, "{held:?}");
     let motors = TrialParams { hold_stiffness: 0.0, ..Default::default() };
     let sank = run_trial(&obj, &Pose::identity(), &pose, FRAC_PI_6, &motors).unwrap();
-    assert!(sank.displacement > held.displacement, "{sank:?} vs {held:?}");
+    assert!(sank.displacement > 2.0 * held.displacement, "{sank:?} vs {held:?}");
     let bad = TrialParams { hold_max_torque: 0.0, ..Default::default() };
     assert!(run_trial(&obj, &Pose::identity(), &pose, FRAC_PI_6, &bad).is_err());
 }
