@@ -332,8 +332,9 @@ impl ExactGp {
             return Ok(vec![os; q.len()]);
         }
         let mut out = Vec::with_capacity(q.len());
-        // Chunks bound the n x chunk temporary.
-        for chunk in q.chunks(1024) {
+        // Chunks bound the n x chunk temporary (to 32 MB); larger ones keep faer's blocks efficient.
+        let chunk_len = (4_000_000 / n).clamp(256, 8192);
+        for chunk in q.chunks(chunk_len) {
             let mut v = vec![0.0; n * chunk.len()];
             self.hyper.fill_cross(&self.x, chunk, &mut v, n);
             let rhs = MatMut::from_column_major_slice_mut(&mut v[..], n, chunk.len());
