@@ -49,7 +49,8 @@ struct Episode {
     cloud: TactileCloud,
     coverage: CoverageState,
     variance: Option<VarianceState>,
-    recognition: Option<IncrementalClassifier>,
+    /// The classifier's state and its class probabilities after the last step.
+    recognition: Option<(IncrementalClassifier, Vec<f32>)>,
     grasp: Option<GraspAttempt>,
     touches: usize,
     over: bool,
@@ -190,10 +191,11 @@ impl ExploreEnv {
             coverage: assets.coverage.state(),
             variance: self.variance.as_ref().map(VarianceField::state),
             // its own stream: the triplet draws must not shift with the pose draws
-            recognition: self
-                .recognition
-                .as_ref()
-                .map(|r| IncrementalClassifier::new(r.net.clone(), seed ^ 0x7269)),
+            recognition: self.recognition.as_ref().map(|r| {
+                let clf = IncrementalClassifier::new(r.net.clone(), seed ^ 0x7269);
+                let p = clf.probabilities();
+                (clf, p)
+            }),
             grasp: None,
             touches: 0,
             over: false,
@@ -246,13 +248,16 @@ impl ExploreEnv {
         let after = assets.coverage.share(&ep.coverage);
         let mut confidence = (0.0, 0.0);
         let mut terminated = false;
-        if let (Some(r), Some(clf)) = (&self.recognition, &mut ep.recognition) {
+        if let (Some(r), Some((clf, probs))) = (&self.recognition, &mut ep.recognition) {
             let class = r.class_of[ep.object];
-            confidence.0 = f64::from(clf.probabilities()[class]);
-            let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
-            let normals: Vec<_> = contacts.iter().map(|c| c.normal).collect();
-            clf.add(&points, &normals)?;
-            confidence.1 = f64::from(clf.probabilities()[class]);
+            confidence.0 = f64::from(probs[class]);
+            if !contacts.is_empty() {
+                let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
+                let normals: Vec<_> = contacts.iter().map(|c| c.normal).collect();
+                clf.add(&points, &normals)?;
+                *probs = clf.probabilities();
+            }
+            confidence.1 = f64::from(probs[class]);
             terminated = self.config.confidence_threshold.is_some_and(|c| confidence.1 >= c);
         }
         ep.cloud.contacts.extend(contacts);
@@ -330,8 +335,7 @@ impl ExploreEnv {
     /// The classifier's confidence in the true object and its top 5 (`reward = Recognition`).
     pub fn recognition(&self) -> Result<Option<RecognitionView>> {
         let ep = self.episode()?;
-        let (Some(r), Some(clf)) = (&self.recognition, &ep.recognition) else { return Ok(None) };
-        let p = clf.probabilities();
+        let (Some(r), Some((_, p))) = (&self.recognition, &ep.recognition) else { return Ok(None) };
         let mut order: Vec<usize> = (0..p.len()).collect();
         order.sort_by(|&a, &b| p[b].total_cmp(&p[a]));
         let classes = r.net.classes();
