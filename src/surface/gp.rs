@@ -332,8 +332,10 @@ impl ExactGp {
             return Ok(vec![os; q.len()]);
         }
         let mut out = Vec::with_capacity(q.len());
-        // Chunks bound the n x chunk temporary (to 32 MB); larger ones keep faer's blocks efficient.
-        let chunk_len = (4_000_000 / n).clamp(256, 8192);
+        // Chunks bound the n x chunk temporary (to 64 MB) and are of equal size: larger ones keep
+        // faer's blocks efficient, a small last one would not be.
+        let most = (8_000_000 / n).clamp(256, 8192);
+        let chunk_len = q.len().div_ceil(q.len().div_ceil(most).max(1)).max(1);
         for chunk in q.chunks(chunk_len) {
             let mut v = vec![0.0; n * chunk.len()];
             self.hyper.fill_cross(&self.x, chunk, &mut v, n);
