@@ -231,13 +231,26 @@ impl ExploreEnv {
                 (res.contacts, res.free)
             }
         };
-        // The GP update is the one step that can fail (numerically): do it before anything else.
+        // The GP and classifier updates are the steps that can fail: do them before anything else.
+        let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
         let mut variance = (0.0, 0.0);
         if let (Some(field), Some(state)) = (&self.variance, &mut ep.variance) {
             variance.0 = field.remaining_share(state);
-            let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
             state.add(&points, &free)?;
             variance.1 = field.remaining_share(state);
+        }
+        let mut confidence = (0.0, 0.0);
+        let mut terminated = false;
+        if let (Some(r), Some((clf, probs))) = (&self.recognition, &mut ep.recognition) {
+            let class = r.class_of[ep.object];
+            confidence.0 = f64::from(probs[class]);
+            if !contacts.is_empty() {
+                let normals: Vec<_> = contacts.iter().map(|c| c.normal).collect();
+                clf.add(&points, &normals)?;
+                *probs = clf.probabilities();
+            }
+            confidence.1 = f64::from(probs[class]);
+            terminated = self.config.confidence_threshold.is_some_and(|c| confidence.1 >= c);
         }
         let before = assets.coverage.share(&ep.coverage);
         let to_object = ep.world.object_pose().inverse();
@@ -246,20 +259,6 @@ impl ExploreEnv {
             ep.buffer.push(*c);
         }
         let after = assets.coverage.share(&ep.coverage);
-        let mut confidence = (0.0, 0.0);
-        let mut terminated = false;
-        if let (Some(r), Some((clf, probs))) = (&self.recognition, &mut ep.recognition) {
-            let class = r.class_of[ep.object];
-            confidence.0 = f64::from(probs[class]);
-            if !contacts.is_empty() {
-                let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
-                let normals: Vec<_> = contacts.iter().map(|c| c.normal).collect();
-                clf.add(&points, &normals)?;
-                *probs = clf.probabilities();
-            }
-            confidence.1 = f64::from(probs[class]);
-            terminated = self.config.confidence_threshold.is_some_and(|c| confidence.1 >= c);
-        }
         ep.cloud.contacts.extend(contacts);
         ep.cloud.free.extend(free);
         ep.touches += 1;
