@@ -4,7 +4,7 @@
 //!
 //! The training inputs are laid out by coordinate (one array per axis). On CPUs with AVX2 and FMA
 //! (chosen at run time: the crate is built for baseline x86-64) four points are summed at a time
-//! with [`fast_exp`](super::fast_exp)'s algorithm in vector registers; elsewhere a scalar loop with
+//! with an `exp` of its own in vector registers ([`exp4`]); elsewhere a scalar loop with
 //! libm's `exp` runs. Summation order differs from a plain left-to-right sum, so results agree
 //! with it to rounding, not bit for bit.
 
@@ -180,11 +180,46 @@ unsafe fn hsum(v: std::arch::x86_64::__m256d) -> f64 {
     (a[0] + a[1]) + (a[2] + a[3])
 }
 
-/// [`fast_exp::exp`](super::fast_exp::exp) on four lanes.
+// The constants of `exp4`.
+/// `ln 2` split so that `k * LN2_HI` is exact for `|k| < 2^11`.
+#[cfg(target_arch = "x86_64")]
+const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
+/// The rest of `ln 2`.
+#[cfg(target_arch = "x86_64")]
+const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
+/// 1.5 · 2^52: adding it rounds to the nearest integer, kept in the low mantissa bits.
+#[cfg(target_arch = "x86_64")]
+const SHIFT: f64 = 6_755_399_441_055_744.0;
+/// Below this the result is flushed to 0.
+#[cfg(target_arch = "x86_64")]
+const MIN_ARG: f64 = -708.0;
+/// Taylor coefficients of `e^r`, highest degree (13) first, for Horner's scheme.
+#[cfg(target_arch = "x86_64")]
+const TAYLOR: [f64; 14] = [
+    1.0 / 6_227_020_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 39_916_800.0,
+    1.0 / 3_628_800.0,
+    1.0 / 362_880.0,
+    1.0 / 40_320.0,
+    1.0 / 5_040.0,
+    1.0 / 720.0,
+    1.0 / 120.0,
+    1.0 / 24.0,
+    1.0 / 6.0,
+    0.5,
+    1.0,
+    1.0,
+];
+
+/// `e^x` on four lanes, computed with arithmetic only: Cody–Waite reduction `x = k ln 2 + r`,
+/// `|r| <= ln 2 / 2`, the degree-13 Taylor polynomial of `e^r` (truncation below 5e-18 relative)
+/// and a multiplication by `2^k` built from its bits. Within 2 ulp of `f64::exp` on `[-708, 709]`
+/// (tested); 0 below −708 (`e^-708` is 3e-308: only what would be subnormal is flushed); NaN
+/// stays NaN.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn exp4(x: std::arch::x86_64::__m256d) -> std::arch::x86_64::__m256d {
-    use super::fast_exp::{LN2_HI, LN2_LO, MIN_ARG, SHIFT, TAYLOR};
     use std::arch::x86_64::*;
     let lo = _mm256_set1_pd(MIN_ARG);
     // max(lo, x) returns x when x is NaN (the second operand), so NaN propagates

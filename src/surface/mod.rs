@@ -1,6 +1,5 @@
 //! Implicit surfaces from touch: the GP core, uGPIS (Section III-B), the GPIS baseline and
 //! marching cubes.
-pub mod fast_exp;
 pub mod gp;
 pub mod gpis;
 pub mod isosurface;
