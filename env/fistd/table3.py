@@ -58,9 +58,9 @@ def novel_objects(n: int = 10) -> list[str]:
     from fistd.recognition import SUPPORT_SET
 
     rest = sorted(set(objects.available()) - set(SUPPORT_SET))
-    if n >= len(rest):
-        return rest
-    return [rest[round(i * (len(rest) - 1) / (n - 1))] for i in range(n)] if n > 1 else rest[:1]
+    if n >= len(rest) or n <= 1:
+        return rest[: max(n, 0)]
+    return [rest[round(i * (len(rest) - 1) / (n - 1))] for i in range(n)]
 
 
 def model_in_world(mesh: Any, transform: np.ndarray, scale: float, n: int, seed: int):
