@@ -39,7 +39,10 @@ fn incremental_variance_equals_a_fit_from_scratch() {
     scratch.gp_mut().set_variance_grid(&cube_grid(r, 8)).unwrap();
     let (a, b) = (inc.gp().grid_variance().unwrap(), scratch.gp().grid_variance().unwrap());
     let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-    assert!(worst < 1e-8, "incremental and from-scratch grid variance differ by {worst}");
+    // The incremental products run in single precision (the cache is f32, as is the
+    // observation): agreement to 1e-5 of the prior variance, not to f64 rounding.
+    let os = inc.gp().hyper().outputscale;
+    assert!(worst < 1e-5 * os, "incremental and from-scratch grid variance differ by {worst} (prior {os})");
     // The rewards are the drop of the summed variance relative to the episode's start.
     let start: f64 = v0.iter().map(|&x| x as f64).sum();
     let end: f64 = v.iter().map(|&x| x as f64).sum();

@@ -262,3 +262,40 @@ fn lazy_update_equals_from_scratch() {
     assert!(gp.is_empty());
     assert!(gp.grid_variance().unwrap().iter().all(|v| (v - h.outputscale).abs() < 1e-12));
 }
+
+#[test]
+fn single_precision_cache_follows_touches_within_its_rounding() {
+    use _core::surface::CachePrecision;
+    let h = hyper();
+    let x0 = points(300, 27);
+    let grid = points(200, 28);
+    let (mut single, mut double) =
+        (ExactGp::fit(&x0, &targets(&x0), h).unwrap(), ExactGp::fit(&x0, &targets(&x0), h).unwrap());
+    single.set_variance_grid_with(&grid, CachePrecision::Single).unwrap();
+    double.set_variance_grid(&grid).unwrap();
+    assert_eq!(single.variance_grid_precision(), Some(CachePrecision::Single));
+    // A fresh cache: the sums of squares come from the unrounded rows, so both agree to f64.
+    for (a, b) in single.grid_variance().unwrap().iter().zip(&double.grid_variance().unwrap()) {
+        assert!((a - b).abs() < 1e-12, "{a} {b}");
+    }
+    for t in 0..6u64 {
+        let xn = points(9, 300 + t);
+        let del = [t as usize, 100 + t as usize];
+        single.update(&del, &xn, &targets(&xn)).unwrap();
+        double.update(&del, &xn, &targets(&xn)).unwrap();
+    }
+    single.remove(&[2, 50]).unwrap();
+    double.remove(&[2, 50]).unwrap();
+    let exact = double.predict_variance(&grid).unwrap();
+    let (vs, vd) = (single.grid_variance().unwrap(), double.grid_variance().unwrap());
+    let worst = vs.iter().zip(&exact).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-6 * h.outputscale, "single-precision cache off by {worst}");
+    // ... but not to f64 rounding (else the test would not be exercising the f32 path).
+    assert!(worst > 1e-12, "{worst}");
+    for (a, b) in vd.iter().zip(&exact) {
+        assert!((a - b).abs() < 1e-9);
+    }
+    // A refit (here: new hyper-parameters) keeps the precision.
+    single.set_hyper(GpHyper { lengthscale: 0.06, ..h }).unwrap();
+    assert_eq!(single.variance_grid_precision(), Some(CachePrecision::Single));
+}

@@ -162,6 +162,16 @@ def test_incremental_update_equals_refit():
     np.testing.assert_allclose(gp.grid_variance(), ref.predict(grid)[1], atol=1e-9)
     np.testing.assert_allclose(gp.predict(grid)[0], ref.predict(grid)[0], atol=1e-9)
     assert len(gp) == 203
+    # A single-precision cache follows the same touch to its rounding; a bad dtype is refused
+    # and leaves the GP as it was.
+    single = GaussianProcess(x, y, lengthscale=0.5, outputscale=1.0, noise=0.01)
+    single.set_variance_grid(grid, dtype="float32")
+    single.update([0, 3, 150], xn, yn)
+    err = np.abs(single.grid_variance() - ref.predict(grid)[1]).max()
+    assert 1e-12 < err < 1e-4
+    with pytest.raises(ValueError, match="float64"):
+        single.set_variance_grid(grid, dtype="float16")
+    assert single.grid_variance() is not None and len(single) == 203
 
 
 # --- marching cubes -------------------------------------------------------------------------------

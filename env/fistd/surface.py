@@ -123,9 +123,14 @@ class GaussianProcess:
             raise ValueError("indices to remove must be >= 0")
         self._gp.update(idx, xs, ys)
 
-    def set_variance_grid(self, q: Any) -> None:
-        """Attaches query points whose variance is maintained through :meth:`update`."""
-        self._gp.set_variance_grid(_points("q", q))
+    def set_variance_grid(self, q: Any, dtype: str = "float64") -> None:
+        """Attaches query points whose variance is maintained through :meth:`update`.
+
+        ``dtype="float32"`` stores the cache in single precision and runs a touch's product with
+        it in single precision: about twice as fast per update, variances within about 1e-6 of
+        the prior variance for well-conditioned kernels (the env's choice: it observes float32).
+        """
+        self._gp.set_variance_grid(_points("q", q), dtype)
 
     def grid_variance(self) -> np.ndarray | None:
         """Latent variance at the attached grid points (None without a grid)."""
@@ -303,10 +308,10 @@ class UGPIS:
         self._points = np.concatenate([self._points, pp])
         self._free = np.concatenate([self._free, ff])
 
-    def set_variance_grid(self, q: Any) -> None:
+    def set_variance_grid(self, q: Any, dtype: str = "float64") -> None:
         """Attaches query points whose variance follows :meth:`add_observations` in
-        ``O(n k m)`` per call."""
-        self._fitted().set_variance_grid(_points("q", q))
+        ``O(n k m)`` per call (``dtype``: as :meth:`GaussianProcess.set_variance_grid`)."""
+        self._fitted().set_variance_grid(_points("q", q), dtype)
 
     def grid_variance(self) -> np.ndarray | None:
         return self._fitted().grid_variance()

@@ -9,7 +9,7 @@ use nalgebra::Point3;
 
 use crate::error::Result;
 use crate::geometry::grid_index::GridIndex;
-use crate::surface::{Ugpis, UgpisParams};
+use crate::surface::{CachePrecision, Ugpis, UgpisParams};
 
 /// The per-env part: the starting GP and the variance grid.
 #[derive(Clone)]
@@ -44,7 +44,8 @@ impl VarianceField {
         crate::ensure_arg!((2..=64).contains(&g), "variance_grid must be in 2..=64, got {g}");
         let params = UgpisParams { bounds: Some(([-r; 3], [r; 3])), train_epochs: 0, ..params };
         let mut start = Ugpis::fit(&[], &[], params)?;
-        start.gp_mut().set_variance_grid(&cube_grid(r, g))?;
+        // Single precision: the observation is float32, and a touch costs half (docs/DEVIATIONS.md).
+        start.gp_mut().set_variance_grid_with(&cube_grid(r, g), CachePrecision::Single)?;
         let prior_sum = start.gp().grid_variance().map_or(0.0, |v| v.iter().sum());
         let outputscale = start.gp().hyper().outputscale;
         // Free-space points closer than one grid spacing (= the default lengthscale) to one already

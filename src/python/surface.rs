@@ -10,8 +10,8 @@ use pyo3::prelude::*;
 use super::arrays::{points_from, rows_f64};
 use crate::geometry::{io, TriMesh as GeoMesh};
 use crate::surface::{
-    marching_cubes as mc, ExactGp, ExtractOptions, GpHyper, Gpis, GpisParams, Grid3, ImplicitSurface,
-    TrainOptions, Ugpis, UgpisParams,
+    marching_cubes as mc, CachePrecision, ExactGp, ExtractOptions, GpHyper, Gpis, GpisParams, Grid3,
+    ImplicitSurface, TrainOptions, Ugpis, UgpisParams,
 };
 use crate::{ensure_arg, Result};
 
@@ -21,6 +21,15 @@ type MeanVar<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 type PointsNormals<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
 /// `(inputs, targets)` arrays.
 type InputsTargets<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
+
+/// The variance cache's storage from a numpy-style dtype name.
+fn cache_precision(dtype: &str) -> Result<CachePrecision> {
+    match dtype {
+        "float64" => Ok(CachePrecision::Double),
+        "float32" => Ok(CachePrecision::Single),
+        other => Err(crate::invalid_arg!("dtype must be \"float64\" or \"float32\", got {other:?}")),
+    }
+}
 
 fn pts(name: &str, a: &PyReadonlyArray2<'_, f64>) -> Result<Vec<[f64; 3]>> {
     Ok(points_from(name, a)?.into_iter().map(|p| [p.x, p.y, p.z]).collect())
@@ -157,10 +166,16 @@ impl PyGp {
         Ok(py.detach(|| gp.update(&remove, &x, &y))?)
     }
 
-    fn set_variance_grid(&mut self, py: Python<'_>, q: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
-        let q = pts("q", &q)?;
+    #[pyo3(signature = (q, dtype="float64"))]
+    fn set_variance_grid(
+        &mut self,
+        py: Python<'_>,
+        q: PyReadonlyArray2<'_, f64>,
+        dtype: &str,
+    ) -> PyResult<()> {
+        let (q, precision) = (pts("q", &q)?, cache_precision(dtype)?);
         let gp = &mut self.gp;
-        Ok(py.detach(|| gp.set_variance_grid(&q))?)
+        Ok(py.detach(|| gp.set_variance_grid_with(&q, precision))?)
     }
 
     fn grid_variance<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
@@ -358,10 +373,16 @@ impl PyUgpis {
         Ok(py.detach(|| m.add_observations(&c, &f))?)
     }
 
-    fn set_variance_grid(&mut self, py: Python<'_>, q: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
-        let q = pts("q", &q)?;
+    #[pyo3(signature = (q, dtype="float64"))]
+    fn set_variance_grid(
+        &mut self,
+        py: Python<'_>,
+        q: PyReadonlyArray2<'_, f64>,
+        dtype: &str,
+    ) -> PyResult<()> {
+        let (q, precision) = (pts("q", &q)?, cache_precision(dtype)?);
         let m = &mut self.m;
-        Ok(py.detach(|| m.gp_mut().set_variance_grid(&q))?)
+        Ok(py.detach(|| m.gp_mut().set_variance_grid_with(&q, precision))?)
     }
 
     fn grid_variance<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {

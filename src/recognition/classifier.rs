@@ -206,7 +206,7 @@ impl TriangleNet {
     /// Logits from precomputed descriptors (at least one triplet).
     pub fn logits_from_descriptors(&self, desc: &[f32]) -> Result<Vec<f32>> {
         ensure_arg!(
-            !desc.is_empty() && desc.len() % DESCRIPTOR_LEN == 0,
+            !desc.is_empty() && desc.len().is_multiple_of(DESCRIPTOR_LEN),
             "descriptors must be a non-empty (T, {DESCRIPTOR_LEN}) array"
         );
         let mut pooled = vec![f32::NEG_INFINITY; self.feature_len()];

@@ -20,6 +20,7 @@ use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_uppe
 use faer::{Accum, MatMut, MatRef, Par};
 
 use super::kernel_sums::WeightedPoints;
+use super::thin_products::{solve_lower_thin, sub_product, Storage};
 use super::vector_state::{settle, settle_here};
 use rayon::prelude::*;
 use std::sync::OnceLock;
@@ -82,13 +83,43 @@ pub struct TrainReport {
     pub hyper: GpHyper,
 }
 
-/// Cached `V = L^-1 K(X, Q)` for a fixed set of query points `Q` (stored point-major: row `i`
-/// of `V`, one value per query, is contiguous) and its column sums of squares.
+/// How the variance grid's cache `V` is stored (see [`ExactGp::set_variance_grid_with`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CachePrecision {
+    /// `f64` throughout: incremental variances equal a refit's to rounding.
+    #[default]
+    Double,
+    /// `V` in `f32`, and a touch's product with it in `f32` (twice the vector width, half the
+    /// memory): about 2× faster touches, incremental variances within ≈ 1e-6 of the prior
+    /// variance of a refit's for well-conditioned kernels (more when `noise ≪ outputscale`).
+    /// The env uses this: it observes the variance as `float32`.
+    Single,
+}
+
+/// The rows of `V`, point-major (row `i`, one value per query, contiguous).
+#[derive(Debug, Clone)]
+enum CacheRows {
+    Double(Vec<f64>),
+    Single(Vec<f32>),
+}
+
+/// Cached `V = L^-1 K(X, Q)` for a fixed set of query points `Q` and its column sums of
+/// squares, kept in `f64` (from the unrounded rows, whatever the storage).
 #[derive(Debug, Clone)]
 struct VarianceGrid {
     q: Vec<[f64; 3]>,
-    v: Vec<f64>,
+    v: CacheRows,
     ssq: Vec<f64>,
+}
+
+/// Runs `$body` with `$v` bound to the cache rows' vector, whatever their type.
+macro_rules! with_rows {
+    ($rows:expr, $v:ident => $body:expr) => {
+        match $rows {
+            CacheRows::Double($v) => $body,
+            CacheRows::Single($v) => $body,
+        }
+    };
 }
 
 /// A fitted exact GP. Training inputs are 3-D points; the factor is `L L^T = K + (noise +
@@ -265,7 +296,11 @@ impl ExactGp {
         self.forward_solve(&mut b);
         self.beta = b;
         if let Some(g) = self.grid.take() {
-            self.set_variance_grid(&g.q)?;
+            let precision = match g.v {
+                CacheRows::Double(_) => CachePrecision::Double,
+                CacheRows::Single(_) => CachePrecision::Single,
+            };
+            self.set_variance_grid_with(&g.q, precision)?;
         }
         Ok(())
     }
@@ -655,12 +690,7 @@ impl ExactGp {
         // Z = L11^-1 K12 (n x k); Zs = D1 Z, whose transpose is L21.
         let mut z = vec![0.0; n * k];
         self.hyper.fill_cross(&self.x, xb, &mut z, n);
-        {
-            let rhs = MatMut::from_column_major_slice_mut(&mut z[..], n, k);
-            let par = par_for(n * n * k);
-            solve_lower_triangular_in_place(self.lref(), rhs, par);
-            settle(par);
-        }
+        solve_lower_thin(&self.l, ld, n, &mut z, k, n * n * k > 200_000);
         let mut zs = z.clone();
         if self.sign.iter().any(|s| *s < 0.0) {
             for col in zs.chunks_mut(n) {
@@ -687,12 +717,13 @@ impl ExactGp {
         if !small_ldl(&mut s, k, sb, 1e-12 * scale) {
             return false;
         }
-        // Write L21 (rows n..n+k, cols 0..n) and L22.
+        // Write L21 (rows n..n+k, cols 0..n; column by column, where the k rows are contiguous)
+        // and L22.
+        for c in 0..n {
+            let dst = &mut self.l[n + c * ld..n + k + c * ld];
+            dst.iter_mut().enumerate().for_each(|(a, d)| *d = zs[c + a * n]);
+        }
         for a in 0..k {
-            let zc = &zs[a * n..(a + 1) * n];
-            for (c, v) in zc.iter().enumerate() {
-                self.l[(n + a) + c * ld] = *v;
-            }
             for b in 0..=a {
                 self.l[(n + a) + (n + b) * ld] = s[a + b * k];
             }
@@ -711,19 +742,16 @@ impl ExactGp {
             // Bt = K(Q, X2) - V1^T Zs  (m x k, column a = new row a of V before the L22 solve).
             let mut bt = vec![0.0; mq * k];
             self.hyper.fill_cross(&g.q, xb, &mut bt, mq);
-            let v1t = MatRef::from_column_major_slice(&g.v[..], mq, n);
-            let zr = MatRef::from_column_major_slice(&zs[..], n, k);
-            let dst = MatMut::from_column_major_slice_mut(&mut bt[..], mq, k);
-            let par = par_for(mq * n * k);
-            faer::linalg::matmul::matmul(dst, Accum::Add, v1t, zr, -1.0, par);
-            settle(par);
+            // V1 is point-major, i.e. V1ᵀ column-major with stride m.
+            let par = mq * n * k > 200_000;
+            with_rows!(&g.v, v => sub_product(&mut bt, mq, v, mq, &zs, n, (mq, n, k), par));
             small_forward(&s, k, &mut bt, mq);
             for (col, sg) in bt.chunks(mq).zip(sb) {
                 for (acc, v) in g.ssq.iter_mut().zip(col) {
                     *acc += sg * v * v;
                 }
             }
-            g.v.extend_from_slice(&bt);
+            with_rows!(&mut g.v, v => push_rows(v, &bt));
         }
         self.x.extend_from_slice(xb);
         self.y.extend_from_slice(yb);
@@ -841,33 +869,61 @@ impl ExactGp {
         if let Some(g) = self.grid.as_mut() {
             let mq = g.q.len();
             let mut ext: Vec<f64> = Vec::with_capacity(r * mq);
-            for &d in &del {
-                ext.extend_from_slice(&g.v[d * mq..(d + 1) * mq]);
-            }
-            // Compact rows of V (point-major, so each row moves as one block).
-            for (inew, &iold) in keep.iter().enumerate().skip(j1) {
-                g.v.copy_within(iold * mq..(iold + 1) * mq, inew * mq);
-            }
-            g.v.truncate(np * mq);
-            rotate_grid(&mut g.v[j1 * mq..], &mut ext, mq, j1, r, &rots);
+            with_rows!(&mut g.v, v => {
+                for &d in &del {
+                    ext.extend(v[d * mq..(d + 1) * mq].iter().map(|x| x.widen()));
+                }
+                // Compact rows of V (point-major, so each row moves as one block).
+                for (inew, &iold) in keep.iter().enumerate().skip(j1) {
+                    v.copy_within(iold * mq..(iold + 1) * mq, inew * mq);
+                }
+                v.truncate(np * mq);
+                rotate_grid(&mut v[j1 * mq..], &mut ext, mq, j1, r, &rots);
+            });
             // Rotations are orthogonal on [V_R; V_D]: what left V is what remains in `ext`.
             for s in 0..r {
                 for (acc, e) in g.ssq.iter_mut().zip(&ext[s * mq..(s + 1) * mq]) {
                     *acc -= e * e;
                 }
             }
+            if np == 0 {
+                // No rows left: the prior, exactly (the f32 rows' rounding does not cancel).
+                g.ssq.iter_mut().for_each(|s| *s = 0.0);
+            }
         }
     }
 
     /// Attaches a fixed set of query points whose latent variance is maintained through
     /// [`append`](Self::append) and [`remove`](Self::remove). Computing `V = L⁻¹ K(X, Q)` costs
-    /// `O(n² m)` once.
+    /// `O(n² m)` once. The cache is `f64`; see [`set_variance_grid_with`](Self::set_variance_grid_with).
     pub fn set_variance_grid(&mut self, q: &[[f64; 3]]) -> Result<()> {
+        self.set_variance_grid_with(q, CachePrecision::Double)
+    }
+
+    /// [`set_variance_grid`](Self::set_variance_grid) with the cache stored at `precision`.
+    pub fn set_variance_grid_with(&mut self, q: &[[f64; 3]], precision: CachePrecision) -> Result<()> {
         check_points(q, "variance grid points")?;
+        self.grid = Some(match precision {
+            CachePrecision::Double => self.variance_cache::<f64>(q, CacheRows::Double),
+            CachePrecision::Single => self.variance_cache::<f32>(q, CacheRows::Single),
+        });
+        Ok(())
+    }
+
+    /// The precision of the attached variance grid's cache, if any.
+    pub fn variance_grid_precision(&self) -> Option<CachePrecision> {
+        self.grid.as_ref().map(|g| match g.v {
+            CacheRows::Double(_) => CachePrecision::Double,
+            CacheRows::Single(_) => CachePrecision::Single,
+        })
+    }
+
+    fn variance_cache<T: Storage>(&self, q: &[[f64; 3]], wrap: fn(Vec<T>) -> CacheRows) -> VarianceGrid {
         let n = self.dim();
         let mq = q.len();
         // Solve L V = K(X, Q) column-major (faer's fast path), then store V point-major.
-        let mut v = vec![0.0; n * mq];
+        let mut v = vec![T::narrow(0.0); n * mq];
+        let mut ssq = vec![0.0; mq];
         if n > 0 && mq > 0 {
             let mut vc = vec![0.0; n * mq];
             self.hyper.fill_cross(&self.x, q, &mut vc, n);
@@ -875,22 +931,19 @@ impl ExactGp {
             let par = par_for(n * n * mq);
             solve_lower_triangular_in_place(self.lref(), rhs, par);
             settle(par);
+            let sg = &self.sign;
+            ssq.par_iter_mut().zip(vc.par_chunks(n)).for_each(|(acc, col)| {
+                *acc = col.iter().zip(sg).map(|(t, s)| s * t * t).sum();
+            });
             v.par_chunks_mut(mq).enumerate().for_each(|(i, row)| {
                 for (j, r) in row.iter_mut().enumerate() {
-                    *r = vc[i + j * n];
+                    *r = T::narrow(vc[i + j * n]);
                 }
             });
         }
         // Room for the rows later touches append (amortised growth without 65 MB copies).
         v.reserve(mq * (n / 4 + 64));
-        let mut ssq = vec![0.0; mq];
-        for (row, sg) in v.chunks(mq.max(1)).zip(&self.sign) {
-            for (acc, t) in ssq.iter_mut().zip(row) {
-                *acc += sg * t * t;
-            }
-        }
-        self.grid = Some(VarianceGrid { q: q.to_vec(), v, ssq });
-        Ok(())
+        VarianceGrid { q: q.to_vec(), v: wrap(v), ssq }
     }
 
     /// The attached variance-grid points, if any.
@@ -910,14 +963,21 @@ impl ExactGp {
         let g = self.grid.as_ref()?;
         let mq = g.q.len();
         let mut out = vec![self.hyper.mean; mq];
-        for ((row, b), sg) in g.v.chunks(mq.max(1)).zip(&self.beta).zip(&self.sign) {
-            let w = b * sg;
-            for (o, v) in out.iter_mut().zip(row) {
-                *o += w * v;
+        with_rows!(&g.v, v => {
+            for ((row, b), sg) in v.chunks(mq.max(1)).zip(&self.beta).zip(&self.sign) {
+                let w = b * sg;
+                for (o, x) in out.iter_mut().zip(row) {
+                    *o += w * x.widen();
+                }
             }
-        }
+        });
         Some(out)
     }
+}
+
+/// Appends rows (given in `f64`) to the cache at its storage precision.
+fn push_rows<T: Storage>(v: &mut Vec<T>, rows: &[f64]) {
+    v.extend(rows.iter().map(|x| T::narrow(*x)));
 }
 
 /// Fills the lower triangle of `K(x, x) + d I` column-major with stride `ld`.
@@ -944,8 +1004,9 @@ fn fill_lower(h: &GpHyper, x: &[[f64; 3]], out: &mut [f64], ld: usize, d: f64) {
 /// Applies the plane rotation `(a, b) <- (c a + s b, −s a + c b)` element-wise. This loop is
 /// the whole cost of a deletion, so it is compiled a second time for AVX2+FMA and picked at
 /// run time (the crate is built for baseline x86-64).
+/// `a` may be stored in `f32` (the variance cache's rows); the rotation is computed in `f64`.
 #[inline]
-fn rotate(a: &mut [f64], b: &mut [f64], c: f64, s: f64) {
+fn rotate<T: Storage>(a: &mut [T], b: &mut [f64], c: f64, s: f64) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the required CPU features were detected at run time.
@@ -956,23 +1017,23 @@ fn rotate(a: &mut [f64], b: &mut [f64], c: f64, s: f64) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn rotate_avx2(a: &mut [f64], b: &mut [f64], c: f64, s: f64) {
+unsafe fn rotate_avx2<T: Storage>(a: &mut [T], b: &mut [f64], c: f64, s: f64) {
     rotate_generic(a, b, c, s)
 }
 
 #[inline(always)]
-fn rotate_generic(a: &mut [f64], b: &mut [f64], c: f64, s: f64) {
+fn rotate_generic<T: Storage>(a: &mut [T], b: &mut [f64], c: f64, s: f64) {
     for (x, y) in a.iter_mut().zip(b.iter_mut()) {
-        let (p, q) = (*x, *y);
-        *x = c * p + s * q;
+        let (p, q) = (x.widen(), *y);
+        *x = T::narrow(c * p + s * q);
         *y = c * q - s * p;
     }
 }
 
 /// Applies the recorded rotations to the point-major rows of `V` (starting at row `j1`) and the
 /// `r` extra rows, splitting the query columns across threads (columns are independent).
-fn rotate_grid(
-    v: &mut [f64],
+fn rotate_grid<T: Storage>(
+    v: &mut [T],
     ext: &mut [f64],
     mq: usize,
     j1: usize,
@@ -986,8 +1047,8 @@ fn rotate_grid(
     let chunk = mq.div_ceil(nthreads * 2).max(64);
     let nch = mq.div_ceil(chunk);
     // Per column chunk, the list of its slices of every V row and every extra row.
-    type Slices<'a> = Vec<&'a mut [f64]>;
-    let mut parts: Vec<(Slices<'_>, Slices<'_>)> = (0..nch).map(|_| (Vec::new(), Vec::new())).collect();
+    type Slices<'a, T> = (Vec<&'a mut [T]>, Vec<&'a mut [f64]>);
+    let mut parts: Vec<Slices<'_, T>> = (0..nch).map(|_| (Vec::new(), Vec::new())).collect();
     for row in v.chunks_mut(mq) {
         for (t, piece) in row.chunks_mut(chunk).enumerate() {
             parts[t].0.push(piece);
@@ -1034,6 +1095,21 @@ fn small_ldl(a: &mut [f64], k: usize, signs: &[f64], tiny: f64) -> bool {
 /// Solves `L X = B` for a small `k x k` lower factor `l` (column-major) where `B` is stored
 /// as `k` contiguous columns of length `m` (i.e. `X` row `a` = `b[a*m..(a+1)*m]`).
 fn small_forward(l: &[f64], k: usize, b: &mut [f64], m: usize) {
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn wide(l: &[f64], k: usize, b: &mut [f64], m: usize) {
+        small_forward_body(l, k, b, m)
+    }
+    #[cfg(target_arch = "x86_64")]
+    if m > 64 && std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU feature was detected at run time.
+        return unsafe { wide(l, k, b, m) };
+    }
+    small_forward_body(l, k, b, m)
+}
+
+#[inline(always)]
+fn small_forward_body(l: &[f64], k: usize, b: &mut [f64], m: usize) {
     for a in 0..k {
         let (head, tail) = b.split_at_mut(a * m);
         let ra = &mut tail[..m];

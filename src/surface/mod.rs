@@ -6,10 +6,11 @@ pub mod isosurface;
 pub mod kernel;
 pub mod kernel_sums;
 pub mod marching_cubes;
+pub mod thin_products;
 pub mod ugpis;
 pub mod vector_state;
 
-pub use gp::{ExactGp, TrainOptions, TrainReport};
+pub use gp::{CachePrecision, ExactGp, TrainOptions, TrainReport};
 pub use gpis::{Gpis, GpisParams};
 pub use isosurface::{ExtractOptions, ImplicitSurface};
 pub use kernel::{GpHyper, RawHyper};
