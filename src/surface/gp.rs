@@ -41,6 +41,19 @@ fn par_for(work: usize) -> Par {
     }
 }
 
+/// faer's Cholesky on two threads is slower than on one below about this order (seq/par, ms:
+/// n = 500 1.04/1.60, 800 3.8/4.8, 1,200 13.0/12.5, 2,000 65/42).
+const PARALLEL_CHOLESKY_FROM: usize = 1_000;
+/// ... and its inverse from `L` below about this one (n = 300 0.64/0.84, 500 2.08/1.70).
+const PARALLEL_INVERSE_FROM: usize = 400;
+
+/// Reusable buffers of [`ExactGp::lml_and_grad`] (training calls it every epoch).
+#[derive(Default)]
+struct GradWorkspace {
+    ainv: Vec<f64>,
+    mem: Option<(usize, MemBuffer)>,
+}
+
 /// Checks that every coordinate is finite.
 pub(crate) fn check_points(x: &[[f64; 3]], what: &str) -> Result<()> {
     if let Some(i) = x.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
@@ -266,7 +279,7 @@ impl ExactGp {
         }
         let ld = self.ld;
         let mean_diag = self.hyper.outputscale + self.hyper.noise;
-        let par = par_for(n * n * n / 3);
+        let par = if n >= PARALLEL_CHOLESKY_FROM { Par::rayon(0) } else { Par::Seq };
         let mut mem =
             MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default()));
         let mut ok = false;
@@ -478,6 +491,10 @@ impl ExactGp {
     /// softplus) parameters `[raw_lengthscale, raw_outputscale, raw_noise, mean]`:
     /// `dL/dθ = ½ tr((α αᵀ − A⁻¹) ∂A/∂θ)` chained with `softplus' = sigmoid`. Costs `O(n^3)`.
     pub fn lml_and_grad(&self) -> (f64, [f64; 4]) {
+        self.lml_and_grad_in(&mut GradWorkspace::default())
+    }
+
+    fn lml_and_grad_in(&self, ws: &mut GradWorkspace) -> (f64, [f64; 4]) {
         if self.dim() != self.len() {
             return self.compacted().map_or((f64::NAN, [f64::NAN; 4]), |g| g.lml_and_grad());
         }
@@ -486,16 +503,20 @@ impl ExactGp {
         if n == 0 {
             return (lml, [0.0; 4]);
         }
-        let par = par_for(n * n * n / 3);
-        let mut ainv = faer::Mat::<f64>::zeros(n, n);
-        let mut mem = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, par));
-        llt::inverse::inverse(ainv.as_mut(), self.lref(), par, MemStack::new(&mut mem));
+        let par = if n >= PARALLEL_INVERSE_FROM { Par::rayon(0) } else { Par::Seq };
+        ws.ainv.resize(n * n, 0.0);
+        if ws.mem.as_ref().is_none_or(|(size, _)| *size != n) {
+            ws.mem = Some((n, MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, par))));
+        }
+        let mem = &mut ws.mem.as_mut().expect("just set").1;
+        let ainv = MatMut::from_column_major_slice_mut(&mut ws.ainv[..], n, n);
+        llt::inverse::inverse(ainv, self.lref(), par, MemStack::new(mem));
         settle(par);
         let alpha = self.alpha();
         let h = self.hyper;
         let il2 = 1.0 / (h.lengthscale * h.lengthscale);
         let x = &self.x;
-        let ainv = ainv.as_ref();
+        let ainv = MatRef::from_column_major_slice(&ws.ainv[..], n, n);
         // Only the lower triangle of A^-1 is computed; off-diagonal terms count twice.
         let unit = WeightedPoints::new(x, &vec![1.0; n]);
         let (g_ls, g_os, tr) = (0..n)
@@ -562,8 +583,9 @@ impl ExactGp {
         let mut p = init.to_raw().to_array();
         let (mut m1, mut m2) = ([0.0; 4], [0.0; 4]);
         let mut losses = Vec::with_capacity(opts.epochs);
+        let mut ws = GradWorkspace::default();
         for t in 1..=opts.epochs {
-            let (lml, g) = gp.lml_and_grad();
+            let (lml, g) = gp.lml_and_grad_in(&mut ws);
             losses.push(-lml / nf);
             let bc1 = 1.0 - opts.beta1.powi(t as i32);
             let bc2 = 1.0 - opts.beta2.powi(t as i32);
