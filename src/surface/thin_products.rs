@@ -549,6 +549,91 @@ mod tests {
         }
     }
 
+    /// The portable tile (what machines without AVX-512 run) against the AVX-512 ones, on
+    /// every edge shape, for both storage types.
+    #[test]
+    fn portable_tile_equals_the_vector_tiles() {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            let (kc, lda, ldc) = (37, 40, 33);
+            let a = values(lda * kc, 6);
+            let a32: Vec<f32> = a.iter().map(|v| *v as f32).collect();
+            let panel = values(kc * NR, 7);
+            let p32: Vec<f32> = panel.iter().map(|v| *v as f32).collect();
+            for mr in [1, 7, 8, 9, 16, 17, 31, 32] {
+                for nr in [1, 5, 8] {
+                    let c0 = values(ldc * NR, 8);
+                    let (mut c1, mut c2) = (c0.clone(), c0.clone());
+                    if mr <= 16 {
+                        unsafe {
+                            tile_portable(kc, &a, lda, &panel, c1.as_mut_ptr(), ldc, (mr, nr));
+                            tile_avx512_double(
+                                kc,
+                                a.as_ptr(),
+                                lda,
+                                panel.as_ptr(),
+                                c2.as_mut_ptr(),
+                                ldc,
+                                (mr, nr),
+                                true,
+                            );
+                        }
+                        assert!(c1.iter().zip(&c2).all(|(x, y)| (x - y).abs() < 1e-13), "f64 {mr}x{nr}");
+                    }
+                    let (mut c1, mut c2) = (c0.clone(), c0.clone());
+                    unsafe {
+                        tile_portable(kc, &a32, lda, &p32, c1.as_mut_ptr(), ldc, (mr, nr));
+                        tile_avx512_single(
+                            kc,
+                            a32.as_ptr(),
+                            lda,
+                            p32.as_ptr(),
+                            c2.as_mut_ptr(),
+                            ldc,
+                            (mr, nr),
+                            true,
+                        );
+                    }
+                    assert!(c1.iter().zip(&c2).all(|(x, y)| (x - y).abs() < 1e-5), "f32 {mr}x{nr}");
+                    // Only the tile's mr x nr block changed.
+                    for j in 0..NR {
+                        for i in 0..ldc {
+                            if i >= mr || j >= nr {
+                                assert_eq!(c2[i + j * ldc], c0[i + j * ldc], "outside the tile");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Subnormal results are flushed in single precision, and `narrow` never stores one.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn single_precision_never_holds_subnormals() {
+        assert_eq!(f32::narrow(1e-40), 0.0);
+        assert_eq!(f32::narrow(-1e-39), 0.0);
+        assert_eq!(f32::narrow(2e-38), 2e-38f32);
+        let a = vec![1e-20f32; 64];
+        let b = vec![1e-20; 4];
+        let mut c = vec![0.0; 64 * 4];
+        #[allow(deprecated)]
+        let before = unsafe { std::arch::x86_64::_mm_getcsr() };
+        sub_product(&mut c, 64, &a, 64, &b, 1, (64, 1, 4), false);
+        #[allow(deprecated)]
+        let after = unsafe { std::arch::x86_64::_mm_getcsr() };
+        // Control bits (rounding, masks, FTZ, DAZ) restored; bits 0-5 are sticky exception flags.
+        assert_eq!(before & !0x3f, after & !0x3f, "the caller's MXCSR is restored");
+        if std::is_x86_feature_detected!("avx512f") {
+            // 1e-20 * 1e-20 = 1e-40 is subnormal in f32: flushed to zero in the f32 kernel.
+            assert!(c.iter().all(|v| *v == 0.0), "{:?}", &c[..4]);
+        } else {
+            // The portable kernel accumulates in f64, where 1e-40 is normal.
+            assert!(c.iter().all(|v| (*v + 1e-40).abs() < 1e-46));
+        }
+    }
+
     /// The solve reproduces `B` when multiplied back, across block edges and column groups.
     #[test]
     fn solve_lower_thin_inverts_the_product() {
