@@ -7,6 +7,7 @@ within d. Timed: `add_observations` (factor + variance-grid update) against refi
 training set from scratch (factor, then V = L^-1 K(X, Q) for the grid).
 
 Run: env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE python benches/bench_ugpis_update.py
+[--dtype float32]  (the variance cache's precision; the env uses float32)
 """
 
 import argparse
@@ -29,6 +30,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=2000)
     ap.add_argument("--free", type=int, default=30)
     ap.add_argument("--touches", type=int, default=10)
+    ap.add_argument("--dtype", choices=["float64", "float32"], default="float64")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     b = ((-0.1, -0.1, -0.1), (0.1, 0.1, 0.1))
@@ -45,7 +47,7 @@ def main() -> None:
     model = m.fit()
     n0 = len(model.training_set()[1])
     t = time.perf_counter()
-    model.set_variance_grid(grid)
+    model.set_variance_grid(grid, dtype=args.dtype)
     t_grid = time.perf_counter() - t
     inc, fac, refit = [], [], []
     for _ in range(args.touches):
@@ -64,13 +66,14 @@ def main() -> None:
         fac.append(time.perf_counter() - t)
         ref.set_variance_grid(grid)
         refit.append(time.perf_counter() - t)
-    assert np.allclose(ref.grid_variance(), model.grid_variance(), atol=1e-8)
+    tol = 1e-8 if args.dtype == "float64" else 1e-5
+    assert np.allclose(ref.grid_variance(), model.grid_variance(), atol=tol)
     t_inc, t_fac, t_ref = np.median(inc), np.median(fac), np.median(refit)
     print(
         f"training points: {n0} at fit, {n1} after {args.touches} touches "
         f"of 1 contact + {args.free} free points"
     )
-    print(f"variance grid attach (V = L^-1 K, m = 4096): {1e3 * t_grid:.0f} ms")
+    print(f"variance grid attach (V = L^-1 K, m = 4096, {args.dtype}): {1e3 * t_grid:.0f} ms")
     print("| operation | median (ms) |")
     print("|---|---|")
     print(f"| full refit, factor only | {1e3 * t_fac:.1f} |")
