@@ -392,9 +392,8 @@ impl ExactGp {
             solve_lower_triangular_in_place(self.lref(), rhs, par);
             settle(par);
             let sg = &self.sign;
-            out.extend(
-                v.chunks(n).map(|c| (os - c.iter().zip(sg).map(|(t, s)| s * t * t).sum::<f64>()).max(0.0)),
-            );
+            let sums = v.par_chunks(n).with_min_len(64).map(|c| (os - signed_squares(c, sg)).max(0.0));
+            out.par_extend(sums);
         }
         Ok(out)
     }
@@ -954,8 +953,8 @@ impl ExactGp {
             solve_lower_triangular_in_place(self.lref(), rhs, par);
             settle(par);
             let sg = &self.sign;
-            ssq.par_iter_mut().zip(vc.par_chunks(n)).for_each(|(acc, col)| {
-                *acc = col.iter().zip(sg).map(|(t, s)| s * t * t).sum();
+            ssq.par_iter_mut().zip(vc.par_chunks(n)).with_min_len(64).for_each(|(acc, col)| {
+                *acc = signed_squares(col, sg);
             });
             v.par_chunks_mut(mq).enumerate().for_each(|(i, row)| {
                 for (j, r) in row.iter_mut().enumerate() {
@@ -995,6 +994,21 @@ impl ExactGp {
         });
         Some(out)
     }
+}
+
+/// `Σ sign_i t_i²`, in eight independent partial sums so the loop vectorises (a single running
+/// sum is one dependent add per element).
+fn signed_squares(t: &[f64], sign: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (tc, sc) = (t.chunks_exact(8), sign.chunks_exact(8));
+    let (tr, sr) = (tc.remainder(), sc.remainder());
+    for (a, b) in tc.zip(sc) {
+        for l in 0..8 {
+            acc[l] += b[l] * a[l] * a[l];
+        }
+    }
+    let tail: f64 = tr.iter().zip(sr).map(|(a, b)| b * a * a).sum();
+    acc.iter().sum::<f64>() + tail
 }
 
 /// Appends rows (given in `f64`) to the cache at its storage precision.
