@@ -220,6 +220,31 @@ def test_marching_cubes_torus_closed_genus_one():
     assert m.volume == pytest.approx(2 * math.pi**2 * R * r**2, rel=0.03)
 
 
+def test_marching_cubes_same_mesh_for_any_memory_layout():
+    # C-ordered volumes are read in place with the axes reversed, others are gathered: both give
+    # the same triangles with the same winding, on an anisotropic grid that catches axis mixups.
+    nx, ny, nz = 20, 26, 31
+    sp, org = np.array([0.1, 0.07, 0.05]), np.array([1.0, -2.0, 0.5])
+    ax = [org[d] + sp[d] * np.arange(n) for d, n in enumerate((nx, ny, nz))]
+    X, Y, Z = np.meshgrid(*ax, indexing="ij")
+    c = org + sp * (np.array([nx, ny, nz]) - 1) / 2
+    vol = 0.6 - np.sqrt(((X - c[0]) / 1.0) ** 2 + ((Y - c[1]) / 0.8) ** 2 + ((Z - c[2]) / 0.6) ** 2)
+    a = marching_cubes(np.ascontiguousarray(vol), 0.0, spacing=sp, origin=org)
+    b = marching_cubes(np.asfortranarray(vol), 0.0, spacing=sp, origin=org)
+
+    def triangles(m):
+        t = np.round(m.vertices[m.faces], 10)
+        # Rotate each triangle to start at its smallest vertex: keeps the winding comparable.
+        first = [min(range(3), key=lambda i, tr=tr: tuple(tr[i])) for tr in t]
+        return sorted(tuple(np.roll(tr, -f, axis=0).ravel()) for tr, f in zip(t, first, strict=True))
+
+    assert len(a.faces) > 500 and triangles(a) == triangles(b)
+    assert closed_and_oriented(a.faces) and a.volume > 0
+    # The ellipsoid's semi-axes 0.6, 0.48, 0.36 along x, y, z: extents per axis say which is which.
+    ext = a.vertices.max(axis=0) - a.vertices.min(axis=0)
+    np.testing.assert_allclose(ext, [1.2, 0.96, 0.72], atol=0.1)
+
+
 def test_mesh_saves_ply_obj_stl(tmp_path):
     trimesh = pytest.importorskip("trimesh")
     vol, h = _sphere_volume(24, 0.5)

@@ -506,16 +506,28 @@ fn marching_cubes(
 ) -> PyResult<PySurfaceMesh> {
     let a = volume.as_array();
     let [nx, ny, nz] = [a.shape()[0], a.shape()[1], a.shape()[2]];
-    let mut values = Vec::with_capacity(nx * ny * nz);
-    for k in 0..nz {
-        for j in 0..ny {
-            for i in 0..nx {
-                values.push(a[[i, j, k]]);
+    let mesh = if let Some(c_order) = a.as_slice() {
+        // numpy's C order has the last axis fastest: as our i-fastest grid that is the volume
+        // with axes reversed. Extract there without a copy, then swap x and z back; the swap is
+        // a reflection, so each face's winding is reversed to keep it facing the low side.
+        let r = |v: [f64; 3]| [v[2], v[1], v[0]];
+        let grid = Grid3 { origin: r(origin), spacing: r(spacing), dims: [nz, ny, nx] };
+        let mut m = py.detach(|| mc(c_order, &grid, level))?;
+        m.vertices.iter_mut().for_each(|v| *v = r(*v));
+        m.faces.iter_mut().for_each(|f| f.swap(1, 2));
+        m
+    } else {
+        let mut values = Vec::with_capacity(nx * ny * nz);
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    values.push(a[[i, j, k]]);
+                }
             }
         }
-    }
-    let grid = Grid3 { origin, spacing, dims: [nx, ny, nz] };
-    let mesh = py.detach(|| mc(&values, &grid, level))?;
+        let grid = Grid3 { origin, spacing, dims: [nx, ny, nz] };
+        py.detach(|| mc(&values, &grid, level))?
+    };
     let vertex_normals = mesh.vertex_normals();
     Ok(PySurfaceMesh { s: ImplicitSurface { level, mesh, vertex_normals, ..Default::default() } })
 }

@@ -14,7 +14,6 @@
 //! inside-positive distance field). A grid vertex counts as "inside" when its value is
 //! strictly greater than the iso level.
 use crate::{ensure_arg, Result};
-use std::collections::HashMap;
 
 /// A regular grid: `dims[0] * dims[1] * dims[2]` samples, point `(i, j, k)` at
 /// `origin + (i, j, k) * spacing`, stored with `i` fastest (`index = i + nx (j + ny k)`).
@@ -158,6 +157,41 @@ pub(crate) fn tri_area(v: &[[f64; 3]], f: &[u32; 3]) -> f64 {
 const TETS: [[u8; 4]; 6] =
     [[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]];
 
+/// The iso-patch of one tetrahedron for one pattern of inside corners: the cycle of its edges
+/// (as pairs of chain positions) and whether its triangles must be flipped to face the low side.
+#[derive(Clone, Copy, Default)]
+struct Patch {
+    len: usize,
+    edges: [(usize, usize); 4],
+    flip: bool,
+}
+
+/// `PATCHES[t][mask]` for tetrahedron `t` of [`TETS`] and `mask` (bit `v` set when chain
+/// position `v` is inside), built once: the per-cell work is then table look-ups.
+fn patches() -> &'static [[Patch; 16]; 6] {
+    static TABLE: std::sync::OnceLock<[[Patch; 16]; 6]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut table = [[Patch::default(); 16]; 6];
+        for (t, tet) in TETS.iter().enumerate() {
+            for (mask, patch) in table[t].iter_mut().enumerate().take(15).skip(1) {
+                let inside: [bool; 4] = std::array::from_fn(|v| mask >> v & 1 == 1);
+                let ins: Vec<usize> = (0..4).filter(|&v| inside[v]).collect();
+                let out: Vec<usize> = (0..4).filter(|&v| !inside[v]).collect();
+                // A triangle around the lone corner, or a quad for two against two.
+                let cycle: Vec<(usize, usize)> = match ins.len() {
+                    1 => out.iter().map(|&o| (ins[0], o)).collect(),
+                    3 => ins.iter().map(|&o| (out[0], o)).collect(),
+                    _ => vec![(ins[0], out[0]), (ins[0], out[1]), (ins[1], out[1]), (ins[1], out[0])],
+                };
+                patch.len = cycle.len();
+                patch.edges[..cycle.len()].copy_from_slice(&cycle);
+                patch.flip = !faces_low_side(tet, &cycle, &inside);
+            }
+        }
+        table
+    })
+}
+
 /// Extracts the `iso` level set of `values` sampled on `grid` (see the module docs for the
 /// method and orientation). Returns an empty mesh when the level is not crossed.
 pub fn marching_cubes(values: &[f64], grid: &Grid3, iso: f64) -> Result<TriMesh> {
@@ -175,62 +209,67 @@ pub fn marching_cubes(values: &[f64], grid: &Grid3, iso: f64) -> Result<TriMesh>
     }
     let [nx, ny, nz] = grid.dims;
     let gidx = |i: usize, j: usize, k: usize| i + nx * (j + ny * k);
-    let corner = |i: usize, j: usize, k: usize, c: u8| {
-        (i + (c & 1) as usize, j + ((c >> 1) & 1) as usize, k + ((c >> 2) & 1) as usize)
-    };
+    let table = patches();
+    // Offsets of the cell's eight corners from its lowest one, by corner bitmask.
+    let offset: [usize; 8] = std::array::from_fn(|c| gidx(c & 1, (c >> 1) & 1, (c >> 2) & 1));
     let mut mesh = TriMesh::default();
-    let mut edge_vertex: HashMap<u64, u32> = HashMap::new();
+    // Vertex ids of the edges whose lower corner lies in z-layer k (`layers[0]`) or k + 1
+    // (`layers[1]`), seven edge directions per grid point; rolled as k advances.
+    let unset = u32::MAX;
+    let layer_len = nx * ny * 7;
+    let mut layers = [vec![unset; layer_len], vec![unset; layer_len]];
+    // The slots set in each layer: clearing only those keeps the roll O(surface), not O(nx ny).
+    let mut touched: [Vec<usize>; 2] = [Vec::new(), Vec::new()];
     for k in 0..nz - 1 {
+        if k > 0 {
+            layers.swap(0, 1);
+            touched.swap(0, 1);
+            for &slot in &touched[1] {
+                layers[1][slot] = unset;
+            }
+            touched[1].clear();
+        }
         for j in 0..ny - 1 {
             for i in 0..nx - 1 {
+                let base = gidx(i, j, k);
+                let vals: [f64; 8] = std::array::from_fn(|c| values[base + offset[c]]);
                 // Skip cells entirely on one side (the common case).
-                let mut n_in = 0;
-                for c in 0..8u8 {
-                    let (a, b, d) = corner(i, j, k, c);
-                    n_in += (values[gidx(a, b, d)] > iso) as u32;
-                }
+                let n_in = vals.iter().filter(|v| **v > iso).count();
                 if n_in == 0 || n_in == 8 {
                     continue;
                 }
-                for tet in TETS {
-                    let f = tet.map(|c| {
-                        let (a, b, d) = corner(i, j, k, c);
-                        values[gidx(a, b, d)]
-                    });
-                    let inside = f.map(|v| v > iso);
-                    let ni = inside.iter().filter(|b| **b).count();
-                    if ni == 0 || ni == 4 {
+                for (t, tet) in TETS.iter().enumerate() {
+                    let f = tet.map(|c| vals[c as usize]);
+                    let mask = (0..4).fold(0usize, |m, v| m | ((f[v] > iso) as usize) << v);
+                    let patch = &table[t][mask];
+                    if patch.len == 0 {
                         continue;
                     }
-                    // Vertex on the tet edge between chain positions p < q.
-                    let mut vid = |p: usize, q: usize| -> u32 {
+                    // Vertex on the tet edge between chain positions p < q (chains are ordered by
+                    // inclusion, so the lower corner and the added bits name the edge).
+                    let mut vid = |(p, q): (usize, usize)| -> u32 {
                         let (p, q) = if p < q { (p, q) } else { (q, p) };
-                        let (lo, hi) = (tet[p], tet[q]);
-                        let (a, b, d) = corner(i, j, k, lo);
-                        let key = gidx(a, b, d) as u64 * 7 + ((lo ^ hi) as u64 - 1);
-                        *edge_vertex.entry(key).or_insert_with(|| {
-                            let (a2, b2, d2) = corner(i, j, k, hi);
-                            let (pa, pb) = (grid.point(a, b, d), grid.point(a2, b2, d2));
-                            let t = ((iso - f[p]) / (f[q] - f[p])).clamp(0.0, 1.0);
-                            mesh.vertices.push([0, 1, 2].map(|x| pa[x] + t * (pb[x] - pa[x])));
-                            (mesh.vertices.len() - 1) as u32
-                        })
+                        let (lo, hi) = (tet[p] as usize, tet[q] as usize);
+                        let (a, b, d) = (i + (lo & 1), j + ((lo >> 1) & 1), (lo >> 2) & 1);
+                        let at = (a + nx * b) * 7 + ((lo ^ hi) - 1);
+                        let slot = &mut layers[d][at];
+                        if *slot == unset {
+                            touched[d].push(at);
+                            let (a2, b2, d2) = (i + (hi & 1), j + ((hi >> 1) & 1), k + ((hi >> 2) & 1));
+                            let (pa, pb) = (grid.point(a, b, k + d), grid.point(a2, b2, d2));
+                            let tt = ((iso - f[p]) / (f[q] - f[p])).clamp(0.0, 1.0);
+                            mesh.vertices.push([0, 1, 2].map(|x| pa[x] + tt * (pb[x] - pa[x])));
+                            *slot = (mesh.vertices.len() - 1) as u32;
+                        }
+                        *slot
                     };
-                    let ins: Vec<usize> = (0..4).filter(|&v| inside[v]).collect();
-                    let out: Vec<usize> = (0..4).filter(|&v| !inside[v]).collect();
-                    // Patch as a cycle of tet edges; two triangles for a quad.
-                    let cycle: Vec<(usize, usize)> = match ni {
-                        1 => out.iter().map(|&o| (ins[0], o)).collect(),
-                        3 => ins.iter().map(|&o| (out[0], o)).collect(),
-                        _ => vec![(ins[0], out[0]), (ins[0], out[1]), (ins[1], out[1]), (ins[1], out[0])],
-                    };
-                    let flip = !faces_low_side(&tet, &cycle, &inside);
-                    let ids: Vec<u32> = cycle.iter().map(|&(p, q)| vid(p, q)).collect();
+                    let ids: [u32; 4] =
+                        std::array::from_fn(|e| if e < patch.len { vid(patch.edges[e]) } else { 0 });
                     let mut push = |a: u32, b: u32, c: u32| {
-                        mesh.faces.push(if flip { [a, c, b] } else { [a, b, c] });
+                        mesh.faces.push(if patch.flip { [a, c, b] } else { [a, b, c] });
                     };
                     push(ids[0], ids[1], ids[2]);
-                    if ids.len() == 4 {
+                    if patch.len == 4 {
                         push(ids[0], ids[2], ids[3]);
                     }
                 }
