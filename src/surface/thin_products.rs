@@ -256,10 +256,30 @@ unsafe fn tile<T: Storage>(
         };
     }
     let _ = ahead;
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        return tile_portable_avx2(kc, a, lda, panel, c, ldc, (mr, nr));
+    }
+    tile_portable(kc, a, lda, panel, c, ldc, (mr, nr))
+}
+
+/// [`tile_portable`] compiled for AVX2 and FMA, for CPUs without AVX-512.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn tile_portable_avx2<T: Storage>(
+    kc: usize,
+    a: &[T],
+    lda: usize,
+    panel: &[T],
+    c: *mut f64,
+    ldc: usize,
+    (mr, nr): (usize, usize),
+) {
     tile_portable(kc, a, lda, panel, c, ldc, (mr, nr))
 }
 
 /// The portable tile (accumulating in `f64` whatever the storage).
+#[inline(always)]
 unsafe fn tile_portable<T: Storage>(
     kc: usize,
     a: &[T],
@@ -566,7 +586,7 @@ mod tests {
                     let (mut c1, mut c2) = (c0.clone(), c0.clone());
                     if mr <= 16 {
                         unsafe {
-                            tile_portable(kc, &a, lda, &panel, c1.as_mut_ptr(), ldc, (mr, nr));
+                            tile_portable_avx2(kc, &a, lda, &panel, c1.as_mut_ptr(), ldc, (mr, nr));
                             tile_avx512_double(
                                 kc,
                                 a.as_ptr(),
@@ -583,6 +603,9 @@ mod tests {
                     let (mut c1, mut c2) = (c0.clone(), c0.clone());
                     unsafe {
                         tile_portable(kc, &a32, lda, &p32, c1.as_mut_ptr(), ldc, (mr, nr));
+                        let mut c3 = c0.clone();
+                        tile_portable_avx2(kc, &a32, lda, &p32, c3.as_mut_ptr(), ldc, (mr, nr));
+                        assert!(c1.iter().zip(&c3).all(|(x, y)| (x - y).abs() < 1e-12), "avx2 {mr}x{nr}");
                         tile_avx512_single(
                             kc,
                             a32.as_ptr(),
