@@ -6,13 +6,21 @@
 //! trial. The open gripper at that pose is first checked against the true object: a real gripper
 //! would strike it, so a colliding grasp fails without a trial (Table II's column ② makes the same
 //! test).
-use nalgebra::Point3;
+//!
+//! Framework path (Fig. 2): with [`GraspSource::Model`] the contacts are first recognised against
+//! the support set (Section III-A); a recognised object's CAD model, mapped into the world by the
+//! registration, is what grasps are detected on (with its centre of mass, Section III-C); an
+//! unrecognised one goes the uGPIS way.
+use nalgebra::{Point3, Vector3};
 
 use crate::error::Result;
+use crate::geometry::sampling::sample_surface;
 use crate::geometry::Pose;
 use crate::grasp::{detect, DetectParams, Grasp, GraspCloud, MIN_POINTS};
 use crate::invalid_arg;
 use crate::objects::ObjectModel;
+use crate::recognition::support::{model_to_world, SupportSet};
+use crate::rng::Rng;
 use crate::sim::trial::{convex_decomposition, gripper_collides, run_trial, TrialParams, TrialResult};
 use crate::sim::Contact;
 use crate::surface::{Ugpis, UgpisParams};
@@ -24,18 +32,22 @@ pub enum GraspSource {
     Raw,
     /// The uGPIS surface of contacts and free space, upsampled (Table II row 2).
     Ugpis,
+    /// The framework of Fig. 2: the recognised object's registered CAD model, or the uGPIS
+    /// surface when recognition fails (Table III). Needs a [`SupportSet`].
+    Model,
 }
 
 impl GraspSource {
     /// Every source's name, as `parse` accepts it.
-    pub const NAMES: [&'static str; 2] = ["raw", "ugpis"];
+    pub const NAMES: [&'static str; 3] = ["raw", "ugpis", "model"];
 
-    /// Parses `"raw"` or `"ugpis"`.
+    /// Parses `"raw"`, `"ugpis"` or `"model"`.
     pub fn parse(s: &str) -> Result<Self> {
         match s {
             "raw" => Ok(Self::Raw),
             "ugpis" => Ok(Self::Ugpis),
-            _ => Err(invalid_arg!("unknown grasp source {s:?}; valid: \"raw\", \"ugpis\"")),
+            "model" => Ok(Self::Model),
+            _ => Err(invalid_arg!("unknown grasp source {s:?}; valid: \"raw\", \"ugpis\", \"model\"")),
         }
     }
 
@@ -44,9 +56,13 @@ impl GraspSource {
         match self {
             Self::Raw => "raw",
             Self::Ugpis => "ugpis",
+            Self::Model => "model",
         }
     }
 }
+
+/// Points sampled on a recognised model for detection (as on the uGPIS surface, Section IV-D).
+pub const MODEL_POINTS: usize = 16_384;
 
 /// Settings of the model-free grasp path.
 #[derive(Clone, Debug, PartialEq)]
@@ -102,6 +118,9 @@ pub struct GraspAttempt {
     pub trial: Option<TrialResult>,
     /// Why there is no trial, when there is none.
     pub failure: Option<String>,
+    /// With [`GraspSource::Model`]: the support-set object the contacts were recognised as
+    /// (its model was planned on), or `None` when recognition failed and uGPIS was used.
+    pub recognised: Option<String>,
 }
 
 impl GraspAttempt {
@@ -124,6 +143,7 @@ impl GraspAttempt {
             collides: false,
             trial: None,
             failure: Some(why),
+            recognised: None,
         }
     }
 }
@@ -140,7 +160,7 @@ pub fn model_free_cloud(
             contacts.iter().map(|c| c.point).collect::<Vec<_>>(),
             contacts.iter().map(|c| c.normal).collect::<Vec<_>>(),
         ),
-        GraspSource::Ugpis => {
+        GraspSource::Ugpis | GraspSource::Model => {
             if contacts.is_empty() {
                 return Ok(Err("no contacts to fit uGPIS to".into()));
             }
@@ -163,21 +183,63 @@ pub fn model_free_cloud(
     Ok(Ok(GraspCloud::new(points, normals)?))
 }
 
+/// The recognised model's surface in the world and its centre of mass there, or `None` when the
+/// contacts are not recognised (too few of them, or no registration below the threshold).
+pub fn recognised_model_cloud(
+    contacts: &[Contact],
+    support: &SupportSet,
+) -> Result<Option<(String, GraspCloud, Point3<f64>)>> {
+    if contacts.len() < 3 {
+        return Ok(None);
+    }
+    let p: Vec<Point3<f64>> = contacts.iter().map(|c| c.point).collect();
+    let n: Vec<Vector3<f64>> = contacts.iter().map(|c| c.normal).collect();
+    let rec = support.recognize(&p, &n, 0)?;
+    if !rec.accepted {
+        return Ok(None);
+    }
+    let model = support.model(rec.class);
+    let (mp, mn) = sample_surface(&model.mesh, MODEL_POINTS, &mut Rng::new(0x6d6f));
+    let (wp, wn) = model_to_world(&rec.transform, &mp, &mn);
+    // The object frame's origin is the model's centre of mass.
+    let com = model_to_world(&rec.transform, &[Point3::origin()], &[]).0[0];
+    Ok(Some((rec.object_id, GraspCloud::new(wp, wn)?, com)))
+}
+
 /// Plans a grasp from an episode's observation and tries it on `object` at `object_pose`.
+/// `support` is needed by [`GraspSource::Model`] (and ignored otherwise).
 pub fn attempt_grasp(
     contacts: &[Contact],
     free: &[Point3<f64>],
     object: &ObjectModel,
     object_pose: &Pose,
     params: &GraspPlanParams,
+    support: Option<&SupportSet>,
 ) -> Result<GraspAttempt> {
     let source = params.source;
-    let cloud = match model_free_cloud(contacts, free, params)? {
-        Ok(c) => c,
-        Err(why) => return Ok(GraspAttempt::failed(source, contacts.len(), why)),
+    let mut recognised = None;
+    let mut com = None;
+    let model = match source {
+        GraspSource::Model => {
+            let s = support.ok_or_else(|| invalid_arg!("grasp source \"model\" needs a support set"))?;
+            recognised_model_cloud(contacts, s)?
+        }
+        _ => None,
     };
-    let grasps = detect(&cloud, None, &params.detect)?;
+    let cloud = match model {
+        Some((id, cloud, c)) => {
+            recognised = Some(id);
+            com = Some(c);
+            cloud
+        }
+        None => match model_free_cloud(contacts, free, params)? {
+            Ok(c) => c,
+            Err(why) => return Ok(GraspAttempt::failed(source, contacts.len(), why)),
+        },
+    };
+    let grasps = detect(&cloud, com.as_ref(), &params.detect)?;
     let mut attempt = GraspAttempt::failed(source, cloud.len(), "no grasp passed the criteria".into());
+    attempt.recognised = recognised;
     attempt.candidates = grasps.len();
     let Some(best) = grasps.into_iter().next() else { return Ok(attempt) };
     let shape = convex_decomposition(&object.mesh);

@@ -85,7 +85,7 @@ def test_grasp_reward_with_too_few_contacts_fails_cleanly():
 
 
 def test_unknown_grasp_source_names_the_valid_ones():
-    with pytest.raises(ValueError, match='"raw", "ugpis"'):
+    with pytest.raises(ValueError, match='"raw", "ugpis", "model"'):
         gym.make("fistd/TactileExplore-v0", reward="grasp", grasp_source="mesh")
 
 
@@ -133,3 +133,37 @@ def test_recognition_needs_objects_of_the_support_set():
         gym.make("fistd/TactileExplore-v0", object_id=outside, reward="recognition")
     with pytest.raises(ValueError, match=r"confidence_threshold must be in \(0, 1\]"):
         gym.make("fistd/TactileExplore-v0", reward="recognition", confidence_threshold=1.5)
+
+
+@pytest.mark.parametrize("object_id", ["025_mug", "002_master_chef_can"])
+def test_model_grasp_source_recognises_then_plans_on_the_model_or_on_ugpis(object_id):
+    # The mug is in the support set, the can is not: the env's recognition must decide as
+    # fistd.Recognizer does on the same cloud (same weights, targets and registration), then plan
+    # on the registered CAD model (16,384 samples) or on the uGPIS surface (also 16,384).
+    env = gym.make(
+        "fistd/TactileExplore-v0",
+        object_id=object_id,
+        reward="grasp",
+        grasp_source="model",
+        observe_variance=False,
+        max_touches=96,
+    ).unwrapped
+    reward, _, truncated, info = run_episode(env, 96)[-1]
+    a = info["grasp_attempt"]
+    cloud = env.tactile_cloud()
+    assert truncated and 3 <= len(cloud["points"]) <= 512  # the classifier sees the whole cloud
+    rec = Recognizer().recognize(cloud["points"], cloud["normals"])
+    assert a["source"] == "model" and a["cloud_points"] == 16384
+    assert a["recognised"] == (rec.object_id if rec.success else None)
+    assert (a["recognised"] == "025_mug") == (object_id == "025_mug")
+    assert reward == float(a["success"])
+
+
+def test_model_grasp_source_needs_readable_weights():
+    with pytest.raises(Exception, match="nowhere.safetensors"):
+        gym.make(
+            "fistd/TactileExplore-v0",
+            reward="grasp",
+            grasp_source="model",
+            classifier_weights="/nowhere.safetensors",
+        )

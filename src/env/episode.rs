@@ -15,8 +15,9 @@ use super::reward::StepDelta;
 use super::variance::{VarianceField, VarianceState};
 use crate::error::{FistdError, Result};
 use crate::geometry::Pose;
-use crate::pipeline::{attempt_grasp, GraspAttempt};
+use crate::pipeline::{attempt_grasp, GraspAttempt, GraspSource};
 use crate::recognition::classifier::{IncrementalClassifier, TriangleNet};
+use crate::recognition::support::SupportSet;
 use crate::rng::Rng;
 use crate::sim::{Contact, Probe, TactileWorld};
 
@@ -80,6 +81,8 @@ pub struct ExploreEnv {
     probe: Probe,
     variance: Option<VarianceField>,
     recognition: Option<Recognition>,
+    /// The support set of `grasp_source = Model` (recognise, then plan on the CAD model).
+    support: Option<Arc<SupportSet>>,
     episode: Option<Episode>,
 }
 
@@ -144,8 +147,16 @@ impl ExploreEnv {
             probe: Probe::default(),
             variance,
             recognition,
+            support: None,
             episode: None,
         })
+    }
+
+    /// The same env planning its grasp reward with the framework of Fig. 2 (`GraspSource::Model`)
+    /// on `support`; required for that source (`reset` refuses to start without it).
+    pub fn with_support_set(mut self, support: Arc<SupportSet>) -> Self {
+        self.support = Some(support);
+        self
     }
 
     /// The configuration.
@@ -171,6 +182,14 @@ impl ExploreEnv {
     /// Starts an episode with candidate `object` in a pose drawn from `seed`: a uniform SO(3)
     /// rotation (when `random_rotation`) and an offset uniform in the ball of `max_offset`.
     pub fn reset(&mut self, object: usize, seed: u64) -> Result<Observation> {
+        if self.config.reward == RewardKind::Grasp
+            && self.config.grasp.source == GraspSource::Model
+            && self.support.is_none()
+        {
+            return Err(crate::invalid_arg!(
+                "grasp source \"model\" needs a support set (ExploreEnv::with_support_set)"
+            ));
+        }
         let assets = self.objects.get(object).ok_or_else(|| {
             crate::invalid_arg!("object index {object} is out of range; valid: 0..{}", self.objects.len())
         })?;
@@ -274,6 +293,7 @@ impl ExploreEnv {
                 &assets.model,
                 ep.world.object_pose(),
                 &self.config.grasp,
+                self.support.as_deref(),
             )
             .unwrap_or_else(|e| GraspAttempt::planning_failed(self.config.grasp.source, e.to_string()));
             grasp_success = Some(attempt.success());

@@ -14,9 +14,11 @@ use super::mesh::PyMesh;
 use crate::env::assets::{ycb_assets, ObjectAssets};
 use crate::env::{ActionMode, ExploreConfig, ExploreEnv, Observation, RewardKind};
 use crate::geometry::pose;
+use crate::invalid_arg;
 use crate::objects::YcbLibrary;
 use crate::pipeline::{GraspPlanParams, GraspSource};
 use crate::recognition::classifier::TriangleNet;
+use crate::recognition::support::SupportSet;
 
 /// The classifier's confidence in the true object and its top 5 `(id, probability)`.
 type RecognitionInfo = (f64, Vec<(String, f64)>);
@@ -92,11 +94,32 @@ impl ExploreCore {
             ..Default::default()
         };
         config.validate()?;
-        let classifier = match (config.reward, classifier_weights) {
-            (RewardKind::Recognition, Some(path)) => Some(Arc::new(TriangleNet::load(&path)?)),
+        let plans_on_models = config.reward == RewardKind::Grasp && config.grasp.source == GraspSource::Model;
+        let net = match (config.reward == RewardKind::Recognition || plans_on_models, classifier_weights) {
+            (true, Some(path)) => Some(Arc::new(TriangleNet::load(&path)?)),
             _ => None,
         };
+        let classifier = if config.reward == RewardKind::Recognition { net.clone() } else { None };
         let library = ycb_dir.map(YcbLibrary::new).transpose()?;
+        // grasp_source="model": one CAD model per class of the classifier, from the YCB library.
+        let support = match (plans_on_models, &net, &library) {
+            (false, _, _) => None,
+            (true, None, _) => {
+                return Err(invalid_arg!("grasp_source=\"model\" needs classifier_weights").into())
+            }
+            (true, _, None) => return Err(invalid_arg!("grasp_source=\"model\" needs ycb_dir").into()),
+            (true, Some(net), Some(lib)) => {
+                let net = net.clone();
+                Some(py.detach(|| -> crate::Result<_> {
+                    let models = net
+                        .classes()
+                        .iter()
+                        .map(|id| lib.load(id).map(Arc::new))
+                        .collect::<crate::Result<_>>()?;
+                    Ok(Arc::new(SupportSet::new(net, models)?))
+                })?)
+            }
+        };
         let mut assets: Vec<Arc<ObjectAssets>> = Vec::new();
         let mut ids = Vec::new();
         for item in objects.iter() {
@@ -117,7 +140,11 @@ impl ExploreCore {
                 )));
             }
         }
-        Ok(Self { env: ExploreEnv::with_classifier(config, assets, classifier)?, ids })
+        let mut env = ExploreEnv::with_classifier(config, assets, classifier)?;
+        if let Some(s) = support {
+            env = env.with_support_set(s);
+        }
+        Ok(Self { env, ids })
     }
 
     /// The candidate object ids, in index order.
@@ -167,8 +194,9 @@ impl ExploreCore {
     }
 
     /// After the last step with `reward="grasp"`: a dict with `source`, `cloud_points`,
-    /// `candidates`, `grasp` (a `Grasp` or None), `collides`, `trial` (a `TrialResult` or None)
-    /// and `failure` (why there was no trial, or None); None before.
+    /// `candidates`, `grasp` (a `Grasp` or None), `collides`, `trial` (a `TrialResult` or None),
+    /// `failure` (why there was no trial, or None) and `recognised` (with `grasp_source="model"`:
+    /// the support-set object planned on, None when uGPIS was); None before.
     fn grasp_attempt<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         let Some(a) = self.env.grasp_attempt()? else { return Ok(None) };
         let d = PyDict::new(py);
@@ -180,6 +208,7 @@ impl ExploreCore {
         d.set_item("trial", a.trial.clone().map(|inner| PyTrialResult { inner }))?;
         d.set_item("failure", a.failure.clone())?;
         d.set_item("success", a.success())?;
+        d.set_item("recognised", a.recognised.clone())?;
         Ok(Some(d))
     }
 

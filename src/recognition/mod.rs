@@ -4,5 +4,6 @@ pub mod augment;
 pub mod classifier;
 pub mod descriptor;
 pub mod registration;
+pub mod support;
 
 pub use augment::{AugmentParams, Augmenter, MeshGraph, OrientedCloud};

@@ -62,6 +62,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     from what was touched (Alg. 2 on the uGPIS surface upsampled to 16,384 points, or on the raw
     contacts with ``grasp_source="raw"``) and tries the top-ranked one on the true object in a
     rapier trial: 1 if it holds, else 0 (also 0 when the open gripper would strike the object).
+    With ``grasp_source="model"`` the whole framework of Fig. 2 runs: the contacts are recognised
+    against the support set (Triangle-Net's top 5, scaled registration, the calibrated loss
+    threshold); a recognised object's CAD model, placed by the registration, is planned on with
+    its centre of mass, an unrecognised one goes the uGPIS way.
     ``reward="recognition"``: the change over the step in Triangle-Net's probability of the true
     object, computed incrementally from the new contacts (TANDEM-style); every candidate must be
     in the classifier's support set.
@@ -82,8 +86,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
       (overrides ``object_id``);
     - ``action_mode``: ``"poke"`` or ``"move"``; ``reward``: ``"coverage"``, ``"variance"``,
       ``"grasp"`` or ``"recognition"``;
-    - ``grasp_source`` (``"ugpis"`` or ``"raw"``), ``classifier_weights`` (None: the shipped
-      ``fistd.recognition.DEFAULT_WEIGHTS``) and ``confidence_threshold`` (None);
+    - ``grasp_source`` (``"ugpis"``, ``"raw"`` or ``"model"``), ``classifier_weights`` (None: the
+      shipped ``fistd.recognition.DEFAULT_WEIGHTS``) and ``confidence_threshold`` (None);
     - ``observe_variance`` (True) and ``variance_grid`` (G = 16);
     - ``probe_radius`` (0.005 m), ``max_touches`` (32), ``n_max`` (256), ``max_offset`` (0.02 m),
       ``random_rotation`` (True), ``workspace_radius`` (None: the largest candidate's radius plus
@@ -93,7 +97,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     ``n_contacts`` and ``coverage``; with ``reward="recognition"`` also ``confidence`` and ``top5``
     (``[(id, probability)]``); with ``reward="grasp"``, on the last step, ``grasp_attempt``: a dict
     with ``grasp`` (a ``fistd.grasp.Grasp`` or None), ``trial`` (a ``TrialResult`` or None),
-    ``success``, ``collides``, ``candidates``, ``source``, ``cloud_points`` and ``failure``.
+    ``success``, ``collides``, ``candidates``, ``source``, ``cloud_points``, ``failure`` and
+    ``recognised`` (the support-set object planned on with ``grasp_source="model"``, else None).
     ``reset(options={"object_id": ...})`` picks a candidate.
     """
 
@@ -137,7 +142,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         for c in candidates:
             if isinstance(c, str) and c not in library.available():
                 library.load(c)  # raises KeyError naming the closest valid ids
-        if reward == "recognition" and classifier_weights is None:
+        needs_net = reward == "recognition" or (reward == "grasp" and grasp_source == "model")
+        if needs_net and classifier_weights is None:
             from fistd.recognition import DEFAULT_WEIGHTS
 
             classifier_weights = str(DEFAULT_WEIGHTS)
