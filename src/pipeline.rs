@@ -174,9 +174,10 @@ pub fn model_free_cloud(
         }
     };
     if points.len() < MIN_POINTS {
+        // Model falls back to the uGPIS surface here: name the cloud that was short.
+        let cloud = if params.source == GraspSource::Raw { "raw" } else { "ugpis" };
         return Ok(Err(format!(
-            "{} cloud has {} points; grasp detection needs {MIN_POINTS}",
-            params.source.name(),
+            "{cloud} cloud has {} points; grasp detection needs {MIN_POINTS}",
             points.len()
         )));
     }
