@@ -1,7 +1,7 @@
 //! `fistd._core.ExploreCore`: the Rust half of `TactileExploreEnv`. Python does seeding, spaces
 //! and the Gymnasium protocol; this does everything per step.
-use std::path::PathBuf;
-use std::sync::Arc;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock, Weak};
 
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::exceptions::PyTypeError;
@@ -44,6 +44,26 @@ fn observation_dict<'py>(
         d.set_item(key.name(), f32_array(py, data, &spec.shape)?)?;
     }
     Ok(d)
+}
+
+/// The support set for `weights`, shared by every env of the process that uses the same weights
+/// and YCB folder while one of them lives: its registration grids (0.5–1.5 s per model) are then
+/// built once, not once per env of a vectorised env.
+fn shared_support_set(weights: &Path, lib: &YcbLibrary) -> crate::Result<Arc<SupportSet>> {
+    type Cache = Mutex<Vec<((PathBuf, PathBuf), Weak<SupportSet>)>>;
+    static CACHE: OnceLock<Cache> = OnceLock::new();
+    let key =
+        (std::fs::canonicalize(weights).unwrap_or_else(|_| weights.to_path_buf()), lib.dir().to_path_buf());
+    let mut cache = CACHE.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner());
+    cache.retain(|(_, w)| w.strong_count() > 0);
+    if let Some(s) = cache.iter().find(|(k, _)| *k == key).and_then(|(_, w)| w.upgrade()) {
+        return Ok(s);
+    }
+    let net = Arc::new(TriangleNet::load(weights)?);
+    let models = net.classes().iter().map(|id| lib.load(id).map(Arc::new)).collect::<crate::Result<_>>()?;
+    let support = Arc::new(SupportSet::new(net, models)?);
+    cache.push((key, Arc::downgrade(&support)));
+    Ok(support)
 }
 
 #[pymethods]
@@ -95,30 +115,19 @@ impl ExploreCore {
         };
         config.validate()?;
         let plans_on_models = config.reward == RewardKind::Grasp && config.grasp.source == GraspSource::Model;
-        let net = match (config.reward == RewardKind::Recognition || plans_on_models, classifier_weights) {
-            (true, Some(path)) => Some(Arc::new(TriangleNet::load(&path)?)),
+        let library = ycb_dir.map(YcbLibrary::new).transpose()?;
+        let classifier = match (config.reward, &classifier_weights) {
+            (RewardKind::Recognition, Some(path)) => Some(Arc::new(TriangleNet::load(path)?)),
             _ => None,
         };
-        let classifier = if config.reward == RewardKind::Recognition { net.clone() } else { None };
-        let library = ycb_dir.map(YcbLibrary::new).transpose()?;
         // grasp_source="model": one CAD model per class of the classifier, from the YCB library.
-        let support = match (plans_on_models, &net, &library) {
+        let support = match (plans_on_models, &classifier_weights, &library) {
             (false, _, _) => None,
             (true, None, _) => {
                 return Err(invalid_arg!("grasp_source=\"model\" needs classifier_weights").into())
             }
             (true, _, None) => return Err(invalid_arg!("grasp_source=\"model\" needs ycb_dir").into()),
-            (true, Some(net), Some(lib)) => {
-                let net = net.clone();
-                Some(py.detach(|| -> crate::Result<_> {
-                    let models = net
-                        .classes()
-                        .iter()
-                        .map(|id| lib.load(id).map(Arc::new))
-                        .collect::<crate::Result<_>>()?;
-                    Ok(Arc::new(SupportSet::new(net, models)?))
-                })?)
-            }
+            (true, Some(path), Some(lib)) => Some(py.detach(|| shared_support_set(path, lib))?),
         };
         let mut assets: Vec<Arc<ObjectAssets>> = Vec::new();
         let mut ids = Vec::new();
