@@ -7,7 +7,9 @@
 //!   with Givens rotations (`O((n - j)^2 r)` for `r` deletions from position `j`),
 //! * an optional cached variance grid `V = L^-1 K(X, Q)` follows both updates: appends add rows
 //!   (`O(n k m)`), deletions apply the *same* Givens rotations to the rows of `V` (`O((n - j) r m)`),
-//!   so the grid variance never needs the `O(n^2 m)` recompute.
+//!   so the grid variance never needs the `O(n^2 m)` recompute. The cache may be stored in `f32`
+//!   ([`CachePrecision`]); the products with it are the thin ones of
+//!   [`thin_products`](super::thin_products).
 //!
 //! Posterior variances are those of the latent `f` (no likelihood noise added), like GPyTorch's
 //! `model(x).variance` and sklearn's `predict(return_std=True)` with a kernel that has no

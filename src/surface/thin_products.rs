@@ -5,13 +5,15 @@
 //!
 //! A general GEMM packs the large operand before multiplying, which with only `k` columns to
 //! reuse each packed value costs about as much as the product itself; these kernels instead read
-//! the large operand in place, `16 × 8` output tiles at a time, and pack only the thin operand.
+//! the large operand in place, `16 × 8` output tiles at a time (`32 × 8` when it is stored in
+//! `f32`, see [`Storage`]), prefetching the next tile's rows, and pack only the thin operand.
 //! The tile kernel uses AVX-512 when the CPU has it (chosen at run time: the crate is built for
-//! baseline x86-64), otherwise a portable loop the compiler vectorises.
+//! baseline x86-64), otherwise a portable loop compiled for AVX2+FMA or baseline.
+//! `cargo bench --bench thin_products` times both against faer's general routines.
 use rayon::prelude::*;
 
-/// A value type the large operand may be stored in: `f64`, or `f32` for the variance cache,
-/// whose values are widened to `f64` as they are loaded (the products accumulate in `f64`).
+/// A value type the large operand may be stored in: `f64`, or `f32` for the single-precision
+/// variance cache (whose products then run in `f32`, see [`sub_product`]).
 pub trait Storage: Copy + Send + Sync + 'static + private::Sealed {
     /// Whether this is `f32` (the kernel then loads 16 values as one vector and widens them).
     const SINGLE: bool;
