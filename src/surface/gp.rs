@@ -368,6 +368,12 @@ impl ExactGp {
 
     /// Posterior mean and latent variance (Eqs. 3–4; no noise term) at each query point.
     pub fn predict(&self, q: &[[f64; 3]]) -> Result<(Vec<f64>, Vec<f64>)> {
+        if self.dim() == self.len() && self.dim() > 0 {
+            // One pass over K(X, Q): the mean is read off it before the solve overwrites it.
+            check_points(q, "query points")?;
+            let (mean, var) = self.variance_and_mean(q, Some(self.alpha()));
+            return Ok((mean.expect("alpha given"), var));
+        }
         let mean = self.predict_mean(q)?;
         let var = self.predict_variance(q)?;
         Ok((mean, var))
@@ -376,12 +382,19 @@ impl ExactGp {
     /// Posterior latent variance `k** - k*^T (K + s^2 I)^-1 k*` (Eq. 4), clamped at 0.
     pub fn predict_variance(&self, q: &[[f64; 3]]) -> Result<Vec<f64>> {
         check_points(q, "query points")?;
+        if self.dim() == 0 {
+            return Ok(vec![self.hyper.outputscale; q.len()]);
+        }
+        Ok(self.variance_and_mean(q, None).1)
+    }
+
+    /// The variance at `q` and, given `alpha` over the factor rows, the mean `mean + K(Q, X) alpha`
+    /// from the same kernel values. Needs a non-empty factor.
+    fn variance_and_mean(&self, q: &[[f64; 3]], alpha: Option<&[f64]>) -> (Option<Vec<f64>>, Vec<f64>) {
         let n = self.dim();
         let os = self.hyper.outputscale;
-        if n == 0 {
-            return Ok(vec![os; q.len()]);
-        }
         let mut out = Vec::with_capacity(q.len());
+        let mut mean = alpha.map(|_| Vec::with_capacity(q.len()));
         // Chunks bound the n x chunk temporary (to 64 MB) and are of equal size: larger ones keep
         // faer's blocks efficient, a small last one would not be.
         let most = (8_000_000 / n).clamp(256, 8192);
@@ -389,6 +402,10 @@ impl ExactGp {
         for chunk in q.chunks(chunk_len) {
             let mut v = vec![0.0; n * chunk.len()];
             self.hyper.fill_cross(&self.x, chunk, &mut v, n);
+            if let (Some(a), Some(m)) = (alpha, mean.as_mut()) {
+                let m0 = self.hyper.mean;
+                m.par_extend(v.par_chunks(n).with_min_len(64).map(|col| m0 + dot(col, a)));
+            }
             let rhs = MatMut::from_column_major_slice_mut(&mut v[..], n, chunk.len());
             let par = par_for(n * n * chunk.len());
             solve_lower_triangular_in_place(self.lref(), rhs, par);
@@ -397,7 +414,7 @@ impl ExactGp {
             let sums = v.par_chunks(n).with_min_len(64).map(|c| (os - signed_squares(c, sg)).max(0.0));
             out.par_extend(sums);
         }
-        Ok(out)
+        (mean, out)
     }
 
     /// Gradient of the posterior mean with respect to each query point:
@@ -996,6 +1013,19 @@ impl ExactGp {
         });
         Some(out)
     }
+}
+
+/// `Σ a_i b_i` in eight independent partial sums (vectorises, unlike one running sum).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (ac, bc) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ac.zip(bc) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    acc.iter().sum::<f64>() + tail
 }
 
 /// `Σ sign_i t_i²`, in eight independent partial sums so the loop vectorises (a single running
