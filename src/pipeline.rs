@@ -218,8 +218,6 @@ pub fn attempt_grasp(
     support: Option<&SupportSet>,
 ) -> Result<GraspAttempt> {
     let source = params.source;
-    let mut recognised = None;
-    let mut com = None;
     let model = match source {
         GraspSource::Model => {
             let s = support.ok_or_else(|| invalid_arg!("grasp source \"model\" needs a support set"))?;
@@ -227,14 +225,10 @@ pub fn attempt_grasp(
         }
         _ => None,
     };
-    let cloud = match model {
-        Some((id, cloud, c)) => {
-            recognised = Some(id);
-            com = Some(c);
-            cloud
-        }
+    let (cloud, com, recognised) = match model {
+        Some((id, cloud, com)) => (cloud, Some(com), Some(id)),
         None => match model_free_cloud(contacts, free, params)? {
-            Ok(c) => c,
+            Ok(c) => (c, None, None),
             Err(why) => return Ok(GraspAttempt::failed(source, contacts.len(), why)),
         },
     };

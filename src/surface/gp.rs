@@ -118,6 +118,15 @@ enum CacheRows {
     Single(Vec<f32>),
 }
 
+impl CacheRows {
+    fn precision(&self) -> CachePrecision {
+        match self {
+            CacheRows::Double(_) => CachePrecision::Double,
+            CacheRows::Single(_) => CachePrecision::Single,
+        }
+    }
+}
+
 /// Cached `V = L^-1 K(X, Q)` for a fixed set of query points `Q` and its column sums of
 /// squares, kept in `f64` (from the unrounded rows, whatever the storage).
 #[derive(Debug, Clone)]
@@ -311,11 +320,7 @@ impl ExactGp {
         self.forward_solve(&mut b);
         self.beta = b;
         if let Some(g) = self.grid.take() {
-            let precision = match g.v {
-                CacheRows::Double(_) => CachePrecision::Double,
-                CacheRows::Single(_) => CachePrecision::Single,
-            };
-            self.set_variance_grid_with(&g.q, precision)?;
+            self.set_variance_grid_with(&g.q, g.v.precision())?;
         }
         Ok(())
     }
@@ -952,10 +957,7 @@ impl ExactGp {
 
     /// The precision of the attached variance grid's cache, if any.
     pub fn variance_grid_precision(&self) -> Option<CachePrecision> {
-        self.grid.as_ref().map(|g| match g.v {
-            CacheRows::Double(_) => CachePrecision::Double,
-            CacheRows::Single(_) => CachePrecision::Single,
-        })
+        self.grid.as_ref().map(|g| g.v.precision())
     }
 
     fn variance_cache<T: Storage>(&self, q: &[[f64; 3]], wrap: fn(Vec<T>) -> CacheRows) -> VarianceGrid {
@@ -1015,32 +1017,29 @@ impl ExactGp {
     }
 }
 
-/// `Σ a_i b_i` in eight independent partial sums (vectorises, unlike one running sum).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+/// `Σ f(a_i, b_i)` in eight independent partial sums, so the loop vectorises (a single running
+/// sum is one dependent add per element).
+#[inline(always)]
+fn sum_pairs(a: &[f64], b: &[f64], f: impl Fn(f64, f64) -> f64) -> f64 {
     let mut acc = [0.0f64; 8];
     let (ac, bc) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f64 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| x * y).sum();
+    let tail: f64 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| f(*x, *y)).sum();
     for (x, y) in ac.zip(bc) {
         for l in 0..8 {
-            acc[l] += x[l] * y[l];
+            acc[l] += f(x[l], y[l]);
         }
     }
     acc.iter().sum::<f64>() + tail
 }
 
-/// `Σ sign_i t_i²`, in eight independent partial sums so the loop vectorises (a single running
-/// sum is one dependent add per element).
+/// `Σ a_i b_i`.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    sum_pairs(a, b, |x, y| x * y)
+}
+
+/// `Σ sign_i t_i²`.
 fn signed_squares(t: &[f64], sign: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 8];
-    let (tc, sc) = (t.chunks_exact(8), sign.chunks_exact(8));
-    let (tr, sr) = (tc.remainder(), sc.remainder());
-    for (a, b) in tc.zip(sc) {
-        for l in 0..8 {
-            acc[l] += b[l] * a[l] * a[l];
-        }
-    }
-    let tail: f64 = tr.iter().zip(sr).map(|(a, b)| b * a * a).sum();
-    acc.iter().sum::<f64>() + tail
+    sum_pairs(t, sign, |t, s| s * t * t)
 }
 
 /// Appends rows (given in `f64`) to the cache at its storage precision.

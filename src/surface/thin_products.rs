@@ -449,7 +449,7 @@ pub fn solve_lower_thin(l: &[f64], ldl: usize, n: usize, z: &mut [f64], k: usize
             let be = (b0 + NB).min(n);
             solve_diagonal_block(l, ldl, n, zg, b0, be);
             if be < n {
-                subtract_solved(l, ldl, n, zg, kg, (b0, be), n, false);
+                subtract_solved(l, ldl, n, zg, kg, (b0, be));
             }
         }
     };
@@ -460,25 +460,15 @@ pub fn solve_lower_thin(l: &[f64], ldl: usize, n: usize, z: &mut [f64], k: usize
     }
 }
 
-/// `Z[s1..r1, :] −= L[s1..r1, s0..s1] Z[s0..s1, :]` (the solved rows `s0..s1` are copied out so
-/// the product can write the rows below them).
-#[allow(clippy::too_many_arguments)]
-fn subtract_solved(
-    l: &[f64],
-    ldl: usize,
-    n: usize,
-    z: &mut [f64],
-    k: usize,
-    (s0, s1): (usize, usize),
-    r1: usize,
-    parallel: bool,
-) {
+/// `Z[s1.., :] −= L[s1.., s0..s1] Z[s0..s1, :]` (the solved rows `s0..s1` are copied out so the
+/// product can write the rows below them).
+fn subtract_solved(l: &[f64], ldl: usize, n: usize, z: &mut [f64], k: usize, (s0, s1): (usize, usize)) {
     let w = s1 - s0;
     let mut blk = vec![0.0; w * k];
     for (j, col) in z.chunks(n).take(k).enumerate() {
         blk[j * w..(j + 1) * w].copy_from_slice(&col[s0..s1]);
     }
-    sub_product(&mut z[s1..], n, &l[s1 + s0 * ldl..], ldl, &blk, w, (r1 - s1, w, k), parallel);
+    sub_product(&mut z[s1..], n, &l[s1 + s0 * ldl..], ldl, &blk, w, (n - s1, w, k), false);
 }
 
 /// Forward substitution within the diagonal block `b0..be` for every column of `z`.
