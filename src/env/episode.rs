@@ -251,7 +251,12 @@ impl ExploreEnv {
             }
         };
         // The GP and classifier updates are the steps that can fail: do them before anything else.
-        let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
+        // Only the GP and the classifier read the points; a plain coverage step allocates nothing.
+        let points: Vec<_> = if ep.variance.is_some() || ep.recognition.is_some() {
+            contacts.iter().map(|c| c.point).collect()
+        } else {
+            Vec::new()
+        };
         let mut variance = (0.0, 0.0);
         if let (Some(field), Some(state)) = (&self.variance, &mut ep.variance) {
             variance.0 = field.remaining_share(state);
