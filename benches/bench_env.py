@@ -1,5 +1,6 @@
 """Env steps per second: poke mode, random actions, coverage reward, through the Python API
-(gym.make with its wrappers, and the bare env) beside the Rust core alone, in one run.
+(gym.make with its wrappers, and the bare env) beside the Rust core alone, in one run; with the
+variance observation off and on (32- and 256-touch episodes: the GP grows over an episode).
 
     python benches/bench_env.py            # add --no-rust to skip the cargo bench
 """
@@ -35,17 +36,17 @@ def main() -> None:
     p.add_argument("--no-rust", action="store_true")
     args = p.parse_args()
     print(f"fistd {fistd.__version__}, one process, one thread")
-    runs = [("025_mug", "poke", False), ("037_scissors", "poke", False), ("025_mug", "move", False),
-            ("025_mug", "poke", True)]
-    for object_id, mode, variance in runs:
+    runs = [("025_mug", "poke", False, 32), ("037_scissors", "poke", False, 32), ("025_mug", "move", False, 32),
+            ("025_mug", "poke", True, 32), ("025_mug", "poke", True, 256)]
+    for object_id, mode, variance, touches in runs:
         dim = 4 if mode == "poke" else 3
-        steps = args.steps if not variance else max(args.steps // 100, 200)
+        steps = args.steps if not variance else max(args.steps // 10, 512)
         wrapped = gym.make("fistd/TactileExplore-v0", object_id=object_id, action_mode=mode,
-                           observe_variance=variance)
+                           observe_variance=variance, max_touches=touches)
         bare = wrapped.unwrapped
         w = python_steps_per_second(wrapped, steps, dim)
         b = python_steps_per_second(bare, steps, dim)
-        label = f"{object_id} {mode} variance={variance}"
+        label = f"{object_id} {mode} variance={variance} touches={touches}"
         print(f"python env steps/s {label}: gym.make {w:.0f}, unwrapped {b:.0f}")
     if not args.no_rust:
         env = dict(os.environ, FISTD_YCB_DIR=str(objects.ycb_dir()))

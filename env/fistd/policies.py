@@ -10,6 +10,8 @@ import math
 import numpy as np
 
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+#: Aim offsets reach this share of the workspace radius across the approach side (src/env/action.rs).
+AIM_SHARE = 0.8
 
 
 def fibonacci_directions(n: int) -> np.ndarray:
@@ -52,6 +54,93 @@ class SpreadPokes:
         a = poke_action(self._dirs[self._i % self.n])
         self._i += 1
         return a
+
+
+class MaxVariance:
+    """The uncertainty-driven explorer (exploration category 2 of the paper's Section II-A): poke
+    along a line through the most uncertain cell of the ``variance`` observation.
+
+    Among the cells inside the workspace sphere whose variance is within ``tolerance`` of the
+    largest (early in an episode many cells tie at the prior), it takes the line — over
+    ``n_directions`` approach sides spread over the sphere and every tied cell — that crosses the
+    most variance on its way from the workspace sphere to the cell, since a poke senses free space
+    along its path and stops at the first contact. The action is exact: the poke line passes
+    through the cell's centre. Needs an env with ``observe_variance=True``; seeded ties.
+    """
+
+    def __init__(
+        self, n_directions: int = 64, tolerance: float = 0.02, max_targets: int = 64, seed: int | None = None
+    ) -> None:
+        if n_directions < 1 or max_targets < 1 or not tolerance >= 0:
+            raise ValueError("n_directions and max_targets must be >= 1 and tolerance >= 0")
+        self.n_directions = n_directions
+        self.tolerance = tolerance
+        self.max_targets = max_targets
+        self._rng = np.random.default_rng(seed)
+        self._grid: tuple[int, np.ndarray, np.ndarray] | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        q = self._rng.normal(size=4)
+        self._dirs = fibonacci_directions(self.n_directions) @ _quat_matrix(q / np.linalg.norm(q)).T
+
+    def _cells(self, g: int) -> tuple[np.ndarray, np.ndarray]:
+        if self._grid is None or self._grid[0] != g:
+            c = -1.0 + (np.arange(g) + 0.5) * 2.0 / g
+            centres = np.stack(np.meshgrid(c, c, c, indexing="ij"), axis=-1).reshape(-1, 3)
+            inside = np.linalg.norm(centres, axis=1) < 1.0 - 1.0 / g
+            self._grid = (g, centres, inside)
+        return self._grid[1], self._grid[2]
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if "variance" not in obs:
+            raise ValueError("MaxVariance needs the variance observation (observe_variance=True)")
+        var = np.asarray(obs["variance"], np.float64)
+        g = var.shape[0]
+        centres, inside = self._cells(g)
+        flat = var.reshape(-1)
+        top = flat[inside].max()
+        cand = np.flatnonzero(inside & (flat >= top - self.tolerance))
+        if len(cand) > self.max_targets:
+            cand = self._rng.choice(cand, self.max_targets, replace=False)
+        best, best_score = None, -1.0
+        steps = np.linspace(0.0, 1.0, 2 * g)[:, None]
+        for c in centres[cand]:
+            u = self._dirs
+            cu = u @ c
+            across = c[None, :] - cu[:, None] * u
+            ok = np.linalg.norm(across, axis=1) <= AIM_SHARE
+            if not ok.any():
+                continue
+            t = -cu + np.sqrt(np.maximum(cu * cu - c @ c + 1.0, 0.0))
+            entry = c[None, :] + t[:, None] * u  # on the unit sphere, on the u side
+            # Variance summed over samples of each segment entry -> c (nearest cell).
+            pts = entry[:, None, :] + steps[None] * (c - entry)[:, None, :]
+            idx = np.clip(((pts + 1.0) * g / 2.0).astype(int), 0, g - 1)
+            score = var[idx[..., 0], idx[..., 1], idx[..., 2]].sum(axis=1) * np.linalg.norm(c - entry, axis=1)
+            score[~ok] = -1.0
+            j = int(np.argmax(score))
+            if score[j] > best_score:
+                best_score, best = score[j], (u[j], across[j])
+        if best is None:  # no cell reachable by an aimed line: through the centre from above
+            return poke_action(np.array([0.0, 0.0, 1.0]))
+        u, q = best
+        return poke_through(u, q)
+
+
+def poke_through(side: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """The poke action from the side ``side`` (unit vector towards the entry point) whose line
+    passes through ``offset``, a point across ``side`` in workspace units (|offset| <= 0.8),
+    inverting the env's action decoding (``src/env/action.rs``)."""
+    az = math.atan2(side[1], side[0])
+    el = math.asin(max(-1.0, min(1.0, float(side[2]))))
+    u = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    e1 = np.cross([0.0, 0.0, 1.0], u)
+    n1 = np.linalg.norm(e1)
+    e1 = e1 / n1 if n1 > 1e-9 else np.array([1.0, 0.0, 0.0])
+    e2 = np.cross(u, e1)
+    aim = np.array([offset @ e1, offset @ e2]) / AIM_SHARE
+    return np.array([az / math.pi, el / (math.pi / 2), aim[0], aim[1]], dtype=np.float32)
 
 
 class RandomPokes:

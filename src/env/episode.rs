@@ -345,9 +345,10 @@ impl ExploreEnv {
         Ok(self.objects[ep.object].coverage.share(&ep.coverage))
     }
 
-    /// The current episode's uGPIS, when the env keeps one (variance observed or rewarded).
-    pub fn ugpis(&self) -> Result<Option<&crate::surface::Ugpis>> {
-        Ok(self.episode()?.variance.as_ref().map(VarianceState::ugpis))
+    /// The current episode's occupancy GP behind the variance observation, when the env keeps one
+    /// (variance observed or rewarded).
+    pub fn variance_state(&self) -> Result<Option<&VarianceState>> {
+        Ok(self.episode()?.variance.as_ref())
     }
 
     /// The grasp the model-free path planned and tried at the end of the episode

@@ -236,6 +236,16 @@ impl ExploreCore {
         Ok(d)
     }
 
+    /// The points the variance observation is conditioned on, world metres: `contacts` (N, 3)
+    /// and `free` (M, 3), the free-space points kept after thinning; None without the variance.
+    fn variance_points<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(v) = self.env.variance_state()? else { return Ok(None) };
+        let d = PyDict::new(py);
+        d.set_item("contacts", rows_f64(py, v.contacts().iter().copied()))?;
+        d.set_item("free", rows_f64(py, v.free_points().iter().copied()))?;
+        Ok(Some(d))
+    }
+
     /// Casts rays against the current object: distances (inf on a miss) and unit normals facing
     /// the ray origins (zero on a miss). `directions` need not be unit.
     fn cast_rays<'py>(

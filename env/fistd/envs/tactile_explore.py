@@ -44,10 +44,11 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     - ``mask`` ``(n_max,)``: 1 for a filled row;
     - ``probe`` ``(3,)``: the probe centre;
     - ``budget`` ``(1,)``: the share of the touch budget used;
-    - ``variance`` ``(G, G, G)`` (unless ``observe_variance=False``): the uGPIS posterior variance
-      (Section III-B) at the cell centres of a G×G×G grid over the workspace cube, divided by the
-      kernel's prior variance, so in [0, 1]; indexed ``[ix, iy, iz]``. It is updated incrementally
-      after every touch from the contacts (occupied) and the probe's free-space points (void).
+    - ``variance`` ``(G, G, G)`` (unless ``observe_variance=False``): where the object is still
+      unknown — the posterior variance of uGPIS's occupancy GP (Section III-B) conditioned on the
+      sensed points (contacts occupied, free space void), at the cell centres of a G×G×G grid over
+      the workspace cube, divided by the prior variance, so in [0, 1]; indexed ``[ix, iy, iz]``.
+      It is 1 where nothing was sensed and never rises as touches add data.
 
     Until ``n_max`` contacts have arrived the buffer holds them all in order; after that it keeps
     a spatially even subset (a new contact replaces one of the closest kept pair when it lies
@@ -56,8 +57,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     ## Rewards
     ``reward="coverage"``: the increase in the share of the object's true surface within
     ``coverage_radius`` (1 cm) of some contact.
-    ``reward="variance"``: the reduction of the summed uGPIS grid variance, as a share of its sum
-    at the start of the episode (uncertainty-driven exploration).
+    ``reward="variance"``: information gain, the drop of the summed variance over the cells inside
+    the workspace sphere as a share of their prior sum; >= 0 per step, in [0, 1] per episode.
     ``reward="grasp"``: 0 on every step but the last; there the FIST-D model-free path plans a grasp
     from what was touched (Alg. 2 on the uGPIS surface upsampled to 16,384 points, or on the raw
     contacts with ``grasp_source="raw"``) and tries the top-ranked one on the true object in a
@@ -221,6 +222,12 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         """Everything sensed this episode, world metres: ``points``, ``normals`` (N, 3) and
         ``free`` (M, 3), the probe centres the probe passed through."""
         return self._core.tactile_cloud()
+
+    def variance_points(self) -> dict[str, np.ndarray] | None:
+        """The points the ``variance`` observation is conditioned on, world metres: ``contacts``
+        (N, 3) and ``free`` (M, 3) (free space thinned at one kernel lengthscale); None when the
+        env keeps no variance field."""
+        return self._core.variance_points()
 
     def cast_rays(
         self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf
