@@ -36,13 +36,23 @@ def main() -> None:
     p.add_argument("--no-rust", action="store_true")
     args = p.parse_args()
     print(f"fistd {fistd.__version__}, one process, one thread")
-    runs = [("025_mug", "poke", False, 32), ("037_scissors", "poke", False, 32), ("025_mug", "move", False, 32),
-            ("025_mug", "poke", True, 32), ("025_mug", "poke", True, 256)]
+    runs = [
+        ("025_mug", "poke", False, 32),
+        ("037_scissors", "poke", False, 32),
+        ("025_mug", "move", False, 32),
+        ("025_mug", "poke", True, 32),
+        ("025_mug", "poke", True, 256),
+    ]
     for object_id, mode, variance, touches in runs:
         dim = 4 if mode == "poke" else 3
         steps = args.steps if not variance else max(args.steps // 10, 512)
-        wrapped = gym.make("fistd/TactileExplore-v0", object_id=object_id, action_mode=mode,
-                           observe_variance=variance, max_touches=touches)
+        wrapped = gym.make(
+            "fistd/TactileExplore-v0",
+            object_id=object_id,
+            action_mode=mode,
+            observe_variance=variance,
+            max_touches=touches,
+        )
         bare = wrapped.unwrapped
         w = python_steps_per_second(wrapped, steps, dim)
         b = python_steps_per_second(bare, steps, dim)

@@ -30,7 +30,11 @@ def decode_poke(a):
 )
 def test_variance_never_rises_and_its_reward_is_non_negative(object_id, mode, touches):
     env = gym.make(
-        "fistd/TactileExplore-v0", object_id=object_id, action_mode=mode, reward="variance", max_touches=touches
+        "fistd/TactileExplore-v0",
+        object_id=object_id,
+        action_mode=mode,
+        reward="variance",
+        max_touches=touches,
     )
     obs, _ = env.reset(seed=4)
     assert np.all(obs["variance"] == 1.0)  # the prior before any touch
