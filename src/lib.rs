@@ -6,6 +6,7 @@ pub mod error;
 pub mod geometry;
 pub mod grasp;
 pub mod objects;
+pub mod parallel;
 pub mod pipeline;
 mod python;
 pub mod recognition;

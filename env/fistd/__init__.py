@@ -8,6 +8,7 @@ from fistd._core import __version__
 from fistd.envs.tactile_explore import TactileExploreEnv
 from fistd.recognition import Recognizer
 from fistd.surface import GPIS, UGPIS, GaussianProcess
+from fistd.vector import TactileExploreVectorEnv
 
 __all__ = [
     "GPIS",
@@ -15,6 +16,7 @@ __all__ = [
     "GaussianProcess",
     "Recognizer",
     "TactileExploreEnv",
+    "TactileExploreVectorEnv",
     "__version__",
     "grasp",
     "objects",
@@ -28,6 +30,7 @@ def _register() -> None:
         gymnasium.register(
             id="fistd/TactileExplore-v0",
             entry_point="fistd.envs.tactile_explore:TactileExploreEnv",
+            vector_entry_point="fistd.vector:TactileExploreVectorEnv",
         )
 
 

@@ -2,7 +2,7 @@
 use crate::error::Result;
 use crate::{ensure_arg, invalid_arg};
 
-use super::reward::RewardKind;
+use super::reward::{RewardKind, RewardSpec};
 use crate::pipeline::GraspPlanParams;
 use crate::surface::UgpisParams;
 
@@ -39,8 +39,8 @@ impl ActionMode {
 pub struct ExploreConfig {
     /// How actions move the probe.
     pub action_mode: ActionMode,
-    /// What the reward measures.
-    pub reward: RewardKind,
+    /// What the reward measures: a weighted sum of terms.
+    pub reward: RewardSpec,
     /// Probe sphere radius, metres (5 mm).
     pub probe_radius: f64,
     /// Actions per episode before truncation (the touch budget).
@@ -65,8 +65,9 @@ pub struct ExploreConfig {
     pub ugpis: UgpisParams,
     /// The model-free grasp path of `reward = Grasp`.
     pub grasp: GraspPlanParams,
-    /// With `reward = Recognition`: the episode terminates once the classifier's probability of
-    /// the true object reaches this (in (0, 1]); `None` never ends it early.
+    /// With a classifier (a recognition term in the reward): the episode terminates once the
+    /// classifier's probability of the true object reaches this (in (0, 1]); `None` never ends it
+    /// early.
     pub confidence_threshold: Option<f64>,
 }
 
@@ -74,7 +75,7 @@ impl Default for ExploreConfig {
     fn default() -> Self {
         Self {
             action_mode: ActionMode::Poke,
-            reward: RewardKind::Coverage,
+            reward: RewardSpec::single(RewardKind::Coverage),
             probe_radius: 0.005,
             max_touches: 32,
             n_max: 256,
@@ -131,13 +132,18 @@ impl ExploreConfig {
         }
         if let Some(c) = self.confidence_threshold {
             ensure_arg!(c > 0.0 && c <= 1.0, "confidence_threshold must be in (0, 1], got {c}");
+            ensure_arg!(
+                self.reward.needs_classifier(),
+                "confidence_threshold needs the classifier: add a \"recognition\", \"log_recognition\" \
+                 or \"correct\" term to the reward (weight 0 keeps it out of the sum)"
+            );
         }
         self.grasp.validate()
     }
 
-    /// Whether episodes need the uGPIS variance field (observed, or rewarded).
+    /// Whether episodes need the variance field (observed, or rewarded).
     pub fn needs_variance(&self) -> bool {
-        self.observe_variance || self.reward == RewardKind::Variance
+        self.observe_variance || self.reward.has(RewardKind::Variance)
     }
 
     /// The workspace radius for objects whose largest radius (about the centre of mass) is

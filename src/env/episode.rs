@@ -57,7 +57,8 @@ struct Episode {
     over: bool,
 }
 
-/// The classifier of `reward = Recognition` and each candidate's class index in it.
+/// The classifier of the recognition terms and each candidate's class index in it.
+#[derive(Clone)]
 struct Recognition {
     net: Arc<TriangleNet>,
     class_of: Vec<usize>,
@@ -114,13 +115,14 @@ impl ExploreEnv {
         } else {
             None
         };
-        let recognition = match (config.reward, classifier) {
-            (RewardKind::Recognition, None) => {
+        let recognition = match (config.reward.needs_classifier(), classifier) {
+            (true, None) => {
                 return Err(crate::invalid_arg!(
-                    "reward \"recognition\" needs a classifier (ExploreEnv::with_classifier)"
+                    "reward {:?} needs a classifier (ExploreEnv::with_classifier)",
+                    config.reward.describe()
                 ))
             }
-            (RewardKind::Recognition, Some(net)) => {
+            (true, Some(net)) => {
                 let class_of = objects
                     .iter()
                     .map(|o| {
@@ -159,6 +161,23 @@ impl ExploreEnv {
         self
     }
 
+    /// A new env with the same configuration, objects, classifier and support set (shared, not
+    /// copied), and no episode: what a vectorised env makes its slots of, and what an explicit
+    /// copy of an env is.
+    pub fn spawn(&self) -> Self {
+        Self {
+            config: self.config.clone(),
+            objects: self.objects.clone(),
+            layout: self.layout.clone(),
+            workspace_radius: self.workspace_radius,
+            probe: self.probe,
+            variance: self.variance.clone(),
+            recognition: self.recognition.clone(),
+            support: self.support.clone(),
+            episode: None,
+        }
+    }
+
     /// The configuration.
     pub fn config(&self) -> &ExploreConfig {
         &self.config
@@ -182,7 +201,7 @@ impl ExploreEnv {
     /// Starts an episode with candidate `object` in a pose drawn from `seed`: a uniform SO(3)
     /// rotation (when `random_rotation`) and an offset uniform in the ball of `max_offset`.
     pub fn reset(&mut self, object: usize, seed: u64) -> Result<Observation> {
-        if self.config.reward == RewardKind::Grasp
+        if self.config.reward.has(RewardKind::Grasp)
             && self.config.grasp.source == GraspSource::Model
             && self.support.is_none()
         {
@@ -226,6 +245,11 @@ impl ExploreEnv {
         self.episode.as_ref().ok_or_else(|| FistdError::InvalidState("call reset() before step()".into()))
     }
 
+    /// Whether an episode is under way (reset and not over), so that [`step`](Self::step) can run.
+    pub fn is_running(&self) -> bool {
+        self.episode.as_ref().is_some_and(|e| !e.over)
+    }
+
     /// Applies one action (see [`action`] for its meaning). A rejected action changes nothing.
     pub fn step(&mut self, raw_action: &[f64]) -> Result<StepOutcome> {
         let mode = self.config.action_mode;
@@ -264,6 +288,7 @@ impl ExploreEnv {
             variance.1 = field.remaining_share(state);
         }
         let mut confidence = (0.0, 0.0);
+        let mut correct = false;
         let mut terminated = false;
         if let (Some(r), Some((clf, probs))) = (&self.recognition, &mut ep.recognition) {
             let class = r.class_of[ep.object];
@@ -274,6 +299,7 @@ impl ExploreEnv {
                 *probs = clf.probabilities();
             }
             confidence.1 = f64::from(probs[class]);
+            correct = is_strict_argmax(probs, class);
             terminated = self.config.confidence_threshold.is_some_and(|c| confidence.1 >= c);
         }
         let before = assets.coverage.share(&ep.coverage);
@@ -289,7 +315,7 @@ impl ExploreEnv {
         let truncated = ep.touches >= self.config.max_touches;
         ep.over = truncated || terminated;
         let mut grasp_success = None;
-        if ep.over && self.config.reward == RewardKind::Grasp {
+        if ep.over && self.config.reward.has(RewardKind::Grasp) {
             // The touch has happened: a planning failure (a degenerate GP fit, say) is this
             // episode's outcome, reported in the attempt, not an error that would lose the step.
             let attempt = attempt_grasp(
@@ -304,7 +330,14 @@ impl ExploreEnv {
             grasp_success = Some(attempt.success());
             ep.grasp = Some(attempt);
         }
-        let delta = StepDelta { coverage: (before, after), variance, confidence, grasp_success };
+        let delta = StepDelta {
+            coverage: (before, after),
+            variance,
+            confidence,
+            grasp_success,
+            correct,
+            last: ep.over,
+        };
         let reward = self.config.reward.reward(&delta);
         Ok(StepOutcome {
             observation: self.observe(),
@@ -339,6 +372,11 @@ impl ExploreEnv {
         Ok(&self.episode()?.cloud)
     }
 
+    /// Touches (steps) taken this episode.
+    pub fn touches(&self) -> Result<usize> {
+        Ok(self.episode()?.touches)
+    }
+
     /// The covered share of the object's surface so far.
     pub fn coverage(&self) -> Result<f64> {
         let ep = self.episode()?;
@@ -370,8 +408,21 @@ impl ExploreEnv {
         }))
     }
 
+    /// Whether the classifier's most probable object is the true one (strictly; `None` without a
+    /// classifier).
+    pub fn correct(&self) -> Result<Option<bool>> {
+        let ep = self.episode()?;
+        let (Some(r), Some((_, p))) = (&self.recognition, &ep.recognition) else { return Ok(None) };
+        Ok(Some(is_strict_argmax(p, r.class_of[ep.object])))
+    }
+
     /// The world of the current episode.
     pub fn world(&self) -> Result<&TactileWorld> {
         Ok(&self.episode()?.world)
     }
+}
+
+/// Whether `p[class]` exceeds every other entry (a tie, such as the uniform start, is not).
+fn is_strict_argmax(p: &[f32], class: usize) -> bool {
+    p.iter().enumerate().all(|(i, &q)| i == class || q < p[class])
 }

@@ -2,6 +2,7 @@
 //! observations and rewards. `env/fistd` wraps [`ExploreEnv`] as a Gymnasium env.
 pub mod action;
 pub mod assets;
+pub mod batch;
 pub mod config;
 pub mod contact_buffer;
 pub mod coverage;
@@ -10,7 +11,8 @@ pub mod observation;
 pub mod reward;
 pub mod variance;
 
+pub use batch::{ExploreBatch, SlotCommand, SlotOutcome};
 pub use config::{ActionMode, ExploreConfig};
 pub use episode::{ExploreEnv, RecognitionView, StepOutcome};
 pub use observation::{Observation, ObservationKey};
-pub use reward::RewardKind;
+pub use reward::{RewardKind, RewardSpec};

@@ -6,22 +6,55 @@ use std::sync::{Arc, Mutex, OnceLock, Weak};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
+
+use super::detached;
 use pyo3::types::{PyDict, PyList};
 
 use super::arrays::{f32_array, points_from, rows_f64, vectors_from};
+use super::batch::ExploreBatchCore;
 use super::grasp::{PyGrasp, PyTrialResult};
 use super::mesh::PyMesh;
 use crate::env::assets::{ycb_assets, ObjectAssets};
-use crate::env::{ActionMode, ExploreConfig, ExploreEnv, Observation, RewardKind};
+use crate::env::{ActionMode, ExploreBatch, ExploreConfig, ExploreEnv, Observation, RewardKind, RewardSpec};
 use crate::geometry::pose;
 use crate::invalid_arg;
 use crate::objects::YcbLibrary;
-use crate::pipeline::{GraspPlanParams, GraspSource};
+use crate::pipeline::{GraspAttempt, GraspPlanParams, GraspSource};
 use crate::recognition::classifier::TriangleNet;
 use crate::recognition::support::SupportSet;
 
-/// The classifier's confidence in the true object and its top 5 `(id, probability)`.
-type RecognitionInfo = (f64, Vec<(String, f64)>);
+/// The classifier's confidence in the true object, its top 5 `(id, probability)`, and whether
+/// the true object is the most probable.
+type RecognitionInfo = (f64, Vec<(String, f64)>, bool);
+
+/// A reward given as a name (`"grasp"`) or as weighted terms (`{"recognition": 1.0, ...}`).
+fn reward_spec(reward: &Bound<'_, PyAny>) -> PyResult<RewardSpec> {
+    if let Ok(name) = reward.extract::<String>() {
+        return Ok(RewardSpec::single(RewardKind::parse(&name)?));
+    }
+    if let Ok(d) = reward.cast::<PyDict>() {
+        let mut terms = Vec::with_capacity(d.len());
+        for (k, v) in d.iter() {
+            let name: String = k.extract().map_err(|_| {
+                PyTypeError::new_err(format!(
+                    "reward terms must be named by str, got {}",
+                    k.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+                ))
+            })?;
+            let w: f64 = v.extract().map_err(|_| {
+                PyTypeError::new_err(format!("the weight of reward {name:?} must be a number"))
+            })?;
+            terms.push((name, w));
+        }
+        let refs: Vec<(&str, f64)> = terms.iter().map(|(n, w)| (n.as_str(), *w)).collect();
+        return Ok(RewardSpec::weighted(&refs)?);
+    }
+    Err(PyTypeError::new_err(format!(
+        "reward must be a name ({}) or a dict of names to weights, got {}",
+        RewardKind::NAMES.join(", "),
+        reward.get_type().name()?
+    )))
+}
 
 /// Ray-cast answers: distances and normals.
 type RayHits<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>);
@@ -66,12 +99,27 @@ fn shared_support_set(weights: &Path, lib: &YcbLibrary) -> crate::Result<Arc<Sup
     Ok(support)
 }
 
+/// The grasp attempt as the dict `info["grasp_attempt"]` holds.
+pub(super) fn grasp_attempt_dict<'py>(py: Python<'py>, a: &GraspAttempt) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("source", a.source.name())?;
+    d.set_item("cloud_points", a.cloud_points)?;
+    d.set_item("candidates", a.candidates)?;
+    d.set_item("grasp", a.grasp.clone().map(|inner| PyGrasp { inner }))?;
+    d.set_item("collides", a.collides)?;
+    d.set_item("trial", a.trial.clone().map(|inner| PyTrialResult { inner }))?;
+    d.set_item("failure", a.failure.clone())?;
+    d.set_item("success", a.success())?;
+    d.set_item("recognised", a.recognised.clone())?;
+    Ok(d)
+}
+
 #[pymethods]
 impl ExploreCore {
     /// `objects` holds YCB ids (looked up in `ycb_dir`) and/or `Mesh` objects;
     /// `classifier_weights` (a Triangle-Net safetensors file) is needed by `reward="recognition"`.
     #[new]
-    #[pyo3(signature = (objects, ycb_dir=None, action_mode="poke", reward="coverage", probe_radius=0.005,
+    #[pyo3(signature = (objects, ycb_dir=None, action_mode="poke", reward=None, probe_radius=0.005,
         max_touches=32, n_max=256, max_offset=0.02, random_rotation=true, workspace_radius=None,
         max_step=0.01, coverage_radius=0.01, observe_variance=true, variance_grid=16,
         grasp_source="ugpis", classifier_weights=None, confidence_threshold=None))]
@@ -81,7 +129,7 @@ impl ExploreCore {
         objects: &Bound<'_, PyList>,
         ycb_dir: Option<PathBuf>,
         action_mode: &str,
-        reward: &str,
+        reward: Option<&Bound<'_, PyAny>>,
         probe_radius: f64,
         max_touches: usize,
         n_max: usize,
@@ -98,7 +146,10 @@ impl ExploreCore {
     ) -> PyResult<Self> {
         let config = ExploreConfig {
             action_mode: ActionMode::parse(action_mode)?,
-            reward: RewardKind::parse(reward)?,
+            reward: match reward {
+                Some(r) => reward_spec(r)?,
+                None => RewardSpec::single(RewardKind::Coverage),
+            },
             probe_radius,
             max_touches,
             n_max,
@@ -114,10 +165,11 @@ impl ExploreCore {
             ..Default::default()
         };
         config.validate()?;
-        let plans_on_models = config.reward == RewardKind::Grasp && config.grasp.source == GraspSource::Model;
+        let plans_on_models =
+            config.reward.has(RewardKind::Grasp) && config.grasp.source == GraspSource::Model;
         let library = ycb_dir.map(YcbLibrary::new).transpose()?;
-        let classifier = match (config.reward, &classifier_weights) {
-            (RewardKind::Recognition, Some(path)) => Some(Arc::new(TriangleNet::load(path)?)),
+        let classifier = match (config.reward.needs_classifier(), &classifier_weights) {
+            (true, Some(path)) => Some(Arc::new(TriangleNet::load(path)?)),
             _ => None,
         };
         // grasp_source="model": one CAD model per class of the classifier, from the YCB library.
@@ -127,7 +179,7 @@ impl ExploreCore {
                 return Err(invalid_arg!("grasp_source=\"model\" needs classifier_weights").into())
             }
             (true, _, None) => return Err(invalid_arg!("grasp_source=\"model\" needs ycb_dir").into()),
-            (true, Some(path), Some(lib)) => Some(py.detach(|| shared_support_set(path, lib))?),
+            (true, Some(path), Some(lib)) => Some(detached(py, || shared_support_set(path, lib))?),
         };
         let mut assets: Vec<Arc<ObjectAssets>> = Vec::new();
         let mut ids = Vec::new();
@@ -136,7 +188,7 @@ impl ExploreCore {
                 let lib = library.as_ref().ok_or_else(|| {
                     PyTypeError::new_err("YCB ids need ycb_dir (fistd.objects finds it for you)")
                 })?;
-                assets.push(py.detach(|| ycb_assets(lib, &id, coverage_radius))?);
+                assets.push(detached(py, || ycb_assets(lib, &id, coverage_radius))?);
                 ids.push(id);
             } else if let Ok(mesh) = item.cast::<PyMesh>() {
                 let m = mesh.get();
@@ -181,7 +233,8 @@ impl ExploreCore {
 
     /// Starts an episode with candidate `object` and pose seed `seed`; returns the observation.
     fn reset<'py>(&mut self, py: Python<'py>, object: usize, seed: u64) -> PyResult<Bound<'py, PyDict>> {
-        let obs = self.env.reset(object, seed)?;
+        let env = &mut self.env;
+        let obs = detached(py, || env.reset(object, seed))?;
         observation_dict(py, &self.env, obs)
     }
 
@@ -191,7 +244,9 @@ impl ExploreCore {
         py: Python<'py>,
         action: Vec<f64>,
     ) -> PyResult<(Bound<'py, PyDict>, f64, bool, bool)> {
-        let out = self.env.step(&action)?;
+        let env = &mut self.env;
+        // The GIL is released: a step with the grasp reward's trial takes up to a second or so.
+        let out = detached(py, || env.step(&action))?;
         Ok((observation_dict(py, &self.env, out.observation)?, out.reward, out.terminated, out.truncated))
     }
 
@@ -207,23 +262,41 @@ impl ExploreCore {
     /// `failure` (why there was no trial, or None) and `recognised` (with `grasp_source="model"`:
     /// the support-set object planned on, None when uGPIS was); None before.
     fn grasp_attempt<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        let Some(a) = self.env.grasp_attempt()? else { return Ok(None) };
-        let d = PyDict::new(py);
-        d.set_item("source", a.source.name())?;
-        d.set_item("cloud_points", a.cloud_points)?;
-        d.set_item("candidates", a.candidates)?;
-        d.set_item("grasp", a.grasp.clone().map(|inner| PyGrasp { inner }))?;
-        d.set_item("collides", a.collides)?;
-        d.set_item("trial", a.trial.clone().map(|inner| PyTrialResult { inner }))?;
-        d.set_item("failure", a.failure.clone())?;
-        d.set_item("success", a.success())?;
-        d.set_item("recognised", a.recognised.clone())?;
-        Ok(Some(d))
+        match self.env.grasp_attempt()? {
+            Some(a) => Ok(Some(grasp_attempt_dict(py, a)?)),
+            None => Ok(None),
+        }
     }
 
-    /// With `reward="recognition"`: `(confidence in the true object, [(id, probability)] top 5)`.
+    /// Touches (steps) taken this episode.
+    fn touches(&self) -> PyResult<usize> {
+        Ok(self.env.touches()?)
+    }
+
+    /// With a classifier (a recognition term in the reward): `(confidence in the true object,
+    /// [(id, probability)] top 5, whether the true object is the strictly most probable)`.
     fn recognition(&self) -> PyResult<Option<RecognitionInfo>> {
-        Ok(self.env.recognition()?.map(|v| (v.confidence, v.top5)))
+        let correct = self.env.correct()?.unwrap_or(false);
+        Ok(self.env.recognition()?.map(|v| (v.confidence, v.top5, correct)))
+    }
+
+    /// The reward as the env computes it: `[(term, weight)]`.
+    fn reward_terms(&self) -> Vec<(&'static str, f64)> {
+        self.env.config().reward.terms().iter().map(|(k, w)| (k.name(), *w)).collect()
+    }
+
+    /// `n` new envs with this one's configuration, objects, classifier and support set (shared),
+    /// stepped together: the native half of `TactileExploreVectorEnv`.
+    fn batch(&self, n: usize) -> PyResult<ExploreBatchCore> {
+        crate::ensure_arg!((1..=4096).contains(&n), "num_envs must be in 1..=4096, got {n}");
+        let batch = ExploreBatch::new((0..n).map(|_| self.env.spawn()).collect())?;
+        Ok(ExploreBatchCore { batch, ids: self.ids.clone() })
+    }
+
+    /// A new env with the same configuration and shared assets, and no episode (what
+    /// `copy.copy(env)` makes).
+    fn spawn(&self) -> Self {
+        Self { env: self.env.spawn(), ids: self.ids.clone() }
     }
 
     /// Everything sensed so far, world metres: `points`, `normals` (N, 3) and `free` (M, 3).
@@ -263,7 +336,7 @@ impl ExploreCore {
             d.len()
         );
         let world = self.env.world()?;
-        let (dist, normals): (Vec<f64>, Vec<[f64; 3]>) = py.detach(|| {
+        let (dist, normals): (Vec<f64>, Vec<[f64; 3]>) = detached(py, || {
             o.iter()
                 .zip(&d)
                 .map(|(o, d)| {
@@ -294,7 +367,7 @@ impl ExploreCore {
             d.len()
         );
         let world = self.env.world()?;
-        let dist: Vec<f64> = py.detach(|| {
+        let dist: Vec<f64> = detached(py, || {
             o.iter()
                 .zip(&d)
                 .map(|(o, d)| {

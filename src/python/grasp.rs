@@ -2,6 +2,8 @@
 use nalgebra::{Point3, Vector3};
 use numpy::{PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
+
+use super::detached;
 use pyo3::types::PyDict;
 
 use super::arrays::{points_from, rows_f64, vectors_from};
@@ -324,7 +326,7 @@ fn grasp_detect(
         Some(c) if c.len() == 3 => Some(Point3::new(c[0], c[1], c[2])),
         Some(c) => return Err(invalid_arg!("com must have 3 numbers (x, y, z), got {}", c.len()).into()),
     };
-    let grasps = py.detach(|| -> Result<Vec<Grasp>> {
+    let grasps = detached(py, || -> Result<Vec<Grasp>> {
         let cloud = GraspCloud::new(pts, nrm)?;
         detect(&cloud, com.as_ref(), &params)
     })?;
@@ -345,7 +347,7 @@ fn grasp_trial(
     let object_pose = from_array(&object_pose)?;
     let model = mesh.model.clone();
     let g = grasp.inner.clone();
-    let inner = py.detach(|| run_trial(&model, &object_pose, &g.pose, g.opening, &params))?;
+    let inner = detached(py, || run_trial(&model, &object_pose, &g.pose, g.opening, &params))?;
     Ok(PyTrialResult { inner })
 }
 
@@ -363,7 +365,7 @@ fn grasp_collides(
     let object_pose = from_array(&object_pose)?;
     let model = mesh.model.clone();
     let gr = grasp.inner.clone();
-    Ok(py.detach(|| {
+    Ok(detached(py, || {
         let shape = convex_decomposition(&model.mesh);
         gripper_collides(&g, &gr.pose, gr.opening, &shape, &object_pose)
     }))

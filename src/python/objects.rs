@@ -4,6 +4,8 @@ use std::sync::Arc;
 
 use pyo3::prelude::*;
 
+use super::detached;
+
 use super::mesh::PyMesh;
 use crate::objects::{catalog, ObjectModel, YcbLibrary};
 
@@ -34,13 +36,13 @@ pub fn ycb_catalog(ycb_dir: PathBuf) -> PyResult<Vec<(&'static str, f64, bool)>>
 #[pyfunction]
 pub fn ycb_load(py: Python<'_>, ycb_dir: PathBuf, object_id: &str) -> PyResult<PyMesh> {
     let lib = YcbLibrary::new(ycb_dir)?;
-    let model = py.detach(|| lib.load(object_id))?;
+    let model = detached(py, || lib.load(object_id))?;
     Ok(PyMesh { model: Arc::new(model) })
 }
 
 /// Loads any STL/OBJ/PLY file as an object of `mass` kg.
 #[pyfunction]
 pub fn load_file(py: Python<'_>, path: PathBuf, mass: f64) -> PyResult<PyMesh> {
-    let model = py.detach(|| ObjectModel::from_file(&path, mass))?;
+    let model = detached(py, || ObjectModel::from_file(&path, mass))?;
     Ok(PyMesh { model: Arc::new(model) })
 }

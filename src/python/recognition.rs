@@ -8,6 +8,8 @@ use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
 
+use super::detached;
+
 use super::arrays::{f32_array, points_from, vectors_from};
 use super::mesh::PyMesh;
 use crate::recognition::augment::{AugmentParams, Augmenter};
@@ -53,7 +55,7 @@ fn augment_samples<'py>(
     let model = mesh.get().model.clone();
     let params =
         AugmentParams { partial, rotate, n_points, expand_ratio, erode_ratio, ..AugmentParams::default() };
-    let (p, nn) = py.detach(|| -> Result<(Vec<f32>, Vec<f32>)> {
+    let (p, nn) = detached(py, || -> Result<(Vec<f32>, Vec<f32>)> {
         params.validate()?;
         let aug = Augmenter::new(&model.mesh)?;
         let mut rng = Rng::new(seed);
@@ -165,7 +167,7 @@ fn batch_descriptors<'py>(
                 .collect()
         })
         .collect();
-    let out = py.detach(|| -> Result<Vec<f32>> {
+    let out = detached(py, || -> Result<Vec<f32>> {
         let mut rng = Rng::new(seed);
         let mut out = Vec::with_capacity(b * np * triplets_per_point * DESCRIPTOR_LEN);
         for (pp, nn) in pv.iter().zip(&nv) {
@@ -214,7 +216,7 @@ impl PyTriangleNet {
         let d = desc.as_array();
         ensure_arg!(d.ncols() == DESCRIPTOR_LEN, "descriptors must be (T, {DESCRIPTOR_LEN})");
         let flat: Vec<f32> = d.iter().copied().collect();
-        let l = py.detach(|| self.net.logits_from_descriptors(&flat))?;
+        let l = detached(py, || self.net.logits_from_descriptors(&flat))?;
         Ok(PyArray1::from_vec(py, l))
     }
 
@@ -228,7 +230,7 @@ impl PyTriangleNet {
         seed: u64,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let (p, n) = cloud(&points, &normals)?;
-        let pr = py.detach(|| self.net.classify(&p, &n, seed))?;
+        let pr = detached(py, || self.net.classify(&p, &n, seed))?;
         Ok(PyArray1::from_vec(py, pr))
     }
 
@@ -482,7 +484,7 @@ impl PyTargets {
             "indices must be below {}",
             self.targets.len()
         );
-        py.detach(|| {
+        detached(py, || {
             use rayon::prelude::*;
             idx.par_iter().for_each(|&i| self.targets[i].prepare());
         });
@@ -503,7 +505,7 @@ impl PyTargets {
             "indices must be below {}",
             self.targets.len()
         );
-        let regs = py.detach(|| {
+        let regs = detached(py, || {
             use rayon::prelude::*;
             indices
                 .par_iter()

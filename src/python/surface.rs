@@ -7,6 +7,8 @@ use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
 
+use super::detached;
+
 use super::arrays::{points_from, rows_f64};
 use crate::geometry::{io, TriMesh as GeoMesh};
 use crate::surface::{
@@ -70,13 +72,13 @@ impl PyGp {
         let x = pts("x", &x)?;
         let y = y.as_slice()?.to_vec();
         let h = GpHyper { lengthscale, outputscale, noise, mean };
-        Ok(PyGp { gp: py.detach(|| ExactGp::fit(&x, &y, h))? })
+        Ok(PyGp { gp: detached(py, || ExactGp::fit(&x, &y, h))? })
     }
 
     /// `(mean, latent variance)` at `(M, 3)` query points.
     fn predict<'py>(&self, py: Python<'py>, xq: PyReadonlyArray2<'py, f64>) -> PyResult<MeanVar<'py>> {
         let q = pts("xq", &xq)?;
-        let (m, v) = py.detach(|| self.gp.predict(&q))?;
+        let (m, v) = detached(py, || self.gp.predict(&q))?;
         Ok((vec1(py, m), vec1(py, v)))
     }
 
@@ -87,18 +89,18 @@ impl PyGp {
         xq: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = pts("xq", &xq)?;
-        let g = py.detach(|| self.gp.mean_gradient(&q))?;
+        let g = detached(py, || self.gp.mean_gradient(&q))?;
         Ok(rows(py, &g))
     }
 
     fn log_marginal_likelihood(&self, py: Python<'_>) -> f64 {
-        py.detach(|| self.gp.log_marginal_likelihood())
+        detached(py, || self.gp.log_marginal_likelihood())
     }
 
     /// `(lml, gradient)` with the gradient w.r.t. `[raw_lengthscale, raw_outputscale,
     /// raw_noise, mean]` (GPyTorch's softplus parametrisation).
     fn lml_and_grad<'py>(&self, py: Python<'py>) -> (f64, Bound<'py, PyArray1<f64>>) {
-        let (l, g) = py.detach(|| self.gp.lml_and_grad());
+        let (l, g) = detached(py, || self.gp.lml_and_grad());
         (l, vec1(py, g.to_vec()))
     }
 
@@ -112,7 +114,7 @@ impl PyGp {
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let opts = TrainOptions { epochs, lr, train_mean, ..Default::default() };
         let (x, y, h) = (self.gp.inputs().to_vec(), self.gp.targets().to_vec(), self.gp.hyper());
-        let (gp, rep) = py.detach(|| ExactGp::train(&x, &y, h, opts))?;
+        let (gp, rep) = detached(py, || ExactGp::train(&x, &y, h, opts))?;
         self.gp = gp;
         Ok(vec1(py, rep.losses))
     }
@@ -133,7 +135,7 @@ impl PyGp {
     ) -> PyResult<()> {
         let h = GpHyper { lengthscale, outputscale, noise, mean };
         let gp = &mut self.gp;
-        Ok(py.detach(|| gp.set_hyper(h))?)
+        Ok(detached(py, || gp.set_hyper(h))?)
     }
 
     fn jitter(&self) -> f64 {
@@ -163,7 +165,7 @@ impl PyGp {
         let x = pts("x", &x)?;
         let y = y.as_slice()?.to_vec();
         let gp = &mut self.gp;
-        Ok(py.detach(|| gp.update(&remove, &x, &y))?)
+        Ok(detached(py, || gp.update(&remove, &x, &y))?)
     }
 
     #[pyo3(signature = (q, dtype="float64"))]
@@ -175,7 +177,7 @@ impl PyGp {
     ) -> PyResult<()> {
         let (q, precision) = (pts("q", &q)?, cache_precision(dtype)?);
         let gp = &mut self.gp;
-        Ok(py.detach(|| gp.set_variance_grid_with(&q, precision))?)
+        Ok(detached(py, || gp.set_variance_grid_with(&q, precision))?)
     }
 
     fn grid_variance<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
@@ -317,12 +319,12 @@ impl PyUgpis {
             lr,
             extract: ExtractOptions::default(),
         };
-        Ok(PyUgpis { m: py.detach(|| Ugpis::fit(&c, &f, params))? })
+        Ok(PyUgpis { m: detached(py, || Ugpis::fit(&c, &f, params))? })
     }
 
     fn predict<'py>(&self, py: Python<'py>, xq: PyReadonlyArray2<'py, f64>) -> PyResult<MeanVar<'py>> {
         let q = pts("xq", &xq)?;
-        let (m, v) = py.detach(|| self.m.gp().predict(&q))?;
+        let (m, v) = detached(py, || self.m.gp().predict(&q))?;
         Ok((vec1(py, m), vec1(py, v)))
     }
 
@@ -332,7 +334,7 @@ impl PyUgpis {
         xq: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = pts("xq", &xq)?;
-        let n = py.detach(|| self.m.normals(&q))?;
+        let n = detached(py, || self.m.normals(&q))?;
         Ok(rows(py, &n))
     }
 
@@ -344,7 +346,7 @@ impl PyUgpis {
         seed: u64,
     ) -> PyResult<PySurfaceMesh> {
         let opts = extract_opts(resolution, n_points, seed)?;
-        let s = py.detach(|| self.m.reconstruct_with(&opts))?;
+        let s = detached(py, || self.m.reconstruct_with(&opts))?;
         Ok(PySurfaceMesh { s })
     }
 
@@ -356,7 +358,7 @@ impl PyUgpis {
         seed: u64,
     ) -> PyResult<PointsNormals<'py>> {
         let opts = extract_opts(resolution, n, seed)?;
-        let s = py.detach(|| self.m.reconstruct_with(&opts))?;
+        let s = detached(py, || self.m.reconstruct_with(&opts))?;
         Ok((rows(py, &s.points), rows(py, &s.normals)))
     }
 
@@ -370,7 +372,7 @@ impl PyUgpis {
         let c = pts("points", &points)?;
         let f = opt_pts("free", &free)?;
         let m = &mut self.m;
-        Ok(py.detach(|| m.add_observations(&c, &f))?)
+        Ok(detached(py, || m.add_observations(&c, &f))?)
     }
 
     #[pyo3(signature = (q, dtype="float64"))]
@@ -382,7 +384,7 @@ impl PyUgpis {
     ) -> PyResult<()> {
         let (q, precision) = (pts("q", &q)?, cache_precision(dtype)?);
         let m = &mut self.m;
-        Ok(py.detach(|| m.gp_mut().set_variance_grid_with(&q, precision))?)
+        Ok(detached(py, || m.gp_mut().set_variance_grid_with(&q, precision))?)
     }
 
     fn grid_variance<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
@@ -455,12 +457,12 @@ impl PyGpis {
             lr,
             extract: ExtractOptions::default(),
         };
-        Ok(PyGpis { m: py.detach(|| Gpis::fit(&p, &n, params))? })
+        Ok(PyGpis { m: detached(py, || Gpis::fit(&p, &n, params))? })
     }
 
     fn predict<'py>(&self, py: Python<'py>, xq: PyReadonlyArray2<'py, f64>) -> PyResult<MeanVar<'py>> {
         let q = pts("xq", &xq)?;
-        let (m, v) = py.detach(|| self.m.gp().predict(&q))?;
+        let (m, v) = detached(py, || self.m.gp().predict(&q))?;
         Ok((vec1(py, m), vec1(py, v)))
     }
 
@@ -472,7 +474,7 @@ impl PyGpis {
         seed: u64,
     ) -> PyResult<PySurfaceMesh> {
         let opts = extract_opts(resolution, n_points, seed)?;
-        let s = py.detach(|| self.m.reconstruct_with(&opts))?;
+        let s = detached(py, || self.m.reconstruct_with(&opts))?;
         Ok(PySurfaceMesh { s })
     }
 
@@ -484,7 +486,7 @@ impl PyGpis {
         seed: u64,
     ) -> PyResult<PointsNormals<'py>> {
         let opts = extract_opts(resolution, n, seed)?;
-        let s = py.detach(|| self.m.reconstruct_with(&opts))?;
+        let s = detached(py, || self.m.reconstruct_with(&opts))?;
         Ok((rows(py, &s.points), rows(py, &s.normals)))
     }
 
@@ -512,7 +514,7 @@ fn marching_cubes(
         // a reflection, so each face's winding is reversed to keep it facing the low side.
         let r = |v: [f64; 3]| [v[2], v[1], v[0]];
         let grid = Grid3 { origin: r(origin), spacing: r(spacing), dims: [nz, ny, nx] };
-        let mut m = py.detach(|| mc(c_order, &grid, level))?;
+        let mut m = detached(py, || mc(c_order, &grid, level))?;
         m.vertices.iter_mut().for_each(|v| *v = r(*v));
         m.faces.iter_mut().for_each(|f| f.swap(1, 2));
         m
@@ -526,7 +528,7 @@ fn marching_cubes(
             }
         }
         let grid = Grid3 { origin, spacing, dims: [nx, ny, nz] };
-        py.detach(|| mc(&values, &grid, level))?
+        detached(py, || mc(&values, &grid, level))?
     };
     let vertex_normals = mesh.vertex_normals();
     Ok(PySurfaceMesh { s: ImplicitSurface { level, mesh, vertex_normals, ..Default::default() } })

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -110,7 +110,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         object_id: ObjectSpec = "025_mug",
         objects: Sequence[ObjectSpec] | str | None = None,
         action_mode: str = "poke",
-        reward: str = "coverage",
+        reward: str | Mapping[str, float] = "coverage",
         probe_radius: float = 0.005,
         max_touches: int = 32,
         n_max: int = 256,
@@ -143,8 +143,13 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         for c in candidates:
             if isinstance(c, str) and c not in library.available():
                 library.load(c)  # raises KeyError naming the closest valid ids
-        needs_net = reward == "recognition" or (reward == "grasp" and grasp_source == "model")
-        if needs_net and classifier_weights is None:
+        if isinstance(reward, Mapping):
+            reward = {str(k): v for k, v in reward.items()}
+        elif not isinstance(reward, str):
+            raise TypeError(
+                f"reward must be a name or a dict of names to weights, got {type(reward).__name__}"
+            )
+        if classifier_weights is None:  # loaded only when a reward term needs it
             from fistd.recognition import DEFAULT_WEIGHTS
 
             classifier_weights = str(DEFAULT_WEIGHTS)
@@ -209,14 +214,33 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "object_pose": np.array(pose, dtype=np.float64),
             "n_contacts": n_contacts,
             "coverage": coverage,
+            "touches": self._core.touches(),
         }
         recognition = self._core.recognition()
         if recognition is not None:
-            info["confidence"], info["top5"] = recognition
+            info["confidence"], info["top5"], info["correct"] = recognition
         attempt = self._core.grasp_attempt()
         if attempt is not None:
             info["grasp_attempt"] = attempt
         return info
+
+    @property
+    def reward_terms(self) -> dict[str, float]:
+        """The reward as computed: ``{term: weight}``."""
+        return dict(self._core.reward_terms())
+
+    def __copy__(self) -> TactileExploreEnv:
+        """A new env with the same arguments and shared (read-only) meshes and classifier, and no
+        episode: call ``reset``. Stepping it never affects this env."""
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        new._core = self._core.spawn()
+        new._np_random = None
+        new._started = False
+        return new
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> TactileExploreEnv:
+        return self.__copy__()
 
     def tactile_cloud(self) -> dict[str, np.ndarray]:
         """Everything sensed this episode, world metres: ``points``, ``normals`` (N, 3) and

@@ -1,0 +1,215 @@
+//! N exploration envs stepped together, in parallel over the cores (EnvPool-style): the native
+//! half of `fistd.TactileExploreVectorEnv`.
+//!
+//! A batch step validates every action first, so a bad action anywhere changes nothing anywhere;
+//! then each slot either steps or — when the caller asks, for the autoreset modes of Gymnasium's
+//! vector API — starts a new episode, all slots at once on the process's thread pool
+//! ([`crate::parallel`]). Each slot keeps its last observation, so the caller reads the stacked
+//! arrays once per batch step.
+use rayon::prelude::*;
+
+use super::action;
+use super::episode::ExploreEnv;
+use super::observation::{KeySpec, Observation};
+use crate::error::{FistdError, Result};
+
+/// What one slot does in a batch step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SlotCommand {
+    /// Apply the slot's row of the action batch.
+    Step,
+    /// Start a new episode with this candidate object and pose seed (the action row is ignored).
+    Reset {
+        /// Candidate object index.
+        object: usize,
+        /// Pose seed.
+        seed: u64,
+    },
+}
+
+/// What happened in one slot.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SlotOutcome {
+    /// The step's reward (0 for a reset).
+    pub reward: f64,
+    /// Whether the episode terminated.
+    pub terminated: bool,
+    /// Whether the episode was truncated (touch budget spent).
+    pub truncated: bool,
+    /// Whether the slot was reset instead of stepped.
+    pub reset: bool,
+}
+
+/// N envs with the same spaces.
+pub struct ExploreBatch {
+    envs: Vec<ExploreEnv>,
+    last: Vec<Option<Observation>>,
+}
+
+impl ExploreBatch {
+    /// A batch over `envs` (at least one, all with the same observation and action spaces).
+    pub fn new(envs: Vec<ExploreEnv>) -> Result<Self> {
+        let first = envs.first().ok_or_else(|| crate::invalid_arg!("a batch needs at least one env"))?;
+        let (specs, dim) = (first.observation_specs().to_vec(), first.config().action_mode.action_dim());
+        for (i, e) in envs.iter().enumerate() {
+            crate::ensure_arg!(
+                e.observation_specs() == specs.as_slice() && e.config().action_mode.action_dim() == dim,
+                "env {i} of the batch has other spaces than env 0"
+            );
+        }
+        let last = vec![None; envs.len()];
+        Ok(Self { envs, last })
+    }
+
+    /// Number of slots.
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Whether the batch has no slots (never: [`new`](Self::new) refuses).
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+
+    /// The slots' envs.
+    pub fn envs(&self) -> &[ExploreEnv] {
+        &self.envs
+    }
+
+    /// The observation spaces (every slot's).
+    pub fn observation_specs(&self) -> &[KeySpec] {
+        self.envs[0].observation_specs()
+    }
+
+    /// The action length.
+    pub fn action_dim(&self) -> usize {
+        self.envs[0].config().action_mode.action_dim()
+    }
+
+    /// Each slot's last observation (`None` before its first reset).
+    pub fn observations(&self) -> &[Option<Observation>] {
+        &self.last
+    }
+
+    /// Resets the slots `(slot, object, seed)` in parallel. Everything is checked first; on an
+    /// error nothing changed.
+    pub fn reset(&mut self, which: &[(usize, usize, u64)]) -> Result<()> {
+        let mut commands = vec![SlotCommand::Step; self.len()];
+        let mut touched = vec![false; self.len()];
+        for &(slot, object, seed) in which {
+            crate::ensure_arg!(slot < self.len(), "slot {slot} is out of range; valid: 0..{}", self.len());
+            crate::ensure_arg!(!touched[slot], "slot {slot} is reset twice in one call");
+            touched[slot] = true;
+            commands[slot] = SlotCommand::Reset { object, seed };
+        }
+        self.check_objects(&commands)?;
+        let envs = &mut self.envs;
+        let results: Vec<Option<Result<Observation>>> = crate::parallel::install(|| {
+            envs.par_iter_mut()
+                .zip(&commands)
+                .zip(&touched)
+                .with_max_len(1)
+                .map(|((env, c), &t)| match (*c, t) {
+                    (SlotCommand::Reset { object, seed }, true) => Some(env.reset(object, seed)),
+                    _ => None,
+                })
+                .collect()
+        });
+        for (slot, r) in results.into_iter().enumerate() {
+            if let Some(r) = r {
+                self.last[slot] = Some(r?);
+            }
+        }
+        Ok(())
+    }
+
+    fn check_objects(&self, commands: &[SlotCommand]) -> Result<()> {
+        for (slot, c) in commands.iter().enumerate() {
+            if let SlotCommand::Reset { object, .. } = *c {
+                let n = self.envs[slot].objects().len();
+                crate::ensure_arg!(
+                    object < n,
+                    "slot {slot}: object index {object} is out of range; valid: 0..{n}"
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// One batch step: `actions` holds one row of [`action_dim`](Self::action_dim) numbers per
+    /// slot (row-major); `commands[i]` says whether slot `i` steps or resets. Every stepping
+    /// slot's action and episode are checked before any slot changes, so an error here changes
+    /// nothing. A failure inside one slot's step (which leaves that slot's episode as it was) is
+    /// reported as an error naming the slot, after the other slots have stepped.
+    pub fn step(&mut self, actions: &[f64], commands: &[SlotCommand]) -> Result<Vec<SlotOutcome>> {
+        let (n, dim) = (self.len(), self.action_dim());
+        crate::ensure_arg!(commands.len() == n, "the batch has {n} slots, got {} commands", commands.len());
+        crate::ensure_arg!(
+            actions.len() == n * dim,
+            "the actions must have shape ({n}, {dim}), got {} numbers",
+            actions.len()
+        );
+        self.check_objects(commands)?;
+        for (slot, (c, row)) in commands.iter().zip(actions.chunks_exact(dim)).enumerate() {
+            if *c == SlotCommand::Step {
+                action::clipped(row, dim).map_err(|e| crate::invalid_arg!("slot {slot}: {e}"))?;
+                if !self.envs[slot].is_running() {
+                    return Err(FistdError::InvalidState(format!(
+                        "slot {slot}: its episode is over or was never started; reset it (autoreset does this)"
+                    )));
+                }
+            }
+        }
+        let envs = &mut self.envs;
+        let results: Vec<Result<(Observation, SlotOutcome)>> = crate::parallel::install(|| {
+            envs.par_iter_mut()
+                .zip(commands)
+                .zip(actions.par_chunks_exact(dim))
+                .with_max_len(1)
+                .map(|((env, c), row)| match *c {
+                    SlotCommand::Step => env.step(row).map(|o| {
+                        let out = SlotOutcome {
+                            reward: o.reward,
+                            terminated: o.terminated,
+                            truncated: o.truncated,
+                            reset: false,
+                        };
+                        (o.observation, out)
+                    }),
+                    SlotCommand::Reset { object, seed } => env
+                        .reset(object, seed)
+                        .map(|o| (o, SlotOutcome { reset: true, ..Default::default() })),
+                })
+                .collect()
+        });
+        let mut outcomes = Vec::with_capacity(n);
+        let mut first_error = None;
+        for (slot, r) in results.into_iter().enumerate() {
+            match r {
+                Ok((obs, out)) => {
+                    self.last[slot] = Some(obs);
+                    outcomes.push(out);
+                }
+                Err(e) => {
+                    first_error.get_or_insert_with(|| (slot, e));
+                    outcomes.push(SlotOutcome::default());
+                }
+            }
+        }
+        if let Some((slot, e)) = first_error {
+            return Err(match e {
+                FistdError::InvalidArgument(m) => FistdError::InvalidArgument(format!("slot {slot}: {m}")),
+                FistdError::Numerical(m) => FistdError::Numerical(format!("slot {slot}: {m}")),
+                other => FistdError::InvalidState(format!("slot {slot}: {other}")),
+            });
+        }
+        Ok(outcomes)
+    }
+
+    /// The slot's env (for its `info`).
+    pub fn env(&self, slot: usize) -> Result<&ExploreEnv> {
+        self.envs
+            .get(slot)
+            .ok_or_else(|| crate::invalid_arg!("slot {slot} is out of range; valid: 0..{}", self.len()))
+    }
+}

@@ -1,0 +1,152 @@
+"""The native vectorised env: the same episodes as N single envs, Gymnasium's autoreset modes,
+errors that change nothing, the SB3 adapter, and fork safety (AsyncVectorEnv, SubprocVecEnv)."""
+
+import subprocess
+import sys
+import textwrap
+
+import fistd
+import gymnasium as gym
+import numpy as np
+import pytest
+from fistd.policies import SpreadPokes
+
+KW = dict(object_id="025_mug", max_touches=6, n_max=16)
+
+
+def test_make_vec_returns_the_native_vector_env():
+    v = gym.make_vec("fistd/TactileExplore-v0", num_envs=3, **KW)
+    assert isinstance(v, fistd.TactileExploreVectorEnv)
+    assert v.observation_space["variance"].shape == (3, 16, 16, 16)
+    obs, _ = v.reset(seed=0)
+    assert v.observation_space.contains(obs)
+
+
+@pytest.mark.parametrize("mode,dim", [("poke", 4), ("move", 3)])
+def test_slots_equal_single_envs_under_next_step_autoreset(mode, dim):
+    """Slot i under seed s is TactileExploreEnv under seed s + i, across autoresets."""
+    kw = dict(KW, action_mode=mode, objects=["025_mug", "011_banana", "037_scissors"], reward="variance")
+    v = fistd.TactileExploreVectorEnv(3, **kw)
+    singles = [gym.make("fistd/TactileExplore-v0", **kw) for _ in range(3)]
+    obs, info = v.reset(seed=10)
+    ref = [e.reset(seed=10 + i) for i, e in enumerate(singles)]
+    for i, (o, inf) in enumerate(ref):
+        assert info["object_id"][i] == inf["object_id"]
+        for k in o:
+            np.testing.assert_array_equal(obs[k][i], o[k])
+    rng = np.random.default_rng(1)
+    done = np.zeros(3, bool)
+    for _ in range(20):
+        a = rng.uniform(-1, 1, (3, dim)).astype(np.float32)
+        obs, r, term, trunc, info = v.step(a)
+        for i, e in enumerate(singles):
+            if done[i]:
+                o, inf = e.reset()
+                ri, ti, tri = 0.0, False, False
+            else:
+                o, ri, ti, tri, inf = e.step(a[i])
+            assert (r[i], term[i], trunc[i]) == (ri, ti, tri)
+            assert info["object_id"][i] == inf["object_id"] and info["n_contacts"][i] == inf["n_contacts"]
+            for k in o:
+                np.testing.assert_array_equal(obs[k][i], o[k])
+        done = term | trunc
+
+
+def test_same_step_autoreset_reports_the_final_observation():
+    v = fistd.TactileExploreVectorEnv(2, autoreset_mode="same_step", **KW)
+    single = gym.make("fistd/TactileExplore-v0", **KW)
+    v.reset(seed=3)
+    o, _ = single.reset(seed=3)
+    policy = SpreadPokes(6, seed=0)
+    for t in range(6):
+        a = policy(None)
+        obs, r, term, trunc, info = v.step(np.stack([a, a]))
+        o, *_, inf = single.step(a)
+    assert trunc.all() and "final_obs" in info and info["_final_obs"].all()
+    for k in o:
+        np.testing.assert_array_equal(info["final_obs"][0][k], o[k])
+    assert info["final_info"]["n_contacts"][0] == inf["n_contacts"]
+    assert np.all(obs["mask"] == 0) and np.all(info["touches"] == 0)  # the new episodes
+
+
+def test_disabled_autoreset_needs_an_explicit_reset():
+    v = fistd.TactileExploreVectorEnv(2, autoreset_mode="disabled", **KW)
+    v.reset(seed=0)
+    for _ in range(6):
+        *_, trunc, _ = v.step(np.zeros((2, 4), np.float32))
+    assert trunc.all()
+    with pytest.raises(RuntimeError, match="slot 0.*reset"):
+        v.step(np.zeros((2, 4), np.float32))
+    obs, info = v.reset(options={"reset_mask": np.array([True, False])})
+    assert info["touches"].tolist() == [0, 6]
+    with pytest.raises(RuntimeError, match="slot 1"):
+        v.step(np.zeros((2, 4), np.float32))
+
+
+def test_a_bad_action_in_one_slot_changes_nothing():
+    v = fistd.TactileExploreVectorEnv(3, **KW)
+    obs, _ = v.reset(seed=0)
+    a = np.zeros((3, 4), np.float32)
+    a[2, 1] = np.nan
+    with pytest.raises(ValueError, match="slot 2.*finite"):
+        v.step(a)
+    with pytest.raises(ValueError, match=r"shape \(3, 4\)"):
+        v.step(np.zeros((2, 4)))
+    after = v._core.observations()
+    for k in obs:
+        np.testing.assert_array_equal(after[k], obs[k])
+    _, _, _, _, info = v.step(np.zeros((3, 4), np.float32))
+    assert info["touches"].tolist() == [1, 1, 1]
+
+
+def test_sb3_adapter_trains_ppo_and_reports_episodes():
+    from fistd.agents.sb3 import make_sb3_vec_env
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    venv = VecMonitor(make_sb3_vec_env(4, seed=0, **KW, observe_variance=False))
+    model = PPO("MultiInputPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(256)
+    assert len(model.ep_info_buffer) > 0 and all(e["l"] == 6 for e in model.ep_info_buffer)
+    obs = venv.reset()
+    _, _, dones, infos = venv.step(np.zeros((4, 4), np.float32))
+    assert not dones.any() and infos[0]["touches"] == 1
+
+
+FORK_SCRIPT = """
+import multiprocessing as mp, numpy as np, gymnasium as gym, fistd
+from fistd.policies import SpreadPokes
+kw = dict(object_id="025_mug", max_touches=12, reward="grasp", observe_variance=False)
+# The parent runs parallel code on the extension's thread pool before forking.
+v = fistd.TactileExploreVectorEnv(2, **kw)
+v.reset(seed=0)
+for _ in range(12):
+    v.step(np.stack([SpreadPokes(12, seed=i)(None) for i in range(2)]))
+if "{kind}" == "gymnasium":
+    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("fistd/TactileExplore-v0", **kw)] * 2, context="fork")
+    envs.reset(seed=1)
+    for _ in range(12):
+        obs, r, *_ = envs.step(np.stack([SpreadPokes(12, seed=i)(None) for i in range(2)]))
+else:
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+    envs = make_vec_env("fistd/TactileExplore-v0", n_envs=2, env_kwargs=kw, vec_env_cls=SubprocVecEnv,
+                        vec_env_kwargs=dict(start_method="fork"))
+    envs.reset()
+    for _ in range(12):
+        obs, r, *_ = envs.step(np.stack([SpreadPokes(12, seed=i)(None) for i in range(2)]))
+envs.close()
+print("ok")
+"""
+
+
+@pytest.mark.parametrize("kind", ["gymnasium", "sb3"])
+def test_forked_workers_do_not_hang(kind):
+    """Before the per-process thread pool, the child's first parallel call waited forever."""
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(FORK_SCRIPT.format(kind=kind))],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
