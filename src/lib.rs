@@ -10,6 +10,7 @@ pub mod parallel;
 pub mod pipeline;
 mod python;
 pub mod recognition;
+pub mod render;
 pub mod rng;
 pub mod sim;
 pub mod surface;

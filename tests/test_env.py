@@ -16,8 +16,8 @@ def make(**kw):
 
 @pytest.mark.parametrize("mode", ["poke", "move"])
 def test_gymnasium_checker_passes(mode):
-    env = make(action_mode=mode)
-    check_env(env.unwrapped, skip_render_check=True)
+    env = make(action_mode=mode, render_mode="rgb_array")
+    check_env(env.unwrapped)
     env.close()
 
 

@@ -58,7 +58,7 @@ def test_same_step_autoreset_reports_the_final_observation():
     v.reset(seed=3)
     o, _ = single.reset(seed=3)
     policy = SpreadPokes(6, seed=0)
-    for t in range(6):
+    for _ in range(6):
         a = policy(None)
         obs, r, term, trunc, info = v.step(np.stack([a, a]))
         o, *_, inf = single.step(a)
@@ -108,7 +108,7 @@ def test_sb3_adapter_trains_ppo_and_reports_episodes():
     model = PPO("MultiInputPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
     model.learn(256)
     assert len(model.ep_info_buffer) > 0 and all(e["l"] == 6 for e in model.ep_info_buffer)
-    obs = venv.reset()
+    venv.reset()
     _, _, dones, infos = venv.step(np.zeros((4, 4), np.float32))
     assert not dones.any() and infos[0]["touches"] == 1
 

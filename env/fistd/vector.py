@@ -52,7 +52,7 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
             )
         kwargs.pop("max_episode_steps", None)  # make_vec forwards the spec's; the budget is max_touches
         render_mode = kwargs.pop("render_mode", None)
-        self._proto = TactileExploreEnv(**kwargs)
+        self._proto = TactileExploreEnv(render_mode=render_mode, **kwargs)
         self._core = self._proto._core.batch(int(num_envs))
         self.num_envs = int(num_envs)
         self.autoreset_mode = mode
@@ -181,6 +181,14 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
     def top5(self, slot: int) -> list[tuple[str, float]] | None:
         """Slot ``slot``'s five most probable objects, with a classifier."""
         return self._core.top5(int(slot))
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """With ``render_mode="rgb_array"``: every slot's frame (as ``TactileExploreEnv.render``)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() without a render_mode: make the env with render_mode='rgb_array'")
+            return None
+        opts = self._proto.render_options or None
+        return tuple(self._core.render(i, opts) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any) -> None:
         self._core = None

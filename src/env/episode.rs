@@ -18,6 +18,7 @@ use crate::geometry::Pose;
 use crate::pipeline::{attempt_grasp, GraspAttempt, GraspSource};
 use crate::recognition::classifier::{IncrementalClassifier, TriangleNet};
 use crate::recognition::support::SupportSet;
+use crate::render::{draw, Frame, RenderOptions, SceneView};
 use crate::rng::Rng;
 use crate::sim::{Contact, Probe, TactileWorld};
 
@@ -53,6 +54,9 @@ struct Episode {
     /// The classifier's state and its class probabilities after the last step.
     recognition: Option<(IncrementalClassifier, Vec<f32>)>,
     grasp: Option<GraspAttempt>,
+    /// The segments the probe centre travelled, one per step: a poke's from where it entered to
+    /// where it stopped, a move's from where it was to where it is (for pictures of the episode).
+    path: Vec<[Point3<f64>; 2]>,
     touches: usize,
     over: bool,
 }
@@ -235,6 +239,7 @@ impl ExploreEnv {
                 (clf, p)
             }),
             grasp: None,
+            path: Vec::new(),
             touches: 0,
             over: false,
         });
@@ -262,9 +267,11 @@ impl ExploreEnv {
         let (r, max_step) = (self.workspace_radius, self.config.max_step);
         let ep = self.episode.as_mut().expect("checked above");
         let assets = &self.objects[ep.object];
+        let mut from = ep.world.probe_position();
         let (contacts, free) = match mode {
             ActionMode::Poke => {
                 let m = action::poke(&a, &CENTRE, r);
+                from = m.start;
                 let res = self.probe.poke(&mut ep.world, &m.start, &m.direction, m.length)?;
                 (res.contact.into_iter().collect::<Vec<_>>(), res.free)
             }
@@ -311,6 +318,7 @@ impl ExploreEnv {
         let after = assets.coverage.share(&ep.coverage);
         ep.cloud.contacts.extend(contacts);
         ep.cloud.free.extend(free);
+        ep.path.push([from, ep.world.probe_position()]);
         ep.touches += 1;
         let truncated = ep.touches >= self.config.max_touches;
         ep.over = truncated || terminated;
@@ -414,6 +422,27 @@ impl ExploreEnv {
         let ep = self.episode()?;
         let (Some(r), Some((_, p))) = (&self.recognition, &ep.recognition) else { return Ok(None) };
         Ok(Some(is_strict_argmax(p, r.class_of[ep.object])))
+    }
+
+    /// A picture of the current episode (see [`crate::render::scene`]).
+    pub fn render(&self, opts: &RenderOptions) -> Result<Frame> {
+        let ep = self.episode()?;
+        let variance = match (&self.variance, &ep.variance) {
+            (Some(field), Some(state)) => Some((field.observe(state), field.side())),
+            _ => None,
+        };
+        let view = SceneView {
+            object: (&self.objects[ep.object].model.mesh, ep.world.object_pose()),
+            contacts: &ep.cloud.contacts,
+            free: &ep.cloud.free,
+            probe: ep.world.probe_position(),
+            probe_radius: self.config.probe_radius,
+            path: &ep.path,
+            workspace: self.workspace_radius,
+            variance: variance.as_ref().map(|(v, g)| (v.as_slice(), *g)),
+            touches: ep.touches,
+        };
+        draw(&view, opts)
     }
 
     /// The world of the current episode.

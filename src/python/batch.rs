@@ -168,6 +168,18 @@ impl ExploreBatchCore {
         }
     }
 
+    /// Slot `slot`'s current episode as an `(H, W, 3)` uint8 image.
+    #[pyo3(signature = (slot, options=None))]
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        slot: usize,
+        options: Option<&Bound<'py, PyDict>>,
+    ) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        let opts = super::render::render_options(options)?;
+        super::render::frame(py, self.batch.env(slot)?, &opts)
+    }
+
     /// Slot `slot`'s top 5 `[(id, probability)]`, with a classifier.
     fn top5(&self, slot: usize) -> PyResult<Option<Vec<(String, f64)>>> {
         Ok(self.batch.env(slot)?.recognition()?.map(|v| v.top5))

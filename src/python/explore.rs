@@ -268,6 +268,17 @@ impl ExploreCore {
         }
     }
 
+    /// The current episode as an `(H, W, 3)` uint8 image; `options` as `render_options`.
+    #[pyo3(signature = (options=None))]
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        options: Option<&Bound<'py, PyDict>>,
+    ) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        let opts = super::render::render_options(options)?;
+        super::render::frame(py, &self.env, &opts)
+    }
+
     /// Touches (steps) taken this episode.
     fn touches(&self) -> PyResult<usize> {
         Ok(self.env.touches()?)

@@ -7,6 +7,7 @@ mod grasp;
 mod mesh;
 mod objects;
 mod recognition;
+mod render;
 mod surface;
 
 use pyo3::prelude::*;

@@ -85,7 +85,9 @@ class TactileExploreSB3VecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
+        """Every slot's frame with ``render_mode="rgb_array"`` (what ``VecVideoRecorder`` reads)."""
+        frames = self.venv.render()
+        return list(frames) if frames is not None else [None for _ in range(self.num_envs)]
 
 
 def _item(v: Any) -> Any:

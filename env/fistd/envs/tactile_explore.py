@@ -12,6 +12,18 @@ from gymnasium import spaces
 from fistd import _core, objects
 
 ObjectSpec = str | objects.Mesh
+#: The keys ``render_options`` takes (src/render/scene.rs).
+RENDER_OPTIONS = {
+    "width",
+    "height",
+    "show_object",
+    "show_normals",
+    "show_free",
+    "show_variance",
+    "azimuth",
+    "elevation",
+    "orbit_per_touch",
+}
 
 
 class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
@@ -103,7 +115,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     ``reset(options={"object_id": ...})`` picks a candidate.
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(
         self,
@@ -125,9 +137,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         classifier_weights: str | None = None,
         confidence_threshold: float | None = None,
         render_mode: str | None = None,
+        render_options: Mapping[str, Any] | None = None,
     ) -> None:
-        if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r} is not supported; valid: None")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r} is not supported; valid: None, 'rgb_array'")
         from fistd import objects as library
 
         if objects is None:
@@ -173,6 +186,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             confidence_threshold=None if confidence_threshold is None else float(confidence_threshold),
         )
         self.render_mode = render_mode
+        self.render_options: dict[str, Any] = dict(render_options or {})
+        unknown = set(self.render_options) - RENDER_OPTIONS
+        if unknown:
+            raise ValueError(f"unknown render_options {sorted(unknown)}; valid: {sorted(RENDER_OPTIONS)}")
         self.object_ids: list[str] = self._core.object_ids
         self.workspace_radius: float = self._core.workspace_radius
         dim = self._core.action_dim
@@ -223,6 +240,20 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if attempt is not None:
             info["grasp_attempt"] = attempt
         return info
+
+    def render(self) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"``: the current episode as an ``(H, W, 3)`` uint8 image,
+        drawn by the Rust software rasteriser (no GPU or GL). ``render_options`` (a dict given at
+        construction, or set on ``env.unwrapped.render_options``): ``width`` (320), ``height``
+        (240), ``show_object`` (True; False shows only what was sensed, as in the concealed
+        setting), ``show_normals`` (True), ``show_free`` (False), ``show_variance`` (False),
+        ``azimuth`` (0.6 rad), ``elevation`` (0.45 rad), ``orbit_per_touch`` (0: a fixed camera)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() without a render_mode: make the env with render_mode='rgb_array'")
+            return None
+        if not self._started:
+            raise RuntimeError("call reset() before render()")
+        return self._core.render(self.render_options or None)
 
     @property
     def reward_terms(self) -> dict[str, float]:
