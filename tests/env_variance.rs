@@ -13,7 +13,8 @@ use _core::surface::{ExactGp, UgpisParams};
 fn incremental_variance_equals_a_fit_from_scratch() {
     let lib = common::ycb();
     let assets = ycb_assets(&lib, "025_mug", 0.01).unwrap();
-    let config = ExploreConfig { reward: RewardKind::Variance, variance_grid: 8, ..Default::default() };
+    let config =
+        ExploreConfig { reward: RewardKind::Variance.into(), variance_grid: 8, ..Default::default() };
     let mut env = ExploreEnv::new(config, vec![assets]).unwrap();
     let obs0 = env.reset(0, 3).unwrap();
     let v0 = obs0.get(ObservationKey::Variance).unwrap().to_vec();
@@ -70,7 +71,7 @@ fn variance_never_rises_and_the_reward_is_information_gain() {
     ] {
         let assets = ycb_assets(&lib, object, 0.01).unwrap();
         let config = ExploreConfig {
-            reward: RewardKind::Variance,
+            reward: RewardKind::Variance.into(),
             action_mode: mode,
             max_touches: steps,
             ..Default::default()

@@ -23,8 +23,12 @@ fn net() -> Arc<TriangleNet> {
 fn model_grasp_source_needs_a_support_set() {
     let assets = ycb_assets(&common::ycb(), "025_mug", 0.01).unwrap();
     let grasp = GraspPlanParams { source: GraspSource::Model, ..Default::default() };
-    let config =
-        ExploreConfig { reward: RewardKind::Grasp, observe_variance: false, grasp, ..Default::default() };
+    let config = ExploreConfig {
+        reward: RewardKind::Grasp.into(),
+        observe_variance: false,
+        grasp,
+        ..Default::default()
+    };
     let mut env = ExploreEnv::new(config, vec![assets]).unwrap();
     let err = env.reset(0, 0).unwrap_err().to_string();
     assert!(err.contains("support set"), "{err}");

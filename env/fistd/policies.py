@@ -156,6 +156,128 @@ class RandomPokes:
         return self._rng.uniform(-1, 1, size=4).astype(np.float32)
 
 
+class Strokes:
+    """Continuous strokes (Fig. 1(c)) for ``action_mode="move"``: the probe is pushed towards the
+    workspace centre while it slides along a tangent that turns every ``turn_every`` steps, so
+    move-and-slide traces curves of contacts over the surface as a finger would."""
+
+    action_mode = "move"
+
+    def __init__(self, turn_every: int = 12, push: float = 0.6, seed: int | None = None) -> None:
+        if turn_every < 1 or not 0.0 < push < 1.0:
+            raise ValueError("turn_every must be >= 1 and push in (0, 1)")
+        self.turn_every = turn_every
+        self.push = push
+        self._rng = np.random.default_rng(seed)
+        self.reset()
+
+    def reset(self) -> None:
+        self._t = 0
+        self._tangent = self._rng.normal(size=3)
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        p = np.asarray(obs["probe"], np.float64)
+        r = np.linalg.norm(p)
+        inward = -p / r if r > 1e-9 else np.array([0.0, 0.0, -1.0])
+        if self._t % self.turn_every == 0:
+            self._tangent = self._rng.normal(size=3)
+        self._t += 1
+        tan = self._tangent - self._tangent.dot(inward) * inward
+        tan /= max(np.linalg.norm(tan), 1e-9)
+        slide = math.sqrt(1.0 - self.push**2)
+        return (self.push * inward + slide * tan).astype(np.float32)
+
+
+class OneSide:
+    """Pokes from one half-space only — the side a person reaches from — aimed near the centre
+    with a small normal spread (``aim_sigma``, in workspace units)."""
+
+    def __init__(
+        self, aim_sigma: float = 0.1, side: np.ndarray | None = None, seed: int | None = None
+    ) -> None:
+        self.aim_sigma = aim_sigma
+        self._rng = np.random.default_rng(seed)
+        self._fixed = None if side is None else np.asarray(side, np.float64) / np.linalg.norm(side)
+        self.reset()
+
+    def reset(self) -> None:
+        s = self._fixed if self._fixed is not None else self._rng.normal(size=3)
+        self._side = s / np.linalg.norm(s)
+
+    def __call__(self, obs: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        u = self._rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        if u @ self._side < 0:
+            u = -u
+        return _aimed(u, self._rng, self.aim_sigma)
+
+
+class Clustered:
+    """A few regions of interest touched repeatedly (Fig. 1(b)): each episode draws ``clusters``
+    directions (2–4 by default) and pokes from sides scattered around them."""
+
+    def __init__(
+        self,
+        clusters: int | None = None,
+        spread: float = 0.35,
+        aim_sigma: float = 0.1,
+        seed: int | None = None,
+    ) -> None:
+        self.clusters = clusters
+        self.spread = spread
+        self.aim_sigma = aim_sigma
+        self._rng = np.random.default_rng(seed)
+        self.reset()
+
+    def reset(self) -> None:
+        n = self.clusters if self.clusters is not None else int(self._rng.integers(2, 5))
+        c = self._rng.normal(size=(n, 3))
+        self._centres = c / np.linalg.norm(c, axis=1, keepdims=True)
+
+    def __call__(self, obs: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        c = self._centres[self._rng.integers(len(self._centres))]
+        u = c + self.spread * _unit(self._rng.normal(size=3))
+        return _aimed(u / np.linalg.norm(u), self._rng, self.aim_sigma)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def _aimed(u: np.ndarray, rng: np.random.Generator, sigma: float) -> np.ndarray:
+    """A poke from side ``u`` whose line passes a normally spread offset across it."""
+    e1 = np.cross([0.0, 0.0, 1.0], u)
+    e1 = e1 / np.linalg.norm(e1) if np.linalg.norm(e1) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    e2 = np.cross(u, e1)
+    off = sigma * (rng.normal() * e1 + rng.normal() * e2)
+    scale = np.linalg.norm(off)
+    if scale > AIM_SHARE:
+        off *= AIM_SHARE / scale
+    return poke_through(u, off)
+
+
+#: Every scripted policy by name: ``make_policy(name, touches, seed)``.
+POLICIES = ("spread", "random", "max-variance", "strokes", "one-side", "clustered")
+
+
+def make_policy(name: str, touches: int, seed: int | None = None):
+    """A scripted policy by its name in :data:`POLICIES` (``strokes`` needs ``action_mode="move"``,
+    ``max-variance`` the variance observation)."""
+    if name == "spread":
+        return SpreadPokes(touches, seed=seed)
+    if name == "random":
+        return RandomPokes(seed=seed)
+    if name == "max-variance":
+        return MaxVariance(seed=seed)
+    if name == "strokes":
+        return Strokes(seed=seed)
+    if name == "one-side":
+        return OneSide(seed=seed)
+    if name == "clustered":
+        return Clustered(seed=seed)
+    raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICIES)}")
+
+
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion (x, y, z, w)."""
     x, y, z, w = q

@@ -114,6 +114,13 @@ pub(super) fn grasp_attempt_dict<'py>(py: Python<'py>, a: &GraspAttempt) -> PyRe
     Ok(d)
 }
 
+impl ExploreCore {
+    /// The Rust env.
+    pub(super) fn env(&self) -> &ExploreEnv {
+        &self.env
+    }
+}
+
 #[pymethods]
 impl ExploreCore {
     /// `objects` holds YCB ids (looked up in `ycb_dir`) and/or `Mesh` objects;

@@ -523,10 +523,58 @@ pub fn register_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(triangle_descriptors, m)?)?;
     m.add_function(wrap_pyfunction!(batch_descriptors, m)?)?;
     m.add_function(wrap_pyfunction!(triplet_descriptors, m)?)?;
+    m.add_function(wrap_pyfunction!(tactile_samples, m)?)?;
     m.add_class::<PyTriangleNet>()?;
     m.add_class::<PyIncremental>()?;
     m.add_class::<PyTargets>()?;
     Ok(())
+}
+
+/// Training samples made of the env's own episodes (see `crate::recognition::tactile_data`):
+/// `(descriptors (N, max_triplets, 24) float32, contacts (N,) int64, patterns [str], budgets
+/// (N,) int64)` for the candidate indices `labels` of `poke_env` (a poke-mode env core) and
+/// `stroke_env` (the same candidates in move mode).
+#[pyfunction]
+#[pyo3(signature = (poke_env, stroke_env, labels, seed, patterns=None, budget=(3, 256), per_point=2,
+    max_triplets=512, scale_invariant=false))]
+#[allow(clippy::too_many_arguments)]
+fn tactile_samples<'py>(
+    py: Python<'py>,
+    poke_env: PyRef<'py, super::explore::ExploreCore>,
+    stroke_env: PyRef<'py, super::explore::ExploreCore>,
+    labels: Vec<usize>,
+    seed: u64,
+    patterns: Option<Vec<String>>,
+    budget: (usize, usize),
+    per_point: usize,
+    max_triplets: usize,
+    scale_invariant: bool,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyArray1<i64>>, Vec<&'static str>, Bound<'py, PyArray1<i64>>)> {
+    use crate::env::ActionMode;
+    use crate::recognition::tactile_data::{sample_batch, Pattern, SampleSpec};
+    let patterns = match patterns {
+        None => Pattern::ALL.to_vec(),
+        Some(v) => v.iter().map(|s| Pattern::parse(s)).collect::<Result<Vec<_>>>()?,
+    };
+    let (pe, se) = (poke_env.env(), stroke_env.env());
+    ensure_arg!(
+        pe.config().action_mode == ActionMode::Poke && se.config().action_mode == ActionMode::Move,
+        "poke_env must be in poke mode and stroke_env in move mode"
+    );
+    ensure_arg!(
+        pe.config().max_touches >= budget.1 && se.config().max_touches >= budget.1,
+        "both envs need max_touches >= the largest budget {}",
+        budget.1
+    );
+    let spec = SampleSpec { patterns, budget, per_point, max_triplets, scale_invariant };
+    let b = detached(py, || sample_batch(pe, se, &labels, &spec, seed))?;
+    let n = labels.len();
+    Ok((
+        f32_array(py, b.descriptors, &[n, max_triplets, DESCRIPTOR_LEN])?,
+        PyArray1::from_iter(py, b.contacts.iter().map(|&c| c as i64)),
+        b.patterns.iter().map(|p| p.name()).collect(),
+        PyArray1::from_iter(py, b.budgets.iter().map(|&c| c as i64)),
+    ))
 }
 
 /// Called by the module init.

@@ -5,5 +5,6 @@ pub mod classifier;
 pub mod descriptor;
 pub mod registration;
 pub mod support;
+pub mod tactile_data;
 
 pub use augment::{AugmentParams, Augmenter, MeshGraph, OrientedCloud};

@@ -99,10 +99,16 @@ def _fold(
 
 
 def export_triangle_net(
-    model: TriangleNet, classes: list[str], path: str, triplets_per_point: int, scale_invariant: bool
+    model: TriangleNet,
+    classes: list[str],
+    path: str,
+    triplets_per_point: int,
+    scale_invariant: bool,
+    temperature: float = 1.0,
 ) -> None:
     """Writes the folded (batch norm merged into the preceding linear layer) float32 weights in the
-    layout ``fistd._core.TriangleNet`` reads."""
+    layout ``fistd._core.TriangleNet`` reads. A calibration ``temperature`` T is folded into the
+    last layer (logits / T), so every reader gets calibrated probabilities."""
     from safetensors.torch import save_file
 
     model = model.eval()
@@ -119,7 +125,7 @@ def export_triangle_net(
             if i < len(hbns):
                 w, b = _fold(lin.weight, lin.bias, hbns[i])
             else:
-                w, b = lin.weight, lin.bias
+                w, b = lin.weight / temperature, lin.bias / temperature
             tensors[f"head.{i}.weight"], tensors[f"head.{i}.bias"] = w, b
     tensors = {k: v.detach().float().contiguous().clone() for k, v in tensors.items()}
     meta = {
@@ -128,5 +134,6 @@ def export_triangle_net(
         "triplets_per_point": str(triplets_per_point),
         "scale_invariant": "1" if scale_invariant else "0",
         "config": repr(model.config),
+        "temperature": repr(float(temperature)),
     }
     save_file(tensors, path, metadata=meta)

@@ -1,5 +1,8 @@
-"""``fistd train-classifier``: trains Triangle-Net (or a baseline) on Alg. 1 samples of any set of
-meshes and exports the weights. Hyper-parameters are at the top."""
+"""``fistd train-classifier``: trains Triangle-Net (or a baseline) and exports the weights.
+
+``--data tactile`` (default for Triangle-Net): the env's own sparse episodes and Alg. 1's patches,
+then temperature scaling (``fistd.recognition.tactile_train``); ``--data alg1``: Alg. 1 samples
+only, as the paper trains. Hyper-parameters are at the top of each module."""
 
 from __future__ import annotations
 
@@ -96,6 +99,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--ids", nargs="+", default=list(SUPPORT_SET), help="YCB ids (default: the 24 of the support set)"
     )
     ap.add_argument("--model", choices=["triangle", "pointnet", "dgcnn"], default="triangle")
+    ap.add_argument(
+        "--data",
+        choices=["tactile", "alg1"],
+        default="tactile",
+        help="tactile: the env's episodes + Alg. 1 (Triangle-Net only); alg1: Alg. 1 only (default: tactile)",
+    )
     ap.add_argument("--per-class", type=int, default=PER_CLASS)
     ap.add_argument("--epochs", type=int, default=EPOCHS)
     ap.add_argument("--no-aug", action="store_true", help="full models with SO(3) rotation only")
@@ -106,6 +115,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     import torch
 
+    if a.data == "tactile":
+        if a.model != "triangle":
+            ap.error("--data tactile trains Triangle-Net only (the env's classifier)")
+        from fistd.recognition import tactile_train as tt
+        from fistd.recognition.models import export_triangle_net
+
+        epochs = a.epochs if a.epochs != EPOCHS else tt.EPOCHS
+        model, temperature, secs = tt.train_tactile(a.ids, epochs=epochs, seed=a.seed)
+        out = a.out or DEFAULT_WEIGHTS
+        export_triangle_net(model, list(a.ids), str(out), tt.TRIPLETS_PER_POINT, False, temperature)
+        print(
+            f"trained Triangle-Net on {len(a.ids)} objects' episodes in {secs:.0f} s "
+            f"(temperature {temperature:.3f}); wrote {out}"
+        )
+        return 0
     model, secs = train_model(
         a.model, a.ids, partial=not a.no_aug, per_class=a.per_class, epochs=a.epochs, seed=a.seed
     )
