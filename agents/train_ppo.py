@@ -1,81 +1,133 @@
-"""Train a PPO agent (stable-baselines3) to poke where coverage grows fastest, and compare it with
-the scripted spread-out pokes and random pokes on held-out seeds.
+"""Train a PPO agent (stable-baselines3) to learn where to touch, on the FIST-D rewards.
 
-    python agents/train_ppo.py --timesteps 50000
+    python agents/train_ppo.py --task recognition --timesteps 1000000 --seed 0
+    python agents/train_ppo.py --task grasp --timesteps 300000 --out agents/checkpoints/grasp
+    python agents/train_ppo.py --task coverage --timesteps 100000 --object 025_mug
 
-Hyper-parameters are at the top; the run can be interrupted (Ctrl-C) and still evaluates.
+Tasks (the reward, and what an episode is):
+  recognition  {"recognition": 1, "correct": 1} on the 24 support-set objects, 16 touches: the
+               change in the classifier's probability of the true object every touch (a shaping
+               that telescopes to p_T − 1/24), plus 1 at the end if the classifier is right;
+  grasp        {"grasp": 1} on the support set, 16 touches: 1 if the grasp FIST-D plans from what
+               was touched (uGPIS surface, Alg. 2) holds in the physics trial;
+  combined     {"recognition": 1, "correct": 1, "grasp": 1};
+  coverage     "coverage" on one object (--object), 16 touches.
+
+The envs are the native batched env (N episodes stepped in Rust per call, fistd.agents.sb3), the
+policy is MultiInputPolicy on fistd's set encoder (fistd.agents.extractor). Every --eval-every
+steps the deterministic policy is evaluated on held-out seeds (fistd.agents.evaluation); the
+learning curve goes to <out>.curve.csv/.png, tensorboard logs to --logdir. The model is saved to
+<out>.zip with a <out>.json sidecar (algorithm, env arguments, hyper-parameters, wall time) that
+agents/evaluate.py reads. Ctrl-C stops training and still saves and evaluates.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-import fistd  # noqa: F401
-import gymnasium as gym
-import numpy as np
-from fistd.policies import RandomPokes, SpreadPokes
-
-OBJECT_ID = "025_mug"
-MAX_TOUCHES = 16
-N_MAX = 64
-N_ENVS = 4
-N_STEPS = 256
+# -- hyper-parameters -------------------------------------------------------------------------------
+N_ENVS = 16
+N_STEPS = 64  # per env and update: 1,024 transitions per update
 BATCH_SIZE = 256
+N_EPOCHS = 4
 LEARNING_RATE = 3e-4
-GAMMA = 0.99
-EVAL_EPISODES = 20
+GAMMA = 0.995  # episodes are 16 touches: close to the undiscounted sum the rewards telescope to
+GAE_LAMBDA = 0.95
+CLIP_RANGE = 0.2
+ENT_COEF = 0.0
+NET_ARCH = dict(pi=[128, 128], vf=[128, 128])
+N_MAX = 64  # contact rows observed (a 16-touch poke episode has at most 16)
+TOUCHES = 16
+
+TASKS = {
+    "recognition": dict(reward={"recognition": 1.0, "correct": 1.0}),
+    "grasp": dict(reward={"grasp": 1.0}),
+    "combined": dict(reward={"recognition": 1.0, "correct": 1.0, "grasp": 1.0}),
+    "coverage": dict(reward="coverage"),
+}
 
 
-def evaluate(policy, env, episodes: int, seed0: int = 10_000) -> float:
-    cover = []
-    for ep in range(episodes):
-        obs, info = env.reset(seed=seed0 + ep)
-        if hasattr(policy, "reset"):
-            policy.reset()
-        done = False
-        while not done:
-            obs, _, term, trunc, info = env.step(policy(obs))
-            done = term or trunc
-        cover.append(info["coverage"])
-    return float(np.mean(cover))
+def env_kwargs(task: str, touches: int, object_id: str | None, variance: bool) -> dict:
+    from fistd.recognition.recognizer import SUPPORT_SET
+
+    kw = dict(TASKS[task], max_touches=touches, n_max=N_MAX, observe_variance=variance)
+    kw["objects"] = [object_id] if object_id else list(SUPPORT_SET)
+    return kw
 
 
-def main() -> None:
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
-
-    p = argparse.ArgumentParser()
-    p.add_argument("--timesteps", type=int, default=50_000)
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", choices=sorted(TASKS), default="recognition")
+    p.add_argument("--timesteps", type=int, default=1_000_000)
     p.add_argument("--seed", type=int, default=0)
-    args = p.parse_args()
-    kw = dict(object_id=OBJECT_ID, max_touches=MAX_TOUCHES, n_max=N_MAX)
-    venv = make_vec_env("fistd/TactileExplore-v0", n_envs=N_ENVS, seed=args.seed, env_kwargs=kw)
-    model = PPO(
-        "MultiInputPolicy",
-        venv,
+    p.add_argument("--touches", type=int, default=TOUCHES)
+    p.add_argument("--object", default=None, help="train on one object instead of the support set")
+    p.add_argument("--variance", action="store_true", help="observe the variance grid (slower steps)")
+    p.add_argument("--recurrent", action="store_true", help="RecurrentPPO (sb3-contrib) with an LSTM")
+    p.add_argument("--n-envs", type=int, default=N_ENVS)
+    p.add_argument("--eval-every", type=int, default=100_000, help="env steps between evaluations")
+    p.add_argument(
+        "--out", type=Path, default=None, help="checkpoint stem (default agents/runs/<task>-s<seed>)"
+    )
+    p.add_argument("--logdir", type=Path, default=Path("agents/runs/tb"), help="tensorboard log folder")
+    a = p.parse_args()
+    if a.timesteps < 1 or a.n_envs < 1 or a.touches < 1:
+        p.error("--timesteps, --n-envs and --touches must be positive")
+
+    import torch
+    from fistd.agents.extractor import TactileCloudExtractor
+    from fistd.agents.sb3 import make_sb3_vec_env
+    from fistd.agents.training import TrainingRun
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    torch.set_num_threads(2)
+    out = a.out or Path(f"agents/runs/{a.task}-s{a.seed}")
+    kw = env_kwargs(a.task, a.touches, a.object, a.variance)
+    venv = VecMonitor(make_sb3_vec_env(a.n_envs, seed=a.seed, **kw))
+    policy_kwargs = dict(features_extractor_class=TactileCloudExtractor, net_arch=NET_ARCH)
+    common = dict(
         n_steps=N_STEPS,
         batch_size=BATCH_SIZE,
+        n_epochs=N_EPOCHS,
         learning_rate=LEARNING_RATE,
         gamma=GAMMA,
-        seed=args.seed,
+        gae_lambda=GAE_LAMBDA,
+        clip_range=CLIP_RANGE,
+        ent_coef=ENT_COEF,
+        policy_kwargs=policy_kwargs,
+        seed=a.seed,
         device="cpu",
         verbose=0,
+        tensorboard_log=str(a.logdir),
     )
+    if a.recurrent:
+        from sb3_contrib import RecurrentPPO
+
+        algo, model = "RecurrentPPO", RecurrentPPO("MultiInputLstmPolicy", venv, **common)
+    else:
+        algo, model = "PPO", PPO("MultiInputPolicy", venv, **common)
+    meta = {
+        "algo": algo,
+        "task": a.task,
+        "seed": a.seed,
+        "hyperparameters": {k: v for k, v in common.items() if k not in ("policy_kwargs", "tensorboard_log")}
+        | {"net_arch": NET_ARCH, "n_envs": a.n_envs, "features_extractor": "TactileCloudExtractor"},
+    }
+    run = TrainingRun(model, out, kw, meta, a.eval_every)
     try:
-        model.learn(total_timesteps=args.timesteps, progress_bar=True)
-    except KeyboardInterrupt:
-        print("interrupted; evaluating the policy so far")
-    env = gym.make("fistd/TactileExplore-v0", **kw)
-    ppo = lambda obs: model.predict(obs, deterministic=True)[0]  # noqa: E731
-    for name, pol in [
-        ("ppo", ppo),
-        ("spread pokes", SpreadPokes(MAX_TOUCHES, seed=0)),
-        ("random pokes", RandomPokes(seed=0)),
-    ]:
-        print(
-            f"{name:14s} mean coverage after {MAX_TOUCHES} touches: {evaluate(pol, env, EVAL_EPISODES):.1%}"
+        model.learn(
+            total_timesteps=a.timesteps,
+            callback=run.callback(),
+            progress_bar=True,
+            tb_log_name=f"{a.task}-s{a.seed}",
         )
+    except KeyboardInterrupt:
+        print("interrupted: saving and evaluating the policy so far")
+    run.finish()
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -143,6 +143,23 @@ def poke_through(side: np.ndarray, offset: np.ndarray) -> np.ndarray:
     return np.array([az / math.pi, el / (math.pi / 2), aim[0], aim[1]], dtype=np.float32)
 
 
+class RimPokes:
+    """Pokes along the rim of the aim disc, 0.8 R off the workspace centre, from random sides: the
+    policy that (almost) never touches — what an agent learns when touching does not pay. Small
+    objects are never met; only the largest candidates reach that far out."""
+
+    def __init__(self, seed: int | None = None) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, obs: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        az, el = self._rng.uniform(-1, 1, 2)
+        t = self._rng.uniform(0, 2 * math.pi)
+        return np.array([az, el, math.cos(t), math.sin(t)], dtype=np.float32)
+
+
 class RandomPokes:
     """Uniformly random poke actions (the agent-free baseline)."""
 
@@ -257,7 +274,7 @@ def _aimed(u: np.ndarray, rng: np.random.Generator, sigma: float) -> np.ndarray:
 
 
 #: Every scripted policy by name: ``make_policy(name, touches, seed)``.
-POLICIES = ("spread", "random", "max-variance", "strokes", "one-side", "clustered")
+POLICIES = ("spread", "random", "max-variance", "strokes", "one-side", "clustered", "rim")
 
 
 def make_policy(name: str, touches: int, seed: int | None = None):
@@ -275,6 +292,8 @@ def make_policy(name: str, touches: int, seed: int | None = None):
         return OneSide(seed=seed)
     if name == "clustered":
         return Clustered(seed=seed)
+    if name == "rim":
+        return RimPokes(seed=seed)
     raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICIES)}")
 
 

@@ -68,13 +68,16 @@ struct Recognition {
     class_of: Vec<usize>,
 }
 
-/// The classifier's view of an episode (`reward = Recognition`).
+/// The classifier's view of an episode (with a recognition term in the reward).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RecognitionView {
     /// Probability of the true object.
     pub confidence: f64,
     /// The five most probable classes (id, probability), most probable first.
     pub top5: Vec<(String, f64)>,
+    /// How many other classes are at least as probable as the true object: 0 means recognised
+    /// (top-1), below 5 means top-5; ties count against (the uniform start ranks K − 1).
+    pub rank: usize,
 }
 
 /// The exploration env over a fixed set of candidate objects.
@@ -410,9 +413,11 @@ impl ExploreEnv {
         let mut order: Vec<usize> = (0..p.len()).collect();
         order.sort_by(|&a, &b| p[b].total_cmp(&p[a]));
         let classes = r.net.classes();
+        let truth = r.class_of[ep.object];
         Ok(Some(RecognitionView {
-            confidence: f64::from(p[r.class_of[ep.object]]),
+            confidence: f64::from(p[truth]),
             top5: order.iter().take(5).map(|&i| (classes[i].clone(), f64::from(p[i]))).collect(),
+            rank: p.iter().enumerate().filter(|&(i, &q)| i != truth && q >= p[truth]).count(),
         }))
     }
 

@@ -121,13 +121,13 @@ impl ExploreBatchCore {
     }
 
     /// Per-slot info arrays: `object` (index), `object_pose` (N, 7), `n_contacts`, `coverage`,
-    /// `touches`; with a classifier `confidence` and `correct`; `grasp_success` (-1 where no
+    /// `touches`; with a classifier `confidence`, `correct` (top-1) and `top5`; `grasp_success` (-1 where no
     /// grasp was tried yet, else 0 or 1).
     fn infos<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let n = self.batch.len();
         let (mut object, mut poses, mut contacts) = (vec![0i64; n], vec![[0.0; 7]; n], vec![0i64; n]);
         let (mut coverage, mut touches) = (vec![0.0; n], vec![0i64; n]);
-        let (mut confidence, mut correct, mut grasp) = (vec![f64::NAN; n], vec![false; n], vec![-1i8; n]);
+        let (mut confidence, mut rank, mut grasp) = (vec![f64::NAN; n], vec![-1i64; n], vec![-1i8; n]);
         let mut classifier = false;
         for (i, env) in self.batch.envs().iter().enumerate() {
             let (o, p) = env.object()?;
@@ -139,7 +139,7 @@ impl ExploreBatchCore {
             if let Some(v) = env.recognition()? {
                 classifier = true;
                 confidence[i] = v.confidence;
-                correct[i] = env.correct()?.unwrap_or(false);
+                rank[i] = v.rank as i64;
             }
             if let Some(a) = env.grasp_attempt()? {
                 grasp[i] = i8::from(a.success());
@@ -154,7 +154,8 @@ impl ExploreBatchCore {
         d.set_item("touches", PyArray1::from_vec(py, touches))?;
         if classifier {
             d.set_item("confidence", PyArray1::from_vec(py, confidence))?;
-            d.set_item("correct", PyArray1::from_vec(py, correct))?;
+            d.set_item("correct", PyArray1::from_iter(py, rank.iter().map(|&r| r == 0)))?;
+            d.set_item("top5", PyArray1::from_iter(py, rank.iter().map(|&r| (0..5).contains(&r))))?;
         }
         d.set_item("grasp_success", PyArray1::from_vec(py, grasp))?;
         Ok(d)

@@ -23,9 +23,9 @@ use crate::pipeline::{GraspAttempt, GraspPlanParams, GraspSource};
 use crate::recognition::classifier::TriangleNet;
 use crate::recognition::support::SupportSet;
 
-/// The classifier's confidence in the true object, its top 5 `(id, probability)`, and whether
-/// the true object is the most probable.
-type RecognitionInfo = (f64, Vec<(String, f64)>, bool);
+/// The classifier's confidence in the true object, its top 5 `(id, probability)`, and the true
+/// object's rank (how many others are at least as probable).
+type RecognitionInfo = (f64, Vec<(String, f64)>, usize);
 
 /// A reward given as a name (`"grasp"`) or as weighted terms (`{"recognition": 1.0, ...}`).
 fn reward_spec(reward: &Bound<'_, PyAny>) -> PyResult<RewardSpec> {
@@ -292,10 +292,10 @@ impl ExploreCore {
     }
 
     /// With a classifier (a recognition term in the reward): `(confidence in the true object,
-    /// [(id, probability)] top 5, whether the true object is the strictly most probable)`.
+    /// [(id, probability)] top 5, rank of the true object: 0 = recognised, < 5 = in the top 5;
+    /// ties count against it)`.
     fn recognition(&self) -> PyResult<Option<RecognitionInfo>> {
-        let correct = self.env.correct()?.unwrap_or(false);
-        Ok(self.env.recognition()?.map(|v| (v.confidence, v.top5, correct)))
+        Ok(self.env.recognition()?.map(|v| (v.confidence, v.top5, v.rank)))
     }
 
     /// The reward as the env computes it: `[(term, weight)]`.

@@ -235,7 +235,9 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         }
         recognition = self._core.recognition()
         if recognition is not None:
-            info["confidence"], info["top5"], info["correct"] = recognition
+            info["confidence"], info["top5"], rank = recognition
+            info["correct"] = rank == 0
+            info["in_top5"] = rank < 5
         attempt = self._core.grasp_attempt()
         if attempt is not None:
             info["grasp_attempt"] = attempt

@@ -98,9 +98,8 @@ def curve(
                 for j, oid in enumerate(ids):
                     seed = seed0 + 1000 * e + j
                     info, cloud = run_episode(env, make_policy(pol_name, budget, seed=seed), oid, seed)
-                    top = [i for i, _ in info["top5"]]
                     t1.append(info["correct"])
-                    t5.append(oid in top)
+                    t5.append(info["in_top5"])
                     conf.append(info["confidence"])
                     nc.append(info["n_contacts"])
                     if recognizer is not None:

@@ -1,0 +1,120 @@
+"""Evaluate a policy — scripted or trained — on the FIST-D rewards, with the same episodes for all.
+
+    python agents/evaluate.py --policy spread --reward recognition --touches 32 --episodes 72 --json
+    python agents/evaluate.py --policy trained:recognition --touches 16 --episodes 72
+    python agents/evaluate.py --policy random --reward grasp --curve 8 16 32 --out results/random
+
+Episodes cycle through the objects (default: the 24 of the support set) with seeds S, S+1, ...
+With --json the last line of stdout is one JSON object: {"policy", "reward", "touches", "episodes",
+"mean": {"top1", "top5", "confidence", "grasp_success", "coverage", "contacts", "touches_used",
+"return"}, "ci95": {same keys}} (shares in [0, 1]; null where a quantity does not apply).
+--curve T1 T2 ... evaluates every budget and writes <out>.csv and <out>.png (accuracy and grasp
+success against touches).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("FISTD_CHECKPOINTS", str(Path(__file__).resolve().parent / "checkpoints"))
+
+from fistd.agents.evaluation import METRICS, SCRIPTED, evaluate, summary_line  # noqa: E402
+from fistd.recognition.recognizer import SUPPORT_SET  # noqa: E402
+
+
+def write_curve(results: list[dict], out: Path) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out.with_suffix(".csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(
+            [
+                "policy",
+                "touches",
+                "episodes",
+                *[f"{k}_mean" for k in METRICS],
+                *[f"{k}_ci95" for k in METRICS],
+            ]
+        )
+        for r in results:
+            w.writerow(
+                [
+                    r["policy"],
+                    r["touches"],
+                    r["episodes"],
+                    *[r["mean"][k] for k in METRICS],
+                    *[r["ci95"][k] for k in METRICS],
+                ]
+            )
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = [r["touches"] for r in results]
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for key, label in [("top1", "top-1"), ("top5", "top-5"), ("grasp_success", "grasp success")]:
+        y = [r["mean"][key] for r in results]
+        if all(v is not None for v in y):
+            e = [r["ci95"][key] or 0.0 for r in results]
+            ax.errorbar(
+                x, [100 * v for v in y], yerr=[100 * v for v in e], marker="o", capsize=3, label=label
+            )
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("touches")
+    ax.set_ylabel("%")
+    ax.set_title(results[0]["policy"])
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out.with_suffix(".png"), dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", required=True, help=f"{', '.join(SCRIPTED)}, trained:<name> or a .zip")
+    ap.add_argument(
+        "--reward", default="recognition", help='a reward name, or weighted: "recognition=1,correct=1"'
+    )
+    ap.add_argument("--touches", type=int, default=32, help="touch budget per episode (default 32)")
+    ap.add_argument(
+        "--episodes", type=int, default=72, help="episodes (default 72: 3 per support-set object)"
+    )
+    ap.add_argument("--seed", type=int, default=1_000_000, help="seed of the first episode (default 1000000)")
+    ap.add_argument(
+        "--objects", nargs="+", default=list(SUPPORT_SET), help="object ids (default: the support set)"
+    )
+    ap.add_argument(
+        "--curve", nargs="+", type=int, default=None, help="evaluate these budgets; write --out .csv/.png"
+    )
+    ap.add_argument("--out", type=Path, default=Path("results/curve"), help="stem of the --curve files")
+    ap.add_argument("--json", action="store_true", help="print the result as one JSON line, last")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        budgets = a.curve or [a.touches]
+        results = [
+            evaluate(a.policy, a.reward, t, a.episodes, a.seed, a.objects, progress=not a.no_progress)
+            for t in budgets
+        ]
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for r in results:
+        print(summary_line(r))
+    if a.curve:
+        write_curve(results, a.out)
+        print(f"wrote {a.out.with_suffix('.csv')} and {a.out.with_suffix('.png')}")
+    if a.json:
+        r = results[-1]
+        print(json.dumps({k: r[k] for k in ("policy", "reward", "touches", "episodes", "mean", "ci95")}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,95 @@
+"""Train a SAC agent (stable-baselines3, off-policy) on the FIST-D rewards.
+
+    python agents/train_sac.py --task recognition --timesteps 100000 --seed 0
+
+The tasks, envs, policy network, evaluation and checkpoints are those of agents/train_ppo.py (see
+its docstring); SAC learns from a replay buffer, one gradient step per --train-freq env steps
+across the --n-envs envs, which makes it far more sample-efficient per env step and far slower per
+second than PPO here. Ctrl-C stops training and still saves and evaluates.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from train_ppo import NET_ARCH, TASKS, TOUCHES, env_kwargs
+
+# -- hyper-parameters -------------------------------------------------------------------------------
+N_ENVS = 8
+BUFFER_SIZE = 200_000
+LEARNING_STARTS = 2_000
+BATCH_SIZE = 256
+LEARNING_RATE = 3e-4
+GAMMA = 0.995
+TAU = 0.005
+TRAIN_FREQ = 1  # gradient steps after every batch step of the N envs
+GRADIENT_STEPS = 2
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", choices=sorted(TASKS), default="recognition")
+    p.add_argument("--timesteps", type=int, default=100_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--touches", type=int, default=TOUCHES)
+    p.add_argument("--object", default=None, help="train on one object instead of the support set")
+    p.add_argument("--variance", action="store_true", help="observe the variance grid (slower steps)")
+    p.add_argument("--n-envs", type=int, default=N_ENVS)
+    p.add_argument("--eval-every", type=int, default=20_000, help="env steps between evaluations")
+    p.add_argument(
+        "--out", type=Path, default=None, help="checkpoint stem (default agents/runs/sac-<task>-s<seed>)"
+    )
+    p.add_argument("--logdir", type=Path, default=Path("agents/runs/tb"), help="tensorboard log folder")
+    a = p.parse_args()
+    if a.timesteps < 1 or a.n_envs < 1 or a.touches < 1:
+        p.error("--timesteps, --n-envs and --touches must be positive")
+
+    import torch
+    from fistd.agents.extractor import TactileCloudExtractor
+    from fistd.agents.sb3 import make_sb3_vec_env
+    from fistd.agents.training import TrainingRun
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    torch.set_num_threads(2)
+    out = a.out or Path(f"agents/runs/sac-{a.task}-s{a.seed}")
+    kw = env_kwargs(a.task, a.touches, a.object, a.variance)
+    venv = VecMonitor(make_sb3_vec_env(a.n_envs, seed=a.seed, **kw))
+    hyper = dict(
+        buffer_size=BUFFER_SIZE,
+        learning_starts=LEARNING_STARTS,
+        batch_size=BATCH_SIZE,
+        learning_rate=LEARNING_RATE,
+        gamma=GAMMA,
+        tau=TAU,
+        train_freq=TRAIN_FREQ,
+        gradient_steps=GRADIENT_STEPS,
+    )
+    model = SAC(
+        "MultiInputPolicy",
+        venv,
+        policy_kwargs=dict(features_extractor_class=TactileCloudExtractor, net_arch=NET_ARCH["pi"]),
+        seed=a.seed,
+        device="cpu",
+        verbose=0,
+        tensorboard_log=str(a.logdir),
+        **hyper,
+    )
+    meta = {"algo": "SAC", "task": a.task, "seed": a.seed, "hyperparameters": hyper | {"n_envs": a.n_envs}}
+    run = TrainingRun(model, out, kw, meta, a.eval_every)
+    try:
+        model.learn(
+            total_timesteps=a.timesteps,
+            callback=run.callback(),
+            progress_bar=True,
+            tb_log_name=f"sac-{a.task}-s{a.seed}",
+        )
+    except KeyboardInterrupt:
+        print("interrupted: saving and evaluating the policy so far")
+    run.finish()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

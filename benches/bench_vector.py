@@ -1,0 +1,109 @@
+"""Vectorised stepping: env steps per second of the native batched env beside Gymnasium's and SB3's
+own vectorisers and one env alone, variance observation off and on, in one run.
+
+    python benches/bench_vector.py                 # N = 8 envs, 32-touch episodes
+    python benches/bench_vector.py --envs 4 --seconds 5
+
+Random poke actions, coverage reward, the mug; every vectoriser autoresets. "native" is
+TactileExploreVectorEnv (gym.make_vec), "native SB3" its SB3 VecEnv adapter; SubprocVecEnv and
+AsyncVectorEnv use the fork start method (safe since the per-process thread pool).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import fistd  # noqa: F401
+import gymnasium as gym
+import numpy as np
+
+KW = dict(object_id="025_mug", max_touches=32)
+
+
+def rate_gym_vector(venv, n: int, seconds: float) -> float:
+    rng = np.random.default_rng(0)
+    venv.reset(seed=0)
+    actions = rng.uniform(-1, 1, (64, n, 4)).astype(np.float32)
+    steps, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        venv.step(actions[steps % 64])
+        steps += 1
+    return steps * n / (time.perf_counter() - t0)
+
+
+def rate_sb3(venv, n: int, seconds: float) -> float:
+    rng = np.random.default_rng(0)
+    venv.reset()
+    actions = rng.uniform(-1, 1, (64, n, 4)).astype(np.float32)
+    steps, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        venv.step(actions[steps % 64])
+        steps += 1
+    return steps * n / (time.perf_counter() - t0)
+
+
+def rate_single(seconds: float, **kw) -> float:
+    env = gym.make("fistd/TactileExplore-v0", **kw)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    actions = rng.uniform(-1, 1, (64, 4)).astype(np.float32)
+    steps, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        _, _, term, trunc, _ = env.step(actions[steps % 64])
+        if term or trunc:
+            env.reset()
+        steps += 1
+    return steps / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    from fistd.agents.sb3 import make_sb3_vec_env
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--envs", type=int, default=8)
+    p.add_argument("--seconds", type=float, default=4.0, help="per measurement")
+    a = p.parse_args()
+    n, s = a.envs, a.seconds
+    print(
+        f"fistd {fistd.__version__}: {n} envs, {os.cpu_count()} cores, {s:.0f} s per measurement; env steps/s"
+    )
+    for variance in (False, True):
+        kw = dict(KW, observe_variance=variance)
+        one = rate_single(s, **kw)
+        rows = [("one env (gym.make)", one)]
+        rows.append(
+            ("native (gym.make_vec)", rate_gym_vector(gym.make_vec("fistd/TactileExplore-v0", n, **kw), n, s))
+        )
+        rows.append(("native SB3 adapter", rate_sb3(make_sb3_vec_env(n, seed=0, **kw), n, s)))
+        dummy = make_vec_env(
+            "fistd/TactileExplore-v0", n_envs=n, seed=0, env_kwargs=kw, vec_env_cls=DummyVecEnv
+        )
+        rows.append(("SB3 DummyVecEnv", rate_sb3(dummy, n, s)))
+        sub = make_vec_env(
+            "fistd/TactileExplore-v0",
+            n_envs=n,
+            seed=0,
+            env_kwargs=kw,
+            vec_env_cls=SubprocVecEnv,
+            vec_env_kwargs=dict(start_method="fork"),
+        )
+        rows.append(("SB3 SubprocVecEnv (fork)", rate_sb3(sub, n, s)))
+        sub.close()
+        asy = gym.vector.AsyncVectorEnv(
+            [lambda kw=kw: gym.make("fistd/TactileExplore-v0", **kw)] * n, context="fork"
+        )
+        rows.append(("gymnasium AsyncVectorEnv (fork)", rate_gym_vector(asy, n, s)))
+        asy.close()
+        sync = gym.vector.SyncVectorEnv([lambda kw=kw: gym.make("fistd/TactileExplore-v0", **kw)] * n)
+        rows.append(("gymnasium SyncVectorEnv", rate_gym_vector(sync, n, s)))
+        print(f"-- variance observation {'on' if variance else 'off'}")
+        for name, r in rows:
+            print(f"{name:34s} {r:9.0f} /s   {r / one:5.2f}x one env")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,215 @@
+"""The evaluation harness shared by trained agents and scripted baselines (``agents/evaluate.py``
+is its command line; the training scripts' evaluation callbacks call it too).
+
+An evaluation runs ``episodes`` episodes of ``fistd/TactileExplore-v0`` with a given reward and
+touch budget; episode ``i`` explores ``objects[i % len(objects)]`` with seed ``seed + i``, so two
+policies evaluated with the same arguments meet the same objects in the same poses. Every episode
+records the classifier's verdict at its end (the env always keeps its classifier here: a
+recognition term of weight 0 is added when the reward has none, which changes no reward), the
+grasp outcome when the reward has a grasp term, coverage, contacts, touches and the return.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fistd.recognition.recognizer import SUPPORT_SET
+
+
+#: Where ``trained:<name>`` looks: ``$FISTD_CHECKPOINTS``, else the repository's
+#: ``agents/checkpoints`` (an editable install or a run from the checkout), else ``./agents/checkpoints``.
+def checkpoints_dir() -> Path:
+    import os
+
+    if os.environ.get("FISTD_CHECKPOINTS"):
+        return Path(os.environ["FISTD_CHECKPOINTS"])
+    repo = Path(__file__).resolve().parents[3] / "agents" / "checkpoints"
+    return repo if repo.is_dir() else Path.cwd() / "agents" / "checkpoints"
+
+
+SCRIPTED = ("spread", "random", "max-variance", "strokes", "one-side", "clustered", "rim")
+METRICS = ("top1", "top5", "confidence", "grasp_success", "coverage", "contacts", "touches_used", "return")
+
+
+def parse_reward(text: str | Mapping[str, float]) -> str | dict[str, float]:
+    """A reward as the env takes it: a name, or JSON / ``name=w,name=w`` for weighted terms."""
+    if isinstance(text, Mapping):
+        return {str(k): float(v) for k, v in text.items()}
+    t = text.strip()
+    if t.startswith("{"):
+        return {str(k): float(v) for k, v in json.loads(t).items()}
+    if "=" in t:
+        out = {}
+        for part in t.split(","):
+            name, _, w = part.partition("=")
+            out[name.strip()] = float(w)
+        return out
+    return t
+
+
+def reward_terms(reward: str | Mapping[str, float]) -> dict[str, float]:
+    return {reward: 1.0} if isinstance(reward, str) else dict(reward)
+
+
+@dataclass
+class LoadedPolicy:
+    """A policy and the env arguments it was trained with."""
+
+    name: str
+    act: Any  # obs -> action
+    reset: Any  # () -> None, at every episode start
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+def load_trained(spec: str) -> LoadedPolicy:
+    """``trained:<name>`` (a shipped checkpoint) or a path to an SB3 ``.zip``; its ``.json``
+    sidecar (written by the training scripts) names the algorithm and the env arguments."""
+    ckpt = checkpoints_dir()
+    path = ckpt / f"{spec.split(':', 1)[1]}.zip" if spec.startswith("trained:") else Path(spec)
+    if not path.is_file():
+        known = sorted(p.stem for p in ckpt.glob("*.zip")) if ckpt.is_dir() else []
+        raise FileNotFoundError(f"no checkpoint at {path}; shipped: {', '.join(known) or 'none'}")
+    meta_path = path.with_suffix(".json")
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    algo = meta.get("algo", "PPO")
+    if algo == "RecurrentPPO":
+        from sb3_contrib import RecurrentPPO as cls
+    else:
+        import stable_baselines3
+
+        cls = getattr(stable_baselines3, algo)
+    model = cls.load(str(path), device="cpu")
+    state: dict[str, Any] = {"lstm": None, "start": np.ones((1,), dtype=bool)}
+
+    def act(obs):
+        if algo == "RecurrentPPO":
+            a, state["lstm"] = model.predict(
+                obs, state=state["lstm"], episode_start=state["start"], deterministic=True
+            )
+            state["start"] = np.zeros((1,), dtype=bool)
+            return a
+        return model.predict(obs, deterministic=True)[0]
+
+    def reset():
+        state["lstm"] = None
+        state["start"] = np.ones((1,), dtype=bool)
+
+    return LoadedPolicy(str(spec), act, reset, dict(meta.get("env_kwargs", {})))
+
+
+def load_policy(spec: str, touches: int, seed: int) -> LoadedPolicy:
+    """A scripted policy by name (see :data:`SCRIPTED`) or a trained one."""
+    if spec in SCRIPTED:
+        from fistd.policies import make_policy
+
+        p = make_policy(spec, touches, seed=seed)
+        kwargs: dict[str, Any] = {}
+        if spec == "strokes":
+            kwargs["action_mode"] = "move"
+        if spec == "max-variance":
+            kwargs["observe_variance"] = True
+        return LoadedPolicy(spec, p, p.reset, kwargs)
+    if spec.startswith("trained:") or spec.endswith(".zip"):
+        return load_trained(spec)
+    raise ValueError(f"unknown policy {spec!r}; valid: {', '.join(SCRIPTED)}, trained:<name>, <path.zip>")
+
+
+def evaluate(
+    policy: str | LoadedPolicy,
+    reward: str | Mapping[str, float] = "recognition",
+    touches: int = 32,
+    episodes: int = 24,
+    seed: int = 1_000_000,
+    objects: Sequence[str] = SUPPORT_SET,
+    progress: bool = False,
+    env_overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Runs the evaluation; returns ``{"policy", "reward", "touches", "episodes", "mean": {...},
+    "ci95": {...}, "per_episode": [...]}`` (shares in [0, 1], ``None`` where a metric does not
+    apply; ``ci95`` is the half-width 1.96·s/√n of a normal interval)."""
+    import gymnasium as gym
+
+    import fistd  # noqa: F401
+
+    if touches < 1 or episodes < 1:
+        raise ValueError(f"touches and episodes must be >= 1, got {touches} and {episodes}")
+    pol = policy if isinstance(policy, LoadedPolicy) else load_policy(policy, touches, seed)
+    reward = parse_reward(reward)
+    terms = reward_terms(reward)
+    env_terms = dict(terms)
+    if not {"recognition", "log_recognition", "correct"} & set(env_terms):
+        env_terms["recognition"] = 0.0  # keeps the classifier for the metrics; adds nothing
+    kwargs = dict(observe_variance=False) | pol.env_kwargs | dict(env_overrides or {})
+    kwargs.update(objects=list(objects), reward=env_terms, max_touches=int(touches))
+    env = gym.make("fistd/TactileExplore-v0", **kwargs)
+    has_grasp = "grasp" in terms
+    rows = []
+    it = range(episodes)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"evaluate {pol.name}", unit="episode")
+    for i in it:
+        obs, info = env.reset(seed=seed + i, options={"object_id": objects[i % len(objects)]})
+        pol.reset()
+        ret, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, info = env.step(pol.act(obs))
+            ret += r
+            done = term or trunc
+        attempt = info.get("grasp_attempt")
+        rows.append(
+            {
+                "object_id": info["object_id"],
+                "seed": seed + i,
+                "top1": float(info["correct"]),
+                "top5": float(info["in_top5"]),
+                "confidence": float(info["confidence"]),
+                "grasp_success": (float(bool(attempt and attempt["success"])) if has_grasp else None),
+                "coverage": float(info["coverage"]),
+                "contacts": float(info["n_contacts"]),
+                "touches_used": float(info["touches"]),
+                "return": float(ret),
+            }
+        )
+    env.close()
+    mean, ci = {}, {}
+    for k in METRICS:
+        vals = [r[k] for r in rows if r[k] is not None]
+        if not vals:
+            mean[k] = ci[k] = None
+            continue
+        v = np.asarray(vals, np.float64)
+        mean[k] = float(v.mean())
+        ci[k] = float(1.96 * v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else None
+    return {
+        "policy": pol.name,
+        "reward": reward,
+        "touches": int(touches),
+        "episodes": int(episodes),
+        "mean": mean,
+        "ci95": ci,
+        "per_episode": rows,
+    }
+
+
+def summary_line(result: Mapping[str, Any]) -> str:
+    """One readable line of an evaluation's means."""
+    m = result["mean"]
+
+    def pct(k):
+        return "n/a" if m[k] is None else f"{100 * m[k]:.1f} %"
+
+    return (
+        f"{result['policy']}: {result['episodes']} episodes, {result['touches']} touches: "
+        f"top-1 {pct('top1')}, "
+        f"top-5 {pct('top5')}, p(true) {m['confidence']:.3f}, grasp {pct('grasp_success')}, "
+        f"coverage {pct('coverage')}, contacts {m['contacts']:.1f}, return {m['return']:.3f}"
+    )

@@ -1,0 +1,124 @@
+"""What every training script of ``agents/`` shares: checkpoints with a JSON sidecar, periodic
+held-out evaluation, and the learning curve (CSV and PNG)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fistd.agents.evaluation import evaluate, load_trained, summary_line
+
+EVAL_EPISODES = 48  # two per support-set object
+EVAL_SEED = 2_000_000  # held out: training episodes draw their poses from other seeds
+
+
+class TrainingRun:
+    """Saves ``model`` to ``<out>.zip`` + ``<out>.json`` and evaluates it every ``every`` env steps
+    on ``EVAL_EPISODES`` held-out episodes with the training reward; rows go to
+    ``<out>.curve.csv`` (and ``<out>.curve.png`` at :meth:`finish`)."""
+
+    def __init__(
+        self, model, out: Path, env_kwargs: dict[str, Any], meta: dict[str, Any], every: int
+    ) -> None:
+        self.model = model
+        self.out = out
+        self.kw = env_kwargs
+        self.meta = dict(meta)
+        self.meta["env_kwargs"] = {k: v for k, v in env_kwargs.items() if k != "objects"}
+        self.meta["objects"] = list(env_kwargs["objects"])
+        self.every = every
+        self.rows: list[dict[str, Any]] = []
+        self.t0 = time.perf_counter()
+        out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save(self) -> None:
+        self.model.save(str(self.out.with_suffix(".zip")))
+        self.meta["timesteps"] = int(self.model.num_timesteps)
+        self.meta["wall_seconds"] = round(time.perf_counter() - self.t0, 1)
+        self.out.with_suffix(".json").write_text(json.dumps(self.meta, indent=2))
+
+    def evaluate(self) -> dict[str, Any]:
+        self.save()
+        policy = load_trained(str(self.out.with_suffix(".zip")))
+        r = evaluate(
+            policy, self.kw["reward"], self.kw["max_touches"], EVAL_EPISODES, EVAL_SEED, self.kw["objects"]
+        )
+        returns = [e["r"] for e in self.model.ep_info_buffer] or [float("nan")]
+        row = {
+            "env_steps": int(self.model.num_timesteps),
+            "wall_seconds": round(time.perf_counter() - self.t0, 1),
+            "train_return": float(np.mean(returns)),
+        } | {f"eval_{k}": v for k, v in r["mean"].items()}
+        self.rows.append(row)
+        with open(self.out.with_suffix(".curve.csv"), "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(row))
+            w.writeheader()
+            w.writerows(self.rows)
+        for k in ("top1", "grasp_success", "coverage", "return"):
+            if r["mean"][k] is not None:
+                self.model.logger.record(f"eval/{k}", r["mean"][k])
+        print(
+            f"[{row['env_steps']} steps, {row['wall_seconds']:.0f} s] "
+            f"train return {row['train_return']:.3f}; " + summary_line(r),
+            flush=True,
+        )
+        return r
+
+    def callback(self):
+        """An SB3 callback that evaluates every ``every`` env steps."""
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        run = self
+
+        class EvaluateEvery(BaseCallback):
+            def __init__(self) -> None:
+                super().__init__()
+                self.next = run.every
+
+            def _on_step(self) -> bool:
+                if self.num_timesteps >= self.next:
+                    self.next += run.every
+                    run.evaluate()
+                return True
+
+        return EvaluateEvery()
+
+    def finish(self) -> None:
+        """A last evaluation, the learning-curve PNG, and the final checkpoint."""
+        self.evaluate()
+        write_curve_png(self.rows, self.out.with_suffix(".curve.png"), self.meta.get("task", ""))
+        print(
+            f"saved {self.out.with_suffix('.zip')} "
+            f"({self.meta['timesteps']} steps, {self.meta['wall_seconds']:.0f} s)"
+        )
+
+
+def write_curve_png(rows: list[dict[str, Any]], path: Path, title: str) -> None:
+    """Learning curve: training and held-out return, held-out accuracy / grasp success, against env
+    steps."""
+    if not rows:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = [r["env_steps"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.plot(x, [r["train_return"] for r in rows], "o-", label="training return")
+    ax.plot(x, [r["eval_return"] for r in rows], "s-", label="held-out return")
+    for key, label in [("eval_top1", "held-out top-1"), ("eval_grasp_success", "held-out grasp success")]:
+        if all(r.get(key) is not None for r in rows):
+            ax.plot(x, [r[key] for r in rows], "^--", label=label)
+    ax.set_xlabel("env steps")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
