@@ -37,7 +37,7 @@ GAE_LAMBDA = 0.95
 CLIP_RANGE = 0.2
 ENT_COEF = 0.0
 NET_ARCH = dict(pi=[128, 128], vf=[128, 128])
-N_MAX = 64  # contact rows observed (a 16-touch poke episode has at most 16)
+POINT_WIDTH = 64  # the set encoder's per-contact MLP width
 TOUCHES = 16
 
 TASKS = {
@@ -51,7 +51,8 @@ TASKS = {
 def env_kwargs(task: str, touches: int, object_id: str | None, variance: bool) -> dict:
     from fistd.recognition.recognizer import SUPPORT_SET
 
-    kw = dict(TASKS[task], max_touches=touches, n_max=N_MAX, observe_variance=variance)
+    # A poke senses at most one contact, so a buffer of `touches` rows holds every contact.
+    kw = dict(TASKS[task], max_touches=touches, n_max=touches, observe_variance=variance)
     kw["objects"] = [object_id] if object_id else list(SUPPORT_SET)
     return kw
 
@@ -86,7 +87,11 @@ def main() -> int:
     out = a.out or Path(f"agents/runs/{a.task}-s{a.seed}")
     kw = env_kwargs(a.task, a.touches, a.object, a.variance)
     venv = VecMonitor(make_sb3_vec_env(a.n_envs, seed=a.seed, **kw))
-    policy_kwargs = dict(features_extractor_class=TactileCloudExtractor, net_arch=NET_ARCH)
+    policy_kwargs = dict(
+        features_extractor_class=TactileCloudExtractor,
+        features_extractor_kwargs=dict(point_width=POINT_WIDTH),
+        net_arch=NET_ARCH,
+    )
     common = dict(
         n_steps=N_STEPS,
         batch_size=BATCH_SIZE,
@@ -113,7 +118,7 @@ def main() -> int:
         "task": a.task,
         "seed": a.seed,
         "hyperparameters": {k: v for k, v in common.items() if k not in ("policy_kwargs", "tensorboard_log")}
-        | {"net_arch": NET_ARCH, "n_envs": a.n_envs, "features_extractor": "TactileCloudExtractor"},
+        | {"net_arch": NET_ARCH, "n_envs": a.n_envs, "point_width": POINT_WIDTH},
     }
     run = TrainingRun(model, out, kw, meta, a.eval_every)
     try:

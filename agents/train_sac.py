@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from train_ppo import NET_ARCH, TASKS, TOUCHES, env_kwargs
+from train_ppo import NET_ARCH, POINT_WIDTH, TASKS, TOUCHES, env_kwargs
 
 # -- hyper-parameters -------------------------------------------------------------------------------
 N_ENVS = 8
@@ -69,7 +69,11 @@ def main() -> int:
     model = SAC(
         "MultiInputPolicy",
         venv,
-        policy_kwargs=dict(features_extractor_class=TactileCloudExtractor, net_arch=NET_ARCH["pi"]),
+        policy_kwargs=dict(
+            features_extractor_class=TactileCloudExtractor,
+            features_extractor_kwargs=dict(point_width=POINT_WIDTH),
+            net_arch=NET_ARCH["pi"],
+        ),
         seed=a.seed,
         device="cpu",
         verbose=0,

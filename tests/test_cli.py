@@ -30,3 +30,53 @@ def test_unknown_object_is_a_clear_error():
     )
     assert r.returncode == 2
     assert "closest valid ids: 025_mug" in r.stderr
+
+
+def run_cli(*args, timeout=300):
+    return subprocess.run(
+        [sys.executable, "-m", "fistd.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def test_bad_numbers_name_their_option():
+    r = run_cli("demo", "--pokes", "-5")
+    assert (
+        r.returncode == 2 and "--pokes must be at least 1, got -5" in r.stderr and "Traceback" not in r.stderr
+    )
+    r = run_cli("demo", "--seed", "-1")
+    assert r.returncode == 2 and "--seed must be 0 or more" in r.stderr
+    r = run_cli("reconstruction", "--objects", "mug")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "025_mug" in r.stderr
+
+
+def test_help_reads_cleanly():
+    r = run_cli("--help")
+    assert r.returncode == 0 and "recognition-curve" in r.stdout and "``" not in r.stdout
+    r = run_cli("demo", "--help")
+    assert "(default: 30)" in r.stdout and "--save" in r.stdout
+
+
+def test_a_missing_extra_is_named(monkeypatch, capsys):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_torch(name, *a, **k):
+        if name == "torch" or name.startswith("torch."):
+            raise ModuleNotFoundError("No module named 'torch'", name="torch")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_torch)
+    assert main(["train-classifier", "--epochs", "1"]) == 2
+    assert "fistd train-classifier needs torch: pip install 'fistd[train]'" in capsys.readouterr().err
+
+
+def test_demo_saves_a_picture(tmp_path):
+    png = tmp_path / "demo.png"
+    assert main(["demo", "--quiet", "--pokes", "6", "--save", str(png)]) == 0
+    data = png.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 2000
+    from PIL import Image
+
+    img = Image.open(png)
+    assert img.size == (320, 240) and img.mode == "RGB"

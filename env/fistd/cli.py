@@ -1,12 +1,18 @@
-"""The ``fistd`` command: ``fistd objects`` lists the object library, ``fistd demo`` explores one."""
+"""The ``fistd`` command: the object library, a scripted demo, and the paper's experiments.
+
+Every subcommand has ``--help``. Errors are one line on stderr with exit status 2; a subcommand
+that needs an optional extra says which one to install."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+from fistd.text import plain
 
 
 def _objects(args: argparse.Namespace) -> int:
@@ -27,7 +33,18 @@ def _demo(args: argparse.Namespace) -> int:
     import fistd  # noqa: F401  (registers the env)
     from fistd.policies import SpreadPokes
 
-    env = gym.make("fistd/TactileExplore-v0", object_id=args.object, max_touches=args.pokes).unwrapped
+    save = args.save
+    if save is not None and save.suffix.lower() not in (".png", ".gif", ".mp4"):
+        raise ValueError(f"--save takes a .png (last frame), .gif or .mp4 (every touch) path, got {save}")
+    env = gym.make(
+        "fistd/TactileExplore-v0",
+        object_id=args.object,
+        max_touches=args.pokes,
+        render_mode="rgb_array" if save is not None else None,
+        render_options={"orbit_per_touch": 0.08}
+        if save is not None and save.suffix.lower() != ".png"
+        else None,
+    ).unwrapped
     policy = SpreadPokes(args.pokes, seed=args.seed)
     obs, info = env.reset(seed=args.seed)
     pose = info["object_pose"]
@@ -39,14 +56,22 @@ def _demo(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     total = 0.0
     touched = 0
+    frames = []
     for _ in tqdm(range(args.pokes), desc="poking", unit="poke", disable=args.quiet):
         before = info["n_contacts"]
         obs, reward, terminated, truncated, info = env.step(policy(obs))
         total += reward
         touched += info["n_contacts"] > before
+        if save is not None and save.suffix.lower() != ".png":
+            frames.append(env.render())
         if terminated or truncated:
             break
     dt = time.perf_counter() - t0
+    if save is not None:
+        from fistd.images import save_frames
+
+        save_frames(save, frames or [env.render()], fps=4)
+        print(f"wrote {save}")
     cloud = env.tactile_cloud()
     pts = cloud["points"]
     print(
@@ -64,15 +89,97 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Optional packages and the extra that installs each (pyproject.toml).
+EXTRAS = {
+    "torch": "train",
+    "stable_baselines3": "train",
+    "sb3_contrib": "train",
+    "matplotlib": "train",
+    "tensorboard": "train",
+    "trimesh": "test",
+    "sklearn": "test",
+    "skimage": "test",
+    "gpytorch": "test",
+    "safetensors": "test",
+    "moviepy": "test",
+    "imageio": "test",
+}
+
+
+def _missing_extra(command: str, e: ModuleNotFoundError) -> int | None:
+    name = (e.name or "").split(".")[0]
+    if name in EXTRAS:
+        print(f"fistd {command} needs {name}: pip install 'fistd[{EXTRAS[name]}]'", file=sys.stderr)
+        return 2
+    return None
+
+
+def _delegate(command: str, module: str, rest: list[str]) -> int:
+    import importlib
+
+    try:
+        return importlib.import_module(module).main(rest)
+    except ModuleNotFoundError as e:
+        code = _missing_extra(command, e)
+        if code is None:
+            raise
+        return code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except KeyError as e:
+        print(f"fistd {command}: {e.args[0] if e.args else e}", file=sys.stderr)
+        return 2
+    except (ValueError, OSError) as e:
+        print(f"fistd {command}: {e}", file=sys.stderr)
+        return 2
+
+
+def _positive(option: str):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} must be a whole number, got {text!r}") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{option} must be at least 1, got {v}")
+        return v
+
+    return parse
+
+
+def _non_negative(option: str):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} must be a whole number, got {text!r}") from None
+        if v < 0:
+            raise argparse.ArgumentTypeError(f"{option} must be 0 or more, got {v}")
+        return v
+
+    return parse
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="fistd", description=__doc__)
+    parser = argparse.ArgumentParser(prog="fistd", description=plain(__doc__))
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("objects", help="list the YCB objects and their masses")
     p.set_defaults(run=_objects)
-    p = sub.add_parser("demo", help="scripted pokes spread over a YCB object")
-    p.add_argument("--object", default="025_mug", help="YCB id (see `fistd objects`)")
-    p.add_argument("--pokes", type=int, default=30)
-    p.add_argument("--seed", type=int, default=0)
+    p = sub.add_parser(
+        "demo",
+        help="scripted pokes spread over a YCB object",
+        description="Pokes a YCB object from evenly spread sides and reports what was sensed.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--object", default="025_mug", help="YCB id (see 'fistd objects')")
+    p.add_argument("--pokes", type=_positive("--pokes"), default=30, help="number of pokes")
+    p.add_argument(
+        "--seed", type=_non_negative("--seed"), default=0, help="seed of the pose and the poke order"
+    )
+    p.add_argument(
+        "--save", type=Path, default=None, help="write a picture: .png (the last frame), .gif or .mp4"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_demo)
     delegated = [
@@ -81,20 +188,24 @@ def main(argv: list[str] | None = None) -> int:
         ("table3", "fistd.table3", "Table III: the whole framework, touch to a held grasp"),
         ("grasp-table", "fistd.grasp", "top-ranked full-model grasp on every YCB object, held or not"),
         ("reconstruction", "fistd.reconstruction", "uGPIS vs GPIS Chamfer table after scripted pokes"),
-        ("train-classifier", "fistd.recognition.train", "train Triangle-Net on Alg. 1 samples"),
+        ("train-classifier", "fistd.recognition.train", "train Triangle-Net (on the env's episodes)"),
+        ("recognition-curve", "fistd.recognition.curve", "recognition accuracy against touches"),
     ]
     for name, module, text in delegated:
         p = sub.add_parser(name, help=text, add_help=False)
         p.set_defaults(run=None, module=module)
     args, rest = parser.parse_known_args(argv)
     if args.run is None:
-        import importlib
-
-        return importlib.import_module(args.module).main(rest)
+        return _delegate(args.command, args.module, rest)
     if rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
     try:
         return args.run(args)
+    except ModuleNotFoundError as e:
+        code = _missing_extra(args.command, e)
+        if code is None:
+            raise
+        return code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

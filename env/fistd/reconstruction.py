@@ -34,6 +34,10 @@ OBJECTS = [
     "042_adjustable_wrench",
     "050_medium_clamp",
     "051_large_clamp",
+    # large and flat: where a lengthscale of 1/10 of the box put surface far from the contacts
+    "029_plate",
+    "003_cracker_box",
+    "036_wood_block",
 ]
 POKES = [16, 32, 64]
 N_SAMPLES = 16384

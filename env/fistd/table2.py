@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from fistd.text import plain
+
 OBJECTS = {"A": "025_mug", "B": "037_scissors", "C": "043_phillips_screwdriver"}
 ROWS = ["(1) Raw points", "(2) uGPIS", "(3) Full model"]
 N_UPSAMPLED = 16384
@@ -140,7 +142,7 @@ def format_table(results: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``fistd table2``: reproduces Table II and prints it beside the paper's numbers."""
-    ap = argparse.ArgumentParser(prog="fistd table2", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="fistd table2", description=plain(__doc__))
     ap.add_argument("--pokes", type=int, default=64, help="scripted pokes per object (default 64)")
     ap.add_argument("--seed", type=int, default=0, help="episode and policy seed (default 0)")
     ap.add_argument("--trials", type=int, default=MAX_TRIALS, help="trials per cell (default 30)")

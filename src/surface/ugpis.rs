@@ -26,7 +26,9 @@ pub struct UgpisParams {
     pub u: f64,
     /// Grid points closer than `d` to O ∪ V are removed; `None` = one grid spacing.
     pub d: Option<f64>,
-    /// RBF lengthscale; `None` = one grid spacing (the mean entry of `d_U`).
+    /// RBF lengthscale; `None` = one grid spacing (the mean entry of `d_U`), at most twice the
+    /// median distance from a contact to its nearest free-space point (see
+    /// [`default_lengthscale`]).
     pub lengthscale: Option<f64>,
     /// Kernel output scale. Default 0.25 (the variance of targets spread over [0, 1]).
     pub outputscale: f64,
@@ -210,7 +212,7 @@ impl Ugpis {
         }
         let y: Vec<f64> = kinds.iter().map(|k| target(k, p.u)).collect();
         let hyper = GpHyper {
-            lengthscale: p.lengthscale.unwrap_or(mean_spacing),
+            lengthscale: p.lengthscale.unwrap_or_else(|| default_lengthscale(mean_spacing, contacts, free)),
             outputscale: p.outputscale,
             noise: p.noise,
             mean: p.mean,
@@ -355,6 +357,35 @@ impl Ugpis {
         let lo = lo.map(|v| v - pad);
         let hi = hi.map(|v| v + pad);
         extract(&self.gp, lo, hi, self.iso_level(), opts)
+    }
+}
+
+/// The default lengthscale: one grid spacing, capped at twice the median distance from a contact
+/// to its nearest free-space point.
+///
+/// A probe senses the void right next to every contact (its centre, one probe radius away), so
+/// the occupancy steps from 1 to 0 over a few millimetres there. With a lengthscale much longer
+/// than that step — one grid spacing is 1/10 of the bounding box, 17 mm for a 26 cm plate — the
+/// GP cannot follow it: the fitted occupancy at the contacts stays near 0.7, the iso-level of
+/// Eq. 5 falls towards `u`, and surface appears centimetres from anything touched (on `029_plate`
+/// with 62 contacts: 15 mm mean distance to the true mesh, 90th percentile 37 mm; with the cap
+/// 4 mm and 10 mm; docs/reconstruction.md).
+pub fn default_lengthscale(mean_spacing: f64, contacts: &[[f64; 3]], free: &[[f64; 3]]) -> f64 {
+    if contacts.is_empty() || free.is_empty() {
+        return mean_spacing;
+    }
+    let Ok(tree) = ImmutableKdTree::<f64, 3>::new_from_slice(free) else { return mean_spacing };
+    let mut d: Vec<f64> = contacts
+        .iter()
+        .map(|c| tree.query(c).nearest_one::<SquaredEuclidean<f64>>().execute().distance.sqrt())
+        .collect();
+    let mid = d.len() / 2;
+    let (_, median, _) = d.select_nth_unstable_by(mid, f64::total_cmp);
+    let cap = 2.0 * *median;
+    if cap > 0.0 && cap.is_finite() {
+        mean_spacing.min(cap)
+    } else {
+        mean_spacing
     }
 }
 

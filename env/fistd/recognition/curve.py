@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from fistd.recognition.recognizer import DEFAULT_WEIGHTS, SUPPORT_SET
+from fistd.text import plain
 
 BUDGETS = (8, 16, 32, 64, 128, 256)
 POLICIES = ("spread", "random", "strokes")
@@ -41,6 +42,10 @@ class CurveRow:
     registered_accepted: float | None = None
     #: Median wall time of one top-5 registration, ms.
     register_ms: float | None = None
+    #: Expected calibration error of the top-1 probability over these episodes (15 bins).
+    ece: float | None = None
+    #: Per episode: (top-1 probability, whether top-1 is right), for pooled calibration errors.
+    top1_pairs: list = None  # type: ignore[assignment]
 
 
 def run_episode(env, policy, object_id: str, seed: int):
@@ -93,13 +98,14 @@ def curve(
                 max_touches=budget,
                 observe_variance=pol_name == "max-variance",
             )
-            t1, t5, conf, nc, rt1, racc, rms = [], [], [], [], [], [], []
+            t1, t5, conf, nc, rt1, racc, rms, pairs = [], [], [], [], [], [], [], []
             for e in range(episodes):
                 for j, oid in enumerate(ids):
                     seed = seed0 + 1000 * e + j
                     info, cloud = run_episode(env, make_policy(pol_name, budget, seed=seed), oid, seed)
                     t1.append(info["correct"])
                     t5.append(info["in_top5"])
+                    pairs.append((float(info["top5"][0][1]), bool(info["correct"])))
                     conf.append(info["confidence"])
                     nc.append(info["n_contacts"])
                     if recognizer is not None:
@@ -127,6 +133,8 @@ def curve(
                     float(np.mean(rt1)) if rt1 else None,
                     float(np.mean(racc)) if racc else None,
                     float(np.median(rms)) if rms else None,
+                    calibration_error(pairs),
+                    pairs,
                 )
             )
     except KeyboardInterrupt:
@@ -135,6 +143,19 @@ def curve(
         if bar is not None:
             bar.close()
     return rows
+
+
+def calibration_error(pairs, bins: int = 15) -> float:
+    """ECE of the top-1 probability: Σ_b |accuracy_b − confidence_b| · n_b / n, equal-width bins."""
+    conf = np.array([p for p, _ in pairs])
+    right = np.array([r for _, r in pairs], dtype=float)
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    ece = 0.0
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        m = (conf > lo) & (conf <= hi)
+        if m.any():
+            ece += abs(right[m].mean() - conf[m].mean()) * m.mean()
+    return float(ece)
 
 
 def markdown(rows: list[CurveRow]) -> str:
@@ -193,7 +214,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fistd recognition-curve``."""
     ap = argparse.ArgumentParser(
         prog="fistd recognition-curve",
-        description=__doc__,
+        description=plain(__doc__),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument(
@@ -212,11 +233,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error("--episodes and --budgets must be positive")
     rows = curve(a.weights, a.policies, a.budgets, a.episodes, register=a.register)
     print(markdown(rows))
+    pooled = [p for r in rows for p in r.top1_pairs]
+    if pooled:
+        print(
+            f"expected calibration error of the top-1 probability over all {len(pooled)} episodes: "
+            f"{calibration_error(pooled):.3f}"
+        )
     if a.plot is not None:
         plot(rows, a.plot, f"{a.weights.name}")
         print(f"wrote {a.plot}")
     if a.json:
-        print(json.dumps([asdict(r) for r in rows]))
+        print(json.dumps([{k: v for k, v in asdict(r).items() if k != "top1_pairs"} for r in rows]))
     return 0
 
 

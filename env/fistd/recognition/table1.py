@@ -14,6 +14,7 @@ import numpy as np
 
 from fistd.recognition import testset
 from fistd.recognition.recognizer import SUPPORT_SET, Recognizer
+from fistd.text import plain
 
 PAPER = {  # Table I of the paper, %
     ("pointnet", False): (12.3, 37.0),
@@ -56,7 +57,7 @@ def evaluate(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fistd table1``."""
-    ap = argparse.ArgumentParser(prog="fistd table1", description=__doc__)
+    ap = argparse.ArgumentParser(prog="fistd table1", description=plain(__doc__))
     ap.add_argument("--test-set", type=Path, default=testset.DEFAULT_PATH)
     ap.add_argument("--per-class", type=int, default=160)
     ap.add_argument("--epochs", type=int, default=6)

@@ -15,6 +15,7 @@ import numpy as np
 
 from fistd.recognition.dataset import descriptors, make_samples
 from fistd.recognition.recognizer import DEFAULT_WEIGHTS, SUPPORT_SET
+from fistd.text import plain
 
 PER_CLASS = 160  # Alg. 1 samples per object (fresh triplets are drawn every epoch)
 EPOCHS = 6
@@ -94,7 +95,7 @@ def train_model(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fistd train-classifier``."""
-    ap = argparse.ArgumentParser(prog="fistd train-classifier", description=__doc__)
+    ap = argparse.ArgumentParser(prog="fistd train-classifier", description=plain(__doc__))
     ap.add_argument(
         "--ids", nargs="+", default=list(SUPPORT_SET), help="YCB ids (default: the 24 of the support set)"
     )

@@ -1,0 +1,138 @@
+"""What agents use: the set-encoder features extractor, the evaluation harness and its command
+line, and checkpoints that the harness loads."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import fistd  # noqa: F401
+import gymnasium as gym
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def observation_batch(variance: bool, seed: int = 0):
+    env = gym.make("fistd/TactileExplore-v0", n_max=32, max_touches=10, observe_variance=variance)
+    obs, _ = env.reset(seed=seed)
+    for _ in range(10):
+        obs, *_ = env.step(
+            np.array([0.0, 1.0, *np.random.default_rng(seed).uniform(-0.2, 0.2, 2)], np.float32)
+        )
+    return env.observation_space, {k: torch.from_numpy(v[None]) for k, v in obs.items()}
+
+
+@pytest.mark.parametrize("variance", [False, True])
+def test_extractor_ignores_contact_order_and_padding(variance):
+    from fistd.agents.extractor import TactileCloudExtractor
+
+    space, obs = observation_batch(variance)
+    torch.manual_seed(0)
+    ext = TactileCloudExtractor(space)
+    f = ext(obs)
+    assert f.shape == (1, ext.features_dim) and torch.isfinite(f).all()
+    n = int(obs["mask"].sum())
+    assert n >= 3
+    perm = torch.randperm(n)
+    shuffled = {k: v.clone() for k, v in obs.items()}
+    for k in ("points", "normals"):
+        shuffled[k][0, :n] = obs[k][0, perm]
+    padded = {k: v.clone() for k, v in obs.items()}
+    padded["points"][0, n:] = 0.7  # garbage in masked rows
+    padded["normals"][0, n:] = -0.3
+    torch.testing.assert_close(ext(shuffled), f, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(ext(padded), f)
+    empty = {k: v.clone() for k, v in obs.items()}
+    empty["mask"][:] = 0
+    assert torch.isfinite(ext(empty)).all()
+
+
+def test_evaluation_uses_the_same_episodes_for_every_policy():
+    from fistd.agents.evaluation import METRICS, evaluate
+
+    a = evaluate("spread", "recognition", touches=8, episodes=6, seed=7)
+    b = evaluate("random", "recognition", touches=8, episodes=6, seed=7)
+    assert [e["object_id"] for e in a["per_episode"]] == [e["object_id"] for e in b["per_episode"]]
+    assert set(a["mean"]) == set(METRICS) and a["mean"]["grasp_success"] is None
+    for k in ("top1", "top5", "coverage"):
+        assert 0.0 <= a["mean"][k] <= 1.0
+    assert a["mean"]["touches_used"] == 8.0
+    # The return is the reward's sum: final confidence − 1/24 for "recognition".
+    r = a["per_episode"][0]
+    assert r["return"] == pytest.approx(r["confidence"] - 1 / 24, abs=1e-6)
+
+
+def test_evaluate_cli_prints_json_last(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "agents" / "evaluate.py"),
+            "--policy",
+            "rim",
+            "--touches",
+            "6",
+            "--episodes",
+            "3",
+            "--json",
+            "--no-progress",
+            "--curve",
+            "4",
+            "6",
+            "--out",
+            str(tmp_path / "c"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["policy"] == "rim" and res["touches"] == 6 and res["episodes"] == 3
+    assert res["mean"]["grasp_success"] is None and res["ci95"]["grasp_success"] is None
+    assert (tmp_path / "c.csv").read_text().count("\n") == 3 and (tmp_path / "c.png").stat().st_size > 1000
+    bad = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", "nope"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and "valid: spread" in bad.stderr
+
+
+def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):
+    from fistd.agents.evaluation import evaluate, load_trained
+    from fistd.agents.extractor import TactileCloudExtractor
+    from fistd.agents.sb3 import make_sb3_vec_env
+    from fistd.agents.training import TrainingRun
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    kw = dict(
+        objects=["025_mug", "011_banana"], reward="coverage", max_touches=6, n_max=16, observe_variance=False
+    )
+    venv = VecMonitor(make_sb3_vec_env(4, seed=0, **kw))
+    model = PPO(
+        "MultiInputPolicy",
+        venv,
+        n_steps=16,
+        batch_size=32,
+        n_epochs=1,
+        device="cpu",
+        seed=0,
+        policy_kwargs=dict(features_extractor_class=TactileCloudExtractor),
+    )
+    run = TrainingRun(model, tmp_path / "ckpt", kw, {"algo": "PPO", "task": "coverage"}, every=10**9)
+    model.learn(128, callback=run.callback())
+    run.save()
+    meta = json.loads((tmp_path / "ckpt.json").read_text())
+    assert meta["env_kwargs"]["n_max"] == 16 and meta["objects"] == kw["objects"]
+    policy = load_trained(str(tmp_path / "ckpt.zip"))
+    res = evaluate(policy, "coverage", 6, 4, 0, kw["objects"])
+    # The policy's actions are the model's deterministic ones.
+    env = gym.make("fistd/TactileExplore-v0", **kw)
+    obs, _ = env.reset(seed=0, options={"object_id": "025_mug"})
+    np.testing.assert_array_equal(policy.act(obs), model.predict(obs, deterministic=True)[0])
+    assert 0.0 <= res["mean"]["coverage"] <= 1.0

@@ -1,0 +1,79 @@
+"""Rewards as weighted terms: each term is what its docstring says, the weighted sum is the sum of
+the terms, the per-episode sums are the stated closed forms, and never touching is not optimal."""
+
+import math
+
+import fistd  # noqa: F401
+import gymnasium as gym
+import numpy as np
+import pytest
+from fistd.policies import RimPokes, SpreadPokes
+
+OBJECTS = ["025_mug", "035_power_drill", "006_mustard_bottle"]
+
+
+def episode(reward, seed=3, touches=12, object_id="035_power_drill", policy=None, **kw):
+    env = gym.make(
+        "fistd/TactileExplore-v0",
+        objects=OBJECTS,
+        reward=reward,
+        max_touches=touches,
+        observe_variance=False,
+        **kw,
+    )
+    obs, info = env.reset(seed=seed, options={"object_id": object_id})
+    policy = policy or SpreadPokes(touches, seed=1)
+    rewards, infos = [], [info]
+    done = False
+    while not done:
+        obs, r, term, trunc, info = env.step(policy(obs))
+        rewards.append(r)
+        infos.append(info)
+        done = term or trunc
+    return np.array(rewards), infos
+
+
+def test_a_weighted_reward_is_the_sum_of_its_terms():
+    terms = {"recognition": 0.7, "log_recognition": 0.2, "correct": 1.5, "coverage": 2.0, "touch_cost": 0.01}
+    total, _ = episode(terms)
+    parts = {k: episode(k)[0] for k in terms}
+    np.testing.assert_allclose(total, sum(w * parts[k] for k, w in terms.items()), atol=1e-12)
+
+
+def test_episode_sums_are_the_documented_closed_forms():
+    k = len(OBJECTS)
+    r, infos = episode("recognition")
+    assert r.sum() == pytest.approx(infos[-1]["confidence"] - 1 / k, abs=1e-6)
+    r, infos = episode("log_recognition")
+    assert r.sum() == pytest.approx(math.log(max(infos[-1]["confidence"], 1e-4)) - math.log(1 / k), abs=1e-5)
+    r, infos = episode("correct")
+    assert np.all(r[:-1] == 0) and r[-1] == float(infos[-1]["correct"])
+    r, _ = episode({"touch_cost": 0.05})
+    np.testing.assert_allclose(r, -0.05)
+    r, infos = episode("coverage")
+    assert r.sum() == pytest.approx(infos[-1]["coverage"], abs=1e-9)
+
+
+def test_bad_rewards_name_what_is_valid():
+    with pytest.raises(ValueError, match=r"unknown reward \"recogniton\"; valid: .*\"log_recognition\""):
+        gym.make("fistd/TactileExplore-v0", reward="recogniton")
+    with pytest.raises(ValueError, match="finite"):
+        gym.make("fistd/TactileExplore-v0", reward={"coverage": float("nan")})
+    with pytest.raises(ValueError, match="at least one"):
+        gym.make("fistd/TactileExplore-v0", reward={})
+    with pytest.raises(TypeError, match="dict of names"):
+        gym.make("fistd/TactileExplore-v0", reward=3)
+    with pytest.raises(ValueError, match="confidence_threshold needs the classifier"):
+        gym.make("fistd/TactileExplore-v0", reward="coverage", confidence_threshold=0.5)
+    env = gym.make("fistd/TactileExplore-v0", reward={"coverage": 1.0, "recognition": 0.0})
+    assert env.unwrapped.reward_terms == {"coverage": 1.0, "recognition": 0.0}
+
+
+@pytest.mark.parametrize("reward", [{"recognition": 1.0, "correct": 1.0}, "coverage", "variance"])
+def test_never_touching_is_not_optimal(reward):
+    """The policy that avoids the object earns less than spread-out pokes, on the same episodes."""
+    spread, rim = [], []
+    for i, oid in enumerate(OBJECTS * 2):
+        spread.append(episode(reward, seed=100 + i, object_id=oid, touches=16)[0].sum())
+        rim.append(episode(reward, seed=100 + i, object_id=oid, touches=16, policy=RimPokes(seed=i))[0].sum())
+    assert np.mean(spread) > np.mean(rim) + 0.02
