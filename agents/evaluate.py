@@ -94,12 +94,22 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--out", type=Path, default=Path("results/curve"), help="stem of the --curve files")
     ap.add_argument("--json", action="store_true", help="print the result as one JSON line, last")
+    ap.add_argument("--stochastic", action="store_true", help="sample a trained policy's actions (seeded)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
         budgets = a.curve or [a.touches]
         results = [
-            evaluate(a.policy, a.reward, t, a.episodes, a.seed, a.objects, progress=not a.no_progress)
+            evaluate(
+                a.policy,
+                a.reward,
+                t,
+                a.episodes,
+                a.seed,
+                a.objects,
+                progress=not a.no_progress,
+                deterministic=not a.stochastic,
+            )
             for t in budgets
         ]
     except (ValueError, KeyError, FileNotFoundError) as e:

@@ -72,6 +72,7 @@ def main() -> int:
         "--out", type=Path, default=None, help="checkpoint stem (default agents/runs/<task>-s<seed>)"
     )
     p.add_argument("--logdir", type=Path, default=Path("agents/runs/tb"), help="tensorboard log folder")
+    p.add_argument("--resume", type=Path, default=None, help="continue training this checkpoint (.zip)")
     a = p.parse_args()
     if a.timesteps < 1 or a.n_envs < 1 or a.touches < 1:
         p.error("--timesteps, --n-envs and --touches must be positive")
@@ -110,9 +111,13 @@ def main() -> int:
     if a.recurrent:
         from sb3_contrib import RecurrentPPO
 
-        algo, model = "RecurrentPPO", RecurrentPPO("MultiInputLstmPolicy", venv, **common)
+        algo, cls, policy = "RecurrentPPO", RecurrentPPO, "MultiInputLstmPolicy"
     else:
-        algo, model = "PPO", PPO("MultiInputPolicy", venv, **common)
+        algo, cls, policy = "PPO", PPO, "MultiInputPolicy"
+    if a.resume is not None:
+        model = cls.load(str(a.resume), env=venv, device="cpu", tensorboard_log=str(a.logdir))
+    else:
+        model = cls(policy, venv, **common)
     meta = {
         "algo": algo,
         "task": a.task,

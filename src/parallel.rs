@@ -6,6 +6,7 @@
 //! method once the parent had stepped an env). Every parallel region of the crate that Python can
 //! reach runs inside [`install`], which uses a pool owned by the *current* process: a child
 //! notices the changed process id and builds its own pool on first use.
+use std::cell::Cell;
 use std::sync::{Arc, Mutex};
 
 use rayon::{ThreadPool, ThreadPoolBuilder};
@@ -52,6 +53,25 @@ pub fn install<R: Send>(f: impl FnOnce() -> R + Send) -> R {
         return f();
     }
     pool().install(f)
+}
+
+thread_local! {
+    static SEQUENTIAL: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Runs `f` with the crate's inner parallel regions turned off on this thread: a batch of envs
+/// already keeps every core busy with one env each, and splitting each env's GP update over the
+/// same cores again only adds scheduling.
+pub fn sequential<R>(f: impl FnOnce() -> R) -> R {
+    let before = SEQUENTIAL.with(|s| s.replace(true));
+    let out = f();
+    SEQUENTIAL.with(|s| s.set(before));
+    out
+}
+
+/// Whether a parallel region may split its work here (false inside [`sequential`]).
+pub fn inner_parallelism() -> bool {
+    !SEQUENTIAL.with(Cell::get)
 }
 
 /// The number of threads parallel work is split over.

@@ -41,7 +41,7 @@ def test_a_weighted_reward_is_the_sum_of_its_terms():
 
 
 def test_episode_sums_are_the_documented_closed_forms():
-    k = len(OBJECTS)
+    k = 24  # the classifier's classes (its uniform start), not the env's candidates
     r, infos = episode("recognition")
     assert r.sum() == pytest.approx(infos[-1]["confidence"] - 1 / k, abs=1e-6)
     r, infos = episode("log_recognition")
@@ -69,9 +69,10 @@ def test_bad_rewards_name_what_is_valid():
     assert env.unwrapped.reward_terms == {"coverage": 1.0, "recognition": 0.0}
 
 
-@pytest.mark.parametrize("reward", [{"recognition": 1.0, "correct": 1.0}, "coverage", "variance"])
+@pytest.mark.parametrize("reward", [{"recognition": 1.0, "correct": 1.0}, "coverage", "log_recognition"])
 def test_never_touching_is_not_optimal(reward):
-    """The policy that avoids the object earns less than spread-out pokes, on the same episodes."""
+    """The policy that avoids the object earns less than spread-out pokes, on the same episodes.
+    (Not so for "variance": sweeping free space is information too; docs/agents.md.)"""
     spread, rim = [], []
     for i, oid in enumerate(OBJECTS * 2):
         spread.append(episode(reward, seed=100 + i, object_id=oid, touches=16)[0].sum())

@@ -161,13 +161,21 @@ impl ExploreBatch {
             }
         }
         let envs = &mut self.envs;
+        // With a slot per thread or more, the slots keep every core busy; their inner parallel
+        // regions would only add scheduling.
+        let one_slot_per_thread = n >= crate::parallel::threads();
         let results: Vec<Result<(Observation, SlotOutcome)>> = crate::parallel::install(|| {
             envs.par_iter_mut()
                 .zip(commands)
                 .zip(actions.par_chunks_exact(dim))
                 .with_max_len(1)
                 .map(|((env, c), row)| match *c {
-                    SlotCommand::Step => env.step(row).map(|o| {
+                    SlotCommand::Step => if one_slot_per_thread {
+                        crate::parallel::sequential(|| env.step(row))
+                    } else {
+                        env.step(row)
+                    }
+                    .map(|o| {
                         let out = SlotOutcome {
                             reward: o.reward,
                             terminated: o.terminated,
@@ -191,7 +199,7 @@ impl ExploreBatch {
                     outcomes.push(out);
                 }
                 Err(e) => {
-                    first_error.get_or_insert_with(|| (slot, e));
+                    first_error.get_or_insert((slot, e));
                     outcomes.push(SlotOutcome::default());
                 }
             }

@@ -253,6 +253,16 @@ impl ExploreEnv {
         self.episode.as_ref().ok_or_else(|| FistdError::InvalidState("call reset() before step()".into()))
     }
 
+    /// Whether the next [`step`](Self::step) may run parallel code (the variance field's update,
+    /// or the grasp reward's planning on a step that can end the episode); the bindings run such
+    /// steps on the process's thread pool ([`crate::parallel`]) and the others where they are
+    /// called, which spares a hand-off to the pool (~0.1 ms) on every cheap step.
+    pub fn next_step_may_run_parallel(&self) -> bool {
+        let ends = self.episode.as_ref().is_none_or(|e| e.touches + 1 >= self.config.max_touches)
+            || self.config.confidence_threshold.is_some();
+        self.variance.is_some() || (self.config.reward.has(RewardKind::Grasp) && ends)
+    }
+
     /// Whether an episode is under way (reset and not over), so that [`step`](Self::step) can run.
     pub fn is_running(&self) -> bool {
         self.episode.as_ref().is_some_and(|e| !e.over)

@@ -241,7 +241,8 @@ impl ExploreCore {
     /// Starts an episode with candidate `object` and pose seed `seed`; returns the observation.
     fn reset<'py>(&mut self, py: Python<'py>, object: usize, seed: u64) -> PyResult<Bound<'py, PyDict>> {
         let env = &mut self.env;
-        let obs = detached(py, || env.reset(object, seed))?;
+        // A reset runs no parallel code: no hand-off to the thread pool needed.
+        let obs = py.detach(|| env.reset(object, seed))?;
         observation_dict(py, &self.env, obs)
     }
 
@@ -253,7 +254,11 @@ impl ExploreCore {
     ) -> PyResult<(Bound<'py, PyDict>, f64, bool, bool)> {
         let env = &mut self.env;
         // The GIL is released: a step with the grasp reward's trial takes up to a second or so.
-        let out = detached(py, || env.step(&action))?;
+        let out = if env.next_step_may_run_parallel() {
+            detached(py, || env.step(&action))
+        } else {
+            py.detach(|| env.step(&action))
+        }?;
         Ok((observation_dict(py, &self.env, out.observation)?, out.reward, out.terminated, out.truncated))
     }
 

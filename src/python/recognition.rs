@@ -530,6 +530,10 @@ pub fn register_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     Ok(())
 }
 
+/// `(descriptors, contacts, patterns, budgets)` of [`tactile_samples`].
+type TactileSamples<'py> =
+    (Bound<'py, PyAny>, Bound<'py, PyArray1<i64>>, Vec<&'static str>, Bound<'py, PyArray1<i64>>);
+
 /// Training samples made of the env's own episodes (see `crate::recognition::tactile_data`):
 /// `(descriptors (N, max_triplets, 24) float32, contacts (N,) int64, patterns [str], budgets
 /// (N,) int64)` for the candidate indices `labels` of `poke_env` (a poke-mode env core) and
@@ -549,7 +553,7 @@ fn tactile_samples<'py>(
     per_point: usize,
     max_triplets: usize,
     scale_invariant: bool,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyArray1<i64>>, Vec<&'static str>, Bound<'py, PyArray1<i64>>)> {
+) -> PyResult<TactileSamples<'py>> {
     use crate::env::ActionMode;
     use crate::recognition::tactile_data::{sample_batch, Pattern, SampleSpec};
     let patterns = match patterns {

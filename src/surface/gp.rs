@@ -36,7 +36,7 @@ const COMPACT_MIN_DEAD: usize = 256;
 
 /// Parallelism for an operation of `work` flops: threads only pay off on big blocks.
 fn par_for(work: usize) -> Par {
-    if work > 200_000 {
+    if work > 200_000 && crate::parallel::inner_parallelism() {
         Par::rayon(0)
     } else {
         Par::Seq

@@ -133,7 +133,7 @@ impl GpHyper {
         let f = |(j, col): (usize, &mut [f64])| sa.column(&b[j], g, 0, &mut col[..a.len()]);
         let end = (ld * b.len()).min(out.len());
         let out = &mut out[..end];
-        if a.len() * b.len() > 20_000 {
+        if a.len() * b.len() > 20_000 && crate::parallel::inner_parallelism() {
             out.par_chunks_mut(ld).enumerate().for_each(f);
         } else {
             out.chunks_mut(ld).enumerate().for_each(f);

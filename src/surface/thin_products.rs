@@ -150,7 +150,7 @@ pub fn sub_product<T: Storage>(
         unsafe { rows_times_panels(out, ldc, &a[r0..], lda, &panels, r0, rows) }
     };
     let starts: Vec<usize> = (0..m).step_by(ROWS_PER_TASK).collect();
-    if parallel && starts.len() > 1 {
+    if parallel && starts.len() > 1 && crate::parallel::inner_parallelism() {
         starts.into_par_iter().for_each(task);
     } else {
         starts.into_iter().for_each(task);
@@ -441,7 +441,11 @@ pub fn solve_lower_thin(l: &[f64], ldl: usize, n: usize, z: &mut [f64], k: usize
     assert!(z.len() >= n * k, "Z holds n x k values");
     let z = &mut z[..n * k];
     // Column groups are independent solves: one per thread, no synchronisation.
-    let groups = if parallel { rayon::current_num_threads().clamp(1, k) } else { 1 };
+    let groups = if parallel && crate::parallel::inner_parallelism() {
+        rayon::current_num_threads().clamp(1, k)
+    } else {
+        1
+    };
     let per = k.div_ceil(groups);
     let solve = |zg: &mut [f64]| {
         let kg = zg.len() / n;

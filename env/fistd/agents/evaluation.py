@@ -68,9 +68,10 @@ class LoadedPolicy:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
 
-def load_trained(spec: str) -> LoadedPolicy:
+def load_trained(spec: str, deterministic: bool = True, seed: int = 0) -> LoadedPolicy:
     """``trained:<name>`` (a shipped checkpoint) or a path to an SB3 ``.zip``; its ``.json``
-    sidecar (written by the training scripts) names the algorithm and the env arguments."""
+    sidecar (written by the training scripts) names the algorithm and the env arguments. With
+    ``deterministic=False`` actions are sampled from the policy's distribution (seeded)."""
     ckpt = checkpoints_dir()
     path = ckpt / f"{spec.split(':', 1)[1]}.zip" if spec.startswith("trained:") else Path(spec)
     if not path.is_file():
@@ -86,25 +87,28 @@ def load_trained(spec: str) -> LoadedPolicy:
 
         cls = getattr(stable_baselines3, algo)
     model = cls.load(str(path), device="cpu")
+    if not deterministic:
+        model.set_random_seed(seed)
     state: dict[str, Any] = {"lstm": None, "start": np.ones((1,), dtype=bool)}
 
     def act(obs):
         if algo == "RecurrentPPO":
             a, state["lstm"] = model.predict(
-                obs, state=state["lstm"], episode_start=state["start"], deterministic=True
+                obs, state=state["lstm"], episode_start=state["start"], deterministic=deterministic
             )
             state["start"] = np.zeros((1,), dtype=bool)
             return a
-        return model.predict(obs, deterministic=True)[0]
+        return model.predict(obs, deterministic=deterministic)[0]
 
     def reset():
         state["lstm"] = None
         state["start"] = np.ones((1,), dtype=bool)
 
-    return LoadedPolicy(str(spec), act, reset, dict(meta.get("env_kwargs", {})))
+    name = str(spec) if deterministic else f"{spec} (stochastic)"
+    return LoadedPolicy(name, act, reset, dict(meta.get("env_kwargs", {})))
 
 
-def load_policy(spec: str, touches: int, seed: int) -> LoadedPolicy:
+def load_policy(spec: str, touches: int, seed: int, deterministic: bool = True) -> LoadedPolicy:
     """A scripted policy by name (see :data:`SCRIPTED`) or a trained one."""
     if spec in SCRIPTED:
         from fistd.policies import make_policy
@@ -117,7 +121,7 @@ def load_policy(spec: str, touches: int, seed: int) -> LoadedPolicy:
             kwargs["observe_variance"] = True
         return LoadedPolicy(spec, p, p.reset, kwargs)
     if spec.startswith("trained:") or spec.endswith(".zip"):
-        return load_trained(spec)
+        return load_trained(spec, deterministic, seed)
     raise ValueError(f"unknown policy {spec!r}; valid: {', '.join(SCRIPTED)}, trained:<name>, <path.zip>")
 
 
@@ -130,6 +134,7 @@ def evaluate(
     objects: Sequence[str] = SUPPORT_SET,
     progress: bool = False,
     env_overrides: Mapping[str, Any] | None = None,
+    deterministic: bool = True,
 ) -> dict[str, Any]:
     """Runs the evaluation; returns ``{"policy", "reward", "touches", "episodes", "mean": {...},
     "ci95": {...}, "per_episode": [...]}`` (shares in [0, 1], ``None`` where a metric does not
@@ -140,7 +145,7 @@ def evaluate(
 
     if touches < 1 or episodes < 1:
         raise ValueError(f"touches and episodes must be >= 1, got {touches} and {episodes}")
-    pol = policy if isinstance(policy, LoadedPolicy) else load_policy(policy, touches, seed)
+    pol = policy if isinstance(policy, LoadedPolicy) else load_policy(policy, touches, seed, deterministic)
     reward = parse_reward(reward)
     terms = reward_terms(reward)
     env_terms = dict(terms)

@@ -80,6 +80,10 @@ class TrainingRun:
                 super().__init__()
                 self.next = run.every
 
+            def _on_training_start(self) -> None:
+                # A resumed model starts at its own step count.
+                self.next = (self.model.num_timesteps // run.every + 1) * run.every
+
             def _on_step(self) -> bool:
                 if self.num_timesteps >= self.next:
                     self.next += run.every

@@ -81,7 +81,11 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     its centre of mass, an unrecognised one goes the uGPIS way.
     ``reward="recognition"``: the change over the step in Triangle-Net's probability of the true
     object, computed incrementally from the new contacts (TANDEM-style); every candidate must be
-    in the classifier's support set.
+    in the classifier's support set. ``"log_recognition"``: the change in its log-probability
+    (floored at 1e-4). ``"correct"``: 1 at the last step if the true object is strictly the most
+    probable. ``"touch_cost"``: -1 per step. ``reward`` may also be a dict of weighted terms, e.g.
+    ``{"recognition": 1.0, "correct": 1.0, "grasp": 1.0}``: the step reward is their weighted sum
+    (docs/agents.md states each term's episode sum).
 
     ## Starting State
     The object's orientation is uniform on SO(3) (``random_rotation``) and its centre is offset
@@ -98,17 +102,20 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     - ``objects``: a list of ids/meshes, or ``"ycb"`` for all 78, sampled uniformly per reset
       (overrides ``object_id``);
     - ``action_mode``: ``"poke"`` or ``"move"``; ``reward``: ``"coverage"``, ``"variance"``,
-      ``"grasp"`` or ``"recognition"``;
+      ``"grasp"``, ``"recognition"``, ``"log_recognition"``, ``"correct"``, ``"touch_cost"``, or a
+      dict of them with weights;
     - ``grasp_source`` (``"ugpis"``, ``"raw"`` or ``"model"``), ``classifier_weights`` (None: the
       shipped ``fistd.recognition.DEFAULT_WEIGHTS``) and ``confidence_threshold`` (None);
     - ``observe_variance`` (True) and ``variance_grid`` (G = 16);
     - ``probe_radius`` (0.005 m), ``max_touches`` (32), ``n_max`` (256), ``max_offset`` (0.02 m),
       ``random_rotation`` (True), ``workspace_radius`` (None: the largest candidate's radius plus
-      the offset, a probe diameter and 1 cm), ``max_step`` (0.01 m), ``coverage_radius`` (0.01 m).
+      the offset, a probe diameter and 1 cm), ``max_step`` (0.01 m), ``coverage_radius`` (0.01 m);
+    - ``render_mode`` (None or ``"rgb_array"``) and ``render_options`` (see :meth:`render`).
 
     ``info`` holds ``object_id``, ``object_pose`` (x, y, z, qx, qy, qz, qw: object frame to world),
-    ``n_contacts`` and ``coverage``; with ``reward="recognition"`` also ``confidence`` and ``top5``
-    (``[(id, probability)]``); with ``reward="grasp"``, on the last step, ``grasp_attempt``: a dict
+    ``n_contacts``, ``coverage`` and ``touches``; with a recognition term also ``confidence``,
+    ``top5`` (``[(id, probability)]``), ``correct`` and ``in_top5``;
+    with ``reward="grasp"``, on the last step, ``grasp_attempt``: a dict
     with ``grasp`` (a ``fistd.grasp.Grasp`` or None), ``trial`` (a ``TrialResult`` or None),
     ``success``, ``collides``, ``candidates``, ``source``, ``cloud_points``, ``failure`` and
     ``recognised`` (the support-set object planned on with ``grasp_source="model"``, else None).
