@@ -95,6 +95,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results/curve"), help="stem of the --curve files")
     ap.add_argument("--json", action="store_true", help="print the result as one JSON line, last")
     ap.add_argument("--stochastic", action="store_true", help="sample a trained policy's actions (seeded)")
+    ap.add_argument(
+        "--grasp-source",
+        choices=["ugpis", "raw", "model"],
+        default=None,
+        help="what the grasp reward plans on (default: the policy's training env, else the env's ugpis)",
+    )
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:

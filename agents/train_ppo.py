@@ -8,8 +8,10 @@ Tasks (the reward, and what an episode is):
   recognition  {"recognition": 1, "correct": 1} on the 24 support-set objects, 16 touches: the
                change in the classifier's probability of the true object every touch (a shaping
                that telescopes to p_T − 1/24), plus 1 at the end if the classifier is right;
-  grasp        {"grasp": 1} on the support set, 16 touches: 1 if the grasp FIST-D plans from what
-               was touched (uGPIS surface, Alg. 2) holds in the physics trial;
+  grasp        {"grasp": 1} on the support set, 16 touches: 1 if the grasp planned from the raw
+               contacts (Alg. 2, grasp_source="raw": 7 ms an attempt) holds in the physics trial;
+  grasp-ugpis  the same on the uGPIS surface (grasp_source="ugpis", the env's default: 0.2-0.8 s
+               an attempt, so ~40 env steps/s on two cores);
   combined     {"recognition": 1, "correct": 1, "grasp": 1};
   coverage     "coverage" on one object (--object), 16 touches.
 
@@ -42,7 +44,8 @@ TOUCHES = 16
 
 TASKS = {
     "recognition": dict(reward={"recognition": 1.0, "correct": 1.0}),
-    "grasp": dict(reward={"grasp": 1.0}),
+    "grasp": dict(reward={"grasp": 1.0}, grasp_source="raw"),
+    "grasp-ugpis": dict(reward={"grasp": 1.0}, grasp_source="ugpis"),
     "combined": dict(reward={"recognition": 1.0, "correct": 1.0, "grasp": 1.0}),
     "coverage": dict(reward="coverage"),
 }

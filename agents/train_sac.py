@@ -11,6 +11,7 @@ second than PPO here. Ctrl-C stops training and still saves and evaluates.
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from train_ppo import NET_ARCH, POINT_WIDTH, TASKS, TOUCHES, env_kwargs
@@ -18,7 +19,7 @@ from train_ppo import NET_ARCH, POINT_WIDTH, TASKS, TOUCHES, env_kwargs
 # -- hyper-parameters -------------------------------------------------------------------------------
 N_ENVS = 8
 BUFFER_SIZE = 200_000
-LEARNING_STARTS = 2_000
+LEARNING_STARTS = int(os.environ.get("FISTD_SAC_LEARNING_STARTS", 2_000))  # (tests shorten it)
 BATCH_SIZE = 256
 LEARNING_RATE = 3e-4
 GAMMA = 0.995

@@ -66,7 +66,27 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--envs", type=int, default=8)
     p.add_argument("--seconds", type=float, default=4.0, help="per measurement")
+    p.add_argument(
+        "--sweep",
+        nargs="+",
+        type=int,
+        default=None,
+        help="instead: variance on, native and SyncVectorEnv at each of these N against one env",
+    )
     a = p.parse_args()
+    if a.sweep:
+        kw = dict(KW, observe_variance=True)
+        one = rate_single(a.seconds, **kw)
+        print(f"one env, variance on: {one:.0f} /s")
+        for n in a.sweep:
+            nat = rate_gym_vector(gym.make_vec("fistd/TactileExplore-v0", n, **kw), n, a.seconds)
+            sync = gym.vector.SyncVectorEnv([lambda kw=kw: gym.make("fistd/TactileExplore-v0", **kw)] * n)
+            syn = rate_gym_vector(sync, n, a.seconds)
+            print(
+                f"N={n:3d}: native {nat:6.0f} /s ({nat / one:.2f}x)   "
+                f"SyncVectorEnv {syn:6.0f} /s ({syn / one:.2f}x)"
+            )
+        return
     n, s = a.envs, a.seconds
     print(
         f"fistd {fistd.__version__}: {n} envs, {os.cpu_count()} cores, {s:.0f} s per measurement; env steps/s"

@@ -136,3 +136,64 @@ def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):
     obs, _ = env.reset(seed=0, options={"object_id": "025_mug"})
     np.testing.assert_array_equal(policy.act(obs), model.predict(obs, deterministic=True)[0])
     assert 0.0 <= res["mean"]["coverage"] <= 1.0
+
+
+@pytest.mark.parametrize("script", ["train_ppo.py", "train_sac.py"])
+def test_training_scripts_run_end_to_end(tmp_path, script):
+    """A tiny run of each script: it trains, evaluates on held-out seeds, writes the learning
+    curve and a checkpoint that agents/evaluate.py then loads."""
+    stem = tmp_path / "agent"
+    args = [
+        "--task",
+        "coverage",
+        "--object",
+        "025_mug",
+        "--touches",
+        "6",
+        "--n-envs",
+        "2",
+        "--out",
+        str(stem),
+        "--logdir",
+        str(tmp_path / "tb"),
+    ]
+    if script == "train_ppo.py":
+        args += ["--timesteps", "512", "--eval-every", "256"]
+    else:
+        args += ["--timesteps", "300", "--eval-every", "150"]
+    env = dict(__import__("os").environ, FISTD_SAC_LEARNING_STARTS="64")
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / script), *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT / "agents",
+        env=env,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert stem.with_suffix(".zip").is_file() and stem.with_suffix(".curve.png").stat().st_size > 1000
+    rows = stem.with_suffix(".curve.csv").read_text().splitlines()
+    assert rows[0].startswith("env_steps,wall_seconds,train_return,eval_top1") and len(rows) >= 3
+    ev = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "agents" / "evaluate.py"),
+            "--policy",
+            str(stem.with_suffix(".zip")),
+            "--reward",
+            "coverage",
+            "--touches",
+            "6",
+            "--episodes",
+            "2",
+            "--objects",
+            "025_mug",
+            "--json",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert ev.returncode == 0, ev.stderr[-2000:]
+    assert 0.0 <= json.loads(ev.stdout.splitlines()[-1])["mean"]["coverage"] <= 1.0
