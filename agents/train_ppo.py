@@ -60,25 +60,36 @@ def env_kwargs(task: str, touches: int, object_id: str | None, variance: bool) -
     return kw
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_common_args(
+    p: argparse.ArgumentParser, timesteps: int, n_envs: int, eval_every: int, prefix: str
+) -> None:
+    """The options every training script takes (checked once parsed by :func:`check_args`)."""
     p.add_argument("--task", choices=sorted(TASKS), default="recognition")
-    p.add_argument("--timesteps", type=int, default=1_000_000)
+    p.add_argument("--timesteps", type=int, default=timesteps)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--touches", type=int, default=TOUCHES)
     p.add_argument("--object", default=None, help="train on one object instead of the support set")
     p.add_argument("--variance", action="store_true", help="observe the variance grid (slower steps)")
-    p.add_argument("--recurrent", action="store_true", help="RecurrentPPO (sb3-contrib) with an LSTM")
-    p.add_argument("--n-envs", type=int, default=N_ENVS)
-    p.add_argument("--eval-every", type=int, default=100_000, help="env steps between evaluations")
+    p.add_argument("--n-envs", type=int, default=n_envs)
+    p.add_argument("--eval-every", type=int, default=eval_every, help="env steps between evaluations")
     p.add_argument(
-        "--out", type=Path, default=None, help="checkpoint stem (default agents/runs/<task>-s<seed>)"
+        "--out", type=Path, default=None, help=f"checkpoint stem (default agents/runs/{prefix}<task>-s<seed>)"
     )
     p.add_argument("--logdir", type=Path, default=Path("agents/runs/tb"), help="tensorboard log folder")
+
+
+def check_args(p: argparse.ArgumentParser, a: argparse.Namespace) -> None:
+    if a.timesteps < 1 or a.n_envs < 1 or a.touches < 1 or a.eval_every < 1:
+        p.error("--timesteps, --n-envs, --touches and --eval-every must be positive")
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_common_args(p, timesteps=1_000_000, n_envs=N_ENVS, eval_every=100_000, prefix="")
+    p.add_argument("--recurrent", action="store_true", help="RecurrentPPO (sb3-contrib) with an LSTM")
     p.add_argument("--resume", type=Path, default=None, help="continue training this checkpoint (.zip)")
     a = p.parse_args()
-    if a.timesteps < 1 or a.n_envs < 1 or a.touches < 1:
-        p.error("--timesteps, --n-envs and --touches must be positive")
+    check_args(p, a)
 
     import torch
     from fistd.agents.extractor import TactileCloudExtractor

@@ -14,7 +14,7 @@ import argparse
 import os
 from pathlib import Path
 
-from train_ppo import NET_ARCH, POINT_WIDTH, TASKS, TOUCHES, env_kwargs
+from train_ppo import NET_ARCH, POINT_WIDTH, add_common_args, check_args, env_kwargs
 
 # -- hyper-parameters -------------------------------------------------------------------------------
 N_ENVS = 8
@@ -30,21 +30,9 @@ GRADIENT_STEPS = 2
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", choices=sorted(TASKS), default="recognition")
-    p.add_argument("--timesteps", type=int, default=100_000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--touches", type=int, default=TOUCHES)
-    p.add_argument("--object", default=None, help="train on one object instead of the support set")
-    p.add_argument("--variance", action="store_true", help="observe the variance grid (slower steps)")
-    p.add_argument("--n-envs", type=int, default=N_ENVS)
-    p.add_argument("--eval-every", type=int, default=20_000, help="env steps between evaluations")
-    p.add_argument(
-        "--out", type=Path, default=None, help="checkpoint stem (default agents/runs/sac-<task>-s<seed>)"
-    )
-    p.add_argument("--logdir", type=Path, default=Path("agents/runs/tb"), help="tensorboard log folder")
+    add_common_args(p, timesteps=100_000, n_envs=N_ENVS, eval_every=20_000, prefix="sac-")
     a = p.parse_args()
-    if a.timesteps < 1 or a.n_envs < 1 or a.touches < 1:
-        p.error("--timesteps, --n-envs and --touches must be positive")
+    check_args(p, a)
 
     import torch
     from fistd.agents.extractor import TactileCloudExtractor

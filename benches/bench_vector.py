@@ -22,20 +22,13 @@ import numpy as np
 KW = dict(object_id="025_mug", max_touches=32)
 
 
-def rate_gym_vector(venv, n: int, seconds: float) -> float:
+def rate_vector(venv, n: int, seconds: float) -> float:
+    """Env steps/s of a Gymnasium vector env or an SB3 VecEnv (both take ``step(actions)``)."""
     rng = np.random.default_rng(0)
-    venv.reset(seed=0)
-    actions = rng.uniform(-1, 1, (64, n, 4)).astype(np.float32)
-    steps, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        venv.step(actions[steps % 64])
-        steps += 1
-    return steps * n / (time.perf_counter() - t0)
-
-
-def rate_sb3(venv, n: int, seconds: float) -> float:
-    rng = np.random.default_rng(0)
-    venv.reset()
+    if isinstance(venv, gym.vector.VectorEnv):
+        venv.reset(seed=0)
+    else:
+        venv.reset()  # SB3: seeded through venv.seed
     actions = rng.uniform(-1, 1, (64, n, 4)).astype(np.float32)
     steps, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
@@ -79,9 +72,9 @@ def main() -> None:
         one = rate_single(a.seconds, **kw)
         print(f"one env, variance on: {one:.0f} /s")
         for n in a.sweep:
-            nat = rate_gym_vector(gym.make_vec("fistd/TactileExplore-v0", n, **kw), n, a.seconds)
+            nat = rate_vector(gym.make_vec("fistd/TactileExplore-v0", n, **kw), n, a.seconds)
             sync = gym.vector.SyncVectorEnv([lambda kw=kw: gym.make("fistd/TactileExplore-v0", **kw)] * n)
-            syn = rate_gym_vector(sync, n, a.seconds)
+            syn = rate_vector(sync, n, a.seconds)
             print(
                 f"N={n:3d}: native {nat:6.0f} /s ({nat / one:.2f}x)   "
                 f"SyncVectorEnv {syn:6.0f} /s ({syn / one:.2f}x)"
@@ -96,13 +89,13 @@ def main() -> None:
         one = rate_single(s, **kw)
         rows = [("one env (gym.make)", one)]
         rows.append(
-            ("native (gym.make_vec)", rate_gym_vector(gym.make_vec("fistd/TactileExplore-v0", n, **kw), n, s))
+            ("native (gym.make_vec)", rate_vector(gym.make_vec("fistd/TactileExplore-v0", n, **kw), n, s))
         )
-        rows.append(("native SB3 adapter", rate_sb3(make_sb3_vec_env(n, seed=0, **kw), n, s)))
+        rows.append(("native SB3 adapter", rate_vector(make_sb3_vec_env(n, seed=0, **kw), n, s)))
         dummy = make_vec_env(
             "fistd/TactileExplore-v0", n_envs=n, seed=0, env_kwargs=kw, vec_env_cls=DummyVecEnv
         )
-        rows.append(("SB3 DummyVecEnv", rate_sb3(dummy, n, s)))
+        rows.append(("SB3 DummyVecEnv", rate_vector(dummy, n, s)))
         sub = make_vec_env(
             "fistd/TactileExplore-v0",
             n_envs=n,
@@ -111,15 +104,15 @@ def main() -> None:
             vec_env_cls=SubprocVecEnv,
             vec_env_kwargs=dict(start_method="fork"),
         )
-        rows.append(("SB3 SubprocVecEnv (fork)", rate_sb3(sub, n, s)))
+        rows.append(("SB3 SubprocVecEnv (fork)", rate_vector(sub, n, s)))
         sub.close()
         asy = gym.vector.AsyncVectorEnv(
             [lambda kw=kw: gym.make("fistd/TactileExplore-v0", **kw)] * n, context="fork"
         )
-        rows.append(("gymnasium AsyncVectorEnv (fork)", rate_gym_vector(asy, n, s)))
+        rows.append(("gymnasium AsyncVectorEnv (fork)", rate_vector(asy, n, s)))
         asy.close()
         sync = gym.vector.SyncVectorEnv([lambda kw=kw: gym.make("fistd/TactileExplore-v0", **kw)] * n)
-        rows.append(("gymnasium SyncVectorEnv", rate_gym_vector(sync, n, s)))
+        rows.append(("gymnasium SyncVectorEnv", rate_vector(sync, n, s)))
         print(f"-- variance observation {'on' if variance else 'off'}")
         for name, r in rows:
             print(f"{name:34s} {r:9.0f} /s   {r / one:5.2f}x one env")

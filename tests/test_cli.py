@@ -44,7 +44,7 @@ def test_bad_numbers_name_their_option():
         r.returncode == 2 and "--pokes must be at least 1, got -5" in r.stderr and "Traceback" not in r.stderr
     )
     r = run_cli("demo", "--seed", "-1")
-    assert r.returncode == 2 and "--seed must be 0 or more" in r.stderr
+    assert r.returncode == 2 and "--seed must be at least 0, got -1" in r.stderr
     r = run_cli("reconstruction", "--objects", "mug")
     assert r.returncode == 2 and "Traceback" not in r.stderr and "025_mug" in r.stderr
 

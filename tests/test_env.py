@@ -223,3 +223,16 @@ def test_observations_are_fresh_arrays():
     o2, *_ = env.step(np.zeros(4, np.float32))
     for k in o1:
         assert not np.shares_memory(o1[k], o2[k])
+
+
+def test_wrong_shapes_and_options_are_refused_and_change_nothing():
+    env = make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(4,\), got \(2, 2\)"):
+        env.step(np.zeros((2, 2), np.float32))
+    with pytest.raises(TypeError, match="must be a dict"):
+        env.reset(options=[1, 2])
+    with pytest.raises(ValueError, match="unknown reset options.*'object_id'"):
+        env.reset(options={"objct_id": "025_mug"})
+    _, _, _, _, info = env.step(np.zeros(4, np.float32))
+    assert info["touches"] == 1

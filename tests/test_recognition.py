@@ -262,3 +262,20 @@ def test_baselines_run_forward_and_backward():
         m.eval()
         with torch.no_grad():  # variable point counts at test time
             assert m(x[:1, :50]).shape == (1, 7)
+
+
+def test_degenerate_clouds_and_bad_top_k_are_refused():
+    from fistd.recognition import Recognizer
+
+    r = Recognizer()
+    one = np.tile([[0.01, 0.02, 0.03]], (300, 1))
+    with pytest.raises(ValueError, match="1 distinct points"):
+        r.recognize(one, np.tile([[0, 0, 1.0]], (300, 1)))
+    rng = np.random.default_rng(0)
+    pts = rng.normal(scale=0.03, size=(5, 3))
+    nrm = pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    for k in (0, -1, 25, 2.5):
+        with pytest.raises(ValueError, match="top_k must be an integer in 1..24"):
+            r.recognize(pts, nrm, top_k=k)
+    # Five points fit some model well, but that is no recognition.
+    assert r.recognize(pts, nrm).success is False

@@ -135,27 +135,16 @@ def _delegate(command: str, module: str, rest: list[str]) -> int:
         return 2
 
 
-def _positive(option: str):
+def _int_at_least(option: str, low: int):
+    """An argparse type: an integer >= ``low``, with an error that names ``option``."""
+
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{option} must be a whole number, got {text!r}") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{option} must be at least 1, got {v}")
-        return v
-
-    return parse
-
-
-def _non_negative(option: str):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{option} must be a whole number, got {text!r}") from None
-        if v < 0:
-            raise argparse.ArgumentTypeError(f"{option} must be 0 or more, got {v}")
+        if v < low:
+            raise argparse.ArgumentTypeError(f"{option} must be at least {low}, got {v}")
         return v
 
     return parse
@@ -173,9 +162,9 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--object", default="025_mug", help="YCB id (see 'fistd objects')")
-    p.add_argument("--pokes", type=_positive("--pokes"), default=30, help="number of pokes")
+    p.add_argument("--pokes", type=_int_at_least("--pokes", 1), default=30, help="number of pokes")
     p.add_argument(
-        "--seed", type=_non_negative("--seed"), default=0, help="seed of the pose and the poke order"
+        "--seed", type=_int_at_least("--seed", 0), default=0, help="seed of the pose and the poke order"
     )
     p.add_argument(
         "--save", type=Path, default=None, help="write a picture: .png (the last frame), .gif or .mp4"

@@ -213,7 +213,15 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
-        options = options or {}
+        if options is None:
+            options = {}
+        elif not isinstance(options, Mapping):
+            raise TypeError(
+                f"reset options must be a dict, got {type(options).__name__}; valid keys: 'object_id'"
+            )
+        unknown = set(options) - {"object_id"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; valid: 'object_id'")
         if "object_id" in options:
             wanted = options["object_id"]
             if wanted not in self.object_ids:
@@ -227,7 +235,9 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return obs, self._info()
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"the action must have shape {self.action_space.shape}, got {a.shape}")
         obs, reward, terminated, truncated = self._core.step(a.tolist())
         return obs, float(reward), terminated, truncated, self._info()
 

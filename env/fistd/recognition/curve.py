@@ -109,13 +109,13 @@ def curve(
                     conf.append(info["confidence"])
                     nc.append(info["n_contacts"])
                     if recognizer is not None:
-                        if len(cloud["points"]) >= 3:
+                        try:
                             t = time.perf_counter()
                             rec = recognizer.recognize(cloud["points"], cloud["normals"], seed=seed)
                             rms.append(1e3 * (time.perf_counter() - t))
                             rt1.append(rec.object_id == oid)
                             racc.append(rec.object_id == oid and rec.success)
-                        else:
+                        except ValueError:  # too few or too close contacts to register
                             rt1.append(False)
                             racc.append(False)
                     if bar is not None:

@@ -48,6 +48,10 @@ DEFAULT_WEIGHTS = Path(__file__).with_name("triangle_net.safetensors")
 #: (``python benches/bench_recognition.py --only registration``; docs/recognition.md).
 DEFAULT_LOSS_THRESHOLD = 4.7e-6
 
+#: ``Recognition.success`` needs at least this many distinct points: with fewer, every model fits
+#: (three points always align exactly), so a low loss says nothing.
+MIN_POINTS_FOR_SUCCESS = 10
+
 
 @dataclass
 class Recognition:
@@ -109,8 +113,25 @@ class Recognizer:
     def recognize(
         self, points: np.ndarray, normals: np.ndarray, top_k: int = 5, seed: int = 0
     ) -> Recognition:
-        """Classify, register the ``top_k`` candidates with scale, keep the lowest Eq. 1 loss."""
+        """Classify, register the ``top_k`` candidates with scale, keep the lowest Eq. 1 loss.
+
+        The cloud needs at least 3 distinct points spread over more than 1 mm (else
+        ``ValueError``); ``success`` also needs at least :data:`MIN_POINTS_FOR_SUCCESS` distinct
+        points, since a handful of points fits any model (the threshold was calibrated on clouds
+        of tens to hundreds of points)."""
+        k = len(self.classes)
+        if isinstance(top_k, bool) or not isinstance(top_k, int | np.integer) or not 1 <= top_k <= k:
+            raise ValueError(f"top_k must be an integer in 1..{k}, got {top_k!r}")
         pts = np.asarray(points, np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3 or not np.isfinite(pts).all():
+            raise ValueError(f"points must be a finite (N, 3) array, got shape {pts.shape}")
+        distinct = len(np.unique(np.round(pts, 6), axis=0))
+        spread = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 0.0
+        if distinct < 3 or spread < 1e-3:
+            raise ValueError(
+                f"a cloud of {distinct} distinct points spanning {1e3 * spread:.2f} mm cannot be recognised; "
+                "it needs at least 3 distinct points spread over more than 1 mm"
+            )
         prob = self.classify(pts, normals, seed)
         order = [int(i) for i in np.argsort(-prob)[:top_k]]
         regs = self._support().register(pts, order)
@@ -124,5 +145,5 @@ class Recognizer:
             loss=float(loss),
             top5=[(self.classes[i], float(prob[i])) for i in order],
             losses=[float(x) for x in losses],
-            success=bool(loss < self.loss_threshold),
+            success=bool(loss < self.loss_threshold and distinct >= MIN_POINTS_FOR_SUCCESS),
         )

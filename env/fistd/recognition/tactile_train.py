@@ -188,22 +188,3 @@ def temperature_for(logits: np.ndarray, labels: np.ndarray) -> float:
             b = lo + g * (hi - lo)
             fb = nll(b)
     return float(np.exp(0.5 * (lo + hi)))
-
-
-def expected_calibration_error(prob: np.ndarray, labels: np.ndarray, bins: int = 15) -> float:
-    """ECE of the top-1 confidence: Σ_b |acc_b − conf_b| · n_b / n over equal-width bins."""
-    conf = prob.max(axis=1)
-    right = prob.argmax(axis=1) == labels
-    edges = np.linspace(0.0, 1.0, bins + 1)
-    ece = 0.0
-    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-        m = (conf > lo) & (conf <= hi)
-        if m.any():
-            ece += abs(right[m].mean() - conf[m].mean()) * m.mean()
-    return float(ece)
-
-
-def softmax(z: np.ndarray) -> np.ndarray:
-    z = z - z.max(axis=1, keepdims=True)
-    e = np.exp(z)
-    return e / e.sum(axis=1, keepdims=True)
