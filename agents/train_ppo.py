@@ -20,7 +20,7 @@ policy is MultiInputPolicy on fistd's set encoder (fistd.agents.extractor). Ever
 steps the deterministic policy is evaluated on held-out seeds (fistd.agents.evaluation); the
 learning curve goes to <out>.curve.csv/.png, tensorboard logs to --logdir. The model is saved to
 <out>.zip with a <out>.json sidecar (algorithm, env arguments, hyper-parameters, wall time) that
-agents/evaluate.py reads. Ctrl-C stops training and still saves and evaluates.
+agents/evaluate.py reads. Ctrl-C (or SIGTERM) stops training and still saves and evaluates.
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ def main() -> int:
     import torch
     from fistd.agents.extractor import TactileCloudExtractor
     from fistd.agents.sb3 import make_sb3_vec_env
-    from fistd.agents.training import TrainingRun
+    from fistd.agents.training import TrainingRun, stop_on_sigterm
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
 
@@ -140,6 +140,7 @@ def main() -> int:
         | {"net_arch": NET_ARCH, "n_envs": a.n_envs, "point_width": POINT_WIDTH},
     }
     run = TrainingRun(model, out, kw, meta, a.eval_every)
+    stop_on_sigterm()
     try:
         model.learn(
             total_timesteps=a.timesteps,

@@ -5,7 +5,7 @@
 The tasks, envs, policy network, evaluation and checkpoints are those of agents/train_ppo.py (see
 its docstring); SAC learns from a replay buffer, one gradient step per --train-freq env steps
 across the --n-envs envs, which makes it far more sample-efficient per env step and far slower per
-second than PPO here. Ctrl-C stops training and still saves and evaluates.
+second than PPO here. Ctrl-C (or SIGTERM) stops training and still saves and evaluates.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def main() -> int:
     import torch
     from fistd.agents.extractor import TactileCloudExtractor
     from fistd.agents.sb3 import make_sb3_vec_env
-    from fistd.agents.training import TrainingRun
+    from fistd.agents.training import TrainingRun, stop_on_sigterm
     from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import VecMonitor
 
@@ -71,6 +71,7 @@ def main() -> int:
     )
     meta = {"algo": "SAC", "task": a.task, "seed": a.seed, "hyperparameters": hyper | {"n_envs": a.n_envs}}
     run = TrainingRun(model, out, kw, meta, a.eval_every)
+    stop_on_sigterm()
     try:
         model.learn(
             total_timesteps=a.timesteps,

@@ -95,7 +95,7 @@ def test_nan_action_raises_and_env_keeps_working():
         env.step(np.array([np.nan, 0, 0, 0], np.float32))
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.inf, 0, 0, 0], np.float32))
-    with pytest.raises(ValueError, match="4 components"):
+    with pytest.raises(ValueError, match=r"shape \(4,\), got \(3,\)"):
         env.step(np.zeros(3, np.float32))
     np.testing.assert_array_equal(env.unwrapped.tactile_cloud()["points"], before)
     obs, r, term, trunc, info = env.step(np.zeros(4, np.float32))

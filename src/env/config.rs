@@ -6,6 +6,11 @@ use super::reward::{RewardKind, RewardSpec};
 use crate::pipeline::GraspPlanParams;
 use crate::surface::UgpisParams;
 
+/// The largest workspace radius, metres: a poke records a free-space point every probe diameter
+/// along its path, so a kilometre-wide workspace would fill gigabytes in a few pokes; tabletop
+/// objects need well under a metre.
+pub const MAX_WORKSPACE_RADIUS: f64 = 5.0;
+
 /// How an action moves the probe.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ActionMode {
@@ -126,8 +131,8 @@ impl ExploreConfig {
         );
         if let Some(r) = self.workspace_radius {
             ensure_arg!(
-                pos(r) && r > 2.0 * self.probe_radius,
-                "workspace_radius must exceed the probe diameter, got {r}"
+                pos(r) && r > 2.0 * self.probe_radius && r <= MAX_WORKSPACE_RADIUS,
+                "workspace_radius must exceed the probe diameter and be at most {MAX_WORKSPACE_RADIUS} m, got {r}"
             );
         }
         if let Some(c) = self.confidence_threshold {

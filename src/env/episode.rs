@@ -117,6 +117,12 @@ impl ExploreEnv {
         }
         let largest = objects.iter().map(|o| o.model.radius).fold(0.0, f64::max);
         let workspace_radius = config.workspace_for(largest);
+        crate::ensure_arg!(
+            workspace_radius <= super::config::MAX_WORKSPACE_RADIUS,
+            "the largest candidate reaches {largest:.3} m from its centre of mass, which needs a workspace of \
+             {workspace_radius:.3} m; the limit is {} m (is the mesh in millimetres? meshes are in metres)",
+            super::config::MAX_WORKSPACE_RADIUS
+        );
         let variance = if config.needs_variance() {
             Some(VarianceField::new(workspace_radius, config.variance_grid, config.ugpis)?)
         } else {

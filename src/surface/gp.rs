@@ -34,6 +34,9 @@ const JITTERS: [f64; 7] = [0.0, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3];
 /// and this count.
 const COMPACT_MIN_DEAD: usize = 256;
 
+/// Blocks of more rows than this (and more than a quarter of the factor) refit instead.
+const LARGEST_BLOCK: usize = 256;
+
 /// Parallelism for an operation of `work` flops: threads only pay off on big blocks.
 fn par_for(work: usize) -> Par {
     if work > 200_000 && crate::parallel::inner_parallelism() {
@@ -57,6 +60,35 @@ struct GradWorkspace {
 }
 
 /// Checks that every coordinate is finite.
+/// The most training points an exact GP takes: its dense factor holds n² doubles (16,384 points:
+/// 2.1 GB, plus a quarter for growth), so a larger request is refused with an error instead of an
+/// allocation that aborts the process.
+pub const MAX_TRAINING_POINTS: usize = 16_384;
+
+/// The most `training points × grid points` of an attached variance grid (its cache holds one
+/// value per pair: 2²⁸ doubles = 2 GB).
+pub const MAX_GRID_PRODUCT: usize = 1 << 28;
+
+fn check_size(n: usize) -> Result<()> {
+    ensure_arg!(
+        n <= MAX_TRAINING_POINTS,
+        "an exact GP of {n} training points needs {:.1} GB for its factor; the limit is {MAX_TRAINING_POINTS} points \
+         (thin the data, or use fewer grid divisions)",
+        (n as f64).powi(2) * 8.0 * 1.25 / 1e9
+    );
+    Ok(())
+}
+
+fn check_grid(n: usize, m: usize) -> Result<()> {
+    ensure_arg!(
+        n.saturating_mul(m) <= MAX_GRID_PRODUCT,
+        "a variance grid of {m} points over {n} training points needs a cache of {:.1} GB; the limit is \
+         {MAX_GRID_PRODUCT} values (fewer grid points or training points)",
+        n as f64 * m as f64 * 8.0 / 1e9
+    );
+    Ok(())
+}
+
 pub(crate) fn check_points(x: &[[f64; 3]], what: &str) -> Result<()> {
     if let Some(i) = x.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(crate::invalid_arg!("{what}: point {i} is {:?}; all coordinates must be finite", x[i]));
@@ -191,6 +223,7 @@ impl ExactGp {
             y.len()
         );
         ensure_arg!(y.iter().all(|v| v.is_finite()), "training targets must all be finite");
+        check_size(x.len())?;
         let mut gp = ExactGp {
             x: x.to_vec(),
             y: y.to_vec(),
@@ -677,6 +710,10 @@ impl ExactGp {
         if r + k == 0 {
             return Ok(());
         }
+        check_size(nl - r + k)?;
+        if let Some(g) = &self.grid {
+            check_grid(nl - r + k, g.q.len())?;
+        }
         self.alpha = OnceLock::new();
         // The block: cancelling rows of the removed points, then the new points.
         let mut xb: Vec<[f64; 3]> = del.iter().map(|&i| self.live_x[i]).collect();
@@ -709,7 +746,12 @@ impl ExactGp {
         self.live_y.extend_from_slice(yn);
         self.live.extend(n0 + r..n0 + r + k);
         let dead = n0 + r + k - self.len();
-        if n0 == 0 || self.is_empty() || dead > self.len().max(COMPACT_MIN_DEAD) {
+        // A block of r + k rows costs n²(r + k) for the new rows plus (r + k)³ for its own small
+        // LDL; past a few hundred rows a refit (faer's blocked Cholesky, far faster per flop)
+        // is cheaper: 1,000 / 2,000 / 3,000 points appended to a 1,331-point uGPIS took 0.78 /
+        // 13 / 126 s as a block, against 0.11 / 0.45 / 1.2 s for a fresh fit.
+        let big_block = r + k > LARGEST_BLOCK && r + k > n0 / 4;
+        if n0 == 0 || self.is_empty() || dead > self.len().max(COMPACT_MIN_DEAD) || big_block {
             return self.factor_from_scratch();
         }
         if !self.append_block(&xb, &yb, &sb) {
@@ -948,6 +990,7 @@ impl ExactGp {
     /// [`set_variance_grid`](Self::set_variance_grid) with the cache stored at `precision`.
     pub fn set_variance_grid_with(&mut self, q: &[[f64; 3]], precision: CachePrecision) -> Result<()> {
         check_points(q, "variance grid points")?;
+        check_grid(self.dim(), q.len())?;
         self.grid = Some(match precision {
             CachePrecision::Double => self.variance_cache::<f64>(q, CacheRows::Double),
             CachePrecision::Single => self.variance_cache::<f32>(q, CacheRows::Single),

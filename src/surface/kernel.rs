@@ -78,9 +78,11 @@ impl Default for GpHyper {
 impl GpHyper {
     /// Checks the domain of every field; the message says what is valid.
     pub fn validate(&self) -> crate::Result<()> {
+        // Below ~1e-150 the kernel's exponent −d²/(2l²) divides by an l² that underflows to 0
+        // (NaN predictions); no metre-scale data needs a length scale below a picometre.
         crate::ensure_arg!(
-            self.lengthscale.is_finite() && self.lengthscale > 0.0,
-            "lengthscale must be finite and > 0, got {}",
+            self.lengthscale.is_finite() && (1e-12..=1e12).contains(&self.lengthscale),
+            "lengthscale must be in [1e-12, 1e12] (metres), got {}",
             self.lengthscale
         );
         crate::ensure_arg!(

@@ -180,6 +180,13 @@ impl Ugpis {
             None => aabb(contacts, p.min_extent),
         };
         let nd = p.grid_divisions;
+        let grid_points = (nd + 1).saturating_pow(3);
+        ensure_arg!(
+            grid_points <= super::gp::MAX_TRAINING_POINTS,
+            "grid_divisions = {nd} makes {grid_points} uncertainty-grid points, more than an exact GP takes \
+             ({} points); valid: grid_divisions <= 24",
+            super::gp::MAX_TRAINING_POINTS
+        );
         let spacing = [0, 1, 2].map(|d| (hi[d] - lo[d]) / nd as f64);
         let mean_spacing = (spacing[0] + spacing[1] + spacing[2]) / 3.0;
         let d = p.d.unwrap_or(mean_spacing);

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,17 @@ from fistd.agents.evaluation import evaluate, load_trained, summary_line
 
 EVAL_EPISODES = 48  # two per support-set object
 EVAL_SEED = 2_000_000  # held out: training episodes draw their poses from other seeds
+
+
+def stop_on_sigterm() -> None:
+    """Makes SIGTERM (a scheduler's or ``kill``'s stop) end training as Ctrl-C does: the scripts
+    catch the KeyboardInterrupt, save and evaluate. (A background job started from a
+    non-interactive shell ignores SIGINT, so ``kill -INT`` cannot do it there.)"""
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
 
 
 class TrainingRun:
