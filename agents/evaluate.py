@@ -115,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
                 a.objects,
                 progress=not a.no_progress,
                 deterministic=not a.stochastic,
+                env_overrides={"grasp_source": a.grasp_source} if a.grasp_source else None,
             )
             for t in budgets
         ]
