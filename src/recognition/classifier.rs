@@ -56,6 +56,18 @@ impl Dense {
             }
         }
     }
+
+    /// One input through the layer by a plain loop: the reference the blocked products are
+    /// tested against.
+    #[cfg(test)]
+    fn forward(&self, x: &[f32], y: &mut Vec<f32>, relu: bool) {
+        y.clear();
+        for o in 0..self.n_out {
+            let row = &self.w[o * self.n_in..(o + 1) * self.n_in];
+            let acc = self.b[o] + row.iter().zip(x).map(|(a, b)| a * b).sum::<f32>();
+            y.push(if relu { acc.max(0.0) } else { acc });
+        }
+    }
 }
 
 /// A trained Triangle-Net.
@@ -352,6 +364,15 @@ mod tests {
         }
         for (x, y) in blocked.iter().zip(&want) {
             assert!((x - y).abs() <= 1e-5 * (1.0 + y.abs()), "{x} vs {y}");
+        }
+        // The head's one-row products against the plain loop.
+        let (mut a, mut b) = (want.clone(), Vec::new());
+        for (i, layer) in net.head.iter().enumerate() {
+            layer.forward(&a, &mut b, i + 1 < net.head.len());
+            std::mem::swap(&mut a, &mut b);
+        }
+        for (x, y) in net.head_logits(&want).iter().zip(&a) {
+            assert!((x - y).abs() <= 1e-5 * (1.0 + y.abs()), "head {x} vs {y}");
         }
     }
 }
