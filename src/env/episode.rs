@@ -437,14 +437,6 @@ impl ExploreEnv {
         }))
     }
 
-    /// Whether the classifier's most probable object is the true one (strictly; `None` without a
-    /// classifier).
-    pub fn correct(&self) -> Result<Option<bool>> {
-        let ep = self.episode()?;
-        let (Some(r), Some((_, p))) = (&self.recognition, &ep.recognition) else { return Ok(None) };
-        Ok(Some(is_strict_argmax(p, r.class_of[ep.object])))
-    }
-
     /// A picture of the current episode (see [`crate::render::scene`]).
     pub fn render(&self, opts: &RenderOptions) -> Result<Frame> {
         let ep = self.episode()?;
