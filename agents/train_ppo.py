@@ -94,7 +94,7 @@ def main() -> int:
     import torch
     from fistd.agents.extractor import TactileCloudExtractor
     from fistd.agents.sb3 import make_sb3_vec_env
-    from fistd.agents.training import TrainingRun, stop_on_sigterm
+    from fistd.agents.training import TrainingRun, resumed_steps, stop_on_sigterm
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
 
@@ -130,6 +130,7 @@ def main() -> int:
         algo, cls, policy = "PPO", PPO, "MultiInputPolicy"
     if a.resume is not None:
         model = cls.load(str(a.resume), env=venv, device="cpu", tensorboard_log=str(a.logdir))
+        model.num_timesteps = resumed_steps(a.resume, model.num_timesteps)
     else:
         model = cls(policy, venv, **common)
     meta = {
@@ -139,7 +140,7 @@ def main() -> int:
         "hyperparameters": {k: v for k, v in common.items() if k not in ("policy_kwargs", "tensorboard_log")}
         | {"net_arch": NET_ARCH, "n_envs": a.n_envs, "point_width": POINT_WIDTH},
     }
-    run = TrainingRun(model, out, kw, meta, a.eval_every)
+    run = TrainingRun(model, out, kw, meta, a.eval_every, resumed_from=a.resume)
     stop_on_sigterm()
     try:
         model.learn(
@@ -147,6 +148,8 @@ def main() -> int:
             callback=run.callback(),
             progress_bar=True,
             tb_log_name=f"{a.task}-s{a.seed}",
+            # A resumed model counts on from its own steps: --timesteps is how many more to train.
+            reset_num_timesteps=a.resume is None,
         )
     except KeyboardInterrupt:
         print("interrupted: saving and evaluating the policy so far")

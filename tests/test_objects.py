@@ -28,7 +28,13 @@ def test_mesh_matches_trimesh_and_is_recentred(object_id):
     assert m.volume == pytest.approx(abs(ref.volume), rel=1e-5)
     shift = np.asarray(m.original_origin)
     np.testing.assert_allclose(-shift, ref.center_mass, atol=1e-6)
-    np.testing.assert_allclose(np.sort(m.vertices[:, 2]), np.sort(ref.vertices[:, 2] + shift[2]), atol=1e-6)
+    # The same vertices, shifted, except the tips of the zero-thickness fins repair drops (one per
+    # dropped pair, at most).
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(ref.vertices + shift).query(m.vertices)
+    assert dist.max() < 1e-6
+    assert 0 <= len(ref.vertices) - len(m.vertices) <= m.repairs["cancelling_faces"] // 2
     # Inertia of the solid at the YCB mass, against trimesh's (unit density, about the centroid).
     expect = ref.moment_inertia * (m.mass / abs(ref.volume))
     np.testing.assert_allclose(m.inertia, expect, rtol=1e-4, atol=1e-12)

@@ -90,6 +90,17 @@ class GaussianProcess:
         self._gp = _core.GaussianProcess(
             xs, _values("y", y, len(xs)), float(lengthscale), float(outputscale), float(noise), float(mean)
         )
+        self._grid: tuple[np.ndarray, str] | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickles the data, the hyper-parameters and the variance grid; unpickling refits (the
+        fit is deterministic, so the copy predicts what this one does, to rounding)."""
+        return {"x": self.x, "y": self.y, "hyper": list(self._gp.hyper()), "grid": self._grid}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["x"], state["y"], *state["hyper"])
+        if state["grid"] is not None:
+            self.set_variance_grid(*state["grid"])
 
     def predict(self, xq: Any) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and latent variance (Eqs. 3-4) at ``(M, 3)`` query points."""
@@ -130,7 +141,9 @@ class GaussianProcess:
         it in single precision: about twice as fast per update, variances within about 1e-6 of
         the prior variance for well-conditioned kernels (the env's choice: it observes float32).
         """
-        self._gp.set_variance_grid(_points("q", q), dtype)
+        points = _points("q", q)
+        self._gp.set_variance_grid(points, dtype)
+        self._grid = (points, dtype)
 
     def grid_variance(self) -> np.ndarray | None:
         """Latent variance at the attached grid points (None without a grid)."""

@@ -36,16 +36,31 @@ fn extension(path: &Path) -> Result<String> {
 /// Loads a triangle mesh from an STL, OBJ or PLY file (polygons are fan-triangulated), welded
 /// and validated.
 pub fn load(path: &Path) -> Result<TriMesh> {
+    load_with_rounding(path).map(|(mesh, _)| mesh)
+}
+
+/// [`load`], and the rounding step (m) of the coordinates as the file stores them: half a float32
+/// ulp at the largest coordinate for STL and float PLY files, 0 for double PLY and text OBJ (read
+/// in f64). A float32 file of a small object far from the origin has lost its shape to this.
+pub fn load_with_rounding(path: &Path) -> Result<(TriMesh, f64)> {
     let ext = extension(path)?;
     if !path.is_file() {
         return Err(FistdError::Io(format!("mesh file {} does not exist", path.display())));
     }
-    let (vertices, faces) = match ext.as_str() {
-        "stl" => read_stl(path)?,
-        "obj" => read_obj(path)?,
+    let ((vertices, faces), single) = match ext.as_str() {
+        "stl" => (read_stl(path)?, true),
+        "obj" => (read_obj(path)?, false),
         _ => read_ply(path)?,
     };
-    TriMesh::new(vertices, faces)?.welded(WELD_TOLERANCE)
+    let largest = vertices.iter().flat_map(|v| v.iter().map(|c| c.abs())).fold(0.0, f64::max);
+    let rounding = if single { f32_half_ulp(largest) } else { 0.0 };
+    Ok((TriMesh::new(vertices, faces)?.welded(WELD_TOLERANCE)?, rounding))
+}
+
+/// Half the spacing of float32 numbers at magnitude `x`: the worst rounding of a coordinate there.
+fn f32_half_ulp(x: f64) -> f64 {
+    let x = x as f32;
+    (f32::from_bits(x.to_bits() + 1) - x) as f64 / 2.0
 }
 
 type Raw = (Vec<Point3<f64>>, Vec<[u32; 3]>);
@@ -64,9 +79,7 @@ fn read_obj(path: &Path) -> Result<Raw> {
     let (mut v, mut f) = (Vec::new(), Vec::new());
     for m in models {
         let base = v.len() as u32;
-        v.extend(
-            m.mesh.positions.chunks_exact(3).map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)),
-        );
+        v.extend(m.mesh.positions.chunks_exact(3).map(|p| Point3::new(p[0], p[1], p[2])));
         f.extend(m.mesh.indices.chunks_exact(3).map(|t| [t[0] + base, t[1] + base, t[2] + base]));
     }
     Ok((v, f))
@@ -98,12 +111,16 @@ fn index_list(p: Option<&Property>) -> Option<Vec<i64>> {
     })
 }
 
-fn read_ply(path: &Path) -> Result<Raw> {
+/// The PLY's vertices and faces, and whether any coordinate was stored as float32.
+fn read_ply(path: &Path) -> Result<(Raw, bool)> {
     let mut f = BufReader::new(File::open(path).map_err(|e| io_err(path, e))?);
     let ply = Parser::<DefaultElement>::new().read_ply(&mut f).map_err(|e| io_err(path, e))?;
     let none = Vec::new();
     let verts = ply.payload.get("vertex").unwrap_or(&none);
     let mut v = Vec::with_capacity(verts.len());
+    let single = verts
+        .first()
+        .is_some_and(|e| ["x", "y", "z"].iter().any(|k| matches!(e.get(*k), Some(Property::Float(_)))));
     for (i, e) in verts.iter().enumerate() {
         match (scalar(e.get("x")), scalar(e.get("y")), scalar(e.get("z"))) {
             (Some(x), Some(y), Some(z)) => v.push(Point3::new(x, y, z)),
@@ -121,7 +138,7 @@ fn read_ply(path: &Path) -> Result<Raw> {
             f.push([list[0] as u32, list[k] as u32, list[k + 1] as u32]);
         }
     }
-    Ok((v, f))
+    Ok(((v, f), single))
 }
 
 /// Writes `mesh` to `path` in the format its extension names: binary little-endian PLY, OBJ, or
@@ -211,6 +228,15 @@ mod tests {
             let v = back.mass_properties(1.0).unwrap().volume;
             assert!((v / v0 - 1.0).abs() < 1e-5, "{ext}: {v} vs {v0}");
         }
+        // Far from the origin an STL (float32) has lost its shape; the rounding says by how much.
+        let far = m.map_vertices(|v| v + Vector3::new(1e5, 0.0, 0.0));
+        let p = dir.join("far.stl");
+        save(&far, &p).unwrap();
+        let (_, rounding) = load_with_rounding(&p).unwrap();
+        assert_eq!(rounding, 2f64.powi(-8), "half the float32 spacing at 1e5");
+        let p = dir.join("far.ply");
+        save(&far, &p).unwrap();
+        assert_eq!(load_with_rounding(&p).unwrap().1, 0.0, "the PLY writer stores doubles");
         // ASCII STL goes through the same reader.
         let p = dir.join("tri.stl");
         std::fs::write(

@@ -192,11 +192,15 @@ impl TriMesh {
     /// volume is negligible (an open sheet), where a solid's properties are meaningless.
     pub fn mass_properties(&self, mass: f64) -> Result<MassProperties> {
         // Second moments of a tetrahedron (0, a, b, c): det/120 * (Σ_i v_i v_iᵀ + (Σ v_i)(Σ v_i)ᵀ).
+        // The tetrahedra fan from the bounds' centre, not the origin: a 5 cm box 100 km away would
+        // otherwise lose its volume and inertia to cancellation between terms of order 1e15.
+        let (lo, hi) = self.bounds();
+        let reference = nalgebra::center(&lo, &hi);
         let mut volume = 0.0;
         let mut first = Vector3::zeros();
         let mut second = Matrix3::zeros();
         for f in 0..self.faces.len() {
-            let [a, b, c] = self.triangle(f).map(|p| p.coords);
+            let [a, b, c] = self.triangle(f).map(|p| p - reference);
             let det = a.dot(&b.cross(&c));
             volume += det / 6.0;
             first += det / 24.0 * (a + b + c);
@@ -204,7 +208,6 @@ impl TriMesh {
             second +=
                 det / 120.0 * (a * a.transpose() + b * b.transpose() + c * c.transpose() + s * s.transpose());
         }
-        let (lo, hi) = self.bounds();
         let box_volume = (hi - lo).iter().map(|e| e.max(1e-12)).product::<f64>();
         if volume.abs() < 1e-6 * box_volume {
             return Err(FistdError::InvalidMesh(format!(
@@ -219,7 +222,7 @@ impl TriMesh {
         let cov = second - volume * centroid * centroid.transpose();
         let density = mass / volume;
         let inertia = density * (Matrix3::identity() * cov.trace() - cov);
-        Ok(MassProperties { volume, centroid: Point3::from(centroid), inertia, mass })
+        Ok(MassProperties { volume, centroid: reference + centroid, inertia, mass })
     }
 }
 
@@ -246,6 +249,19 @@ mod tests {
         for f in 0..12 {
             assert!(m.face_normal(f).dot(&(m.face_centroid(f) - p.centroid)) > 0.0);
         }
+    }
+
+    #[test]
+    fn mass_properties_hold_far_from_the_origin() {
+        // The case: a 5 cm box 100 km away lost 6 % of its volume and gained 2,700× its
+        // inertia when the tetrahedra fanned from the origin.
+        let near = TriMesh::cuboid(Vector3::new(0.025, 0.025, 0.025));
+        let offset = Vector3::new(1e5, -2e5, 3e4);
+        let far = near.map_vertices(|v| v + offset);
+        let (p, q) = (near.mass_properties(1.0).unwrap(), far.mass_properties(1.0).unwrap());
+        assert!((q.volume / p.volume - 1.0).abs() < 1e-8, "{} vs {}", q.volume, p.volume);
+        assert!((q.inertia - p.inertia).norm() < 1e-7 * p.inertia.norm(), "{}", q.inertia);
+        assert!((q.centroid.coords - offset).norm() < 1e-9);
     }
 
     #[test]

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Point3};
 
 use crate::error::{FistdError, Result};
-use crate::geometry::{io, TriMesh};
+use crate::geometry::{io, repair, RepairReport, TriMesh};
 pub use catalog::{MassSource, YCB};
 
 /// Environment variable naming the folder of YCB `*.stl` files (the `stl_files` folder of the
@@ -38,15 +38,51 @@ pub struct ObjectModel {
     pub radius: f64,
     /// Where the mesh's original origin lies in the object frame (undo the recentring with it).
     pub original_origin: Point3<f64>,
+    /// What [`repair`] changed in the mesh as given, and the file's coordinate rounding.
+    pub repairs: RepairReport,
 }
+
+/// A file whose coordinates were rounded by more than this share of the mesh's size (float32 far
+/// from the origin) is refused: its shape is no longer the one that was saved.
+pub const MAX_STORAGE_ROUNDING: f64 = 0.01;
 
 impl ObjectModel {
     /// Builds a model from a mesh in any frame and a mass (kg). `mass` must be positive and finite.
+    /// The mesh is repaired first (see [`crate::geometry::repair`]); one that stays open or cannot
+    /// be oriented is refused, since the mass properties of a solid need its closed surface.
     pub fn from_mesh(name: &str, mesh: TriMesh, mass: f64) -> Result<Self> {
-        Self::build(name, mesh, Some(mass), MassSource::Published)
+        Self::build(name, mesh, Some(mass), MassSource::Published, 0.0)
     }
 
-    fn build(name: &str, mesh: TriMesh, mass: Option<f64>, source: MassSource) -> Result<Self> {
+    fn build(
+        name: &str,
+        mesh: TriMesh,
+        mass: Option<f64>,
+        source: MassSource,
+        rounding: f64,
+    ) -> Result<Self> {
+        let (mesh, mut repairs) = repair(&mesh)?;
+        repairs.storage_rounding = rounding;
+        let (lo, hi) = mesh.bounds();
+        let size = (hi - lo).norm();
+        if rounding > MAX_STORAGE_ROUNDING * size {
+            return Err(FistdError::InvalidMesh(format!(
+                "{name}: the file stores float32 coordinates, rounded by up to {:.3} mm where this \
+                 {:.1} mm mesh lies ({:.0} m from the origin), more than {}% of its size; save it \
+                 near the origin, or as PLY with double coordinates",
+                rounding * 1e3,
+                size * 1e3,
+                lo.coords.abs().max().max(hi.coords.abs().max()),
+                MAX_STORAGE_ROUNDING * 100.0
+            )));
+        }
+        if repairs.open_edges > 0 || repairs.unorientable_components > 0 {
+            return Err(FistdError::InvalidMesh(format!(
+                "{name}: the mesh is not a closed surface after repair ({}); an object's volume, \
+                 centre of mass and inertia need one: close it in a mesh editor",
+                repairs.summary()
+            )));
+        }
         let unit = mesh.mass_properties(1.0)?;
         let mass = match (mass, source) {
             (Some(m), MassSource::Published) => m,
@@ -71,13 +107,15 @@ impl ObjectModel {
             radius,
             original_origin: Point3::from(-c),
             mesh,
+            repairs,
         })
     }
 
     /// Loads any STL/OBJ/PLY file as an object of the given mass (kg).
     pub fn from_file(path: &Path, mass: f64) -> Result<Self> {
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("mesh");
-        Self::from_mesh(name, io::load(path)?, mass)
+        let (mesh, rounding) = io::load_with_rounding(path)?;
+        Self::build(name, mesh, Some(mass), MassSource::Published, rounding)
     }
 }
 
@@ -140,7 +178,7 @@ impl YcbLibrary {
             )));
         };
         let path = self.path_of(id);
-        let mesh = io::load(&path)?;
-        ObjectModel::build(id, mesh, Some(entry.value), entry.source)
+        let (mesh, rounding) = io::load_with_rounding(&path)?;
+        ObjectModel::build(id, mesh, Some(entry.value), entry.source, rounding)
     }
 }

@@ -1,10 +1,10 @@
 //! Grasp detection and trials behind `fistd.grasp`.
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
 use numpy::{PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
 
 use super::detached;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyTuple};
 
 use super::arrays::{points_from, rows_f64, vectors_from};
 use super::mesh::PyMesh;
@@ -108,6 +108,17 @@ impl PyGrasp {
         }
     }
 
+    /// Pickles every field, so a copy in another process is the same grasp bit for bit.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let g = &self.inner;
+        let mut state = to_array(&g.pose).to_vec();
+        state.extend([g.opening, g.depth, g.roll, g.offset, g.score, g.alpha, g.beta]);
+        state.extend(g.contacts.iter().flat_map(|p| [p.x, p.y, p.z]));
+        state.extend(g.contact_normals.iter().flat_map(|n| [n.x, n.y, n.z]));
+        let restore = py.import("fistd._core")?.getattr("_grasp_from_state")?;
+        Ok((restore, (state, self.interest_point()).into_pyobject(py)?))
+    }
+
     fn __repr__(&self) -> String {
         let t = self.inner.pose.translation.vector;
         format!(
@@ -159,6 +170,18 @@ impl PyTrialResult {
     #[getter]
     fn final_pose(&self) -> Vec<f64> {
         to_array(&self.inner.final_pose).to_vec()
+    }
+
+    /// Pickles every field.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let r = &self.inner;
+        let mut state =
+            vec![r.displacement, r.total_displacement, r.rotation, r.closed_angles[0], r.closed_angles[1]];
+        state.extend(to_array(&r.final_pose));
+        state.extend(r.contacts.iter().flat_map(|c| c.map_or([f64::NAN; 3], |p| [p.x, p.y, p.z])));
+        let touched = r.contacts.map(|c| c.is_some());
+        let restore = py.import("fistd._core")?.getattr("_trial_result_from_state")?;
+        Ok((restore, (r.success, state, touched).into_pyobject(py)?))
     }
 
     fn __repr__(&self) -> String {
@@ -406,7 +429,57 @@ fn grasp_model_cloud<'py>(
 }
 
 /// Adds the grasp classes and functions to the `_core` module.
+/// The inverse of `Grasp.__reduce__`.
+#[pyfunction]
+fn _grasp_from_state(state: Vec<f64>, interest_point: i64) -> PyResult<PyGrasp> {
+    crate::ensure_arg!(state.len() == 26, "a pickled Grasp has 26 numbers, got {}", state.len());
+    let p = |k: usize| Point3::new(state[k], state[k + 1], state[k + 2]);
+    // from_array validates and normalises; the stored quaternion is already unit, and is kept
+    // exactly as it was so the copy is bit-identical.
+    let mut pose = from_array(&state[..7])?;
+    pose.rotation = UnitQuaternion::new_unchecked(Quaternion::new(state[6], state[3], state[4], state[5]));
+    let inner = Grasp {
+        pose,
+        opening: state[7],
+        depth: state[8],
+        roll: state[9],
+        offset: state[10],
+        score: state[11],
+        alpha: state[12],
+        beta: state[13],
+        contacts: [p(14), p(17)],
+        contact_normals: [p(20).coords, p(23).coords],
+        interest_point: usize::try_from(interest_point).unwrap_or(usize::MAX),
+    };
+    Ok(PyGrasp { inner })
+}
+
+/// The inverse of `TrialResult.__reduce__`.
+#[pyfunction]
+fn _trial_result_from_state(success: bool, state: Vec<f64>, touched: [bool; 2]) -> PyResult<PyTrialResult> {
+    crate::ensure_arg!(state.len() == 18, "a pickled TrialResult has 18 numbers, got {}", state.len());
+    let contact =
+        |i: usize| touched[i].then(|| Point3::new(state[12 + 3 * i], state[13 + 3 * i], state[14 + 3 * i]));
+    let inner = TrialResult {
+        success,
+        displacement: state[0],
+        total_displacement: state[1],
+        rotation: state[2],
+        closed_angles: [state[3], state[4]],
+        final_pose: {
+            let mut pose = from_array(&state[5..12])?;
+            pose.rotation =
+                UnitQuaternion::new_unchecked(Quaternion::new(state[11], state[8], state[9], state[10]));
+            pose
+        },
+        contacts: [contact(0), contact(1)],
+    };
+    Ok(PyTrialResult { inner })
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(_grasp_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(_trial_result_from_state, m)?)?;
     m.add_class::<PyGrasp>()?;
     m.add_class::<PyTrialResult>()?;
     m.add_function(wrap_pyfunction!(grasp_detect, m)?)?;

@@ -28,6 +28,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(objects::ycb_catalog, m)?)?;
     m.add_function(wrap_pyfunction!(objects::ycb_load, m)?)?;
     m.add_function(wrap_pyfunction!(objects::load_file, m)?)?;
+    m.add_function(wrap_pyfunction!(mesh::mesh_from_arrays, m)?)?;
+    m.add_function(wrap_pyfunction!(mesh::_mesh_from_state, m)?)?;
     grasp::register(m)?;
     surface::register(m)?;
     recognition::register(m)?;

@@ -29,13 +29,28 @@ def stop_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, stop)
 
 
+def resumed_steps(checkpoint: Path, counted: int) -> int:
+    """The env steps a checkpoint was trained for: its sidecar's count where it has one (a model
+    saved by a run that reset its counter counts only that run's steps), else ``counted``."""
+    sidecar = Path(checkpoint).with_suffix(".json")
+    if sidecar.exists():
+        return max(counted, int(json.loads(sidecar.read_text()).get("timesteps", 0)))
+    return counted
+
+
 class TrainingRun:
     """Saves ``model`` to ``<out>.zip`` + ``<out>.json`` and evaluates it every ``every`` env steps
     on ``EVAL_EPISODES`` held-out episodes with the training reward; rows go to
     ``<out>.curve.csv`` (and ``<out>.curve.png`` at :meth:`finish`)."""
 
     def __init__(
-        self, model, out: Path, env_kwargs: dict[str, Any], meta: dict[str, Any], every: int
+        self,
+        model,
+        out: Path,
+        env_kwargs: dict[str, Any],
+        meta: dict[str, Any],
+        every: int,
+        resumed_from: Path | None = None,
     ) -> None:
         self.model = model
         self.out = out
@@ -46,7 +61,23 @@ class TrainingRun:
         self.every = every
         self.rows: list[dict[str, Any]] = []
         self.t0 = time.perf_counter()
+        if resumed_from is not None:
+            self._continue(resumed_from)
         out.parent.mkdir(parents=True, exist_ok=True)
+
+    def _continue(self, checkpoint: Path) -> None:
+        """A resumed run carries on the checkpoint's wall time and learning curve (its sidecar and
+        ``.curve.csv``, where they exist), so the curve and the reported time cover the whole
+        training, not only the last leg."""
+        sidecar = checkpoint.with_suffix(".json")
+        if sidecar.exists():
+            before = json.loads(sidecar.read_text())
+            self.t0 -= float(before.get("wall_seconds", 0.0))
+            self.meta["resumed_from"] = before.get("resumed_from", []) + [str(checkpoint)]
+        curve = checkpoint.with_suffix(".curve.csv")
+        if curve.exists():
+            with open(curve, newline="") as f:
+                self.rows = [{k: _number(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
     def save(self) -> None:
         self.model.save(str(self.out.with_suffix(".zip")))
@@ -112,6 +143,14 @@ class TrainingRun:
             f"saved {self.out.with_suffix('.zip')} "
             f"({self.meta['timesteps']} steps, {self.meta['wall_seconds']:.0f} s)"
         )
+
+
+def _number(text: str) -> float | int | None:
+    """A CSV cell back as the number it was written from (empty: ``None``)."""
+    if text == "":
+        return None
+    value = float(text)
+    return int(value) if value.is_integer() and "." not in text else value
 
 
 def write_curve_png(rows: list[dict[str, Any]], path: Path, title: str) -> None:

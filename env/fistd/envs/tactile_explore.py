@@ -146,6 +146,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         render_mode: str | None = None,
         render_options: Mapping[str, Any] | None = None,
     ) -> None:
+        # Kept for pickling (see __getstate__): the arguments, before anything is derived from them.
+        self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode {render_mode!r} is not supported; valid: None, 'rgb_array'")
         from fistd import objects as library
@@ -291,6 +293,18 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     def __deepcopy__(self, memo: dict[int, Any]) -> TactileExploreEnv:
         return self.__copy__()
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickles the constructor's arguments (meshes included: they pickle), the render options
+        and the spec, as gymnasium's ``EzPickle`` envs do: an unpickled env is this env made
+        afresh, without an episode, so call ``reset``. This is what ``SubprocVecEnv`` and
+        ``AsyncVectorEnv`` send to their workers."""
+        return {"kwargs": self._init_kwargs, "render_options": self.render_options, "spec": self.spec}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(**state["kwargs"])
+        self.render_options = dict(state["render_options"])
+        self.spec = state["spec"]
 
     def tactile_cloud(self) -> dict[str, np.ndarray]:
         """Everything sensed this episode, world metres: ``points``, ``normals`` (N, 3) and

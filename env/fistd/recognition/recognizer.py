@@ -84,11 +84,24 @@ class Recognizer:
             raise FileNotFoundError(
                 f"no Triangle-Net weights at {p}; train them with `fistd train-classifier`"
             )
+        self.weights = p
         self.net = _core.TriangleNet(str(p))
         self.classes: list[str] = list(self.net.classes)
         self.loss_threshold = float(loss_threshold)
         self._registration = registration
         self._targets = None
+
+    def __getstate__(self) -> dict[str, object]:
+        """Pickles how it was made (weights file, threshold, registration options); the network
+        is read again and the support set rebuilt on first use in the process it lands in."""
+        return {
+            "weights": str(self.weights),
+            "loss_threshold": self.loss_threshold,
+            "registration": self._registration,
+        }
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__init__(state["weights"], state["loss_threshold"], **state["registration"])
 
     @classmethod
     def default(cls) -> Recognizer:
