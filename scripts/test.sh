@@ -24,6 +24,18 @@ if [ "$status" -ne 0 ]; then
     exit 1
 fi
 stamp
+# The browser UI's test drives Debian's Chromium through Playwright (Playwright's own browser
+# download is not used). Installed when missing and possible (root with apt); else that test skips.
+if ! command -v chromium >/dev/null 2>&1; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        echo "== apt-get install chromium (for the browser UI's test)"
+        (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) ||
+            echo "   chromium could not be installed: tests/test_explore_ui.py will skip"
+        stamp
+    else
+        echo "   no chromium and no root apt-get: tests/test_explore_ui.py will skip"
+    fi
+fi
 YCB_DIR=$(python3 -c "import fistd.objects as o; print(o.ycb_dir())")
 export FISTD_YCB_DIR="$YCB_DIR"
 

@@ -34,8 +34,14 @@ def _demo(args: argparse.Namespace) -> int:
     from fistd.policies import SpreadPokes
 
     save = args.save
-    if save is not None and save.suffix.lower() not in (".png", ".gif", ".mp4"):
-        raise ValueError(f"--save takes a .png (last frame), .gif or .mp4 (every touch) path, got {save}")
+    export = save is not None and save.suffix.lower() in (".glb", ".ply")
+    if save is not None and save.suffix.lower() not in (".png", ".gif", ".mp4", ".glb", ".ply"):
+        raise ValueError(
+            f"--save takes a .png (last frame), .gif or .mp4 (every touch), .glb (the 3-D scene) or "
+            f".ply (the cloud) path, got {save}"
+        )
+    if export:
+        save, export = None, save
     env = gym.make(
         "fistd/TactileExplore-v0",
         object_id=args.object,
@@ -72,6 +78,11 @@ def _demo(args: argparse.Namespace) -> int:
 
         save_frames(save, frames or [env.render()], fps=4)
         print(f"wrote {save}")
+    if export:
+        from fistd.export import save_episode
+
+        save_episode(export, env, surface=True)
+        print(f"wrote {export}")
     cloud = env.tactile_cloud()
     pts = cloud["points"]
     print(
@@ -103,6 +114,7 @@ EXTRAS = {
     "safetensors": "test",
     "moviepy": "test",
     "imageio": "test",
+    "playwright": "test",
 }
 
 
@@ -167,7 +179,11 @@ def main(argv: list[str] | None = None) -> int:
         "--seed", type=_int_at_least("--seed", 0), default=0, help="seed of the pose and the poke order"
     )
     p.add_argument(
-        "--save", type=Path, default=None, help="write a picture: .png (the last frame), .gif or .mp4"
+        "--save",
+        type=Path,
+        default=None,
+        help="write a picture (.png: the last frame; .gif, .mp4: every touch) or the episode in 3-D "
+        "(.glb: object, contacts, normals, free space, uGPIS surface; .ply: the cloud)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_demo)
@@ -179,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         ("reconstruction", "fistd.reconstruction", "uGPIS vs GPIS Chamfer table after scripted pokes"),
         ("train-classifier", "fistd.recognition.train", "train Triangle-Net (on the env's episodes)"),
         ("recognition-curve", "fistd.recognition.curve", "recognition accuracy against touches"),
+        ("explore", "fistd.explore_ui", "sample an object by hand in the browser (Section IV-A)"),
     ]
     for name, module, text in delegated:
         p = sub.add_parser(name, help=text, add_help=False)

@@ -78,33 +78,44 @@ def model_in_world(mesh: Any, transform: np.ndarray, scale: float, n: int, seed:
     return world, normals, com
 
 
+def framework_grasps(
+    recognizer: Any, cloud: dict[str, np.ndarray], seed: int, train: bool = False
+) -> tuple[str, str, list[Any]]:
+    """The FIST-D framework (Fig. 2) on one tactile cloud (``points``, ``normals``, ``free``;
+    world): recognise on 512 points; on success detect grasps on the registered CAD model
+    (``"model"``), else on the uGPIS surface (``"free"``). Returns ``(path, recognised id or "",
+    grasps best first)``."""
+    from fistd import grasp as fg
+    from fistd import objects
+    from fistd.recognition.dataset import downsample
+    from fistd.surface import UGPIS
+
+    pts, nrm = cloud["points"], cloud["normals"]
+    p512, n512 = downsample(pts, nrm, 512, seed)
+    rec = recognizer.recognize(p512, n512)
+    if rec.success:
+        wp, wn, com = model_in_world(objects.load(rec.object_id), rec.transform, rec.scale, N_POINTS, seed)
+        return "model", rec.object_id, fg.detect(wp, wn, com=com)
+    try:
+        up, un = UGPIS(pts, cloud["free"]).fit(train=train).sample_surface(N_POINTS)
+        found = fg.detect(up, un) if len(up) >= 10 else []
+    except (ValueError, RuntimeError):
+        found = []
+    return "free", "", found
+
+
 def run_observation(
     recognizer: Any, object_id: str, pattern: str, seed: int, grasps: int, train: bool = False
 ) -> Outcome:
     """Observes ``object_id`` with ``pattern`` and runs the framework on it."""
     from fistd import grasp as fg
     from fistd import objects
-    from fistd.recognition.dataset import downsample
     from fistd.recognition.testset import observe_cloud
-    from fistd.surface import UGPIS
 
     cloud, pose = observe_cloud(object_id, pattern, seed)
-    pts, nrm = cloud["points"], cloud["normals"]
-    if len(pts) < 3:
+    if len(cloud["points"]) < 3:
         return Outcome(object_id, pattern, "free", "", grasps, 0)
-    p512, n512 = downsample(pts, nrm, 512, seed)
-    rec = recognizer.recognize(p512, n512)
-    if rec.success:
-        path, recognised = "model", rec.object_id
-        wp, wn, com = model_in_world(objects.load(rec.object_id), rec.transform, rec.scale, N_POINTS, seed)
-        found = fg.detect(wp, wn, com=com)
-    else:
-        path, recognised = "free", ""
-        try:
-            up, un = UGPIS(pts, cloud["free"]).fit(train=train).sample_surface(N_POINTS)
-            found = fg.detect(up, un) if len(up) >= 10 else []
-        except (ValueError, RuntimeError):
-            found = []
+    path, recognised, found = framework_grasps(recognizer, cloud, seed, train)
     mesh = objects.load(object_id)
     wins = 0
     for g in found[:grasps]:

@@ -276,7 +276,14 @@ impl ExploreEnv {
 
     /// Applies one action (see [`action`] for its meaning). A rejected action changes nothing.
     pub fn step(&mut self, raw_action: &[f64]) -> Result<StepOutcome> {
-        let mode = self.config.action_mode;
+        self.step_as(self.config.action_mode, raw_action)
+    }
+
+    /// [`step`](Self::step) with the action read in `mode`, whatever the env's own action mode:
+    /// a person sampling by hand mixes discrete pokes and continuous strokes in one episode, as
+    /// in the paper's interactive environment (Section IV-A). The episode starts with the probe
+    /// where the env's own mode puts it.
+    pub fn step_as(&mut self, mode: ActionMode, raw_action: &[f64]) -> Result<StepOutcome> {
         let a = action::clipped(raw_action, mode.action_dim())?;
         if self.episode()?.over {
             return Err(FistdError::InvalidState(

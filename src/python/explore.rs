@@ -247,17 +247,25 @@ impl ExploreCore {
     }
 
     /// One step: `(observation, reward, terminated, truncated)`.
+    /// One step; `mode` (`"poke"` or `"move"`) reads the action in that mode instead of the
+    /// env's own (mixed episodes: `TactileExploreEnv.step_as`).
+    #[pyo3(signature = (action, mode=None))]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         action: Vec<f64>,
+        mode: Option<&str>,
     ) -> PyResult<(Bound<'py, PyDict>, f64, bool, bool)> {
+        let mode = match mode {
+            Some(m) => ActionMode::parse(m)?,
+            None => self.env.config().action_mode,
+        };
         let env = &mut self.env;
         // The GIL is released: a step with the grasp reward's trial takes up to a second or so.
         let out = if env.next_step_may_run_parallel() {
-            detached(py, || env.step(&action))
+            detached(py, || env.step_as(mode, &action))
         } else {
-            py.detach(|| env.step(&action))
+            py.detach(|| env.step_as(mode, &action))
         }?;
         Ok((observation_dict(py, &self.env, out.observation)?, out.reward, out.terminated, out.truncated))
     }

@@ -243,6 +243,22 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         obs, reward, terminated, truncated = self._core.step(a.tolist())
         return obs, float(reward), terminated, truncated, self._info()
 
+    def step_as(
+        self, mode: str, action: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """:meth:`step` with ``action`` read in ``mode`` (``"poke"``: 4 numbers, ``"move"``: 3),
+        whatever this env's ``action_mode``: a person sampling by hand mixes discrete pokes and
+        continuous strokes in one episode (Section IV-A; ``fistd explore``). Each counts as one
+        touch of the budget."""
+        dims = {"poke": 4, "move": 3}
+        if mode not in dims:
+            raise ValueError(f"mode must be 'poke' or 'move', got {mode!r}")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (dims[mode],):
+            raise ValueError(f"a {mode} action must have shape ({dims[mode]},), got {a.shape}")
+        obs, reward, terminated, truncated = self._core.step(a.tolist(), mode)
+        return obs, float(reward), terminated, truncated, self._info()
+
     def _info(self) -> dict[str, Any]:
         object_id, pose, n_contacts, coverage = self._core.info()
         info: dict[str, Any] = {

@@ -5,9 +5,12 @@ Patterns (one observation each, so at least three per object):
 
 - ``spread``: discrete pokes from evenly spread sides (``fistd.policies.SpreadPokes``);
 - ``random``: discrete pokes from random sides with random aim offsets (``RandomPokes``);
-- ``strokes``: continuous strokes with the ``move`` primitive: the probe is pushed towards the
-  object while sliding sideways, changing its stroke direction every few steps, so it traces
-  curves of contacts over the surface as a finger would.
+- ``strokes``: continuous strokes with the ``move`` primitive (``Strokes``): the probe is pushed
+  towards the object while sliding sideways, changing its stroke direction every 12 steps, so it
+  traces curves of contacts over the surface as a finger would.
+
+Human-guided observations made in ``fistd explore`` (pattern ``"human"``) are written in the same
+format (:func:`write`), so :func:`load` and ``fistd table1 --test-set`` read them alike.
 """
 
 from __future__ import annotations
@@ -39,10 +42,12 @@ def observe_cloud(object_id: str, pattern: str, seed: int) -> tuple[dict[str, np
     import gymnasium as gym
 
     import fistd  # noqa: F401  (registers the env)
-    from fistd.policies import RandomPokes, SpreadPokes
+    from fistd.policies import RandomPokes, SpreadPokes, Strokes
 
+    if pattern not in PATTERNS:
+        raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
     mode = "move" if pattern == "strokes" else "poke"
-    steps = ACTIONS.get(pattern, 0)
+    steps = ACTIONS[pattern]
     env = gym.make(
         "fistd/TactileExplore-v0",
         object_id=object_id,
@@ -51,29 +56,14 @@ def observe_cloud(object_id: str, pattern: str, seed: int) -> tuple[dict[str, np
         observe_variance=False,
     )
     obs, info = env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    if pattern == "spread":
-        policy = SpreadPokes(steps, seed=seed)
-    elif pattern == "random":
-        policy = RandomPokes(seed=seed)
-    elif pattern == "strokes":
-        policy = None
-    else:
-        raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
-    tangent = rng.normal(size=3)
-    for t in range(steps):
-        if policy is not None:
-            a = policy(obs)
-        else:
-            p = obs["probe"].astype(np.float64)
-            r = np.linalg.norm(p)
-            inward = -p / r if r > 1e-9 else np.array([0.0, 0.0, -1.0])
-            if t % 12 == 0:
-                tangent = rng.normal(size=3)
-            tan = tangent - tangent.dot(inward) * inward
-            tan /= max(np.linalg.norm(tan), 1e-9)
-            a = (0.6 * inward + 0.8 * tan).astype(np.float32)
-        obs, _, term, trunc, info = env.step(a)
+    policies = {
+        "spread": lambda: SpreadPokes(steps, seed=seed),
+        "random": lambda: RandomPokes(seed=seed),
+        "strokes": lambda: Strokes(turn_every=12, push=0.6, seed=seed),
+    }
+    policy = policies[pattern]()
+    for _ in range(steps):
+        obs, _, term, trunc, info = env.step(policy(obs))
         if term or trunc:
             break
     cloud = {k: np.asarray(v, np.float64) for k, v in env.unwrapped.tactile_cloud().items()}
@@ -96,16 +86,25 @@ def build(
         s = seed * 100_000 + i * 10 + PATTERNS.index(pat)
         p, n, pose = observe(oid, pat, s)
         p, n = downsample(p, n, n_points, s)
-        rows.append((oid, pat, p, n, pose))
-    offsets = np.cumsum([0] + [len(r[2]) for r in rows])
+        rows.append({"id": oid, "pattern": pat, "points": p, "normals": n, "pose": pose})
+    return write(rows, path)
+
+
+def write(rows: Sequence[dict], path: Path = DEFAULT_PATH) -> Path:
+    """Writes observations (dicts as :func:`load` returns them: ``id``, ``pattern``, ``points``,
+    ``normals``, ``pose``) as the test set's ``.npz``: ragged clouds concatenated with offsets."""
+    if not rows:
+        raise ValueError("a test set needs at least one observation")
+    path = Path(path)
+    offsets = np.cumsum([0] + [len(r["points"]) for r in rows])
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(
         path,
-        ids=np.array([r[0] for r in rows]),
-        patterns=np.array([r[1] for r in rows]),
-        points=np.concatenate([r[2] for r in rows]).astype(np.float32),
-        normals=np.concatenate([r[3] for r in rows]).astype(np.float32),
-        poses=np.stack([r[4] for r in rows]),
+        ids=np.array([r["id"] for r in rows]),
+        patterns=np.array([r["pattern"] for r in rows]),
+        points=np.concatenate([r["points"] for r in rows]).astype(np.float32),
+        normals=np.concatenate([r["normals"] for r in rows]).astype(np.float32),
+        poses=np.stack([np.asarray(r["pose"], np.float64) for r in rows]),
         offsets=offsets,
     )
     return path
