@@ -78,7 +78,7 @@ class ExploreApp:
         r = session.radius
         cam = self.server.initial_camera
         cam.up, cam.look_at, cam.near = (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), 0.001
-        cam.position = (2.2 * r, -2.2 * r, 1.6 * r)
+        cam.position = (1.7 * r, -1.7 * r, 1.2 * r)
         self.lock = threading.Lock()
         self.status = "ready"
         self._extra: dict[str, Any] = {}  # surface and grasp nodes, cleared with the episode
@@ -341,10 +341,61 @@ def main(argv: list[str] | None = None) -> int:
         "--port", type=int, default=8080, help="port on 127.0.0.1 (default 8080; 0: any free one)"
     )
     ap.add_argument("--out", type=Path, default=Path("fistd-sessions"), help="where sessions are saved")
+    ap.add_argument(
+        "--screenshot",
+        type=Path,
+        default=None,
+        help="instead of serving: open the page in headless Chromium (Playwright), poke --pokes "
+        "times, reconstruct the surface, save a picture of the page here and exit",
+    )
+    ap.add_argument("--pokes", type=int, default=24, help="pokes before --screenshot (default 24)")
+    ap.add_argument("--concealed", action="store_true", help="start with the object hidden")
     a = ap.parse_args(argv)
-    app = ExploreApp(SamplingSession(a.object, seed=a.seed), port=a.port, out_dir=a.out)
+    port = a.port
+    if a.screenshot is not None and port == 8080:
+        port = 0
+    app = ExploreApp(SamplingSession(a.object, seed=a.seed), port=port, out_dir=a.out)
+    if a.concealed:
+        app.c_object.value = False
+        app.redraw()
+    if a.screenshot is not None:
+        try:
+            screenshot(app, a.screenshot, a.pokes)
+        finally:
+            app.server.stop()
+        print(f"wrote {a.screenshot}")
+        return 0
     app.serve_forever()
     return 0
+
+
+def screenshot(app: ExploreApp, path: Path, pokes: int) -> None:
+    """The page as a person sees it after ``pokes`` random pokes and a surface reconstruction, in
+    headless Chromium (Debian's ``chromium``; Playwright drives it)."""
+    import shutil
+
+    from playwright.sync_api import sync_playwright
+
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        raise RuntimeError("--screenshot needs Chromium on PATH (Debian: apt-get install chromium)")
+    with sync_playwright() as p:
+        browser = p.chromium.launch(
+            executable_path=exe, args=["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
+        )
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(app.url)
+        page.get_by_role("button", name="Random poke").wait_for(timeout=60_000)
+        for _ in range(pokes):
+            app._run(app.random_poke)
+        app._run(app.show_surface)
+        page.get_by_text(f"touches {pokes}", exact=False).wait_for(timeout=60_000)
+        close = page.get_by_role("button", name="Close")  # the software-WebGL notice, if shown
+        if close.count():
+            close.first.click()
+        time.sleep(2.0)  # three.js draws the new nodes
+        page.screenshot(path=str(path))
+        browser.close()
 
 
 if __name__ == "__main__":
