@@ -4,6 +4,7 @@ import re
 import subprocess
 import sys
 
+import pytest
 from fistd.cli import main
 
 
@@ -80,3 +81,13 @@ def test_demo_saves_a_picture(tmp_path):
 
     img = Image.open(png)
     assert img.size == (320, 240) and img.mode == "RGB"
+
+
+def test_figures_write_pictures(tmp_path):
+    pytest.importorskip("matplotlib")
+    from fistd import cli
+
+    out = tmp_path / "g.png"
+    assert cli.main(["figures", "grasp", "--object", "005_tomato_soup_can", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert cli.main(["figures", "grasp", "--object", "nope", "--out", str(out)]) == 2

@@ -196,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         ("train-classifier", "fistd.recognition.train", "train Triangle-Net (on the env's episodes)"),
         ("recognition-curve", "fistd.recognition.curve", "recognition accuracy against touches"),
         ("explore", "fistd.explore_ui", "sample an object by hand in the browser (Section IV-A)"),
+        ("figures", "fistd.figures", "the docs' reconstruction and grasp pictures"),
     ]
     for name, module, text in delegated:
         p = sub.add_parser(name, help=text, add_help=False)
