@@ -100,3 +100,27 @@ def test_the_session_is_saved_from_the_page(app, page, tmp_path, monkeypatch):
     wait_for(lambda: (tmp_path / "fistd" / "pytest-session-v0").exists())
     page.get_by_text("saved", exact=False).first.wait_for(timeout=30_000)
     assert np.isfinite(rows[-1]["pose"]).all()
+
+
+def test_human_render_mode_shows_the_episode_in_the_browser(tmp_path):
+    """``render_mode="human"`` serves a viewer whose page follows the episode."""
+    import fistd  # noqa: F401  (registers the env)
+    import gymnasium as gym
+
+    sync_api = pytest.importorskip("playwright.sync_api")
+    env = gym.make("fistd/TactileExplore-v0", render_mode="human", render_options={"port": free_port()})
+    obs, info = env.reset(seed=0)
+    viewer = env.unwrapped._viewer
+    assert viewer is not None and viewer.frames == 1
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--use-gl=swiftshader"])
+        page = browser.new_page()
+        page.goto(viewer.url)
+        page.get_by_text("touches 0", exact=False).wait_for(timeout=60_000)
+        for _ in range(3):
+            env.step(np.array([0.0, 1.0, 0.0, 0.0], np.float32))
+        page.get_by_text("touches 3", exact=False).wait_for(timeout=30_000)
+        browser.close()
+    assert viewer.frames == 4
+    env.close()
+    assert env.unwrapped._viewer is None

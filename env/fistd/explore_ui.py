@@ -329,6 +329,77 @@ class ExploreApp:
             self.server.stop()
 
 
+class EnvViewer:
+    """``render_mode="human"``: a viser page that shows an env's episode as it is stepped (the
+    object, the probe, contacts with normals, the classifier's top 5), updated on every
+    ``render()``. The URL is printed when the viewer starts (``render_options["port"]``, default
+    any free port on 127.0.0.1)."""
+
+    def __init__(self, env: Any, port: int = 0) -> None:
+        import viser
+
+        self.env = env
+        self.server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+        r = env.workspace_radius
+        cam = self.server.initial_camera
+        cam.up, cam.look_at, cam.near = (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), 0.001
+        cam.position = (1.7 * r, -1.7 * r, 1.2 * r)
+        self.md = self.server.gui.add_markdown("")
+        self._pose: tuple | None = None
+        self.frames = 0
+        print(f"fistd viewer: open {self.url} in a browser", flush=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    def update(self) -> None:
+        from fistd import objects
+
+        env, scene = self.env, self.server.scene
+        info = env._info()
+        pose = tuple(float(v) for v in info["object_pose"])
+        if pose != self._pose:  # a new episode: the object moved
+            spec = env._init_kwargs
+            cands = spec["objects"] if spec.get("objects") not in (None, "ycb") else [spec["object_id"]]
+            mesh = next((c for c in cands if not isinstance(c, str) and c.name == info["object_id"]), None)
+            mesh = mesh if mesh is not None else objects.load(info["object_id"])
+            scene.add_mesh_simple(
+                "/object",
+                mesh.vertices,
+                mesh.faces,
+                color=OBJECT,
+                position=pose[:3],
+                wxyz=_wxyz(pose[3:]),
+                visible=bool(env.render_options.get("show_object", True)),
+            )
+            self._pose = pose
+        cloud = env.tactile_cloud()
+        pts, nrm = cloud["points"], cloud["normals"]
+        if len(pts):
+            scene.add_point_cloud("/contacts", pts, CONTACT, point_size=0.003, point_shape="circle")
+            scene.add_line_segments(
+                "/normals", np.stack([pts, pts + 0.01 * nrm], 1), NORMAL, thickness=0.0006
+            )
+        probe = np.asarray(env._last_probe, np.float64)
+        scene.add_icosphere(
+            "/probe",
+            radius=float(env._init_kwargs.get("probe_radius", 0.005)),
+            color=PROBE,
+            position=tuple(probe),
+        )
+        top = "".join(f"| {oid} | {p:.3f} |\n" for oid, p in info.get("top5", []))
+        table = f"\n\n| top 5 | p |\n|---|---|\n{top}" if top else ""
+        self.md.content = (
+            f"**{info['object_id']}** — touches **{info['touches']}**, contacts **{info['n_contacts']}**, "
+            f"coverage {100 * info['coverage']:.1f} %{table}"
+        )
+        self.frames += 1
+
+    def close(self) -> None:
+        self.server.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
 

@@ -23,6 +23,7 @@ RENDER_OPTIONS = {
     "azimuth",
     "elevation",
     "orbit_per_touch",
+    "port",  # render_mode="human": the viewer's port
 }
 
 
@@ -110,7 +111,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     - ``probe_radius`` (0.005 m), ``max_touches`` (32), ``n_max`` (256), ``max_offset`` (0.02 m),
       ``random_rotation`` (True), ``workspace_radius`` (None: the largest candidate's radius plus
       the offset, a probe diameter and 1 cm), ``max_step`` (0.01 m), ``coverage_radius`` (0.01 m);
-    - ``render_mode`` (None or ``"rgb_array"``) and ``render_options`` (see :meth:`render`).
+    - ``render_mode`` (None, ``"rgb_array"`` or ``"human"``: a browser viewer) and
+      ``render_options`` (see :meth:`render`).
 
     ``info`` holds ``object_id``, ``object_pose`` (x, y, z, qx, qy, qz, qw: object frame to world),
     ``n_contacts``, ``coverage`` and ``touches``; with a recognition term also ``confidence``,
@@ -122,7 +124,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     ``reset(options={"object_id": ...})`` picks a candidate.
     """
 
-    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 4}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
 
     def __init__(
         self,
@@ -149,7 +151,9 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         # Kept for pickling (see __getstate__): the arguments, before anything is derived from them.
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode {render_mode!r} is not supported; valid: None, 'rgb_array'")
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported; valid: None, 'rgb_array', 'human'"
+            )
         from fistd import objects as library
 
         if objects is None:
@@ -210,6 +214,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             }
         )
         self._started = False
+        self._viewer = None  # render_mode="human": the browser viewer, started on first render
+        self._last_probe = np.zeros(3)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -234,14 +240,25 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         pose_seed = int(self.np_random.integers(2**63))
         obs = self._core.reset(index, pose_seed)
         self._started = True
-        return obs, self._info()
+        self._last_probe = obs["probe"].astype(np.float64) * self.workspace_radius
+        info = self._info()
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self.action_space.shape:
             raise ValueError(f"the action must have shape {self.action_space.shape}, got {a.shape}")
         obs, reward, terminated, truncated = self._core.step(a.tolist())
-        return obs, float(reward), terminated, truncated, self._info()
+        return self._stepped(obs, reward, terminated, truncated)
+
+    def _stepped(self, obs, reward, terminated, truncated):
+        self._last_probe = obs["probe"].astype(np.float64) * self.workspace_radius
+        info = self._info()
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(reward), terminated, truncated, info
 
     def step_as(
         self, mode: str, action: np.ndarray
@@ -257,7 +274,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if a.shape != (dims[mode],):
             raise ValueError(f"a {mode} action must have shape ({dims[mode]},), got {a.shape}")
         obs, reward, terminated, truncated = self._core.step(a.tolist(), mode)
-        return obs, float(reward), terminated, truncated, self._info()
+        return self._stepped(obs, reward, terminated, truncated)
 
     def _info(self) -> dict[str, Any]:
         object_id, pose, n_contacts, coverage = self._core.info()
@@ -279,7 +296,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return info
 
     def render(self) -> np.ndarray | None:
-        """With ``render_mode="rgb_array"``: the current episode as an ``(H, W, 3)`` uint8 image,
+        """With ``render_mode="human"``: updates the browser viewer (``fistd.explore_ui.EnvViewer``,
+        started on the first call, its URL printed; ``render_options["port"]``, default any free
+        port) and returns None; reset and step render by themselves in this mode.
+        With ``render_mode="rgb_array"``: the current episode as an ``(H, W, 3)`` uint8 image,
         drawn by the Rust software rasteriser (no GPU or GL). ``render_options`` (a dict given at
         construction, or set on ``env.unwrapped.render_options``): ``width`` (320), ``height``
         (240), ``show_object`` (True; False shows only what was sensed, as in the concealed
@@ -290,7 +310,21 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             return None
         if not self._started:
             raise RuntimeError("call reset() before render()")
-        return self._core.render(self.render_options or None)
+        if self.render_mode == "human":
+            if self._viewer is None:
+                from fistd.explore_ui import EnvViewer
+
+                self._viewer = EnvViewer(self, port=int(self.render_options.get("port", 0)))
+            self._viewer.update()
+            return None
+        return self._core.render({k: v for k, v in self.render_options.items() if k != "port"} or None)
+
+    def close(self) -> None:
+        """Stops the ``render_mode="human"`` viewer, if one was started."""
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+        super().close()
 
     @property
     def reward_terms(self) -> dict[str, float]:
@@ -303,6 +337,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         new = object.__new__(type(self))
         new.__dict__.update(self.__dict__)
         new._core = self._core.spawn()
+        new._viewer = None
         new._np_random = None
         new._started = False
         return new
