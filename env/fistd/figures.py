@@ -2,6 +2,7 @@
 
     fistd figures reconstruction --object 003_cracker_box --pokes 32 --out docs/img/reconstruction.png
     fistd figures grasp --object 006_mustard_bottle --out docs/img/grasp.png
+    fistd figures policies --object 025_mug --out docs/img/policies.png
 
 ``reconstruction``: the true mesh, the tactile cloud of ``--pokes`` spread pokes (contacts and
 normals), and the uGPIS and GPIS surfaces of that cloud side by side, each titled with its Chamfer
@@ -137,6 +138,67 @@ def grasp(object_id: str, seed: int, out: Path) -> Path:
     return out
 
 
+#: The scripted policies pictured, with their action mode and touches.
+POLICIES = [
+    ("SpreadPokes", "poke", 32),
+    ("RandomPokes", "poke", 32),
+    ("MaxVariance", "poke", 32),
+    ("OneSide", "poke", 32),
+    ("Clustered", "poke", 32),
+    ("Strokes", "move", 192),
+]
+
+
+def policies(object_id: str, seed: int, out: Path) -> Path:
+    """One frame per scripted policy after its episode on ``object_id`` (the env's own
+    rasteriser, no matplotlib), tiled 3 × 2, with the policy's name burnt in by the title row."""
+    import gymnasium as gym
+
+    import fistd  # noqa: F401  (registers the env)
+    from fistd import policies as scripted
+    from fistd.images import write_png
+
+    tiles = []
+    for name, mode, touches in POLICIES:
+        env = gym.make(
+            "fistd/TactileExplore-v0",
+            object_id=object_id,
+            action_mode=mode,
+            max_touches=touches,
+            observe_variance=name == "MaxVariance",
+            render_mode="rgb_array",
+            render_options={"width": 360, "height": 270},
+        )
+        obs, _ = env.reset(seed=seed)
+        cls = getattr(scripted, name)
+        policy = cls(touches, seed=seed) if name == "SpreadPokes" else cls(seed=seed)
+        for _ in range(touches):
+            obs, *_ = env.step(policy(obs))
+        frame = env.render()
+        n = env.unwrapped.tactile_cloud()["points"].shape[0]
+        env.close()
+        tiles.append(_titled(frame, f"{name}: {touches} touches, {n} contacts"))
+    rows = [np.concatenate(tiles[i : i + 3], axis=1) for i in (0, 3)]
+    write_png(out, np.concatenate(rows, axis=0))
+    return out
+
+
+def _titled(frame: np.ndarray, text: str) -> np.ndarray:
+    """``frame`` with a white band above it carrying ``text`` (matplotlib's Agg text renderer)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h, w = 26, frame.shape[1]
+    fig = plt.figure(figsize=(w / 100, h / 100), dpi=100)
+    fig.text(0.02, 0.3, text, fontsize=9)
+    fig.canvas.draw()
+    band = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
+    plt.close(fig)
+    return np.concatenate([band[:h, :w], frame], axis=0)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fistd figures", description=plain(__doc__.split("\n\n")[0]))
     sub = ap.add_subparsers(dest="figure", required=True)
@@ -145,6 +207,10 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--pokes", type=int, default=32)
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--out", type=Path, default=Path("reconstruction.png"))
+    q = sub.add_parser("policies", help="what each scripted policy touches")
+    q.add_argument("--object", default="025_mug")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--out", type=Path, default=Path("policies.png"))
     g = sub.add_parser("grasp", help="the top-ranked full-model grasp and its trial")
     g.add_argument("--object", default="006_mustard_bottle")
     g.add_argument("--seed", type=int, default=0)
@@ -152,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.figure == "reconstruction":
         path = reconstruction(a.object, a.pokes, a.seed, a.out)
+    elif a.figure == "policies":
+        path = policies(a.object, a.seed, a.out)
     else:
         path = grasp(a.object, a.seed, a.out)
     print(f"wrote {path}")
