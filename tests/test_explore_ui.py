@@ -41,18 +41,25 @@ def app(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def page(app):
+def browser():
+    """One headless Chromium for the module (Playwright's sync API runs one per thread)."""
     sync_api = pytest.importorskip("playwright.sync_api")
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(
+        b = p.chromium.launch(
             executable_path=CHROMIUM,
             args=["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"],
         )
-        pg = browser.new_page(viewport={"width": 1280, "height": 800})
-        pg.goto(app.url)
-        pg.get_by_role("button", name="Random poke").wait_for(timeout=60_000)
-        yield pg
-        browser.close()
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def page(app, browser):
+    pg = browser.new_page(viewport={"width": 1280, "height": 800})
+    pg.goto(app.url)
+    pg.get_by_role("button", name="Random poke").wait_for(timeout=60_000)
+    yield pg
+    pg.close()
 
 
 def test_the_page_shows_the_scene_and_pokes_touch(app, page, tmp_path):
@@ -102,25 +109,22 @@ def test_the_session_is_saved_from_the_page(app, page, tmp_path, monkeypatch):
     assert np.isfinite(rows[-1]["pose"]).all()
 
 
-def test_human_render_mode_shows_the_episode_in_the_browser(tmp_path):
+def test_human_render_mode_shows_the_episode_in_the_browser(browser):
     """``render_mode="human"`` serves a viewer whose page follows the episode."""
     import fistd  # noqa: F401  (registers the env)
     import gymnasium as gym
 
-    sync_api = pytest.importorskip("playwright.sync_api")
     env = gym.make("fistd/TactileExplore-v0", render_mode="human", render_options={"port": free_port()})
-    obs, info = env.reset(seed=0)
+    env.reset(seed=0)
     viewer = env.unwrapped._viewer
     assert viewer is not None and viewer.frames == 1
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--use-gl=swiftshader"])
-        page = browser.new_page()
-        page.goto(viewer.url)
-        page.get_by_text("touches 0", exact=False).wait_for(timeout=60_000)
-        for _ in range(3):
-            env.step(np.array([0.0, 1.0, 0.0, 0.0], np.float32))
-        page.get_by_text("touches 3", exact=False).wait_for(timeout=30_000)
-        browser.close()
+    page = browser.new_page()
+    page.goto(viewer.url)
+    page.get_by_text("touches 0", exact=False).wait_for(timeout=60_000)
+    for _ in range(3):
+        env.step(np.array([0.0, 1.0, 0.0, 0.0], np.float32))
+    page.get_by_text("touches 3", exact=False).wait_for(timeout=30_000)
+    page.close()
     assert viewer.frames == 4
     env.close()
     assert env.unwrapped._viewer is None
