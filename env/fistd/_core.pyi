@@ -53,6 +53,7 @@ class ExploreCore:
         grasp_source: str = "ugpis",
         classifier_weights: str | PathLike[str] | None = None,
         confidence_threshold: float | None = None,
+        contact_noise: tuple[float, float, float] | None = None,
     ) -> None: ...
     @property
     def object_ids(self) -> list[str]: ...

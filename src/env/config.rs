@@ -1,4 +1,5 @@
 //! Configuration of the exploration env, with the paper's setting as the defaults.
+use super::sensor_noise::SensorNoise;
 use crate::error::Result;
 use crate::{ensure_arg, invalid_arg};
 
@@ -74,6 +75,8 @@ pub struct ExploreConfig {
     /// classifier's probability of the true object reaches this (in (0, 1]); `None` never ends it
     /// early.
     pub confidence_threshold: Option<f64>,
+    /// The tactile sensor's noise (exact by default).
+    pub sensor_noise: SensorNoise,
 }
 
 impl Default for ExploreConfig {
@@ -94,6 +97,7 @@ impl Default for ExploreConfig {
             ugpis: UgpisParams::default(),
             grasp: GraspPlanParams::default(),
             confidence_threshold: None,
+            sensor_noise: SensorNoise::default(),
         }
     }
 }
@@ -143,6 +147,7 @@ impl ExploreConfig {
                  or \"correct\" term to the reward (weight 0 keeps it out of the sum)"
             );
         }
+        self.sensor_noise.validate()?;
         self.grasp.validate()
     }
 

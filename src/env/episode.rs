@@ -59,6 +59,8 @@ struct Episode {
     path: Vec<[Point3<f64>; 2]>,
     touches: usize,
     over: bool,
+    /// The sensor noise's own stream (drawn only by a noisy sensor).
+    noise_rng: Rng,
 }
 
 /// The classifier of the recognition terms and each candidate's class index in it.
@@ -251,6 +253,7 @@ impl ExploreEnv {
             path: Vec::new(),
             touches: 0,
             over: false,
+            noise_rng: Rng::new(seed ^ 0x006e_6f69_7365),
         });
         Ok(self.observe())
     }
@@ -294,7 +297,7 @@ impl ExploreEnv {
         let ep = self.episode.as_mut().expect("checked above");
         let assets = &self.objects[ep.object];
         let mut from = ep.world.probe_position();
-        let (contacts, free) = match mode {
+        let (touched, mut free) = match mode {
             ActionMode::Poke => {
                 let m = action::poke(&a, &CENTRE, r);
                 from = m.start;
@@ -306,6 +309,16 @@ impl ExploreEnv {
                 let res = self.probe.move_and_slide(&mut ep.world, &d)?;
                 (res.contacts, res.free)
             }
+        };
+        // What the sensor reports: exact by default; a noisy sensor moves and tilts contacts and
+        // reports missed ones as free space. Coverage counts what was truly touched.
+        let noise = self.config.sensor_noise;
+        let (contacts, touched) = if noise.is_exact() {
+            (touched, None)
+        } else {
+            let (sensed, false_free) = noise.sense(&mut ep.noise_rng, &touched);
+            free.extend(false_free);
+            (sensed, Some(touched))
         };
         // The GP and classifier updates are the steps that can fail: do them before anything else.
         // Only the GP and the classifier read the points; a plain coverage step allocates nothing.
@@ -337,8 +350,10 @@ impl ExploreEnv {
         }
         let before = assets.coverage.share(&ep.coverage);
         let to_object = ep.world.object_pose().inverse();
-        for c in &contacts {
+        for c in touched.as_ref().unwrap_or(&contacts) {
             assets.coverage.cover(&mut ep.coverage, &(to_object * c.point));
+        }
+        for c in &contacts {
             ep.buffer.push(*c);
         }
         let after = assets.coverage.share(&ep.coverage);

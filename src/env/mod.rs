@@ -9,6 +9,7 @@ pub mod coverage;
 pub mod episode;
 pub mod observation;
 pub mod reward;
+pub mod sensor_noise;
 pub mod variance;
 
 pub use batch::{ExploreBatch, SlotCommand, SlotOutcome};
@@ -16,3 +17,4 @@ pub use config::{ActionMode, ExploreConfig};
 pub use episode::{ExploreEnv, RecognitionView, StepOutcome};
 pub use observation::{Observation, ObservationKey};
 pub use reward::{RewardKind, RewardSpec};
+pub use sensor_noise::SensorNoise;

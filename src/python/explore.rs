@@ -15,7 +15,9 @@ use super::batch::ExploreBatchCore;
 use super::grasp::{PyGrasp, PyTrialResult};
 use super::mesh::PyMesh;
 use crate::env::assets::{ycb_assets, ObjectAssets};
-use crate::env::{ActionMode, ExploreBatch, ExploreConfig, ExploreEnv, Observation, RewardKind, RewardSpec};
+use crate::env::{
+    ActionMode, ExploreBatch, ExploreConfig, ExploreEnv, Observation, RewardKind, RewardSpec, SensorNoise,
+};
 use crate::geometry::pose;
 use crate::invalid_arg;
 use crate::objects::YcbLibrary;
@@ -129,7 +131,7 @@ impl ExploreCore {
     #[pyo3(signature = (objects, ycb_dir=None, action_mode="poke", reward=None, probe_radius=0.005,
         max_touches=32, n_max=256, max_offset=0.02, random_rotation=true, workspace_radius=None,
         max_step=0.01, coverage_radius=0.01, observe_variance=true, variance_grid=16,
-        grasp_source="ugpis", classifier_weights=None, confidence_threshold=None))]
+        grasp_source="ugpis", classifier_weights=None, confidence_threshold=None, contact_noise=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -150,7 +152,14 @@ impl ExploreCore {
         grasp_source: &str,
         classifier_weights: Option<PathBuf>,
         confidence_threshold: Option<f64>,
+        contact_noise: Option<(f64, f64, f64)>,
     ) -> PyResult<Self> {
+        let sensor_noise =
+            contact_noise.map_or_else(SensorNoise::default, |(position, degrees, miss_rate)| SensorNoise {
+                position,
+                normal: degrees.to_radians(),
+                miss_rate,
+            });
         let config = ExploreConfig {
             action_mode: ActionMode::parse(action_mode)?,
             reward: match reward {
@@ -169,6 +178,7 @@ impl ExploreCore {
             variance_grid,
             grasp: GraspPlanParams { source: GraspSource::parse(grasp_source)?, ..Default::default() },
             confidence_threshold,
+            sensor_noise,
             ..Default::default()
         };
         config.validate()?;

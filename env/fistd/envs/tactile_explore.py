@@ -27,6 +27,19 @@ RENDER_OPTIONS = {
 }
 
 
+def _contact_noise(spec: Sequence[float] | None) -> tuple[float, float, float] | None:
+    """``(position_m, normal_deg)`` or ``(position_m, normal_deg, miss_rate)`` as three floats."""
+    if spec is None:
+        return None
+    values = [float(v) for v in spec]
+    if len(values) not in (2, 3):
+        raise ValueError(
+            "contact_noise must be (position_m, normal_deg) or (position_m, normal_deg, miss_rate), "
+            f"got {spec!r}"
+        )
+    return (values[0], values[1], values[2] if len(values) == 3 else 0.0)
+
+
 class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     """Tactile exploration of a real YCB object with a spherical probe (FIST-D, Section IV-A).
 
@@ -108,6 +121,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     - ``grasp_source`` (``"ugpis"``, ``"raw"`` or ``"model"``), ``classifier_weights`` (None: the
       shipped ``fistd.recognition.DEFAULT_WEIGHTS``) and ``confidence_threshold`` (None);
     - ``observe_variance`` (True) and ``variance_grid`` (G = 16);
+    - ``contact_noise`` (None: an exact sensor): ``(position_m, normal_deg[, miss_rate])``, the
+      standard deviation of each sensed contact coordinate, of the sensed normal's tilt, and the
+      probability that a contact is missed (its point then reported as free space); seeded per
+      episode, applied to everything observed, not to coverage (docs/environment.md);
     - ``probe_radius`` (0.005 m), ``max_touches`` (32), ``n_max`` (256), ``max_offset`` (0.02 m),
       ``random_rotation`` (True), ``workspace_radius`` (None: the largest candidate's radius plus
       the offset, a probe diameter and 1 cm), ``max_step`` (0.01 m), ``coverage_radius`` (0.01 m);
@@ -145,6 +162,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         grasp_source: str = "ugpis",
         classifier_weights: str | None = None,
         confidence_threshold: float | None = None,
+        contact_noise: Sequence[float] | None = None,
         render_mode: str | None = None,
         render_options: Mapping[str, Any] | None = None,
     ) -> None:
@@ -197,6 +215,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             grasp_source=grasp_source,
             classifier_weights=None if classifier_weights is None else str(classifier_weights),
             confidence_threshold=None if confidence_threshold is None else float(confidence_threshold),
+            contact_noise=_contact_noise(contact_noise),
         )
         self.render_mode = render_mode
         self.render_options: dict[str, Any] = dict(render_options or {})

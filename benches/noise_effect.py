@@ -1,0 +1,83 @@
+"""What a noisy tactile sensor costs: the classifier's top-1 accuracy and the uGPIS Chamfer distance
+after spread pokes, for several ``contact_noise`` settings, on the same episodes.
+
+    python benches/noise_effect.py                     # 32 touches, 2 episodes per support object
+    python benches/noise_effect.py --touches 16 --episodes 3
+
+Recognition: the env's incremental classifier (``info["correct"]`` at the end), the 24 support-set
+objects, ``--episodes`` each, seeds from 3,000,000. Reconstruction: uGPIS on the episode's cloud
+(contacts and free space as sensed) against 16,384 points of the true surface, on six objects.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import fistd  # noqa: F401  (registers the env)
+import gymnasium as gym
+import numpy as np
+from fistd.policies import SpreadPokes
+from fistd.recognition import SUPPORT_SET
+from fistd.reconstruction import chamfer_mm, true_surface_points
+from fistd.surface import UGPIS
+
+SETTINGS = [
+    ("exact", None),
+    ("1 mm, 5°", (0.001, 5.0)),
+    ("2 mm, 10°", (0.002, 10.0)),
+    ("2 mm, 10°, 10 % missed", (0.002, 10.0, 0.1)),
+    ("5 mm, 20°", (0.005, 20.0)),
+]
+SHAPES = ["025_mug", "011_banana", "035_power_drill", "003_cracker_box", "006_mustard_bottle", "037_scissors"]
+
+
+def episode(object_id: str, noise, touches: int, seed: int, recognition: bool):
+    env = gym.make(
+        "fistd/TactileExplore-v0",
+        object_id=object_id,
+        max_touches=touches,
+        observe_variance=False,
+        reward="recognition" if recognition else "coverage",
+        contact_noise=noise,
+    )
+    obs, info = env.reset(seed=seed)
+    policy = SpreadPokes(touches, seed=seed)
+    for _ in range(touches):
+        obs, _, term, trunc, info = env.step(policy(obs))
+        if term or trunc:
+            break
+    cloud = env.unwrapped.tactile_cloud()
+    env.close()
+    return info, cloud
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--touches", type=int, default=32)
+    ap.add_argument("--episodes", type=int, default=2, help="recognition episodes per support-set object")
+    a = ap.parse_args()
+    n = 24 * a.episodes
+    print(f"spread pokes, {a.touches} touches; recognition on {n} episodes, uGPIS on {len(SHAPES)}")
+    print(f"{'contact_noise':26s} {'top-1':>7s} {'uGPIS Chamfer (mm)':>19s} {'s':>6s}")
+    for name, noise in SETTINGS:
+        t = time.perf_counter()
+        hits = []
+        for k in range(a.episodes):
+            for i, oid in enumerate(SUPPORT_SET):
+                info, _ = episode(oid, noise, a.touches, 3_000_000 + 100 * k + i, True)
+                hits.append(bool(info["correct"]))
+        chamfers = []
+        for i, oid in enumerate(SHAPES):
+            info, cloud = episode(oid, noise, a.touches, 3_100_000 + i, False)
+            pts, _ = UGPIS(cloud["points"], cloud["free"]).fit().sample_surface(16384)
+            chamfers.append(
+                chamfer_mm(pts, true_surface_points(info, 16384, i)) if len(pts) else float("nan")
+            )
+        top1, cd, secs = 100 * np.mean(hits), np.nanmean(chamfers), time.perf_counter() - t
+        print(f"{name:26s} {top1:6.1f}% {cd:19.1f} {secs:6.0f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
