@@ -89,6 +89,9 @@ def test_a_grasp_is_planned_and_tried_from_the_page(app, page):
     wait_for(lambda: app.md_result.content.startswith("**Grasp"), timeout=120)
     text = app.md_result.content
     assert "trial" in text or "none found" in text
+    if "trial" in text and "collides" not in text:
+        page.get_by_role("button", name="Replay the trial").click()
+        page.get_by_text("replaying the trial", exact=False).wait_for(timeout=30_000)
 
 
 def test_the_session_is_saved_from_the_page(app, page, tmp_path, monkeypatch):

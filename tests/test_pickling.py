@@ -60,6 +60,13 @@ def test_grasps_and_trials_pickle():
         result.closed_angles,
         result.final_pose,
     )
+    np.testing.assert_array_equal(r.trajectory, result.trajectory)
+    # The trajectory replays the trial: from the start pose to the final one, 0.02 s apart over
+    # the 0.4 s of closing and the 1 s of holding.
+    traj = result.trajectory
+    assert traj.shape == (1 + round(0.4 / 0.02) + round(1.0 / 0.02), 7)
+    np.testing.assert_allclose(traj[0], pose, atol=1e-12)
+    np.testing.assert_allclose(traj[-1], result.final_pose, atol=1e-12)
     # The pickled grasp runs the same trial (the physics is deterministic).
     assert fistd.grasp.trial(mesh, pose, c).final_pose == result.final_pose
 

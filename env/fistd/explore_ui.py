@@ -114,6 +114,7 @@ class ExploreApp:
             self.b_surface = gui.add_button("Reconstruct surface")
             self.b_recognise = gui.add_button("Recognise")
             self.b_grasp = gui.add_button("Plan grasp and try it")
+            self.b_replay = gui.add_button("Replay the trial")
             self.md_result = gui.add_markdown("")
         with gui.add_folder("Session"):
             self.t_name = gui.add_text("Name", "session")
@@ -133,6 +134,7 @@ class ExploreApp:
             (self.b_surface, self.show_surface),
             (self.b_recognise, self.recognise),
             (self.b_grasp, self.plan_grasp),
+            (self.b_replay, self.replay),
             (self.b_save, self.save),
             (self.b_reset, self.new_episode),
         ]:
@@ -211,7 +213,8 @@ class ExploreApp:
             "/grasp/closing", np.asarray(g.contacts)[None], (255, 230, 0), thickness=0.002
         )
         if plan.trial is not None:
-            # The replay: the object where the trial left it, beside where it was.
+            # The replay: a copy of the object moves through the trial's poses (0.02 s apart).
+            self._last_trial = plan.trial
             m = self.session.mesh
             self._extra["/grasp/after"] = scene.add_mesh_simple(
                 "/grasp/after",
@@ -222,12 +225,30 @@ class ExploreApp:
                 position=tuple(plan.trial.final_pose[:3]),
                 wxyz=_wxyz(plan.trial.final_pose[3:]),
             )
+            self.replay()
         outcome = "collides with the object" if plan.collides else ("held" if plan.success else "dropped")
         on = f"the registered {plan.recognised}" if plan.path == "model" else "the uGPIS surface"
         self.md_result.content = (
             f"**Grasp** on {on}: {plan.candidates} candidates, best score {g.score:.2f}; trial: **{outcome}**"
         )
         return "ready"
+
+    def replay(self, speed: float = 0.5) -> str:
+        """Replays the last trial: the object's copy moves through the trial's poses, at ``speed``
+        times real time, in a thread of its own (the page stays live)."""
+        trial, handle = getattr(self, "_last_trial", None), self._extra.get("/grasp/after")
+        if trial is None or handle is None:
+            return "no trial to replay: plan a grasp first"
+        poses = np.asarray(trial.trajectory)
+
+        def run() -> None:
+            for pose in poses:
+                handle.position = tuple(pose[:3])
+                handle.wxyz = _wxyz(pose[3:])
+                time.sleep(0.02 / speed)
+
+        threading.Thread(target=run, daemon=True).start()
+        return f"replaying the trial ({len(poses)} poses, {0.02 * len(poses):.1f} s simulated)"
 
     def save(self) -> str:
         name = self.t_name.value.strip() or "session"

@@ -171,6 +171,12 @@ impl PyTrialResult {
     fn final_pose(&self) -> Vec<f64> {
         to_array(&self.inner.final_pose).to_vec()
     }
+    /// `(T, 7)` object poses every 0.02 s of simulated time through the trial (its replay).
+    #[getter]
+    fn trajectory<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let rows: Vec<Vec<f64>> = self.inner.trajectory.iter().map(|p| to_array(p).to_vec()).collect();
+        PyArray2::from_vec2(py, &rows).expect("rows of 7")
+    }
 
     /// Pickles every field.
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
@@ -179,6 +185,7 @@ impl PyTrialResult {
             vec![r.displacement, r.total_displacement, r.rotation, r.closed_angles[0], r.closed_angles[1]];
         state.extend(to_array(&r.final_pose));
         state.extend(r.contacts.iter().flat_map(|c| c.map_or([f64::NAN; 3], |p| [p.x, p.y, p.z])));
+        state.extend(r.trajectory.iter().flat_map(to_array));
         let touched = r.contacts.map(|c| c.is_some());
         let restore = py.import("fistd._core")?.getattr("_trial_result_from_state")?;
         Ok((restore, (r.success, state, touched).into_pyobject(py)?))
@@ -457,7 +464,16 @@ fn _grasp_from_state(state: Vec<f64>, interest_point: i64) -> PyResult<PyGrasp> 
 /// The inverse of `TrialResult.__reduce__`.
 #[pyfunction]
 fn _trial_result_from_state(success: bool, state: Vec<f64>, touched: [bool; 2]) -> PyResult<PyTrialResult> {
-    crate::ensure_arg!(state.len() == 18, "a pickled TrialResult has 18 numbers, got {}", state.len());
+    crate::ensure_arg!(
+        state.len() >= 18 && (state.len() - 18).is_multiple_of(7),
+        "a pickled TrialResult has 18 numbers and 7 per trajectory pose, got {}",
+        state.len()
+    );
+    let exact_pose = |a: &[f64]| -> Result<crate::geometry::Pose> {
+        let mut pose = from_array(a)?;
+        pose.rotation = UnitQuaternion::new_unchecked(Quaternion::new(a[6], a[3], a[4], a[5]));
+        Ok(pose)
+    };
     let contact =
         |i: usize| touched[i].then(|| Point3::new(state[12 + 3 * i], state[13 + 3 * i], state[14 + 3 * i]));
     let inner = TrialResult {
@@ -466,12 +482,8 @@ fn _trial_result_from_state(success: bool, state: Vec<f64>, touched: [bool; 2]) 
         total_displacement: state[1],
         rotation: state[2],
         closed_angles: [state[3], state[4]],
-        final_pose: {
-            let mut pose = from_array(&state[5..12])?;
-            pose.rotation =
-                UnitQuaternion::new_unchecked(Quaternion::new(state[11], state[8], state[9], state[10]));
-            pose
-        },
+        final_pose: exact_pose(&state[5..12])?,
+        trajectory: state[18..].chunks_exact(7).map(exact_pose).collect::<Result<_>>()?,
         contacts: [contact(0), contact(1)],
     };
     Ok(PyTrialResult { inner })

@@ -137,7 +137,13 @@ pub struct TrialResult {
     pub closed_angles: [f64; 2],
     /// The object's final pose (object frame to world).
     pub final_pose: Pose,
+    /// The object's pose every [`TRAJECTORY_PERIOD`] seconds of the trial, from its start to its
+    /// end (closing, then holding under gravity): enough to replay it.
+    pub trajectory: Vec<Pose>,
 }
+
+/// Simulated seconds between the poses of [`TrialResult::trajectory`] (50 frames a second).
+pub const TRAJECTORY_PERIOD: f64 = 0.02;
 
 /// The convex decomposition (VHACD, parry's defaults) of `mesh`, object frame, computed once per
 /// distinct mesh per process and shared.
@@ -209,8 +215,16 @@ pub fn run_trial(
     let shape = convex_decomposition(&object.mesh);
     let mut rig = build(object, &shape, object_pose, grasp_pose, opening, params)?;
     let steps = |t: f64| (t / params.dt).round().max(1.0) as usize;
-    for _ in 0..steps(params.close_time) {
+    let every = steps(TRAJECTORY_PERIOD);
+    let mut trajectory = vec![*object_pose];
+    let mut step_and_record = |rig: &mut Rig, i: usize| {
         rig.world.step();
+        if (i + 1).is_multiple_of(every) {
+            trajectory.push(pose_from_parry(rig.world.bodies[rig.object].position()));
+        }
+    };
+    for i in 0..steps(params.close_time) {
+        step_and_record(&mut rig, i);
     }
     if params.fix_while_closing {
         rig.world.bodies[rig.object].set_body_type(RigidBodyType::Dynamic, true);
@@ -234,8 +248,8 @@ pub fn run_trial(
         }
     }
     rig.world.gravity = vec_to_parry(&params.gravity);
-    for _ in 0..steps(params.hold_time) {
-        rig.world.step();
+    for i in 0..steps(params.hold_time) {
+        step_and_record(&mut rig, i);
     }
     let end = centre(&rig);
     let body = &rig.world.bodies[rig.object];
@@ -251,6 +265,7 @@ pub fn run_trial(
         contacts,
         closed_angles,
         final_pose,
+        trajectory,
     })
 }
 
