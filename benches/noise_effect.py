@@ -5,8 +5,10 @@ after spread pokes, for several ``contact_noise`` settings, on the same episodes
     python benches/noise_effect.py --touches 16 --episodes 3
 
 Recognition: the env's incremental classifier (``info["correct"]`` at the end), the 24 support-set
-objects, ``--episodes`` each, seeds from 3,000,000. Reconstruction: uGPIS on the episode's cloud
-(contacts and free space as sensed) against 16,384 points of the true surface, on six objects.
+objects, ``--episodes`` each, seeds from 3,000,000; on the same episodes the grasp planned on the
+raw contacts (Alg. 2, ``grasp_source="raw"``) and tried on the true object. Reconstruction: uGPIS
+on the episode's cloud (contacts and free space as sensed) against 16,384 points of the true
+surface, on six objects.
 """
 
 from __future__ import annotations
@@ -38,7 +40,9 @@ def episode(object_id: str, noise, touches: int, seed: int, recognition: bool):
         object_id=object_id,
         max_touches=touches,
         observe_variance=False,
-        reward="recognition" if recognition else "coverage",
+        # With the classifier, also the grasp trial on the raw contacts at the end (7 ms).
+        reward={"recognition": 1.0, "grasp": 1.0} if recognition else "coverage",
+        grasp_source="raw",
         contact_noise=noise,
     )
     obs, info = env.reset(seed=seed)
@@ -59,14 +63,15 @@ def main() -> int:
     a = ap.parse_args()
     n = 24 * a.episodes
     print(f"spread pokes, {a.touches} touches; recognition on {n} episodes, uGPIS on {len(SHAPES)}")
-    print(f"{'contact_noise':26s} {'top-1':>7s} {'uGPIS Chamfer (mm)':>19s} {'s':>6s}")
+    print(f"{'contact_noise':26s} {'top-1':>7s} {'grasp (raw)':>12s} {'uGPIS Chamfer (mm)':>19s} {'s':>6s}")
     for name, noise in SETTINGS:
         t = time.perf_counter()
-        hits = []
+        hits, grasps = [], []
         for k in range(a.episodes):
             for i, oid in enumerate(SUPPORT_SET):
                 info, _ = episode(oid, noise, a.touches, 3_000_000 + 100 * k + i, True)
                 hits.append(bool(info["correct"]))
+                grasps.append(bool(info["grasp_attempt"]["success"]))
         chamfers = []
         for i, oid in enumerate(SHAPES):
             info, cloud = episode(oid, noise, a.touches, 3_100_000 + i, False)
@@ -74,8 +79,9 @@ def main() -> int:
             chamfers.append(
                 chamfer_mm(pts, true_surface_points(info, 16384, i)) if len(pts) else float("nan")
             )
-        top1, cd, secs = 100 * np.mean(hits), np.nanmean(chamfers), time.perf_counter() - t
-        print(f"{name:26s} {top1:6.1f}% {cd:19.1f} {secs:6.0f}", flush=True)
+        top1, held = 100 * np.mean(hits), 100 * np.mean(grasps)
+        cd, secs = np.nanmean(chamfers), time.perf_counter() - t
+        print(f"{name:26s} {top1:6.1f}% {held:11.1f}% {cd:19.1f} {secs:6.0f}", flush=True)
     return 0
 
 
