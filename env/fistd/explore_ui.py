@@ -430,7 +430,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--object", default="025_mug", help="YCB id (default 025_mug)")
     ap.add_argument("--seed", type=int, default=0, help="episode seed: the object's pose (default 0)")
     ap.add_argument(
-        "--port", type=int, default=8080, help="port on 127.0.0.1 (default 8080; 0: any free one)"
+        "--port",
+        type=int,
+        default=8080,
+        help="port on 127.0.0.1 (default 8080; a busy port moves to the next free one: see the printed URL)",
     )
     ap.add_argument("--out", type=Path, default=Path("fistd-sessions"), help="where sessions are saved")
     ap.add_argument(
