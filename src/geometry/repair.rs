@@ -34,7 +34,7 @@ pub struct RepairReport {
     pub cancelling_faces: usize,
     /// Faces whose winding was reversed (to agree with their neighbours, or to face outward).
     pub flipped_faces: usize,
-    /// Holes closed, and the faces added to close them.
+    /// Holes closed.
     pub filled_holes: usize,
     /// Faces added by hole filling.
     pub added_faces: usize,
@@ -87,7 +87,7 @@ impl RepairReport {
     }
 }
 
-/// Position of the directed edge `a → b` in face `f`'s winding, if `f` has it.
+/// Whether face `f`'s winding runs along the directed edge `a → b`.
 fn has_directed(f: &[u32; 3], a: u32, b: u32) -> bool {
     (0..3).any(|k| f[k] == a && f[(k + 1) % 3] == b)
 }
@@ -155,8 +155,11 @@ fn dedup_faces(faces: &[[u32; 3]], report: &mut RepairReport) -> Vec<[u32; 3]> {
 
 /// Step 3: a breadth-first walk per component turning faces to agree across manifold edges.
 /// Returns each face's component.
-fn orient_consistently(faces: &mut [[u32; 3]], report: &mut RepairReport) -> Vec<usize> {
-    let edges = edge_faces(faces);
+fn orient_consistently(
+    faces: &mut [[u32; 3]],
+    edges: &HashMap<(u32, u32), Vec<usize>>,
+    report: &mut RepairReport,
+) -> Vec<usize> {
     let mut component = vec![usize::MAX; faces.len()];
     let mut queue = VecDeque::new();
     for start in 0..faces.len() {
@@ -199,17 +202,17 @@ fn orient_consistently(faces: &mut [[u32; 3]], report: &mut RepairReport) -> Vec
 /// Step 4: closes each boundary loop through distinct vertices with a fan around its centroid
 /// (a triangle closes with one face). Loops through a pinched vertex are left open.
 fn fill_holes(
+    edges: &HashMap<(u32, u32), Vec<usize>>,
     vertices: &mut Vec<Point3<f64>>,
     faces: &mut Vec<[u32; 3]>,
     component: &mut Vec<usize>,
     report: &mut RepairReport,
 ) {
-    let edges = edge_faces(faces);
     // For a boundary edge a → b of its one face, the filling crosses it b → a.
     let mut next: HashMap<u32, u32> = HashMap::new();
     let mut pinched = std::collections::HashSet::new();
     let mut owner: HashMap<u32, usize> = HashMap::new();
-    for (&(lo, hi), users) in &edges {
+    for (&(lo, hi), users) in edges {
         if users.len() != 1 {
             continue;
         }
@@ -300,8 +303,10 @@ pub fn repair(mesh: &TriMesh) -> Result<(TriMesh, RepairReport)> {
         };
     }
     let mut faces = dedup_faces(mesh.faces(), &mut report);
-    let mut component = orient_consistently(&mut faces, &mut report);
-    fill_holes(&mut vertices, &mut faces, &mut component, &mut report);
+    // Turning faces keeps each edge's faces, so one edge map serves orienting and hole filling.
+    let edges = edge_faces(&faces);
+    let mut component = orient_consistently(&mut faces, &edges, &mut report);
+    fill_holes(&edges, &mut vertices, &mut faces, &mut component, &mut report);
 
     let mut members = vec![Vec::new(); report.components];
     for (f, &c) in component.iter().enumerate() {
