@@ -44,7 +44,7 @@ def test_step_as_reads_the_action_in_the_mode_asked():
         env2.step_as("stroke", a[:3])
 
 
-def test_a_poke_travels_the_line_asked(session):
+def test_a_poke_travels_the_line_asked():
     """A poke through a point of the true surface, along the inward normal there, touches the
     object within a probe radius of that point (the probe's centre stops one radius out)."""
     s = SamplingSession("003_cracker_box", seed=0)

@@ -58,6 +58,33 @@ def _look_at_centre(position: np.ndarray) -> tuple[float, float, float, float]:
     return (float(np.cos(half)), *(float(v) for v in np.sin(half) * axis))
 
 
+def draw_object(scene: Any, mesh: Any, pose, visible: bool = True) -> Any:
+    """The object's mesh at ``pose`` (x, y, z, qx, qy, qz, qw)."""
+    return scene.add_mesh_simple(
+        "/object",
+        mesh.vertices,
+        mesh.faces,
+        color=OBJECT,
+        position=tuple(pose[:3]),
+        wxyz=_wxyz(pose[3:]),
+        visible=visible,
+    )
+
+
+def draw_touches(scene: Any, cloud: dict[str, np.ndarray], probe: np.ndarray, probe_radius: float) -> None:
+    """The probe, the contacts and their normals (1 cm)."""
+    pts, nrm = cloud["points"], cloud["normals"]
+    scene.add_icosphere("/probe", radius=probe_radius, color=PROBE, position=tuple(probe))
+    scene.add_point_cloud("/contacts", pts, CONTACT, point_size=0.003, point_shape="circle")
+    scene.add_line_segments("/normals", np.stack([pts, pts + 0.01 * nrm], 1), NORMAL, thickness=0.0006)
+
+
+def top5_table(top5) -> str:
+    """The classifier's top 5 as a markdown table ("" without a classifier)."""
+    rows = "".join(f"| {oid} | {p:.3f} |\n" for oid, p in top5)
+    return f"| classifier top 5 | p |\n|---|---|\n{rows}" if rows else ""
+
+
 class ExploreApp:
     """The page: a viser server showing and driving one :class:`SamplingSession`.
 
@@ -259,24 +286,12 @@ class ExploreApp:
             self.out_dir / f"{name}.glb", self.session, surface=self._extra.get("/surface") is not None
         )
         dataset_id = f"fistd/{name}-v0"
-        try:
-            import minari  # noqa: F401
-
-            if self._minari_exists(dataset_id):
-                import minari
-
-                minari.delete_dataset(dataset_id)
-            self.session.save_minari(dataset_id)
-            extra = f" and Minari dataset `{dataset_id}`"
-        except ImportError:
-            extra = " (Minari not installed: pip install 'minari[hdf5]')"
-        return f"saved `{npz}`, `{name}.glb`{extra}"
-
-    @staticmethod
-    def _minari_exists(dataset_id: str) -> bool:
         import minari
 
-        return dataset_id in minari.list_local_datasets()
+        if dataset_id in minari.list_local_datasets():
+            minari.delete_dataset(dataset_id)  # saving again replaces the session's dataset
+        self.session.save_minari(dataset_id)
+        return f"saved `{npz}`, `{name}.glb` and Minari dataset `{dataset_id}`"
 
     def new_episode(self) -> str:
         self.session.reset(self.session.seed + 1)
@@ -290,10 +305,7 @@ class ExploreApp:
     # -- drawing -----------------------------------------------------------------------------
 
     def _draw_object(self) -> None:
-        m, pose = self.session.mesh, self.session.info["object_pose"]
-        self.object = self.server.scene.add_mesh_simple(
-            "/object", m.vertices, m.faces, color=OBJECT, position=tuple(pose[:3]), wxyz=_wxyz(pose[3:])
-        )
+        self.object = draw_object(self.server.scene, self.session.mesh, self.session.info["object_pose"])
         r = self.session.radius
         circle = np.linspace(0, 2 * np.pi, 65)
         ring = np.stack([np.cos(circle), np.sin(circle), 0 * circle], 1) * r
@@ -304,39 +316,21 @@ class ExploreApp:
     def redraw(self) -> None:
         s, scene = self.session, self.server.scene
         c = s.cloud()
-        pts, nrm = c["points"], c["normals"]
+        pts = c["points"]
         self.object.visible = self.c_object.value
-        scene.add_icosphere(
-            "/probe",
-            radius=s.env._init_kwargs.get("probe_radius", 0.005),
-            color=PROBE,
-            position=tuple(s.probe),
-        )
-        if len(pts):
-            scene.add_point_cloud("/contacts", pts, CONTACT, point_size=0.003, point_shape="circle")
-            seg = np.stack([pts, pts + 0.01 * nrm], 1)
-            scene.add_line_segments("/normals", seg, NORMAL, thickness=0.0006)
-        free = c["free"]
-        if self.c_free.value and len(free):
-            scene.add_point_cloud("/free", free, FREE, point_size=0.0015)
-        elif len(free):
-            scene.add_point_cloud("/free", free[:1], FREE, point_size=0.0015, visible=False)
+        draw_touches(scene, c, s.probe, s.env.probe_radius)
+        # Hidden layers are sent empty rather than whole.
+        free = c["free"] if self.c_free.value else np.zeros((0, 3))
+        scene.add_point_cloud("/free", free, FREE, point_size=0.0015)
         cells, var = s.variance_cells()
-        hot = var > 0.5
-        scene.add_point_cloud(
-            "/variance",
-            cells[hot] if hot.any() else cells[:1],
-            (170, 90, 220),
-            point_size=0.004,
-            visible=bool(self.c_variance.value and hot.any()),
-        )
+        hot = cells[var > 0.5] if self.c_variance.value else np.zeros((0, 3))
+        scene.add_point_cloud("/variance", hot, (170, 90, 220), point_size=0.004)
         if self.c_surface.value and len(pts) >= 4:
             self.show_surface()
-        top = "".join(f"| {oid} | {p:.3f} |\n" for oid, p in s.top5())
         self.md_state.content = (
             f"**{s.object_id}**, episode seed {s.seed} — touches **{s.touches}**, contacts "
             f"**{s.info['n_contacts']}**, coverage {100 * s.info['coverage']:.1f} %, remaining "
-            f"variance {var.mean():.3f}\n\n| classifier top 5 | p |\n|---|---|\n{top}\n{self.status}"
+            f"variance {var.mean():.3f}\n\n{top5_table(s.top5())}\n{self.status}"
         )
 
     def serve_forever(self) -> None:
@@ -375,45 +369,18 @@ class EnvViewer:
         return f"http://{self.server.get_host()}:{self.server.get_port()}"
 
     def update(self) -> None:
-        from fistd import objects
-
         env, scene = self.env, self.server.scene
-        info = env._info()
+        obs, info = env._last
         pose = tuple(float(v) for v in info["object_pose"])
         if pose != self._pose:  # a new episode: the object moved
-            spec = env._init_kwargs
-            cands = spec["objects"] if spec.get("objects") not in (None, "ycb") else [spec["object_id"]]
-            mesh = next((c for c in cands if not isinstance(c, str) and c.name == info["object_id"]), None)
-            mesh = mesh if mesh is not None else objects.load(info["object_id"])
-            scene.add_mesh_simple(
-                "/object",
-                mesh.vertices,
-                mesh.faces,
-                color=OBJECT,
-                position=pose[:3],
-                wxyz=_wxyz(pose[3:]),
-                visible=bool(env.render_options.get("show_object", True)),
-            )
+            draw_object(scene, env.current_mesh(), pose, bool(env.render_options.get("show_object", True)))
             self._pose = pose
-        cloud = env.tactile_cloud()
-        pts, nrm = cloud["points"], cloud["normals"]
-        if len(pts):
-            scene.add_point_cloud("/contacts", pts, CONTACT, point_size=0.003, point_shape="circle")
-            scene.add_line_segments(
-                "/normals", np.stack([pts, pts + 0.01 * nrm], 1), NORMAL, thickness=0.0006
-            )
-        probe = np.asarray(env._last_probe, np.float64)
-        scene.add_icosphere(
-            "/probe",
-            radius=float(env._init_kwargs.get("probe_radius", 0.005)),
-            color=PROBE,
-            position=tuple(probe),
-        )
-        top = "".join(f"| {oid} | {p:.3f} |\n" for oid, p in info.get("top5", []))
-        table = f"\n\n| top 5 | p |\n|---|---|\n{top}" if top else ""
+        probe = np.asarray(obs["probe"], np.float64) * env.workspace_radius
+        draw_touches(scene, env.tactile_cloud(), probe, env.probe_radius)
+        table = top5_table(info.get("top5", []))
         self.md.content = (
             f"**{info['object_id']}** — touches **{info['touches']}**, contacts **{info['n_contacts']}**, "
-            f"coverage {100 * info['coverage']:.1f} %{table}"
+            f"coverage {100 * info['coverage']:.1f} %" + (f"\n\n{table}" if table else "")
         )
         self.frames += 1
 

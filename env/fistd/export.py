@@ -59,28 +59,21 @@ def write_cloud_ply(
 
 
 def _episode_parts(source: Any) -> tuple[dict[str, np.ndarray], Any, np.ndarray]:
-    """``(cloud, true mesh, object pose)`` of an env (``TactileExploreEnv``, unwrapped or not) or a
-    ``SamplingSession``."""
-    from fistd import objects
-
-    if hasattr(source, "session"):  # the explore app
-        source = source.session
+    """``(cloud, true mesh, object pose)`` of an env (``TactileExploreEnv``, unwrapped or not), a
+    ``SamplingSession`` or the explore app."""
+    source = getattr(source, "session", source)  # the explore app: its session
     if hasattr(source, "mesh") and hasattr(source, "cloud"):  # a SamplingSession
         return source.cloud(), source.mesh, np.asarray(source.info["object_pose"])
     env = getattr(source, "unwrapped", source)
-    cloud = env.tactile_cloud()
-    object_id, pose, *_ = env._core.info()
-    spec = env._init_kwargs
-    candidates = spec["objects"] if spec.get("objects") not in (None, "ycb") else [spec["object_id"]]
-    mesh = next((c for c in candidates if not isinstance(c, str) and c.name == object_id), None)
-    return cloud, mesh if mesh is not None else objects.load(object_id), np.asarray(pose)
+    return env.tactile_cloud(), env.current_mesh(), np.asarray(env._core.info()[1])
 
 
 def _pose_matrix(pose: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
+    """The 4 × 4 transform of a pose (x, y, z, qx, qy, qz, qw)."""
+    from fistd.reconstruction import _quat_matrix
 
     m = np.eye(4)
-    m[:3, :3] = Rotation.from_quat(pose[3:]).as_matrix()
+    m[:3, :3] = _quat_matrix(pose[3:])
     m[:3, 3] = pose[:3]
     return m
 

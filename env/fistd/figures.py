@@ -43,12 +43,12 @@ def _mesh(ax: Any, vertices: np.ndarray, faces: np.ndarray, color: str) -> None:
 
 
 def _world_mesh(object_id: str, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from scipy.spatial.transform import Rotation
-
     from fistd import objects
+    from fistd.export import _pose_matrix
 
     m = objects.load(object_id)
-    return Rotation.from_quat(pose[3:]).apply(m.vertices) + pose[:3], m.faces
+    t = _pose_matrix(pose)
+    return m.vertices @ t[:3, :3].T + t[:3, 3], m.faces
 
 
 def reconstruction(object_id: str, pokes: int, seed: int, out: Path) -> Path:
@@ -101,10 +101,10 @@ def grasp(object_id: str, seed: int, out: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from scipy.spatial.transform import Rotation
 
     from fistd import grasp as fg
     from fistd import objects
+    from fistd.export import _pose_matrix
 
     mesh = objects.load(object_id)
     pose = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
@@ -121,13 +121,14 @@ def grasp(object_id: str, seed: int, out: Path) -> Path:
     c = np.asarray(g.contacts)
     ax.plot(*c.T, color=GOLD, linewidth=2.5)
     ax.scatter(*c.T, s=40, c=GOLD, depthshade=False)
-    rot = Rotation.from_quat(g.pose[3:])
-    centre = np.asarray(g.pose[:3])
+    frame = _pose_matrix(np.asarray(g.pose))
+    centre = frame[:3, 3]
     # The grasp frame's x points from the fingertips back to the palm; the gripper comes along -x.
-    back = rot.apply([1.0, 0.0, 0.0])
+    back = frame[:3, 0]
     ax.quiver(*(centre + 0.08 * back), *(-0.05 * back), color=RED, linewidth=2)
     fp = np.asarray(trial.final_pose)
-    after = Rotation.from_quat(fp[3:]).apply(mesh.vertices) + fp[:3]
+    moved = _pose_matrix(fp)
+    after = mesh.vertices @ moved[:3, :3].T + moved[:3, 3]
     verdict = "held" if trial.success else "dropped"
     ax = _axes3d(fig, 2, 2, f"after the trial: {verdict} (moved {1e3 * trial.displacement:.1f} mm)", lo, hi)
     _mesh(ax, after, mesh.faces, GREEN if trial.success else BLUE)

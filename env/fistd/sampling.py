@@ -25,8 +25,7 @@ from fistd.policies import poke_through
 
 #: The touch budget of a session: a person stops when they like.
 SESSION_TOUCHES = 4096
-#: Minari's action space for a mixed session: the mode (0 poke, 1 move) and both actions, the
-#: unused one zero.
+#: The action modes, by their index in the Minari actions' ``mode`` (see ``minari_spaces``).
 MODES = ("poke", "move")
 
 
@@ -150,7 +149,7 @@ class SamplingSession:
         t = np.asarray(target, np.float64)
         if t.shape != (3,) or not np.isfinite(t).all():
             raise ValueError(f"target must be a finite 3-vector, got {target!r}")
-        step = float(self.env._init_kwargs.get("max_step", 0.01))
+        step = self.env.max_step
         sensed = 0
         for _ in range(max_steps):
             d = t - self.probe
@@ -302,16 +301,13 @@ class SamplingSession:
         with warnings.catch_warnings():
             # Minari advises on metadata (permalink, e-mail, eval env) that a hand session lacks.
             warnings.filterwarnings("ignore", category=UserWarning, module="minari")
-            return self._create_minari(minari, dataset_id, episode, obs_space, act_space, author)
-
-    def _create_minari(self, minari, dataset_id, episode, obs_space, act_space, author):
-        return minari.create_dataset_from_buffers(
-            dataset_id=dataset_id,
-            buffer=[episode],
-            observation_space=obs_space,
-            action_space=act_space,
-            algorithm_name="human (fistd explore)",
-            author=author,
-            description=f"Tactile sampling of {self.object_id} by hand in fistd explore "
-            f"({len(self.record)} touches, {self.info['n_contacts']} contacts).",
-        )
+            return minari.create_dataset_from_buffers(
+                dataset_id=dataset_id,
+                buffer=[episode],
+                observation_space=obs_space,
+                action_space=act_space,
+                algorithm_name="human (fistd explore)",
+                author=author,
+                description=f"Tactile sampling of {self.object_id} by hand in fistd explore "
+                f"({len(self.record)} touches, {self.info['n_contacts']} contacts).",
+            )

@@ -223,7 +223,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if unknown:
             raise ValueError(f"unknown render_options {sorted(unknown)}; valid: {sorted(RENDER_OPTIONS)}")
         self.object_ids: list[str] = self._core.object_ids
+        self._candidates = candidates  # ids or meshes, in the order of object_ids
         self.workspace_radius: float = self._core.workspace_radius
+        self.probe_radius = float(probe_radius)
+        self.max_step = float(max_step)
         dim = self._core.action_dim
         self.action_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
         self.observation_space = spaces.Dict(
@@ -234,7 +237,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         )
         self._started = False
         self._viewer = None  # render_mode="human": the browser viewer, started on first render
-        self._last_probe = np.zeros(3)
+        self._last: tuple[dict[str, np.ndarray], dict[str, Any]] | None = None  # its obs and info
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -259,10 +262,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         pose_seed = int(self.np_random.integers(2**63))
         obs = self._core.reset(index, pose_seed)
         self._started = True
-        self._last_probe = obs["probe"].astype(np.float64) * self.workspace_radius
         info = self._info()
-        if self.render_mode == "human":
-            self.render()
+        self._show(obs, info)
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
@@ -273,11 +274,15 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return self._stepped(obs, reward, terminated, truncated)
 
     def _stepped(self, obs, reward, terminated, truncated):
-        self._last_probe = obs["probe"].astype(np.float64) * self.workspace_radius
         info = self._info()
-        if self.render_mode == "human":
-            self.render()
+        self._show(obs, info)
         return obs, float(reward), terminated, truncated, info
+
+    def _show(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> None:
+        """``render_mode="human"`` renders after every reset and step (Gymnasium's convention)."""
+        if self.render_mode == "human":
+            self._last = (obs, info)
+            self.render()
 
     def step_as(
         self, mode: str, action: np.ndarray
@@ -357,6 +362,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         new.__dict__.update(self.__dict__)
         new._core = self._core.spawn()
         new._viewer = None
+        new._last = None
         new._np_random = None
         new._started = False
         return new
@@ -375,6 +381,16 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.__init__(**state["kwargs"])
         self.render_options = dict(state["render_options"])
         self.spec = state["spec"]
+
+    def current_mesh(self):
+        """The current episode's object as a ``fistd.objects.Mesh`` (object frame;
+        ``info["object_pose"]`` places it in the world)."""
+        from fistd import objects as library
+
+        if not self._started:
+            raise RuntimeError("call reset() before current_mesh()")
+        c = self._candidates[self.object_ids.index(self._core.info()[0])]
+        return library.load(c) if isinstance(c, str) else c
 
     def tactile_cloud(self) -> dict[str, np.ndarray]:
         """Everything sensed this episode, world metres: ``points``, ``normals`` (N, 3) and
