@@ -59,7 +59,6 @@ struct GradWorkspace {
     mem: Option<(usize, MemBuffer)>,
 }
 
-/// Checks that every coordinate is finite.
 /// The most training points an exact GP takes: its dense factor holds n² doubles (16,384 points:
 /// 2.1 GB, plus a quarter for growth), so a larger request is refused with an error instead of an
 /// allocation that aborts the process.
@@ -89,6 +88,7 @@ fn check_grid(n: usize, m: usize) -> Result<()> {
     Ok(())
 }
 
+/// Checks that every coordinate is finite.
 pub(crate) fn check_points(x: &[[f64; 3]], what: &str) -> Result<()> {
     if let Some(i) = x.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(crate::invalid_arg!("{what}: point {i} is {:?}; all coordinates must be finite", x[i]));
