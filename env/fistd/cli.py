@@ -33,15 +33,14 @@ def _demo(args: argparse.Namespace) -> int:
     import fistd  # noqa: F401  (registers the env)
     from fistd.policies import SpreadPokes
 
-    save = args.save
-    export = save is not None and save.suffix.lower() in (".glb", ".ply")
-    if save is not None and save.suffix.lower() not in (".png", ".gif", ".mp4", ".glb", ".ply"):
+    suffix = args.save.suffix.lower() if args.save is not None else None
+    save = args.save if suffix in (".png", ".gif", ".mp4") else None  # a picture
+    export = args.save if suffix in (".glb", ".ply") else None  # the episode in 3-D
+    if args.save is not None and save is None and export is None:
         raise ValueError(
             f"--save takes a .png (last frame), .gif or .mp4 (every touch), .glb (the 3-D scene) or "
-            f".ply (the cloud) path, got {save}"
+            f".ply (the cloud) path, got {args.save}"
         )
-    if export:
-        save, export = None, save
     env = gym.make(
         "fistd/TactileExplore-v0",
         object_id=args.object,
@@ -78,7 +77,7 @@ def _demo(args: argparse.Namespace) -> int:
 
         save_frames(save, frames or [env.render()], fps=4)
         print(f"wrote {save}")
-    if export:
+    if export is not None:
         from fistd.export import save_episode
 
         save_episode(export, env, surface=True)
@@ -196,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         ("train-classifier", "fistd.recognition.train", "train Triangle-Net (on the env's episodes)"),
         ("recognition-curve", "fistd.recognition.curve", "recognition accuracy against touches"),
         ("explore", "fistd.explore_ui", "sample an object by hand in the browser (Section IV-A)"),
-        ("figures", "fistd.figures", "the docs' reconstruction and grasp pictures"),
+        ("figures", "fistd.figures", "the docs' reconstruction, grasp and policy pictures"),
     ]
     for name, module, text in delegated:
         p = sub.add_parser(name, help=text, add_help=False)
