@@ -53,6 +53,15 @@ pub fn point_from_parry(v: parry3d::math::Vector) -> Point3<f64> {
     Point3::new(v.x as f64, v.y as f64, v.z as f64)
 }
 
+/// A parry/rapier pose as a double-precision one.
+pub fn from_parry(p: &parry3d::math::Pose) -> Pose {
+    let (t, q) = (p.translation, p.rotation);
+    Isometry3::from_parts(
+        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
+        UnitQuaternion::new_normalize(Quaternion::new(q.w as f64, q.x as f64, q.y as f64, q.z as f64)),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

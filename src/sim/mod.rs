@@ -1,6 +1,7 @@
 //! The rapier3d world: a fixed object, the spherical tactile probe and (later) the gripper.
 pub mod gripper;
 pub mod probe;
+pub mod table;
 pub mod trial;
 pub mod world;
 

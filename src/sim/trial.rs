@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::hash::{DefaultHasher, Hash, Hasher};
 use std::sync::{Mutex, OnceLock};
 
-use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Point3, Translation3, Vector3};
 use parry3d::math::{Matrix as PMatrix, Vector as PVector};
 use parry3d::query;
 use parry3d::shape::{Cuboid, SharedShape};
@@ -22,7 +22,7 @@ use rapier3d::prelude::{
 
 use crate::ensure_arg;
 use crate::error::{FistdError, Result};
-use crate::geometry::pose::{point_from_parry, point_to_parry, to_parry, vec_to_parry};
+use crate::geometry::pose::{from_parry, point_from_parry, point_to_parry, to_parry, vec_to_parry};
 use crate::geometry::{Pose, TriMesh};
 use crate::objects::ObjectModel;
 use crate::sim::gripper::{GripperBox, GripperParams, Side};
@@ -220,7 +220,7 @@ pub fn run_trial(
     let mut step_and_record = |rig: &mut Rig, i: usize| {
         rig.world.step();
         if (i + 1).is_multiple_of(every) {
-            trajectory.push(pose_from_parry(rig.world.bodies[rig.object].position()));
+            trajectory.push(from_parry(rig.world.bodies[rig.object].position()));
         }
     };
     for i in 0..steps(params.close_time) {
@@ -253,7 +253,7 @@ pub fn run_trial(
     }
     let end = centre(&rig);
     let body = &rig.world.bodies[rig.object];
-    let final_pose = pose_from_parry(body.position());
+    let final_pose = from_parry(body.position());
     let contacts = [0, 1].map(|k| finger_contact(&rig, k, &shape));
     let displacement = (end - start).norm();
     let success = displacement <= params.max_displacement && contacts.iter().all(Option::is_some);
@@ -348,7 +348,7 @@ fn build(
 
 /// Finger `k`'s current angle in the opening convention of [`crate::sim::gripper`].
 fn finger_angle(rig: &Rig, grasp_pose: &Pose, g: &GripperParams, k: usize, opening: f64) -> f64 {
-    let body = pose_from_parry(rig.world.bodies[rig.fingers[k].0].position());
+    let body = from_parry(rig.world.bodies[rig.fingers[k].0].position());
     let side = Side::BOTH[k];
     let u = grasp_pose.rotation.inverse() * body.rotation * g.finger_dir(side, opening);
     (side.sign() * u.y).atan2(-u.x)
@@ -356,17 +356,6 @@ fn finger_angle(rig: &Rig, grasp_pose: &Pose, g: &GripperParams, k: usize, openi
 
 fn centre(rig: &Rig) -> Point3<f64> {
     point_from_parry(rig.world.bodies[rig.object].translation())
-}
-
-fn pose_from_parry(p: &parry3d::math::Pose) -> Pose {
-    let t = p.translation;
-    let q = p.rotation;
-    Pose::from_parts(
-        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
-        UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
-            q.w as f64, q.x as f64, q.y as f64, q.z as f64,
-        )),
-    )
 }
 
 /// Where finger `k` touches the object (world), from an exact query with a 1 mm tolerance.

@@ -1,0 +1,209 @@
+//! An object resting on a table (the paper's future work, Section V: "relax the assumption that the
+//! configuration of the object needs to remain unchanged during tactile exploration").
+//!
+//! A rapier world holds a fixed support plane and the object as a dynamic body (its convex
+//! decomposition, catalogue mass and inertia, friction). The object is dropped from just above the
+//! table and settles onto a stable face; a touch then pushes it with a bounded force, and it may
+//! slide or topple before it comes to rest again. Everything runs on one thread with a fixed step,
+//! so a scene is deterministic.
+use nalgebra::{Point3, Vector3};
+use parry3d::math::{Matrix as PMatrix, Vector as PVector};
+use rapier3d::prelude::{ColliderBuilder, MassProperties, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle};
+
+use crate::ensure_arg;
+use crate::error::Result;
+use crate::geometry::pose::{from_parry, point_to_parry, to_parry, vec_to_parry};
+use crate::geometry::{Pose, TriMesh};
+use crate::objects::ObjectModel;
+use crate::sim::trial::convex_decomposition;
+
+/// A horizontal support plane (world z up).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Table {
+    /// Height of the table top (world z, metres).
+    pub height: f64,
+    /// Friction coefficient of table and object (rapier averages the two; both get this value).
+    /// 0.5 is about wood or plastic on a laminate table top.
+    pub friction: f64,
+}
+
+impl Table {
+    /// Checks the height is finite and the friction non-negative.
+    pub fn validate(&self) -> Result<()> {
+        ensure_arg!(self.height.is_finite(), "the table height must be finite, got {}", self.height);
+        ensure_arg!(
+            self.friction.is_finite() && self.friction >= 0.0,
+            "the table friction must be finite and >= 0, got {}",
+            self.friction
+        );
+        Ok(())
+    }
+}
+
+/// How long the scene simulates and when the object counts as at rest.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SettleParams {
+    /// Physics step (s).
+    pub dt: f64,
+    /// Longest simulated time to come to rest (s) after a drop or a push.
+    pub max_time: f64,
+    /// The object is at rest once its speed stays below this (m/s) ...
+    pub rest_speed: f64,
+    /// ... and its angular speed below this (rad/s) ...
+    pub rest_spin: f64,
+    /// ... for this long (s).
+    pub rest_time: f64,
+}
+
+impl Default for SettleParams {
+    fn default() -> Self {
+        Self { dt: 1.0 / 200.0, max_time: 3.0, rest_speed: 2e-3, rest_spin: 2e-2, rest_time: 0.05 }
+    }
+}
+
+/// The lowest point of `mesh` at `pose` (world z).
+pub fn lowest_point(mesh: &TriMesh, pose: &Pose) -> f64 {
+    mesh.vertices().iter().map(|v| (pose * v).z).fold(f64::INFINITY, f64::min)
+}
+
+/// A table and an object on it, simulated.
+pub struct TableScene {
+    world: PhysicsWorld,
+    object: RigidBodyHandle,
+    settle: SettleParams,
+}
+
+/// Gap (m) between the table and the object's lowest point when it is dropped.
+const DROP_GAP: f64 = 1e-3;
+
+impl TableScene {
+    /// `object` held at `pose` (translated straight up or down so its lowest point is [`DROP_GAP`]
+    /// above the table) and released: call [`settle`](Self::settle) to let it come to rest.
+    pub fn drop(object: &ObjectModel, pose: &Pose, table: &Table, settle: SettleParams) -> Result<Self> {
+        table.validate()?;
+        ensure_arg!(
+            settle.dt > 0.0 && settle.dt <= 0.02 && settle.max_time >= 0.0 && settle.rest_time >= 0.0,
+            "settle parameters: dt in (0, 0.02] s, max_time and rest_time >= 0, got {settle:?}"
+        );
+        let mut world = PhysicsWorld::new();
+        world.gravity = PVector::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = settle.dt as f32;
+        let mu = table.friction as f32;
+        world.insert(
+            RigidBodyBuilder::fixed().translation(PVector::new(0.0, 0.0, table.height as f32)),
+            ColliderBuilder::halfspace(nalgebra::Unit::new_unchecked(PVector::Z).into()).friction(mu),
+        );
+        let mut start = *pose;
+        start.translation.vector.z += table.height + DROP_GAP - lowest_point(&object.mesh, pose);
+        let i = object.inertia;
+        let inertia = PMatrix::from_cols_array(&std::array::from_fn(|k| i[(k % 3, k / 3)] as f32));
+        let mprops = MassProperties::with_inertia_matrix(PVector::ZERO, object.mass as f32, inertia);
+        let (body, _) = world.insert(
+            RigidBodyBuilder::dynamic()
+                .pose(to_parry(&start))
+                .additional_mass_properties(mprops)
+                .can_sleep(false),
+            ColliderBuilder::new(convex_decomposition(&object.mesh)).density(0.0).friction(mu),
+        );
+        Ok(Self { world, object: body, settle })
+    }
+
+    /// The object's pose (object frame to world).
+    pub fn object_pose(&self) -> Pose {
+        from_parry(self.world.bodies[self.object].position())
+    }
+
+    /// Simulates until the object is at rest or [`SettleParams::max_time`] has passed; returns
+    /// whether it came to rest.
+    pub fn settle(&mut self) -> bool {
+        let s = self.settle;
+        let (max_steps, rest_steps) =
+            ((s.max_time / s.dt).round() as usize, (s.rest_time / s.dt).round() as usize);
+        let mut slow = 0;
+        for _ in 0..max_steps {
+            self.world.step();
+            let body = &self.world.bodies[self.object];
+            let still =
+                body.linvel().length() < s.rest_speed as f32 && body.angvel().length() < s.rest_spin as f32;
+            slow = if still { slow + 1 } else { 0 };
+            if slow > rest_steps {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Pushes the object for `duration` seconds with `force` (world, N) applied at `point` (world,
+    /// on its surface; the point moves with the object), then lets it settle. Returns whether it
+    /// came to rest.
+    pub fn push(&mut self, point: &Point3<f64>, force: &Vector3<f64>, duration: f64) -> Result<bool> {
+        ensure_arg!(
+            duration.is_finite() && duration >= 0.0 && force.iter().all(|f| f.is_finite()),
+            "a push needs a finite force and a duration >= 0 s, got {force:?} for {duration}"
+        );
+        let local = self.object_pose().inverse_transform_point(point);
+        let steps = (duration / self.settle.dt).round() as usize;
+        let (handle, f) = (self.object, vec_to_parry(force));
+        for _ in 0..steps {
+            let body = &mut self.world.bodies[handle];
+            let at = point_to_parry(&(from_parry(body.position()) * local));
+            body.reset_forces(true);
+            body.add_force_at_point(f, at, true);
+            self.world.step();
+        }
+        self.world.bodies[handle].reset_forces(true);
+        Ok(self.settle())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+
+    const G: f64 = 9.81;
+
+    fn cube(mass: f64) -> ObjectModel {
+        ObjectModel::from_mesh("cube", TriMesh::cuboid(Vector3::new(0.03, 0.03, 0.03)), mass).unwrap()
+    }
+
+    #[test]
+    fn a_tilted_cube_settles_flat_on_the_table() {
+        let table = Table { height: -0.1, friction: 0.5 };
+        let tilt = UnitQuaternion::from_euler_angles(0.3, -0.2, 0.7);
+        let pose = Isometry3::from_parts(Translation3::new(0.01, 0.0, 0.0), tilt);
+        let mut scene = TableScene::drop(&cube(0.2), &pose, &table, SettleParams::default()).unwrap();
+        assert!(scene.settle(), "the cube did not come to rest");
+        let rest = scene.object_pose();
+        // a face down: the centre is half a side above the table, and some cube axis is vertical
+        assert!((rest.translation.vector.z - (table.height + 0.03)).abs() < 1e-3, "{rest}");
+        let up = (0..3).map(|k| (rest.rotation * Vector3::ith(k, 1.0)).z.abs()).fold(0.0, f64::max);
+        assert!(up > 0.999, "no axis vertical: {up}");
+    }
+
+    #[test]
+    fn a_push_below_friction_does_not_move_the_object_and_one_above_slides_it_as_coulomb_says() {
+        let (m, mu) = (0.2, 0.5);
+        let table = Table { height: 0.0, friction: mu };
+        let pose = Isometry3::identity();
+        let mut scene = TableScene::drop(&cube(m), &pose, &table, SettleParams::default()).unwrap();
+        scene.settle();
+        let start = scene.object_pose().translation.vector;
+        // through the centre of mass, so the cube slides without tipping
+        let at = Point3::new(-0.03, 0.0, start.z);
+        scene.push(&at, &Vector3::new(0.5 * mu * m * G, 0.0, 0.0), 0.2).unwrap();
+        let moved = (scene.object_pose().translation.vector - start).norm();
+        assert!(moved < 5e-4, "a push of half the friction force moved the cube {moved} m");
+        let (f, t) = (2.0 * mu * m * G, 0.1);
+        let start = scene.object_pose().translation.vector;
+        let at = Point3::new(start.x - 0.03, 0.0, start.z);
+        scene.push(&at, &Vector3::new(f, 0.0, 0.0), t).unwrap();
+        let moved = scene.object_pose().translation.vector - start;
+        // Coulomb: accelerates at (F - mu m g)/m for t, then decelerates at mu g to rest
+        let a = (f - mu * m * G) / m;
+        let v = a * t;
+        let expected = 0.5 * a * t * t + v * v / (2.0 * mu * G);
+        assert!((moved.x - expected).abs() < 0.15 * expected, "slid {} m, Coulomb says {expected}", moved.x);
+        assert!(moved.y.abs() < 0.1 * expected && moved.z.abs() < 1e-3, "{moved}");
+    }
+}
