@@ -2,6 +2,7 @@
 pub mod gripper;
 pub mod probe;
 pub mod table;
+pub mod table_trial;
 pub mod trial;
 pub mod world;
 

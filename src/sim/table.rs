@@ -91,7 +91,7 @@ impl TableScene {
         let mu = table.friction as f32;
         world.insert(
             RigidBodyBuilder::fixed().translation(PVector::new(0.0, 0.0, table.height as f32)),
-            ColliderBuilder::halfspace(nalgebra::Unit::new_unchecked(PVector::Z).into()).friction(mu),
+            ColliderBuilder::halfspace(nalgebra::Unit::new_unchecked(PVector::Z)).friction(mu),
         );
         let mut start = *pose;
         start.translation.vector.z += table.height + DROP_GAP - lowest_point(&object.mesh, pose);

@@ -186,13 +186,45 @@ pub fn gripper_collides(
 /// finger at the default stiffness.
 const HOLD_DAMPING: f32 = 0.1;
 
-struct Rig {
-    world: PhysicsWorld,
-    joints: [MultibodyJointHandle; 2],
-    object: RigidBodyHandle,
-    object_collider: ColliderHandle,
-    fingers: [(RigidBodyHandle, ColliderHandle); 2],
-    finger_boxes: [GripperBox; 2],
+/// A trial's rapier world: the object, the palm and the two fingers on their revolute joints.
+pub(crate) struct Rig {
+    pub(crate) world: PhysicsWorld,
+    pub(crate) joints: [MultibodyJointHandle; 2],
+    pub(crate) object: RigidBodyHandle,
+    pub(crate) object_collider: ColliderHandle,
+    pub(crate) fingers: [(RigidBodyHandle, ColliderHandle); 2],
+    pub(crate) finger_boxes: [GripperBox; 2],
+}
+
+impl Rig {
+    /// Switches the finger joints from the closing velocity motors to position servos holding
+    /// `max_torque` of squeeze past the angles where the fingers stopped (`closed_angles`), as a
+    /// position-controlled gripper holds (see [`TrialParams::hold_stiffness`]).
+    pub(crate) fn hold_fingers(
+        &mut self,
+        closed_angles: &[f64; 2],
+        opening: f64,
+        params: &TrialParams,
+    ) -> Result<()> {
+        if params.hold_stiffness <= 0.0 {
+            return Ok(());
+        }
+        let squeeze = params.max_torque / params.hold_stiffness;
+        for (k, theta) in closed_angles.iter().enumerate() {
+            // joint angle 0 is the opening, positive closes
+            let target = (opening - theta + squeeze) as f32;
+            let (multibody, link) = self.world.multibody_joints.get_mut(self.joints[k]).ok_or_else(|| {
+                FistdError::InvalidState("the finger joint vanished from the rapier world".into())
+            })?;
+            if let Some(link) = multibody.link_mut(link) {
+                link.joint
+                    .data
+                    .set_motor_position(JointAxis::AngX, target, params.hold_stiffness as f32, HOLD_DAMPING)
+                    .set_motor_max_force(JointAxis::AngX, params.hold_max_torque as f32);
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Runs one grasp trial of `object` (at `object_pose`) with the gripper at `grasp_pose` (the grasp
@@ -213,7 +245,8 @@ pub fn run_trial(
         g.max_opening
     );
     let shape = convex_decomposition(&object.mesh);
-    let mut rig = build(object, &shape, object_pose, grasp_pose, opening, params)?;
+    let body_type = if params.fix_while_closing { RigidBodyType::Fixed } else { RigidBodyType::Dynamic };
+    let mut rig = build(object, &shape, object_pose, grasp_pose, opening, params, body_type)?;
     let steps = |t: f64| (t / params.dt).round().max(1.0) as usize;
     let every = steps(TRAJECTORY_PERIOD);
     let mut trajectory = vec![*object_pose];
@@ -231,22 +264,7 @@ pub fn run_trial(
     }
     let start = centre(&rig);
     let closed_angles = [0, 1].map(|k| finger_angle(&rig, grasp_pose, g, k, opening));
-    if params.hold_stiffness > 0.0 {
-        let squeeze = params.max_torque / params.hold_stiffness;
-        for (k, theta) in closed_angles.iter().enumerate() {
-            // joint angle 0 is the opening, positive closes
-            let target = (opening - theta + squeeze) as f32;
-            let (multibody, link) = rig.world.multibody_joints.get_mut(rig.joints[k]).ok_or_else(|| {
-                FistdError::InvalidState("the finger joint vanished from the rapier world".into())
-            })?;
-            if let Some(link) = multibody.link_mut(link) {
-                link.joint
-                    .data
-                    .set_motor_position(JointAxis::AngX, target, params.hold_stiffness as f32, HOLD_DAMPING)
-                    .set_motor_max_force(JointAxis::AngX, params.hold_max_torque as f32);
-            }
-        }
-    }
+    rig.hold_fingers(&closed_angles, opening, params)?;
     rig.world.gravity = vec_to_parry(&params.gravity);
     for i in 0..steps(params.hold_time) {
         step_and_record(&mut rig, i);
@@ -269,13 +287,17 @@ pub fn run_trial(
     })
 }
 
-fn build(
+/// A rig with the object (`object_body`: fixed or dynamic) at `object_pose`, the palm fixed at
+/// `grasp_pose` and the fingers at `opening` on velocity motors; gravity off.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn build(
     object: &ObjectModel,
     shape: &SharedShape,
     object_pose: &Pose,
     grasp_pose: &Pose,
     opening: f64,
     params: &TrialParams,
+    object_body: RigidBodyType,
 ) -> Result<Rig> {
     let g = &params.gripper;
     let mut world = PhysicsWorld::new();
@@ -287,14 +309,10 @@ fn build(
     let inertia = PMatrix::from_cols_array(&std::array::from_fn(|k| i[(k % 3, k / 3)] as f32));
     let mprops = MassProperties::with_inertia_matrix(PVector::ZERO, object.mass as f32, inertia);
     let (obj_body, obj_col) = world.insert(
-        RigidBodyBuilder::new(if params.fix_while_closing {
-            RigidBodyType::Fixed
-        } else {
-            RigidBodyType::Dynamic
-        })
-        .pose(to_parry(object_pose))
-        .additional_mass_properties(mprops)
-        .can_sleep(false),
+        RigidBodyBuilder::new(object_body)
+            .pose(to_parry(object_pose))
+            .additional_mass_properties(mprops)
+            .can_sleep(false),
         ColliderBuilder::new(shape.clone()).density(0.0).friction(mu),
     );
 
@@ -347,19 +365,19 @@ fn build(
 }
 
 /// Finger `k`'s current angle in the opening convention of [`crate::sim::gripper`].
-fn finger_angle(rig: &Rig, grasp_pose: &Pose, g: &GripperParams, k: usize, opening: f64) -> f64 {
+pub(crate) fn finger_angle(rig: &Rig, grasp_pose: &Pose, g: &GripperParams, k: usize, opening: f64) -> f64 {
     let body = from_parry(rig.world.bodies[rig.fingers[k].0].position());
     let side = Side::BOTH[k];
     let u = grasp_pose.rotation.inverse() * body.rotation * g.finger_dir(side, opening);
     (side.sign() * u.y).atan2(-u.x)
 }
 
-fn centre(rig: &Rig) -> Point3<f64> {
+pub(crate) fn centre(rig: &Rig) -> Point3<f64> {
     point_from_parry(rig.world.bodies[rig.object].translation())
 }
 
 /// Where finger `k` touches the object (world), from an exact query with a 1 mm tolerance.
-fn finger_contact(rig: &Rig, k: usize, shape: &SharedShape) -> Option<Point3<f64>> {
+pub(crate) fn finger_contact(rig: &Rig, k: usize, shape: &SharedShape) -> Option<Point3<f64>> {
     let finger = &rig.world.colliders[rig.fingers[k].1];
     let object = &rig.world.colliders[rig.object_collider];
     let b = rig.finger_boxes[k].half;
