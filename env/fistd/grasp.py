@@ -18,9 +18,20 @@ import numpy as np
 
 from fistd import _core
 from fistd import objects as _objects
-from fistd._core import Grasp, TrialResult
+from fistd._core import Grasp, TableTrialResult, TrialResult
 
-__all__ = ["Grasp", "TrialResult", "collides", "detect", "model_cloud", "trial", "ycb_table"]
+__all__ = [
+    "Grasp",
+    "TableTrialResult",
+    "TrialResult",
+    "collides",
+    "detect",
+    "lowest_point",
+    "model_cloud",
+    "rest_on_table",
+    "trial",
+    "ycb_table",
+]
 
 
 def _mesh(obj: str | _objects.Mesh) -> _objects.Mesh:
@@ -57,30 +68,99 @@ def detect(
     return _core.grasp_detect(p, n, c, **params)
 
 
+def _table_height(table: bool | float | None) -> float | None:
+    """``table`` as the plane's height for ``_core`` (None: at the object's lowest point)."""
+    if table is True:
+        return None
+    if isinstance(table, bool) or not isinstance(table, (int, float, np.floating, np.integer)):
+        raise ValueError(
+            "table must be False, True (the plane at the object's lowest point) or a height in m, "
+            f"got {table!r}"
+        )
+    if not np.isfinite(table):
+        raise ValueError(f"the table height must be finite (m), got {table}")
+    return float(table)
+
+
 def trial(
     object_id: str | _objects.Mesh,
     object_pose: Sequence[float] | np.ndarray,
     grasp: Grasp,
+    table: bool | float = False,
     **params: Any,
-) -> TrialResult:
+) -> TrialResult | TableTrialResult:
     """Tries ``grasp`` on the object (a YCB id or ``Mesh``) at ``object_pose`` in rapier.
 
-    The object is a free dynamic body (convex decomposition, cached per mesh); the palm is fixed at
-    the grasp pose; the fingers close under motor control for ``close_time`` (0.4 s) without gravity,
-    then gravity acts for ``hold_time`` (1 s). ``success`` means the centre of mass moved at most
-    ``max_displacement`` (0.02 m) under gravity and both fingers still touch the object.
+    ``table=False`` (today's trial): the object (convex decomposition, cached per mesh) is held still
+    while the fingers close under motor control for ``close_time`` (0.4 s) without gravity, the palm
+    fixed at the grasp pose, then gravity acts for ``hold_time`` (1 s). ``success`` means the centre
+    of mass moved at most ``max_displacement`` (0.02 m) under gravity and both fingers still touch
+    the object. Returns a ``TrialResult``.
+
+    ``table=True`` (a plane at the object's lowest point at ``object_pose``) or a table height (m):
+    the pick from a table (docs/grasping.md). The object settles on the table (``settle_time``, 1 s
+    at most; the grasp moves with it), the open gripper comes in along its approach axis from
+    ``approach_distance`` (0.1 m) back, swept in ``approach_step`` (5 mm) steps against the table
+    and the object, closes with the object free on the table (``max_torque``, 3 N·m per finger,
+    37.5 N at the fingertip), lifts ``lift_height`` (0.1 m) at ``lift_speed`` (0.1 m/s,
+    ``lift_acceleration`` 1 m/s² at both ends) and holds for ``hold_time`` (1 s). ``success``: the
+    object rose at least 0.8 × ``lift_height``, moved at most ``max_displacement`` relative to the
+    gripper while held and both fingers still touch it; otherwise ``failure`` says why
+    ("approach collides with the table", "approach collides with the object", ...). The table's
+    friction is ``table_friction`` (0.5). ``fix_while_closing`` does not apply. Returns a
+    ``TableTrialResult``.
+
+    Unknown or out-of-range parameters raise ``ValueError`` naming the valid ones.
     """
-    return _core.grasp_trial(_mesh(object_id), _pose(object_pose), grasp, **params)
+    mesh = _mesh(object_id)
+    if table is False:
+        return _core.grasp_trial(mesh, _pose(object_pose), grasp, **params)
+    return _core.grasp_table_trial(mesh, _pose(object_pose), grasp, _table_height(table), **params)
+
+
+def rest_on_table(
+    object_id: str | _objects.Mesh,
+    object_pose: Sequence[float] | np.ndarray,
+    table: bool | float = True,
+    friction: float = 0.5,
+    max_time: float = 3.0,
+) -> np.ndarray:
+    """The object dropped at ``object_pose`` onto a table (``True``: at its lowest point there, or a
+    height in m) and left to settle for at most ``max_time`` s: its resting pose, 7 floats."""
+    if table is False:
+        raise ValueError("rest_on_table needs a table: True (at the object's lowest point) or a height in m")
+    mesh = _mesh(object_id)
+    height = _table_height(table)
+    rest = _core.grasp_rest_on_table(mesh, _pose(object_pose), height, float(friction), float(max_time))
+    return np.asarray(rest, dtype=np.float64)
+
+
+def lowest_point(object_id: str | _objects.Mesh, object_pose: Sequence[float] | np.ndarray) -> float:
+    """The world height of the object's lowest vertex at ``object_pose``: where ``table=True`` puts
+    the table."""
+    from scipy.spatial.transform import Rotation
+
+    p = np.asarray(_pose(object_pose))
+    v = Rotation.from_quat(p[3:]).apply(_mesh(object_id).vertices)
+    return float(v[:, 2].min() + p[2])
 
 
 def collides(
     object_id: str | _objects.Mesh,
     object_pose: Sequence[float] | np.ndarray,
     grasp: Grasp,
+    table: bool | float = False,
     **gripper: Any,
 ) -> bool:
-    """Whether the open gripper of ``grasp`` intersects the object's true surface (convex parts)."""
-    return _core.grasp_collides(_mesh(object_id), _pose(object_pose), grasp, **gripper)
+    """Whether the open gripper of ``grasp`` intersects the object's true surface (convex parts), or,
+    with ``table`` (``True``: a plane at the object's lowest point, or a height in m), dips below the
+    table."""
+    mesh = _mesh(object_id)
+    height = None
+    if table is not False:
+        height = _table_height(table)
+        height = lowest_point(mesh, object_pose) if height is None else height
+    return _core.grasp_collides(mesh, _pose(object_pose), grasp, height, **gripper)
 
 
 def model_cloud(
@@ -108,6 +188,7 @@ def ycb_table(
     progress: bool = True,
     detect_params: dict[str, Any] | None = None,
     trial_params: dict[str, Any] | None = None,
+    table: bool = False,
 ) -> list[dict[str, Any]]:
     """The top-ranked full-model grasp of every installed YCB object, tried in rapier.
 
@@ -118,6 +199,10 @@ def ycb_table(
     :func:`trial`; ``detect_params`` and ``trial_params`` override their defaults. Returns one row
     per object: ``object``, ``grasps`` (how many were detected),
     ``score``, ``held`` (None when there was no grasp) and ``displacement`` (m).
+
+    With ``table=True`` each object is first dropped at its drawn pose onto a table at its lowest
+    point there and settled (:func:`rest_on_table`); the cloud is sampled at the resting pose and the
+    grasp tried with the table trial (``trial(..., table=height)``); rows also hold ``failure``.
     """
     from tqdm import tqdm
 
@@ -127,30 +212,50 @@ def ycb_table(
     for object_id in tqdm(ids, desc="top grasp per YCB object", disable=not progress):
         mesh = _objects.load(object_id)
         pose = _random_pose(rng)
+        height: float | bool = False
+        if table:
+            height = lowest_point(mesh, pose)
+            pose = rest_on_table(mesh, pose, height)
         p, n = model_cloud(mesh, pose, n_points, seed)
         grasps = detect(p, n, com=pose[:3], **(detect_params or {}))
         row: dict[str, Any] = {"object": object_id, "grasps": len(grasps), "score": None}
         row.update(held=None, displacement=None)
+        if table:
+            row["failure"] = None
         if grasps:
-            r = trial(mesh, pose, grasps[0], **(trial_params or {}))
+            r = trial(mesh, pose, grasps[0], table=height, **(trial_params or {}))
             row.update(score=grasps[0].score, held=r.success, displacement=r.displacement)
+            if table:
+                row["failure"] = r.failure
         rows.append(row)
     return rows
 
 
 def format_ycb_table(rows: list[dict[str, Any]]) -> str:
-    """Markdown for :func:`ycb_table` rows, with the overall success rate last."""
-    lines = ["| object | grasps | top score | top grasp held | displacement (mm) |", "|---|---|---|---|---|"]
+    """Markdown for :func:`ycb_table` rows, with the overall success rate last (and, for table-trial
+    rows, a failure column and a count of each failure)."""
+    table = any("failure" in r for r in rows)
+    head = "| object | grasps | top score | top grasp held | displacement (mm) |"
+    lines = [head + (" failure |" if table else ""), "|---|---|---|---|---|" + ("---|" if table else "")]
     for r in rows:
         held = "no grasp" if r["held"] is None else ("yes" if r["held"] else "no")
         score = "" if r["score"] is None else f"{r['score']:.3f}"
         disp = "" if r["displacement"] is None else f"{1e3 * r['displacement']:.1f}"
-        lines.append(f"| {r['object']} | {r['grasps']} | {score} | {held} | {disp} |")
+        line = f"| {r['object']} | {r['grasps']} | {score} | {held} | {disp} |"
+        if table:
+            line += f" {r.get('failure') or ''} |"
+        lines.append(line)
     wins = sum(bool(r["held"]) for r in rows)
     lines.append(
         f"\ntop-ranked full-model grasp held on {wins}/{len(rows)} objects "
         f"({100.0 * wins / max(len(rows), 1):.1f}%; the paper's full-model row of Table II: 83.3-86.7%)"
     )
+    if table:
+        counts: dict[str, int] = {}
+        for r in rows:
+            if r.get("failure"):
+                counts[r["failure"]] = counts.get(r["failure"], 0) + 1
+        lines.append("failures: " + (", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) or "none"))
     return "\n".join(lines)
 
 
@@ -205,6 +310,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY=VALUE",
         help="override a trial parameter of fistd.grasp.trial (repeatable), e.g. max_torque=1",
     )
+    ap.add_argument(
+        "--table",
+        action="store_true",
+        help="drop each object on a table at its drawn pose, let it settle, and pick it with the table "
+        "trial (approach, close, lift 10 cm, hold 1 s) instead of today's trial",
+    )
     ap.add_argument("--out", help="also write the markdown table to this file")
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = ap.parse_args(argv)
@@ -218,7 +329,13 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         rows = ycb_table(
-            args.objects, args.seed, args.points, not args.no_progress, detect_params, trial_params
+            args.objects,
+            args.seed,
+            args.points,
+            not args.no_progress,
+            detect_params,
+            trial_params,
+            table=args.table,
         )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -230,7 +347,11 @@ def main(argv: list[str] | None = None) -> int:
     print(table)
     overrides = " ".join([f"--detect {s}" for s in args.detect] + [f"--trial {s}" for s in args.trial])
     took = time.perf_counter() - t0
-    print(f"seed {args.seed}, {args.points} points per object, {overrides or 'defaults'}, {took:.0f} s")
+    trial_kind = "table trial" if args.table else "today's trial"
+    print(
+        f"{trial_kind}, seed {args.seed}, {args.points} points per object, {overrides or 'defaults'}, "
+        f"{took:.0f} s"
+    )
     if args.out:
         with open(args.out, "w", encoding="utf-8") as f:
             f.write(table + "\n")

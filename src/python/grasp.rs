@@ -15,6 +15,10 @@ use crate::grasp::{detect, DetectParams, Grasp, GraspCloud};
 use crate::invalid_arg;
 use crate::rng::Rng;
 use crate::sim::gripper::GripperParams;
+use crate::sim::table::{lowest_point, SettleParams, Table, TableScene};
+use crate::sim::table_trial::{
+    gripper_below_table, run_table_trial, TableTrialFailure, TableTrialParams, TableTrialResult,
+};
 use crate::sim::trial::{convex_decomposition, gripper_collides, run_trial, TrialParams, TrialResult};
 
 /// A grasp of the Taurus gripper: the grasp frame's world pose and the search parameters.
@@ -201,6 +205,96 @@ impl PyTrialResult {
     }
 }
 
+/// The outcome of a table trial (settle, approach, close, lift, hold).
+#[pyclass(name = "TableTrialResult", module = "fistd._core", frozen)]
+pub struct PyTableTrialResult {
+    pub(crate) inner: TableTrialResult,
+}
+
+#[pymethods]
+impl PyTableTrialResult {
+    /// Whether the object rose with the gripper and stayed there for the hold.
+    #[getter]
+    fn success(&self) -> bool {
+        self.inner.success
+    }
+    /// Why the trial failed ("approach collides with the table", ...), or None.
+    #[getter]
+    fn failure(&self) -> Option<&'static str> {
+        self.inner.failure.map(TableTrialFailure::reason)
+    }
+    /// Displacement (m) of the object's centre relative to the palm during the hold.
+    #[getter]
+    fn displacement(&self) -> f64 {
+        self.inner.displacement
+    }
+    /// How far (m) the object's centre rose from its rest (0 if the approach failed).
+    #[getter]
+    fn rise(&self) -> f64 {
+        self.inner.rise
+    }
+    /// The object's pose once settled on the table (x, y, z, qx, qy, qz, qw).
+    #[getter]
+    fn rest_pose(&self) -> Vec<f64> {
+        to_array(&self.inner.rest_pose).to_vec()
+    }
+    /// The grasp pose carried along with the object's settling (x, y, z, qx, qy, qz, qw).
+    #[getter]
+    fn grasp_pose(&self) -> Vec<f64> {
+        to_array(&self.inner.grasp_pose).to_vec()
+    }
+    /// Where each finger (+y, -y) touched the object at the end (world), or None.
+    #[getter]
+    fn contacts(&self) -> Vec<Option<(f64, f64, f64)>> {
+        self.inner.contacts.iter().map(|c| c.map(|p| (p.x, p.y, p.z))).collect()
+    }
+    /// Each finger's angle (rad) when closing ended (the opening if the approach failed).
+    #[getter]
+    fn closed_angles(&self) -> (f64, f64) {
+        (self.inner.closed_angles[0], self.inner.closed_angles[1])
+    }
+    /// The object's final pose (x, y, z, qx, qy, qz, qw).
+    #[getter]
+    fn final_pose(&self) -> Vec<f64> {
+        to_array(&self.inner.final_pose).to_vec()
+    }
+    /// `(T, 7)` object poses every 0.02 s from its rest through closing, lifting and holding (one
+    /// row, the rest pose, if the approach failed).
+    #[getter]
+    fn trajectory<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let rows: Vec<Vec<f64>> = self.inner.trajectory.iter().map(|p| to_array(p).to_vec()).collect();
+        PyArray2::from_vec2(py, &rows).expect("rows of 7")
+    }
+
+    /// Pickles every field.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let r = &self.inner;
+        let mut state = vec![r.displacement, r.rise, r.closed_angles[0], r.closed_angles[1]];
+        for pose in [&r.rest_pose, &r.grasp_pose, &r.final_pose] {
+            state.extend(to_array(pose));
+        }
+        state.extend(r.contacts.iter().flat_map(|c| c.map_or([f64::NAN; 3], |p| [p.x, p.y, p.z])));
+        state.extend(r.trajectory.iter().flat_map(to_array));
+        let touched = r.contacts.map(|c| c.is_some());
+        let failure = r.failure.and_then(|f| TableTrialFailure::ALL.iter().position(|g| *g == f));
+        let restore = py.import("fistd._core")?.getattr("_table_trial_result_from_state")?;
+        Ok((restore, (failure, state, touched).into_pyobject(py)?))
+    }
+
+    fn __repr__(&self) -> String {
+        let r = &self.inner;
+        match r.failure {
+            None => format!(
+                "TableTrialResult(success=True, rise={:.4} m, displacement={:.4} m)",
+                r.rise, r.displacement
+            ),
+            Some(f) => {
+                format!("TableTrialResult(success=False, failure={:?}, rise={:.4} m)", f.reason(), r.rise)
+            }
+        }
+    }
+}
+
 const GRIPPER_KEYS: [&str; 6] = [
     "palm_half",
     "finger_length",
@@ -240,6 +334,17 @@ const TRIAL_KEYS: [&str; 12] = [
     "fix_while_closing",
     "hold_stiffness",
     "hold_max_torque",
+];
+
+/// The table trial's own keys (beside [`TRIAL_KEYS`] without `fix_while_closing`).
+const TABLE_KEYS: [&str; 7] = [
+    "settle_time",
+    "approach_distance",
+    "approach_step",
+    "lift_height",
+    "lift_speed",
+    "lift_acceleration",
+    "table_friction",
 ];
 
 fn vec3(v: &Bound<'_, PyAny>, key: &str) -> PyResult<Vector3<f64>> {
@@ -326,6 +431,49 @@ fn trial_params(kw: Option<&Bound<'_, PyDict>>) -> PyResult<TrialParams> {
     Ok(p)
 }
 
+/// Table trial parameters and the table's friction (0.5 unless `table_friction` is given).
+fn table_trial_params(py: Python<'_>, kw: Option<&Bound<'_, PyDict>>) -> PyResult<(TableTrialParams, f64)> {
+    let mut p = TableTrialParams::default();
+    let mut friction = 0.5;
+    let valid = || {
+        let trial = TRIAL_KEYS.iter().filter(|k| **k != "fix_while_closing");
+        trial.chain(&TABLE_KEYS).chain(&GRIPPER_KEYS).copied().collect::<Vec<_>>()
+    };
+    let mut rest = Vec::new();
+    for (k, v) in kw.into_iter().flat_map(|d| d.iter()) {
+        let key: String = k.extract()?;
+        match key.as_str() {
+            "settle_time" => p.settle_time = v.extract()?,
+            "approach_distance" => p.approach_distance = v.extract()?,
+            "approach_step" => p.approach_step = v.extract()?,
+            "lift_height" => p.lift_height = v.extract()?,
+            "lift_speed" => p.lift_speed = v.extract()?,
+            "lift_acceleration" => p.lift_acceleration = v.extract()?,
+            "table_friction" => friction = v.extract()?,
+            "fix_while_closing" => {
+                return Err(invalid_arg!(
+                    "fix_while_closing does not apply with a table: the object rests free on it; valid: {}",
+                    valid().join(", ")
+                )
+                .into())
+            }
+            _ if TRIAL_KEYS.contains(&key.as_str()) || GRIPPER_KEYS.contains(&key.as_str()) => {
+                rest.push((k, v))
+            }
+            _ => return Err(unknown(&key, &valid())),
+        }
+    }
+    // the shared keys go through the plain trial's parser, so both check them alike
+    let trial_kw = PyDict::new(py);
+    for (k, v) in rest {
+        trial_kw.set_item(k, v)?;
+    }
+    trial_kw.set_item("fix_while_closing", false)?;
+    p.trial = trial_params(Some(&trial_kw))?;
+    p.validate()?;
+    Ok((p, friction))
+}
+
 fn gripper_params(kw: Option<&Bound<'_, PyDict>>) -> PyResult<GripperParams> {
     let mut g = GripperParams::default();
     for (k, v) in kw.into_iter().flat_map(|d| d.iter()) {
@@ -381,23 +529,86 @@ fn grasp_trial(
     Ok(PyTrialResult { inner })
 }
 
-/// Whether the open gripper of `grasp` intersects the true surface of `mesh` at `object_pose`.
+/// The table plane at `height`, or at the lowest point of `mesh` at `pose` when None.
+fn table_at(
+    mesh: &PyMesh,
+    pose: &crate::geometry::Pose,
+    height: Option<f64>,
+    friction: f64,
+) -> Result<Table> {
+    let table = Table { height: height.unwrap_or_else(|| lowest_point(&mesh.model.mesh, pose)), friction };
+    table.validate()?;
+    Ok(table)
+}
+
+/// A table trial (Section IV-D's test as a pick) of `mesh` resting at `object_pose` on a table at
+/// `table_height` (None: at the object's lowest point there) with `grasp`.
 #[pyfunction]
-#[pyo3(signature = (mesh, object_pose, grasp, **params))]
+#[pyo3(signature = (mesh, object_pose, grasp, table_height = None, **params))]
+fn grasp_table_trial(
+    py: Python<'_>,
+    mesh: &PyMesh,
+    object_pose: Vec<f64>,
+    grasp: &PyGrasp,
+    table_height: Option<f64>,
+    params: Option<&Bound<'_, PyDict>>,
+) -> PyResult<PyTableTrialResult> {
+    let (params, friction) = table_trial_params(py, params)?;
+    let object_pose = from_array(&object_pose)?;
+    let table = table_at(mesh, &object_pose, table_height, friction)?;
+    let model = mesh.model.clone();
+    let g = grasp.inner.clone();
+    let inner = detached(py, || run_table_trial(&model, &object_pose, &table, &g.pose, g.opening, &params))?;
+    Ok(PyTableTrialResult { inner })
+}
+
+/// `mesh` dropped at `object_pose` onto a table at `table_height` (None: at its lowest point there)
+/// and settled: its resting pose (x, y, z, qx, qy, qz, qw).
+#[pyfunction]
+#[pyo3(signature = (mesh, object_pose, table_height = None, friction = 0.5, max_time = 3.0))]
+fn grasp_rest_on_table(
+    py: Python<'_>,
+    mesh: &PyMesh,
+    object_pose: Vec<f64>,
+    table_height: Option<f64>,
+    friction: f64,
+    max_time: f64,
+) -> PyResult<Vec<f64>> {
+    let pose = from_array(&object_pose)?;
+    let table = table_at(mesh, &pose, table_height, friction)?;
+    let model = mesh.model.clone();
+    let settle = SettleParams { max_time, ..Default::default() };
+    let rest = detached(py, || -> Result<_> {
+        let mut scene = TableScene::drop(&model, &pose, &table, settle)?;
+        scene.settle();
+        Ok(scene.object_pose())
+    })?;
+    Ok(to_array(&rest).to_vec())
+}
+
+/// Whether the open gripper of `grasp` intersects the true surface of `mesh` at `object_pose`, or
+/// dips below a table at `table_height` if one is given.
+#[pyfunction]
+#[pyo3(signature = (mesh, object_pose, grasp, table_height = None, **params))]
 fn grasp_collides(
     py: Python<'_>,
     mesh: &PyMesh,
     object_pose: Vec<f64>,
     grasp: &PyGrasp,
+    table_height: Option<f64>,
     params: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<bool> {
     let g = gripper_params(params)?;
     let object_pose = from_array(&object_pose)?;
+    let table = match table_height {
+        Some(h) => Some(table_at(mesh, &object_pose, Some(h), 0.5)?),
+        None => None,
+    };
     let model = mesh.model.clone();
     let gr = grasp.inner.clone();
     Ok(detached(py, || {
-        let shape = convex_decomposition(&model.mesh);
-        gripper_collides(&g, &gr.pose, gr.opening, &shape, &object_pose)
+        let below = table.is_some_and(|t| gripper_below_table(&g, &gr.pose, gr.opening, &t));
+        below || gripper_collides(&g, &gr.pose, gr.opening, &convex_decomposition(&model.mesh), &object_pose)
     }))
 }
 
@@ -489,7 +700,49 @@ fn _trial_result_from_state(success: bool, state: Vec<f64>, touched: [bool; 2]) 
     Ok(PyTrialResult { inner })
 }
 
+/// The inverse of `TableTrialResult.__reduce__`.
+#[pyfunction]
+fn _table_trial_result_from_state(
+    failure: Option<usize>,
+    state: Vec<f64>,
+    touched: [bool; 2],
+) -> PyResult<PyTableTrialResult> {
+    crate::ensure_arg!(
+        state.len() >= 31 && (state.len() - 31).is_multiple_of(7),
+        "a pickled TableTrialResult has 31 numbers and 7 per trajectory pose, got {}",
+        state.len()
+    );
+    let failure = match failure {
+        None => None,
+        Some(i) => Some(*TableTrialFailure::ALL.get(i).ok_or_else(|| invalid_arg!("no failure number {i}"))?),
+    };
+    let exact_pose = |a: &[f64]| -> Result<crate::geometry::Pose> {
+        let mut pose = from_array(a)?;
+        pose.rotation = UnitQuaternion::new_unchecked(Quaternion::new(a[6], a[3], a[4], a[5]));
+        Ok(pose)
+    };
+    let contact =
+        |i: usize| touched[i].then(|| Point3::new(state[25 + 3 * i], state[26 + 3 * i], state[27 + 3 * i]));
+    let inner = TableTrialResult {
+        success: failure.is_none(),
+        failure,
+        displacement: state[0],
+        rise: state[1],
+        closed_angles: [state[2], state[3]],
+        rest_pose: exact_pose(&state[4..11])?,
+        grasp_pose: exact_pose(&state[11..18])?,
+        final_pose: exact_pose(&state[18..25])?,
+        contacts: [contact(0), contact(1)],
+        trajectory: state[31..].chunks_exact(7).map(exact_pose).collect::<Result<_>>()?,
+    };
+    Ok(PyTableTrialResult { inner })
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(_table_trial_result_from_state, m)?)?;
+    m.add_class::<PyTableTrialResult>()?;
+    m.add_function(wrap_pyfunction!(grasp_table_trial, m)?)?;
+    m.add_function(wrap_pyfunction!(grasp_rest_on_table, m)?)?;
     m.add_function(wrap_pyfunction!(_grasp_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(_trial_result_from_state, m)?)?;
     m.add_class::<PyGrasp>()?;
