@@ -83,6 +83,11 @@ def test_a_grasp_pointing_up_from_under_the_table_fails_with_the_table_reason(mu
     assert not r.success and r.failure == "approach collides with the table"
     assert r.rise == 0.0 and r.trajectory.shape == (1, 7)
     assert fg.collides(mug, pose, up, table=True) and not fg.collides(mug, pose, up)
+    assert fg.approach_collision(mug, pose, up, with_object=False) == "approach collides with the table"
+    # the same gripper 30 cm above, pointing down, has a clear way in; a planner knowing the table keeps it
+    down = fg.Grasp([0.0, 0.0, 0.3, 0.0, -s, 0.0, s], math.pi / 6)
+    assert fg.approach_collision(mug, pose, down) is None
+    assert fg.reachable_above_table([up, down, up], mug, pose, bottom) == [down]
     # today's trial knows no table: the same grasp is simply tried
     assert isinstance(fg.trial(mug, pose, up), fg.TrialResult)
 

@@ -300,6 +300,16 @@ def grasp_rest_on_table(
 def grasp_collides(
     mesh: Mesh, object_pose: Pose7, grasp: Grasp, table_height: float | None = None, **params: Any
 ) -> bool: ...
+def grasp_approach_collision(
+    mesh: Mesh,
+    object_pose: Pose7,
+    grasp: Grasp,
+    table_height: float | None = None,
+    with_object: bool = True,
+    approach_distance: float = 0.1,
+    approach_step: float = 0.005,
+    **params: Any,
+) -> str | None: ...
 def grasp_model_cloud(mesh: Mesh, object_pose: Pose7, n: int, seed: int) -> tuple[F64, F64]: ...
 
 # --- recognition (src/python/recognition.rs; wrapped by fistd.recognition) ---

@@ -23,6 +23,8 @@ from fistd._core import Grasp, TableTrialResult, TrialResult
 __all__ = [
     "Grasp",
     "TableTrialResult",
+    "approach_collision",
+    "reachable_above_table",
     "TrialResult",
     "collides",
     "detect",
@@ -173,6 +175,52 @@ def model_cloud(
     return _core.grasp_model_cloud(_mesh(object_id), _pose(object_pose), int(n), int(seed))
 
 
+def approach_collision(
+    object_id: str | _objects.Mesh,
+    object_pose: Sequence[float] | np.ndarray,
+    grasp: Grasp,
+    table: bool | float = True,
+    with_object: bool = True,
+    approach_distance: float = 0.1,
+    approach_step: float = 0.005,
+    **gripper: Any,
+) -> str | None:
+    """What the open gripper of ``grasp`` strikes on its way in along its approach axis, as the table
+    trial sweeps it (from ``approach_distance`` back, in ``approach_step`` steps, the grasp pose
+    included): ``"approach collides with the table"`` (``table``: ``True`` for a plane at the
+    object's lowest point, or a height in m), ``"approach collides with the object"`` (only with
+    ``with_object``), or None when the way is clear.
+
+    ``with_object=False`` is what a planner can check without knowing the object's hidden side: the
+    support plane only (``table2 --plan-with-table``)."""
+    if table is False:
+        raise ValueError(
+            "approach_collision needs a table: True (at the object's lowest point) or a height in m"
+        )
+    return _core.grasp_approach_collision(
+        _mesh(object_id),
+        _pose(object_pose),
+        grasp,
+        _table_height(table),
+        bool(with_object),
+        float(approach_distance),
+        float(approach_step),
+        **gripper,
+    )
+
+
+def reachable_above_table(
+    grasps: list[Grasp],
+    object_id: str | _objects.Mesh,
+    object_pose: Sequence[float] | np.ndarray,
+    table: float,
+) -> list[Grasp]:
+    """The grasps (order kept) whose open gripper stays above the table at ``table`` (m) all the way
+    in: a planner that knows its support plane, not the object's hidden side."""
+    mesh = _mesh(object_id)
+    return [g for g in grasps if approach_collision(mesh, object_pose, g, table, with_object=False) is None]
+
+
 def _random_pose(rng: np.random.Generator) -> np.ndarray:
     """A uniformly random orientation and a position within 2 cm of the origin, as 7 floats."""
     from scipy.spatial.transform import Rotation
@@ -189,6 +237,7 @@ def ycb_table(
     detect_params: dict[str, Any] | None = None,
     trial_params: dict[str, Any] | None = None,
     table: bool = False,
+    plan_with_table: bool = False,
 ) -> list[dict[str, Any]]:
     """The top-ranked full-model grasp of every installed YCB object, tried in rapier.
 
@@ -203,7 +252,11 @@ def ycb_table(
     With ``table=True`` each object is first dropped at its drawn pose onto a table at its lowest
     point there and settled (:func:`rest_on_table`); the cloud is sampled at the resting pose and the
     grasp tried with the table trial (``trial(..., table=height)``); rows also hold ``failure``.
+    With ``plan_with_table`` too, grasps whose gripper would dip below the table on the way in are
+    dropped before the top one is picked (:func:`reachable_above_table`).
     """
+    if plan_with_table and not table:
+        raise ValueError("plan_with_table needs table=True")
     from tqdm import tqdm
 
     rng = np.random.default_rng(seed)
@@ -218,6 +271,8 @@ def ycb_table(
             pose = rest_on_table(mesh, pose, height)
         p, n = model_cloud(mesh, pose, n_points, seed)
         grasps = detect(p, n, com=pose[:3], **(detect_params or {}))
+        if plan_with_table:
+            grasps = reachable_above_table(grasps, mesh, pose, height)
         row: dict[str, Any] = {"object": object_id, "grasps": len(grasps), "score": None}
         row.update(held=None, displacement=None)
         if table:
@@ -316,9 +371,17 @@ def main(argv: list[str] | None = None) -> int:
         help="drop each object on a table at its drawn pose, let it settle, and pick it with the table "
         "trial (approach, close, lift 10 cm, hold 1 s) instead of today's trial",
     )
+    ap.add_argument(
+        "--plan-with-table",
+        action="store_true",
+        help="with --table: drop grasps whose gripper would dip below the table on the way in before "
+        "picking the top one (the planner knows its support plane)",
+    )
     ap.add_argument("--out", help="also write the markdown table to this file")
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = ap.parse_args(argv)
+    if args.plan_with_table and not args.table:
+        ap.error("--plan-with-table needs --table")
     try:
         detect_params = dict(_key_value(s) for s in args.detect)
         trial_params = dict(_key_value(s) for s in args.trial)
@@ -336,6 +399,7 @@ def main(argv: list[str] | None = None) -> int:
             detect_params,
             trial_params,
             table=args.table,
+            plan_with_table=args.plan_with_table,
         )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -348,6 +412,8 @@ def main(argv: list[str] | None = None) -> int:
     overrides = " ".join([f"--detect {s}" for s in args.detect] + [f"--trial {s}" for s in args.trial])
     took = time.perf_counter() - t0
     trial_kind = "table trial" if args.table else "today's trial"
+    if args.plan_with_table:
+        trial_kind += ", planner knows the table"
     print(
         f"{trial_kind}, seed {args.seed}, {args.points} points per object, {overrides or 'defaults'}, "
         f"{took:.0f} s"

@@ -10,6 +10,11 @@ Columns: ① grasps detected (Alg. 2 with the paper's search grid), ② of them 
 the true object (the open gripper's boxes against the mesh's convex decomposition), ③ success of
 the best-ranked (up to) 30 collision-free grasps in rapier trials, ④ = ③ × ② / ①.
 
+With ``--table`` each object rests on a table instead of floating fixed: it is dropped at the
+episode's pose onto a plane at its lowest point and settled; the tactile cloud is what the probe
+sensed of the object there, and ③ uses the table trial (approach swept against table and object,
+close with the object free, lift 10 cm, hold 1 s; docs/grasping.md).
+
 Run ``fistd table2`` (or ``python -m fistd.table2``); ``--help`` lists options.
 """
 
@@ -52,35 +57,126 @@ def _ugpis() -> Any:
     return UGPIS
 
 
-def evaluate(grasps: list[Any], mesh: Any, pose: np.ndarray, max_trials: int = MAX_TRIALS) -> dict[str, Any]:
-    """Columns ①–④ for a list of detected grasps (best first) on ``mesh`` at ``pose``."""
+def evaluate(
+    grasps: list[Any],
+    mesh: Any,
+    pose: np.ndarray,
+    max_trials: int = MAX_TRIALS,
+    table: float | None = None,
+) -> dict[str, Any]:
+    """Columns ①–④ for a list of detected grasps (best first) on ``mesh`` at ``pose``; with ``table``
+    (its height, m) ③ runs the table trial, whose approach may also strike the table. ② is the
+    gripper at the grasp pose against the object in both cases, as in the paper. The result also
+    counts each ``failures`` reason of ③."""
     from fistd import grasp as fg
 
     free = [g for g in grasps if not fg.collides(mesh, pose, g)]
     tried = free[:max_trials]
-    wins = sum(fg.trial(mesh, pose, g).success for g in tried)
+    results = [fg.trial(mesh, pose, g, table=False if table is None else table) for g in tried]
+    wins = sum(r.success for r in results)
+    failures: dict[str, int] = {}
+    for r in results:
+        reason = getattr(r, "failure", None) or (None if r.success else "dropped")
+        if reason:
+            failures[reason] = failures.get(reason, 0) + 1
     total = len(grasps)
     overall = (wins / len(tried)) * len(free) / total if total and tried else 0.0
-    return {"total": total, "free": len(free), "wins": wins, "tried": len(tried), "overall": overall}
+    return {
+        "total": total,
+        "free": len(free),
+        "wins": wins,
+        "tried": len(tried),
+        "overall": overall,
+        "failures": failures,
+    }
 
 
-def clouds(object_id: str, pokes: int, seed: int) -> tuple[dict[str, Any], np.ndarray]:
-    """Runs the scripted exploration; returns the tactile cloud and the true object pose."""
+def _env_takes_table() -> bool:
+    """Whether ``fistd/TactileExplore-v0`` has a ``table`` option (the object resting on a table)."""
+    import inspect
+
     from fistd.envs.tactile_explore import TactileExploreEnv
+
+    return "table" in inspect.signature(TactileExploreEnv.__init__).parameters
+
+
+def _on_table(cloud: dict[str, np.ndarray], mesh: Any, pose: np.ndarray, probe_radius: float):
+    """The env's object floats fixed at ``pose``: the cloud moved rigidly with the object onto the
+    table it settles on (``rest_on_table``), keeping only what a probe could sense there (its centre
+    at least a radius above the table). Returns the cloud, the resting pose and the table height."""
+    from scipy.spatial.transform import Rotation
+
+    from fistd import grasp as fg
+
+    height = fg.lowest_point(mesh, pose)
+    rest = fg.rest_on_table(mesh, pose, height)
+    # object frame -> world at rest, composed with world -> object frame at the env's pose
+    r0, r1 = Rotation.from_quat(pose[3:]), Rotation.from_quat(rest[3:])
+    turn = r1 * r0.inv()
+
+    def move(x: np.ndarray) -> np.ndarray:
+        return turn.apply(x - pose[:3]) + rest[:3] if len(x) else x
+
+    pts, nrm, free = move(cloud["points"]), turn.apply(cloud["normals"]), move(cloud["free"])
+    keep = (pts + probe_radius * nrm)[:, 2] >= height + probe_radius if len(pts) else np.zeros(0, bool)
+    keep_free = free[:, 2] >= height + probe_radius if len(free) else np.zeros(0, bool)
+    moved = {"points": pts[keep], "normals": nrm[keep], "free": free[keep_free]}
+    return moved, rest, height
+
+
+def clouds(
+    object_id: str, pokes: int, seed: int, table: bool = False
+) -> tuple[dict[str, Any], np.ndarray, float | None]:
+    """Runs the scripted exploration in ``fistd/TactileExplore-v0``; returns the tactile cloud, the
+    true object pose at the end and, with ``table``, the table's height (else None).
+
+    With ``table`` and an env that takes ``table=True`` the object rests on the env's own table;
+    otherwise the env's floating object is moved onto a table afterwards (:func:`_on_table`)."""
+    import gymnasium as gym
+
+    import fistd  # noqa: F401  (registers the env)
+    from fistd import grasp as fg
+    from fistd import objects
     from fistd.policies import SpreadPokes
 
-    env = TactileExploreEnv(object_id=object_id, max_touches=pokes)
-    policy = SpreadPokes(pokes, seed=seed)
-    obs, info = env.reset(seed=seed)
-    for _ in range(pokes):
-        obs, _, terminated, truncated, info = env.step(policy(obs))
-        if terminated or truncated:
-            break
-    return env.tactile_cloud(), np.asarray(info["object_pose"], dtype=np.float64)
+    native = table and _env_takes_table()
+    kwargs: dict[str, Any] = {"object_id": object_id, "max_touches": pokes}
+    if native:
+        kwargs["table"] = True
+    env = gym.make("fistd/TactileExplore-v0", **kwargs)
+    try:
+        policy = SpreadPokes(pokes, seed=seed)
+        obs, info = env.reset(seed=seed)
+        for _ in range(pokes):
+            obs, _, terminated, truncated, info = env.step(policy(obs))
+            if terminated or truncated:
+                break
+        base = env.unwrapped
+        cloud, pose = base.tactile_cloud(), np.asarray(info["object_pose"], dtype=np.float64)
+        if not table:
+            return cloud, pose, None
+        mesh = objects.load(object_id)
+        if native:
+            height = info.get("table_height")
+            return cloud, pose, float(fg.lowest_point(mesh, pose) if height is None else height)
+        return _on_table(cloud, mesh, pose, base.probe_radius)
+    finally:
+        env.close()
 
 
-def run(pokes: int = 64, seed: int = 0, max_trials: int = MAX_TRIALS, progress: bool = True) -> dict:
-    """Computes the table: ``{(row, letter): result or None (pending)}``."""
+def run(
+    pokes: int = 64,
+    seed: int = 0,
+    max_trials: int = MAX_TRIALS,
+    progress: bool = True,
+    table: bool = False,
+    plan_with_table: bool = False,
+) -> dict:
+    """Computes the table: ``{(row, letter): result or None (pending)}``; ``table``: the objects rest
+    on a table and grasps are tried with the table trial; ``plan_with_table`` too: the planner drops
+    grasps whose gripper would dip below the table on the way in (before column ①)."""
+    if plan_with_table and not table:
+        raise ValueError("plan_with_table needs table=True")
     from tqdm import tqdm
 
     from fistd import grasp as fg
@@ -88,15 +184,20 @@ def run(pokes: int = 64, seed: int = 0, max_trials: int = MAX_TRIALS, progress: 
 
     ugpis = _ugpis()
     results: dict[tuple[str, str], Any] = {}
+
+    def plan(points: np.ndarray, normals: np.ndarray, mesh: Any, pose: np.ndarray, height, **kw) -> list:
+        grasps = fg.detect(points, normals, **kw)
+        return fg.reachable_above_table(grasps, mesh, pose, height) if plan_with_table else grasps
+
     bar = tqdm(total=len(OBJECTS) * len(ROWS), desc="table2", disable=not progress)
     for letter, object_id in OBJECTS.items():
         mesh = objects.load(object_id)
         bar.set_postfix_str(f"{object_id}: exploring")
-        cloud, pose = clouds(object_id, pokes, seed)
+        cloud, pose, height = clouds(object_id, pokes, seed, table)
         pts, nrm = cloud["points"], cloud["normals"]
         bar.set_postfix_str(f"{object_id}: raw")
-        raw = fg.detect(pts, nrm) if len(pts) >= 10 else []
-        results[(ROWS[0], letter)] = evaluate(raw, mesh, pose, max_trials)
+        raw = plan(pts, nrm, mesh, pose, height) if len(pts) >= 10 else []
+        results[(ROWS[0], letter)] = evaluate(raw, mesh, pose, max_trials, height)
         bar.update()
         if ugpis is None:
             results[(ROWS[1], letter)] = None
@@ -104,11 +205,13 @@ def run(pokes: int = 64, seed: int = 0, max_trials: int = MAX_TRIALS, progress: 
             bar.set_postfix_str(f"{object_id}: uGPIS")
             model = ugpis(pts, cloud["free"]).fit()
             up, un = model.sample_surface(N_UPSAMPLED)
-            results[(ROWS[1], letter)] = evaluate(fg.detect(up, un), mesh, pose, max_trials)
+            ugrasps = plan(up, un, mesh, pose, height)
+            results[(ROWS[1], letter)] = evaluate(ugrasps, mesh, pose, max_trials, height)
         bar.update()
         bar.set_postfix_str(f"{object_id}: full model")
         fp, fn = fg.model_cloud(mesh, pose, N_UPSAMPLED, seed)
-        results[(ROWS[2], letter)] = evaluate(fg.detect(fp, fn, com=pose[:3]), mesh, pose, max_trials)
+        full = plan(fp, fn, mesh, pose, height, com=pose[:3])
+        results[(ROWS[2], letter)] = evaluate(full, mesh, pose, max_trials, height)
         bar.update()
     bar.close()
     return results
@@ -140,31 +243,70 @@ def format_table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def format_failures(results: dict) -> str:
+    """Why the tried grasps of each cell failed (table-trial reasons, or "dropped")."""
+    lines = []
+    for row in ROWS:
+        for letter, object_id in OBJECTS.items():
+            r = results.get((row, letter))
+            if r and r.get("failures"):
+                why = ", ".join(f"{k}: {v}" for k, v in sorted(r["failures"].items()))
+                lines.append(f"- {row} {letter} {object_id}: {why}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``fistd table2``: reproduces Table II and prints it beside the paper's numbers."""
     ap = argparse.ArgumentParser(prog="fistd table2", description=plain(__doc__))
     ap.add_argument("--pokes", type=int, default=64, help="scripted pokes per object (default 64)")
     ap.add_argument("--seed", type=int, default=0, help="episode and policy seed (default 0)")
     ap.add_argument("--trials", type=int, default=MAX_TRIALS, help="trials per cell (default 30)")
+    ap.add_argument(
+        "--table",
+        action="store_true",
+        help="the objects rest on a table and grasps are tried with the table trial (approach, close, "
+        "lift, hold)",
+    )
+    ap.add_argument(
+        "--plan-with-table",
+        action="store_true",
+        help="with --table: the planner drops grasps whose gripper would dip below the table on the way "
+        "in (it knows its support plane), before column ①",
+    )
     ap.add_argument("--out", help="also write the markdown table to this file")
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = ap.parse_args(argv)
     if args.pokes < 1 or args.trials < 1:
         ap.error("--pokes and --trials must be at least 1")
+    if args.plan_with_table and not args.table:
+        ap.error("--plan-with-table needs --table")
     t0 = time.perf_counter()
     try:
-        results = run(args.pokes, args.seed, args.trials, progress=not args.no_progress)
+        results = run(
+            args.pokes,
+            args.seed,
+            args.trials,
+            progress=not args.no_progress,
+            table=args.table,
+            plan_with_table=args.plan_with_table,
+        )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     table = format_table(results)
     print(table)
-    print(f"\n{args.pokes} pokes, seed {args.seed}, {time.perf_counter() - t0:.0f} s")
+    failures = format_failures(results)
+    if failures:
+        print("\nfailed trials of ③ by reason:\n" + failures)
+    kind = "table trial, objects resting on a table" if args.table else "today's trial"
+    if args.plan_with_table:
+        kind += ", planner knows the table"
+    print(f"\n{kind}; {args.pokes} pokes, seed {args.seed}, {time.perf_counter() - t0:.0f} s")
     if results.get((ROWS[1], "A"), 0) is None:
         print("row (2) is pending uGPIS (fistd.surface.UGPIS is not available)")
     if args.out:
         with open(args.out, "w", encoding="utf-8") as f:
-            f.write(table + "\n")
+            f.write(table + "\n" + (f"\nfailed trials of ③ by reason:\n{failures}\n" if failures else ""))
     return 0
 
 

@@ -17,7 +17,8 @@ use crate::rng::Rng;
 use crate::sim::gripper::GripperParams;
 use crate::sim::table::{lowest_point, SettleParams, Table, TableScene};
 use crate::sim::table_trial::{
-    gripper_below_table, run_table_trial, TableTrialFailure, TableTrialParams, TableTrialResult,
+    approach_collision, gripper_below_table, run_table_trial, TableTrialFailure, TableTrialParams,
+    TableTrialResult, MAX_APPROACH_STEP,
 };
 use crate::sim::trial::{convex_decomposition, gripper_collides, run_trial, TrialParams, TrialResult};
 
@@ -562,6 +563,40 @@ fn grasp_table_trial(
     Ok(PyTableTrialResult { inner })
 }
 
+/// Why the open gripper of `grasp` could not come in along its approach axis from `approach_distance`
+/// back (swept in `approach_step` steps, the grasp pose included) to `mesh` at `object_pose` on a
+/// table at `table_height` (None: at its lowest point there): the table, the object (only if
+/// `with_object`), or None when the way is clear.
+#[pyfunction]
+#[pyo3(signature = (mesh, object_pose, grasp, table_height = None, with_object = true, approach_distance = 0.1, approach_step = MAX_APPROACH_STEP, **params))]
+#[allow(clippy::too_many_arguments)]
+fn grasp_approach_collision(
+    py: Python<'_>,
+    mesh: &PyMesh,
+    object_pose: Vec<f64>,
+    grasp: &PyGrasp,
+    table_height: Option<f64>,
+    with_object: bool,
+    approach_distance: f64,
+    approach_step: f64,
+    params: Option<&Bound<'_, PyDict>>,
+) -> PyResult<Option<&'static str>> {
+    let g = gripper_params(params)?;
+    // the trial's own checks of the two approach settings
+    let check = TableTrialParams { approach_distance, approach_step, ..Default::default() };
+    check.validate()?;
+    let object_pose = from_array(&object_pose)?;
+    let table = table_at(mesh, &object_pose, table_height, 0.5)?;
+    let model = mesh.model.clone();
+    let gr = grasp.inner.clone();
+    Ok(detached(py, || {
+        let shape = with_object.then(|| convex_decomposition(&model.mesh));
+        let object = shape.as_ref().map(|s| (s, &object_pose));
+        approach_collision(&g, &gr.pose, gr.opening, object, &table, approach_distance, approach_step)
+            .map(TableTrialFailure::reason)
+    }))
+}
+
 /// `mesh` dropped at `object_pose` onto a table at `table_height` (None: at its lowest point there)
 /// and settled: its resting pose (x, y, z, qx, qy, qz, qw).
 #[pyfunction]
@@ -743,6 +778,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyTableTrialResult>()?;
     m.add_function(wrap_pyfunction!(grasp_table_trial, m)?)?;
     m.add_function(wrap_pyfunction!(grasp_rest_on_table, m)?)?;
+    m.add_function(wrap_pyfunction!(grasp_approach_collision, m)?)?;
     m.add_function(wrap_pyfunction!(_grasp_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(_trial_result_from_state, m)?)?;
     m.add_class::<PyGrasp>()?;

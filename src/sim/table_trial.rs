@@ -207,21 +207,20 @@ pub fn gripper_below_table(gripper: &GripperParams, grasp_pose: &Pose, opening: 
 }
 
 /// The first collision of the open gripper on its way in to `grasp_pose` from `distance` back along
-/// the approach axis (grasp frame `+x`), in steps of at most `step`, the grasp pose included; the
+/// the approach axis (grasp frame `+x`), in steps of at most `step`, the grasp pose included, with
+/// `table` and, if `object` is given, the object's convex parts (`shape` at `object_pose`); the
 /// table is checked before the object at each step.
 #[allow(clippy::too_many_arguments)]
 pub fn approach_collision(
     gripper: &GripperParams,
     grasp_pose: &Pose,
     opening: f64,
-    shape: &SharedShape,
-    object_pose: &Pose,
+    object: Option<(&SharedShape, &Pose)>,
     table: &Table,
     distance: f64,
     step: f64,
 ) -> Option<TableTrialFailure> {
     let n = (distance / step).ceil().max(0.0) as usize;
-    let obj = to_parry(object_pose);
     let boxes = gripper.boxes(opening);
     (0..=n).rev().find_map(|k| {
         let back = if n == 0 { 0.0 } else { distance * k as f64 / n as f64 };
@@ -229,11 +228,14 @@ pub fn approach_collision(
         if gripper_below_table(gripper, &pose, opening, table) {
             return Some(TableTrialFailure::ApproachHitsTable);
         }
-        let hits = boxes.iter().any(|b| {
-            let cuboid = Cuboid::new(vec_to_parry(&b.half));
-            query::intersection_test(&to_parry(&(pose * b.pose)), &cuboid, &obj, &*shape.0)
-                .map(|r| r.intersecting)
-                .unwrap_or(false)
+        let hits = object.is_some_and(|(shape, object_pose)| {
+            let obj = to_parry(object_pose);
+            boxes.iter().any(|b| {
+                let cuboid = Cuboid::new(vec_to_parry(&b.half));
+                query::intersection_test(&to_parry(&(pose * b.pose)), &cuboid, &obj, &*shape.0)
+                    .map(|r| r.intersecting)
+                    .unwrap_or(false)
+            })
         });
         hits.then_some(TableTrialFailure::ApproachHitsObject)
     })
@@ -300,8 +302,7 @@ pub fn run_table_trial(
         g,
         &grasp_pose,
         opening,
-        &shape,
-        &rest_pose,
+        Some((&shape, &rest_pose)),
         table,
         params.approach_distance,
         params.approach_step,
