@@ -3,6 +3,7 @@
     python agents/evaluate.py --policy spread --reward recognition --touches 32 --episodes 72 --json
     python agents/evaluate.py --policy trained:recognition --touches 16 --episodes 72
     python agents/evaluate.py --policy random --reward grasp --curve 8 16 32 --out results/random
+    python agents/evaluate.py --policy rllib:agents/runs/rllib-ppo-recognition-s0 --touches 16
 
 Episodes cycle through the objects (default: the 24 of the support set) with seeds S, S+1, ...
 With --json the last line of stdout is one JSON object: {"policy", "reward", "touches", "episodes",
@@ -77,7 +78,11 @@ def write_curve(results: list[dict], out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--policy", required=True, help=f"{', '.join(SCRIPTED)}, trained:<name> or a .zip")
+    ap.add_argument(
+        "--policy",
+        required=True,
+        help=f"{', '.join(SCRIPTED)}, trained:<name>, a .zip (SB3) or rllib:<checkpoint dir>",
+    )
     ap.add_argument(
         "--reward", default="recognition", help='a reward name, or weighted: "recognition=1,correct=1"'
     )
@@ -119,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             for t in budgets
         ]
-    except (ValueError, KeyError, FileNotFoundError) as e:
+    except (ValueError, KeyError, FileNotFoundError, ImportError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     for r in results:

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Sets up everything the tests need from the registries, builds, and runs every test:
-# lints, the Rust tests (cargo test, release profile) and the Python tests (pytest, SB3 and torch
-# included). On a fresh 2-core machine: ~3 min of downloads, ~4 min for the extension's build,
+# lints, the Rust tests (cargo test, release profile) and the Python tests (pytest, SB3, torch and
+# Ray RLlib included). On a fresh 2-core machine: ~3 min of downloads, ~4 min for the extension's build,
 # ~2 min for the Rust tests' build, then the tests themselves.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -14,7 +14,7 @@ log=$(mktemp)
 # -v makes pip pass on cargo's "Compiling ..." lines while the wheel builds: those are shown as
 # they come, everything goes to the log, which is printed if the install fails.
 set +e
-python3 -m pip install -v -e ".[train,test]" 2>&1 | tee "$log" |
+python3 -m pip install -v -e ".[train,test,ray]" 2>&1 | tee "$log" |
     grep --line-buffered -E "^\s*(Compiling|Finished|Successfully installed)" | sed -u 's/^ */   /'
 status=${PIPESTATUS[0]}
 set -e

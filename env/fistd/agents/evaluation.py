@@ -109,7 +109,8 @@ def load_trained(spec: str, deterministic: bool = True, seed: int = 0) -> Loaded
 
 
 def load_policy(spec: str, touches: int, seed: int, deterministic: bool = True) -> LoadedPolicy:
-    """A scripted policy by name (see :data:`SCRIPTED`) or a trained one."""
+    """A scripted policy by name (see :data:`SCRIPTED`), a trained SB3 one (``trained:<name>``, a
+    ``.zip``) or an RLlib checkpoint directory (``rllib:<dir>``, see ``fistd.agents.rllib``)."""
     if spec in SCRIPTED:
         from fistd.policies import make_policy
 
@@ -122,7 +123,14 @@ def load_policy(spec: str, touches: int, seed: int, deterministic: bool = True) 
         return LoadedPolicy(spec, p, p.reset, kwargs)
     if spec.startswith("trained:") or spec.endswith(".zip"):
         return load_trained(spec, deterministic, seed)
-    raise ValueError(f"unknown policy {spec!r}; valid: {', '.join(SCRIPTED)}, trained:<name>, <path.zip>")
+    if spec.startswith("rllib:"):
+        from fistd.agents.rllib import load_rllib
+
+        return load_rllib(spec.split(":", 1)[1], deterministic, seed)
+    raise ValueError(
+        f"unknown policy {spec!r}; valid: {', '.join(SCRIPTED)}, trained:<name>, <path.zip>, "
+        "rllib:<checkpoint dir>"
+    )
 
 
 def evaluate(

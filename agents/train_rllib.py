@@ -1,0 +1,202 @@
+"""Train a PPO or SAC agent with Ray RLlib on the FIST-D rewards, on one machine or a Ray cluster.
+
+    python agents/train_rllib.py --algo ppo --reward recognition --iterations 50 --num-env-runners 2
+    python agents/train_rllib.py --algo sac --reward grasp --iterations 200 --out agents/runs/rllib-sac
+    ray start --head   # (on the head node; `ray start --address HEAD:6379` on the others)
+    python agents/train_rllib.py --address auto --num-env-runners 32 --iterations 500
+
+The rewards are agents/train_ppo.py's tasks (recognition = {"recognition": 1, "correct": 1} on the
+24 support-set objects, grasp = {"grasp": 1} on raw contacts, ...; 16 touches). Each of the
+--num-env-runners env runners (a Ray actor, one CPU) steps --envs-per-runner episodes in one
+native batch (fistd.agents.rllib); with 0 the driver samples itself. The policy is RLlib's default
+MLP on the flattened observation. Every iteration samples (PPO: --batch env steps; SAC: one
+rollout fragment per runner) and trains, and prints one line. At the end, or at Ctrl-C, the
+algorithm is saved to --out (a directory) with fistd.json beside it, which
+`python agents/evaluate.py --policy rllib:<out>` evaluates like the SB3 agents.
+Needs the extra: pip install '.[ray]'.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from train_ppo import CLIP_RANGE, GAE_LAMBDA, GAMMA, LEARNING_RATE, TASKS, TOUCHES, env_kwargs
+
+# -- hyper-parameters -------------------------------------------------------------------------------
+HIDDEN = [128, 128]  # the MLP on the flattened observation (actor and critic, not shared)
+ENVS_PER_RUNNER = 8  # episodes one env runner steps in one native batch
+PPO_BATCH = 1024  # env steps per PPO update (train_ppo.py: 16 envs x 64)
+PPO_MINIBATCH = 256
+PPO_EPOCHS = 4
+SAC_BATCH = 256  # transitions per SAC gradient step
+SAC_BUFFER = 200_000
+SAC_LEARNING_STARTS = 2_000
+SAC_TAU = 0.005
+
+
+def build_config(
+    algo: str,
+    kw: dict,
+    seed: int = 0,
+    num_env_runners: int = 1,
+    envs_per_runner: int = ENVS_PER_RUNNER,
+    batch: int = PPO_BATCH,
+    learning_starts: int = SAC_LEARNING_STARTS,
+):
+    """The RLlib ``AlgorithmConfig`` of a run (new API stack: RLModule, Learner, EnvRunner) with
+    the env arguments ``kw``; ``batch`` is PPO's, ``learning_starts`` SAC's."""
+    from fistd.agents.rllib import ENV_NAME, env_runner_settings, register
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+
+    register()
+    if algo == "ppo":
+        from ray.rllib.algorithms.ppo import PPOConfig
+
+        config = PPOConfig().training(
+            train_batch_size_per_learner=batch,
+            minibatch_size=min(PPO_MINIBATCH, batch),
+            num_epochs=PPO_EPOCHS,
+            lr=LEARNING_RATE,
+            gamma=GAMMA,
+            lambda_=GAE_LAMBDA,
+            clip_param=CLIP_RANGE,
+            entropy_coeff=0.0,
+        )
+    else:
+        from ray.rllib.algorithms.sac import SACConfig
+
+        config = SACConfig().training(
+            train_batch_size_per_learner=SAC_BATCH,
+            replay_buffer_config={"type": "EpisodeReplayBuffer", "capacity": SAC_BUFFER},
+            num_steps_sampled_before_learning_starts=learning_starts,
+            actor_lr=LEARNING_RATE,
+            critic_lr=LEARNING_RATE,
+            alpha_lr=LEARNING_RATE,
+            gamma=GAMMA,
+            tau=SAC_TAU,
+        )
+    return (
+        config.environment(ENV_NAME, env_config=dict(kw, seed=seed))
+        .env_runners(**env_runner_settings(num_env_runners, envs_per_runner))
+        .learners(num_learners=0)  # one learner in the driver: the 2-core default
+        .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=HIDDEN, head_fcnet_hiddens=[]))
+        .debugging(seed=seed, log_level="ERROR")
+        .reporting(metrics_num_episodes_for_smoothing=100)
+    )
+
+
+def save(algo, out: Path, a: argparse.Namespace, kw: dict, steps: int, wall: float) -> None:
+    """The checkpoint directory and its ``fistd.json`` (what agents/evaluate.py needs)."""
+    import fistd  # noqa: F401
+    import gymnasium as gym
+
+    out = out.resolve()
+    algo.save_to_path(str(out))
+    env = gym.make("fistd/TactileExplore-v0", **kw)
+    keys = list(env.observation_space.spaces)
+    env.close()
+    meta = {
+        "algo": f"rllib-{a.algo.upper()}",
+        "task": a.reward,
+        "seed": a.seed,
+        "env_kwargs": {k: v for k, v in kw.items() if k != "objects"},
+        "objects": list(kw["objects"]),
+        "observation_keys": keys,
+        "timesteps": steps,
+        "iterations": a.iterations,
+        "num_env_runners": a.num_env_runners,
+        "envs_per_runner": a.envs_per_runner,
+        "wall_seconds": round(wall, 1),
+    }
+    (out / "fistd.json").write_text(json.dumps(meta, indent=2))
+    print(f"saved {out} ({steps} env steps, {wall:.0f} s)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
+    p.add_argument("--reward", choices=sorted(TASKS), default="recognition", help="train_ppo.py's tasks")
+    p.add_argument("--num-env-runners", type=int, default=1, help="Ray actors sampling (0: the driver)")
+    p.add_argument("--envs-per-runner", type=int, default=ENVS_PER_RUNNER)
+    p.add_argument("--iterations", type=int, default=10, help="training iterations (sample + update)")
+    p.add_argument("--batch", type=int, default=PPO_BATCH, help="PPO: env steps per iteration")
+    p.add_argument("--learning-starts", type=int, default=SAC_LEARNING_STARTS, help="SAC: steps first")
+    p.add_argument("--address", default=None, help="join this Ray cluster ('auto', HOST:PORT); default local")
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray instance (default all)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--touches", type=int, default=TOUCHES)
+    p.add_argument("--object", default=None, help="train on one object instead of the support set")
+    p.add_argument("--variance", action="store_true", help="observe the variance grid (slower steps)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="checkpoint dir (default agents/runs/rllib-<algo>-<reward>-s<seed>)",
+    )
+    a = p.parse_args(argv)
+    if a.iterations < 1 or a.num_env_runners < 0 or a.envs_per_runner < 1 or a.batch < 1 or a.touches < 1:
+        p.error(
+            "--iterations, --envs-per-runner, --batch and --touches must be positive; --num-env-runners >= 0"
+        )
+    from fistd.agents.training import stop_on_sigterm
+
+    try:
+        from fistd.agents.rllib import require_ray
+
+        ray = require_ray()
+    except ImportError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+    out = a.out or Path(f"agents/runs/rllib-{a.algo}-{a.reward}-s{a.seed}")
+    kw = env_kwargs(a.reward, a.touches, a.object, a.variance)
+    # A local instance by default (object store kept small: a batch is ~0.5 MB, see docs/agents.md);
+    # one already running in this process (a test's) is used as it is, and left running.
+    started = not ray.is_initialized()
+    if started:
+        where = (
+            dict(address=a.address) if a.address else dict(num_cpus=a.num_cpus, object_store_memory=300 << 20)
+        )
+        ray.init(**where, include_dashboard=False, log_to_driver=False)
+    algo = None
+    t0, steps = time.perf_counter(), 0
+    stop_on_sigterm()
+    try:
+        algo = build_config(
+            a.algo, kw, a.seed, a.num_env_runners, a.envs_per_runner, a.batch, a.learning_starts
+        ).build_algo()
+        try:
+            for i in range(1, a.iterations + 1):
+                t = time.perf_counter()
+                r = algo.train()
+                dt = time.perf_counter() - t
+                runners = r.get("env_runners", {})
+                new = int(runners.get("num_env_steps_sampled", 0))
+                steps = int(r.get("num_env_steps_sampled_lifetime", steps + new))
+                learned = r.get("learners", {}).get("__all_modules__", {})
+                trained = int(learned.get("num_env_steps_trained", 0))
+                print(
+                    f"iter {i}/{a.iterations}: {new} env steps sampled ({steps} total), {trained} trained, "
+                    f"{dt:.1f} s, {new / dt:.0f} env steps/s; "
+                    f"episode return {runners.get('episode_return_mean', float('nan')):.3f} "
+                    f"({runners.get('num_episodes', 0)} episodes)",
+                    flush=True,
+                )
+        except KeyboardInterrupt:
+            print("interrupted: saving the policy so far")
+        save(algo, out, a, kw, steps, time.perf_counter() - t0)
+    finally:
+        # Leave no Ray actors behind, whatever happened.
+        if algo is not None:
+            algo.stop()
+        if started:
+            ray.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,151 @@
+"""Ray RLlib: the env creator's flattening and per-runner seeds, one PPO iteration of
+agents/train_rllib.py on a local Ray instance, its checkpoint evaluated, and same-seed runs
+sampling the same episodes. The Ray tests skip without the ``[ray]`` extra."""
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import fistd  # noqa: F401
+import gymnasium as gym
+import numpy as np
+import pytest
+from fistd.agents.rllib import env_creator, flatten_observation
+
+ROOT = Path(__file__).resolve().parents[1]
+HAS_RAY = importlib.util.find_spec("ray") is not None and importlib.util.find_spec("ray.rllib") is not None
+needs_ray = pytest.mark.skipif(not HAS_RAY, reason="ray[rllib] is not installed (pip install '.[ray]')")
+KW = dict(reward={"recognition": 1.0, "correct": 1.0}, max_touches=8, n_max=8, observe_variance=False)
+
+
+def test_creator_flattens_as_gymnasium_does_and_spreads_seeds_over_runners_and_slots():
+    single = env_creator(dict(KW))
+    dict_env = gym.make("fistd/TactileExplore-v0", **KW)
+    space = dict_env.observation_space
+    assert single.observation_space.shape == (gym.spaces.flatdim(space),)
+    obs, _ = dict_env.reset(seed=21)
+    flat, _ = single.reset(seed=21)
+    np.testing.assert_array_equal(flat, gym.spaces.flatten(space, obs))
+    np.testing.assert_array_equal(flatten_observation(obs), flat)
+    np.testing.assert_array_equal(flatten_observation(obs, list(space.spaces)), flat)
+
+    # RLlib resets env runner w's env with seed S + w; slot j then starts from (S + w) * n + j: the
+    # same object, pose and first touch as one env reset with that seed.
+    n = 3
+    firsts = set()
+    action = np.array([0.0, 1.0, 0.1, -0.1], np.float32)
+    for runner_seed in (5, 6):
+        venv = env_creator(dict(KW, num_envs=n, seed=5))
+        assert venv.single_observation_space == single.observation_space
+        _, info = venv.reset(seed=runner_seed)
+        touched, *_ = venv.step(np.tile(action, (n, 1)))
+        for j in range(n):
+            _, ref_info = single.reset(seed=runner_seed * n + j)
+            assert info["object_id"][j] == ref_info["object_id"]
+            np.testing.assert_array_equal(info["object_pose"][j], ref_info["object_pose"])
+            np.testing.assert_array_equal(touched[j], single.step(action)[0])
+            firsts.add((ref_info["object_id"], tuple(ref_info["object_pose"])))
+        venv.close()
+    assert len(firsts) == 2 * n  # six slots, six different first episodes
+
+
+def test_bad_rllib_input_is_reported():
+    from fistd.agents.evaluation import load_policy
+
+    with pytest.raises(ValueError, match="rllib:<checkpoint dir>"):
+        load_policy("nonsense", 8, 0)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "train_rllib.py"), "--reward", "nope"],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2 and "invalid choice: 'nope'" in out.stderr and "recognition" in out.stderr
+    if HAS_RAY:
+        with pytest.raises(FileNotFoundError, match="not an RLlib algorithm checkpoint"):
+            load_policy(f"rllib:{ROOT}", 8, 0)
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    """A small local Ray instance for the module's tests (2 CPUs, 100 MB object store)."""
+    if not HAS_RAY:
+        pytest.skip("ray[rllib] is not installed (pip install '.[ray]')")
+    import ray
+
+    sys.path.insert(0, str(ROOT / "agents"))
+    ray.init(num_cpus=2, object_store_memory=100 << 20, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+    sys.path.remove(str(ROOT / "agents"))
+
+
+@needs_ray
+def test_one_ppo_iteration_trains_saves_and_evaluates(ray_local, tmp_path, capsys):
+    import train_rllib
+    from fistd.agents.evaluation import evaluate, load_policy
+
+    out = tmp_path / "ppo"
+    args = ["--algo", "ppo", "--iterations", "1", "--num-env-runners", "1", "--envs-per-runner", "4"]
+    args += ["--batch", "64", "--touches", "8", "--seed", "3", "--out", str(out)]
+    assert train_rllib.main(args) == 0
+    log = capsys.readouterr().out
+    # 64 steps = 16 per slot = two whole 8-touch episodes in each of the 4 slots; all trained on.
+    assert "iter 1/1: 64 env steps sampled (64 total)" in log, log
+    assert "(8 episodes)" in log and " 0 trained" not in log, log
+    assert (out / "fistd.json").is_file() and ray_local.is_initialized()
+
+    policy = load_policy(f"rllib:{out}", touches=8, seed=0)
+    env = gym.make("fistd/TactileExplore-v0", **policy.env_kwargs)
+    obs, _ = env.reset(seed=0)
+    for _ in range(8):
+        a = policy.act(obs)
+        assert a.shape == (4,) and a.dtype == np.float32 and env.action_space.contains(a)
+        obs, *_ = env.step(a)
+    r = evaluate(f"rllib:{out}", "recognition", touches=8, episodes=2, seed=1_000_000)
+    assert r["policy"] == f"rllib:{out}" and r["episodes"] == 2 and r["mean"]["touches_used"] == 8.0
+    again = evaluate(f"rllib:{out}", "recognition", touches=8, episodes=2, seed=1_000_000)
+    assert again["per_episode"] == r["per_episode"]  # the deterministic policy is deterministic
+
+
+def _first_episodes(seed: int, num_env_runners: int = 2):
+    """The first 16 steps of every slot of every env runner of a fresh PPO algorithm."""
+    import train_rllib
+    from train_ppo import env_kwargs
+
+    kw = env_kwargs("recognition", 8, None, False)
+    algo = train_rllib.build_config("ppo", kw, seed, num_env_runners, 2, batch=64).build_algo()
+    try:
+        per_runner = algo.env_runner_group.foreach_env_runner(
+            lambda r: r.sample(num_timesteps=16, explore=True), local_env_runner=False
+        )
+    finally:
+        algo.stop()
+    return [
+        [
+            (
+                e.get_infos()[0]["object_id"],
+                e.get_infos()[0]["object_pose"],
+                e.get_observations(),
+                e.get_actions(),
+            )
+            for e in episodes
+        ]
+        for episodes in per_runner
+    ]
+
+
+@needs_ray
+def test_same_seed_samples_the_same_episodes_and_runners_differ(ray_local):
+    a, b = _first_episodes(7), _first_episodes(7)
+    assert len(a) == 2 and all(len(r) >= 2 for r in a)  # 2 runners x 2 slots, whole episodes
+    for ra, rb in zip(a, b, strict=True):
+        assert len(ra) == len(rb)
+        for (ida, pa, oa, aa), (idb, pb, ob, ab) in zip(ra, rb, strict=True):
+            assert ida == idb
+            np.testing.assert_array_equal(pa, pb)
+            np.testing.assert_array_equal(oa, ob)
+            np.testing.assert_array_equal(aa, ab)
+    # The two runners' two slots start from four different seeds: four objects or poses.
+    starts = {(i, tuple(p)) for r in a for (i, p, _, _) in r[:2]}
+    assert len(starts) == 4
