@@ -36,6 +36,7 @@ SAC_BATCH = 256  # transitions per SAC gradient step
 SAC_BUFFER = 200_000
 SAC_LEARNING_STARTS = 2_000
 SAC_TAU = 0.005
+LOSSES = ("total_loss", "critic_loss")
 
 
 def build_config(
@@ -127,6 +128,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--learning-starts", type=int, default=SAC_LEARNING_STARTS, help="SAC: steps first")
     p.add_argument("--address", default=None, help="join this Ray cluster ('auto', HOST:PORT); default local")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray instance (default all)")
+    p.add_argument(
+        "--rayon-threads", type=int, default=1, help="threads of each env runner's Rust pool (0: all cores)"
+    )
+    p.add_argument(
+        "--torch-threads", type=int, default=1, help="torch threads of the learner in the driver (default 1)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--touches", type=int, default=TOUCHES)
     p.add_argument("--object", default=None, help="train on one object instead of the support set")
@@ -138,9 +145,14 @@ def main(argv: list[str] | None = None) -> int:
         help="checkpoint dir (default agents/runs/rllib-<algo>-<reward>-s<seed>)",
     )
     a = p.parse_args(argv)
-    if a.iterations < 1 or a.num_env_runners < 0 or a.envs_per_runner < 1 or a.batch < 1 or a.touches < 1:
+    if (
+        min(a.iterations, a.envs_per_runner, a.batch, a.touches, a.torch_threads) < 1
+        or a.num_env_runners < 0
+        or a.rayon_threads < 0
+    ):
         p.error(
-            "--iterations, --envs-per-runner, --batch and --touches must be positive; --num-env-runners >= 0"
+            "--iterations, --envs-per-runner, --batch, --touches and --torch-threads must be positive; "
+            "--num-env-runners and --rayon-threads >= 0"
         )
     from fistd.agents.training import stop_on_sigterm
 
@@ -154,14 +166,22 @@ def main(argv: list[str] | None = None) -> int:
 
     out = a.out or Path(f"agents/runs/rllib-{a.algo}-{a.reward}-s{a.seed}")
     kw = env_kwargs(a.reward, a.touches, a.object, a.variance)
-    # A local instance by default (object store kept small: a batch is ~0.5 MB, see docs/agents.md);
+    # A local instance by default (object store kept small: a batch is ~2 MB, see docs/agents.md);
     # one already running in this process (a test's) is used as it is, and left running.
     started = not ray.is_initialized()
     if started:
         where = (
             dict(address=a.address) if a.address else dict(num_cpus=a.num_cpus, object_store_memory=300 << 20)
         )
-        ray.init(**where, include_dashboard=False, log_to_driver=False)
+        # Each env runner has one CPU: its Rust thread pool gets as many threads (more spin against
+        # the other runners' on the same node; measured in docs/agents.md).
+        threads = {"RAYON_NUM_THREADS": str(a.rayon_threads)} if a.rayon_threads else {}
+        ray.init(**where, runtime_env={"env_vars": threads}, include_dashboard=False, log_to_driver=False)
+    import torch
+
+    # The learner shares the node with the env runners: on 2 busy cores, 2 torch threads made an
+    # update 16x slower than 1 (spinning), measured with a 128x128 MLP at batch 256.
+    torch.set_num_threads(a.torch_threads)
     algo = None
     t0, steps = time.perf_counter(), 0
     stop_on_sigterm()
@@ -177,11 +197,12 @@ def main(argv: list[str] | None = None) -> int:
                 runners = r.get("env_runners", {})
                 new = int(runners.get("num_env_steps_sampled", 0))
                 steps = int(r.get("num_env_steps_sampled_lifetime", steps + new))
-                learned = r.get("learners", {}).get("__all_modules__", {})
-                trained = int(learned.get("num_env_steps_trained", 0))
+                # The learner's main loss (PPO: total_loss, SAC: critic_loss); none before SAC learns.
+                learned = r.get("learners", {}).get("default_policy", {})
+                loss = next((f"{k} {learned[k]:.4g}" for k in LOSSES if k in learned), "no update yet")
                 print(
-                    f"iter {i}/{a.iterations}: {new} env steps sampled ({steps} total), {trained} trained, "
-                    f"{dt:.1f} s, {new / dt:.0f} env steps/s; "
+                    f"iter {i}/{a.iterations}: {new} env steps sampled ({steps} total), {dt:.1f} s, "
+                    f"{new / dt:.0f} env steps/s; {loss}; "
                     f"episode return {runners.get('episode_return_mean', float('nan')):.3f} "
                     f"({runners.get('num_episodes', 0)} episodes)",
                     flush=True,

@@ -92,7 +92,7 @@ def test_one_ppo_iteration_trains_saves_and_evaluates(ray_local, tmp_path, capsy
     log = capsys.readouterr().out
     # 64 steps = 16 per slot = two whole 8-touch episodes in each of the 4 slots; all trained on.
     assert "iter 1/1: 64 env steps sampled (64 total)" in log, log
-    assert "(8 episodes)" in log and " 0 trained" not in log, log
+    assert "(8 episodes)" in log and "total_loss" in log, log
     assert (out / "fistd.json").is_file() and ray_local.is_initialized()
 
     policy = load_policy(f"rllib:{out}", touches=8, seed=0)
