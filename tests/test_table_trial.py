@@ -88,6 +88,11 @@ def test_a_grasp_pointing_up_from_under_the_table_fails_with_the_table_reason(mu
     down = fg.Grasp([0.0, 0.0, 0.3, 0.0, -s, 0.0, s], math.pi / 6)
     assert fg.approach_collision(mug, pose, down) is None
     assert fg.reachable_above_table([up, down, up], mug, pose, bottom) == [down]
+    # pointing down with the grasp centre 5 mm below the table (Alg. 2's depth on a flat object): the
+    # open fingers (tips 4 cm up at π/3) clear it, but closing they pass parallel, tips at the centre
+    low = fg.Grasp([0.0, 0.0, bottom - 0.005, 0.0, -s, 0.0, s], math.pi / 3)
+    assert fg.approach_collision(mug, pose, low, with_object=False) is None
+    assert fg.reachable_above_table([low], mug, pose, bottom) == []
     # today's trial knows no table: the same grasp is simply tried
     assert isinstance(fg.trial(mug, pose, up), fg.TrialResult)
 

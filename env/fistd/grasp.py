@@ -215,10 +215,19 @@ def reachable_above_table(
     object_pose: Sequence[float] | np.ndarray,
     table: float,
 ) -> list[Grasp]:
-    """The grasps (order kept) whose open gripper stays above the table at ``table`` (m) all the way
-    in: a planner that knows its support plane, not the object's hidden side."""
+    """The grasps (order kept) whose gripper stays above the table at ``table`` (m) all the way in,
+    open, and while its fingers close towards their contacts: a planner that knows its support plane,
+    not the object's hidden side."""
     mesh = _mesh(object_id)
-    return [g for g in grasps if approach_collision(mesh, object_pose, g, table, with_object=False) is None]
+    height = _table_height(table)
+    if height is None:
+        raise ValueError("reachable_above_table needs the table's height (m)")
+    return [
+        g
+        for g in grasps
+        if approach_collision(mesh, object_pose, g, height, with_object=False) is None
+        and not _core.grasp_closing_below_table(g, height)
+    ]
 
 
 def _random_pose(rng: np.random.Generator) -> np.ndarray:

@@ -17,8 +17,8 @@ use crate::rng::Rng;
 use crate::sim::gripper::GripperParams;
 use crate::sim::table::{lowest_point, SettleParams, Table, TableScene};
 use crate::sim::table_trial::{
-    approach_collision, gripper_below_table, run_table_trial, TableTrialFailure, TableTrialParams,
-    TableTrialResult, MAX_APPROACH_STEP,
+    approach_collision, closing_below_table, gripper_below_table, run_table_trial, TableTrialFailure,
+    TableTrialParams, TableTrialResult, MAX_APPROACH_STEP,
 };
 use crate::sim::trial::{convex_decomposition, gripper_collides, run_trial, TrialParams, TrialResult};
 
@@ -597,6 +597,29 @@ fn grasp_approach_collision(
     }))
 }
 
+/// Whether a finger of `grasp`, closing from its opening towards its contact (all the way to closed
+/// for a hand-made grasp), dips below a table at `table_height`.
+#[pyfunction]
+#[pyo3(signature = (grasp, table_height, **params))]
+fn grasp_closing_below_table(
+    grasp: &PyGrasp,
+    table_height: f64,
+    params: Option<&Bound<'_, PyDict>>,
+) -> PyResult<bool> {
+    let g = gripper_params(params)?;
+    let table = Table { height: table_height, friction: 0.5 };
+    table.validate()?;
+    let gr = &grasp.inner;
+    crate::ensure_arg!(
+        gr.opening.is_finite() && gr.opening > g.closed_angle() && gr.opening <= g.max_opening,
+        "the grasp's opening must lie in ({:.3}, {:.3}] rad, got {}",
+        g.closed_angle(),
+        g.max_opening,
+        gr.opening
+    );
+    Ok(closing_below_table(&g, &gr.pose, gr.opening, &gr.contacts, &table))
+}
+
 /// `mesh` dropped at `object_pose` onto a table at `table_height` (None: at its lowest point there)
 /// and settled: its resting pose (x, y, z, qx, qy, qz, qw).
 #[pyfunction]
@@ -779,6 +802,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(grasp_table_trial, m)?)?;
     m.add_function(wrap_pyfunction!(grasp_rest_on_table, m)?)?;
     m.add_function(wrap_pyfunction!(grasp_approach_collision, m)?)?;
+    m.add_function(wrap_pyfunction!(grasp_closing_below_table, m)?)?;
     m.add_function(wrap_pyfunction!(_grasp_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(_trial_result_from_state, m)?)?;
     m.add_class::<PyGrasp>()?;

@@ -33,7 +33,7 @@ use crate::error::Result;
 use crate::geometry::pose::{from_parry, to_parry, vec_to_parry};
 use crate::geometry::Pose;
 use crate::objects::ObjectModel;
-use crate::sim::gripper::GripperParams;
+use crate::sim::gripper::{GripperParams, Side};
 use crate::sim::table::{SettleParams, Table, TableScene};
 use crate::sim::trial::{
     build, centre, convex_decomposition, finger_angle, finger_contact, Rig, TrialParams, TRAJECTORY_PERIOD,
@@ -198,12 +198,42 @@ pub struct TableTrialResult {
 
 /// Whether the open gripper (palm and fingers at `opening`) at `grasp_pose` dips below `table`.
 pub fn gripper_below_table(gripper: &GripperParams, grasp_pose: &Pose, opening: f64, table: &Table) -> bool {
-    gripper.boxes(opening).iter().any(|b| {
-        let pose = grasp_pose * b.pose;
-        // the lowest corner of an oriented box: its centre minus the half extents' reach along −z
-        let reach: f64 = (0..3).map(|k| (pose.rotation * Vector3::ith(k, b.half[k])).z.abs()).sum();
-        pose.translation.vector.z - reach < table.height
+    gripper.boxes(opening).iter().any(|b| box_below_table(&(grasp_pose * b.pose), &b.half, table))
+}
+
+/// Largest step (rad) of a finger's closing sweep in [`closing_below_table`].
+const CLOSING_STEP: f64 = 0.02;
+
+/// Whether a finger, closing from `opening` towards where it should touch the object (`contacts`,
+/// world, `+y` finger first; a non-finite contact: all the way to the closed angle), dips below
+/// `table` on its way: the check a planner that knows its support plane can make before a trial.
+pub fn closing_below_table(
+    gripper: &GripperParams,
+    grasp_pose: &Pose,
+    opening: f64,
+    contacts: &[Point3<f64>; 2],
+    table: &Table,
+) -> bool {
+    Side::BOTH.iter().zip(contacts).any(|(&side, c)| {
+        let local = grasp_pose.inverse_transform_point(c);
+        let stop = (c.coords.iter().all(|v| v.is_finite()))
+            .then(|| gripper.sweep_angle(side, opening, &local))
+            .flatten()
+            .unwrap_or_else(|| gripper.closed_angle());
+        let n = ((opening - stop) / CLOSING_STEP).ceil().max(1.0) as usize;
+        (0..=n).any(|k| {
+            let theta = opening - (opening - stop) * k as f64 / n as f64;
+            let b = gripper.finger_box(side, theta);
+            box_below_table(&(grasp_pose * b.pose), &b.half, table)
+        })
     })
+}
+
+/// Whether an oriented box (its centre pose in the world and half extents) dips below `table`.
+fn box_below_table(pose: &Pose, half: &Vector3<f64>, table: &Table) -> bool {
+    // the lowest corner: the centre minus the half extents' reach along −z
+    let reach: f64 = (0..3).map(|k| (pose.rotation * Vector3::ith(k, half[k])).z.abs()).sum();
+    pose.translation.vector.z - reach < table.height
 }
 
 /// The first collision of the open gripper on its way in to `grasp_pose` from `distance` back along
