@@ -152,3 +152,25 @@ fn bad_table_trial_arguments_are_rejected() {
     assert!(run(&ok, &Table { height: f64::INFINITY, friction: 0.5 }, FRAC_PI_6).is_err());
     assert_eq!(TableTrialParams::default().closing_force(), 3.0 / 0.08);
 }
+
+#[test]
+fn a_resting_object_placed_stays_put_and_closing_fingers_are_checked_against_the_table() {
+    use _core::sim::table::{SettleParams, TableScene};
+    use _core::sim::table_trial::closing_below_table;
+    let (pose, table) = on_table();
+    let mut scene = TableScene::place(&block(0.2), &pose, &table, SettleParams::default()).unwrap();
+    assert!(scene.settle());
+    let moved = (scene.object_pose().translation.vector - pose.translation.vector).norm();
+    assert!(moved < 2e-4, "a resting block placed moved {moved} m");
+    // from above with the grasp centre 5 mm below the table: open at π/3 the fingertips are 3.5 cm
+    // up, but closing to the closed angle they pass parallel, tips at the grasp centre
+    let g = _core::sim::gripper::GripperParams::default();
+    let nowhere = [nalgebra::Point3::new(f64::NAN, f64::NAN, f64::NAN); 2];
+    let low = from_above(-0.005);
+    assert!(closing_below_table(&g, &low, std::f64::consts::FRAC_PI_3, &nowhere, &table));
+    assert!(!_core::sim::table_trial::gripper_below_table(&g, &low, std::f64::consts::FRAC_PI_3, &table));
+    // contacts on the block's sides 1 cm up stop the fingers before they get low
+    let high = from_above(0.01);
+    let sides = [nalgebra::Point3::new(0.0, 0.02, 0.012), nalgebra::Point3::new(0.0, -0.02, 0.012)];
+    assert!(!closing_below_table(&g, &high, FRAC_PI_6, &sides, &table));
+}

@@ -80,6 +80,15 @@ impl TableScene {
     /// `object` held at `pose` (translated straight up or down so its lowest point is [`DROP_GAP`]
     /// above the table) and released: call [`settle`](Self::settle) to let it come to rest.
     pub fn drop(object: &ObjectModel, pose: &Pose, table: &Table, settle: SettleParams) -> Result<Self> {
+        let mut start = *pose;
+        start.translation.vector.z += table.height + DROP_GAP - lowest_point(&object.mesh, pose);
+        Self::place(object, &start, table, settle)
+    }
+
+    /// `object` released at `pose` exactly as given, e.g. a pose it already rests in (a drop would
+    /// lift it by the gap between its mesh and its convex parts, and a ball would roll off on
+    /// landing): call [`settle`](Self::settle) to let it come to rest.
+    pub fn place(object: &ObjectModel, pose: &Pose, table: &Table, settle: SettleParams) -> Result<Self> {
         table.validate()?;
         ensure_arg!(
             settle.dt > 0.0 && settle.dt <= 0.02 && settle.max_time >= 0.0 && settle.rest_time >= 0.0,
@@ -93,14 +102,12 @@ impl TableScene {
             RigidBodyBuilder::fixed().translation(PVector::new(0.0, 0.0, table.height as f32)),
             ColliderBuilder::halfspace(nalgebra::Unit::new_unchecked(PVector::Z)).friction(mu),
         );
-        let mut start = *pose;
-        start.translation.vector.z += table.height + DROP_GAP - lowest_point(&object.mesh, pose);
         let i = object.inertia;
         let inertia = PMatrix::from_cols_array(&std::array::from_fn(|k| i[(k % 3, k / 3)] as f32));
         let mprops = MassProperties::with_inertia_matrix(PVector::ZERO, object.mass as f32, inertia);
         let (body, _) = world.insert(
             RigidBodyBuilder::dynamic()
-                .pose(to_parry(&start))
+                .pose(to_parry(pose))
                 .additional_mass_properties(mprops)
                 .can_sleep(false),
             ColliderBuilder::new(convex_decomposition(&object.mesh)).density(0.0).friction(mu),

@@ -4,8 +4,8 @@
 //! [`crate::sim::trial`] holds the object still while the fingers close and then lets gravity act on
 //! it; here the object rests free on a [`Table`] throughout, as it would in V-Rep or on a bench:
 //!
-//! 1. **settle**: the object, dropped at its given pose onto the table, comes to rest (a resting pose
-//!    barely moves); the grasp pose moves with it, `grasp' = rest · pose⁻¹ · grasp`;
+//! 1. **settle**: the object, released at its given pose on the table (not dropped: a resting pose
+//!    stays put), comes to rest; the grasp pose moves with it, `grasp' = rest · pose⁻¹ · grasp`;
 //! 2. **approach**: the open gripper comes in along its approach axis (grasp frame `-x`) from
 //!    [`TableTrialParams::approach_distance`] back; its palm and finger boxes are swept in steps of
 //!    at most 5 mm, the grasp pose included, against the table plane and the object's convex parts,
@@ -317,7 +317,7 @@ pub fn run_table_trial(
     // (1) settle, carrying the grasp along
     let rest_pose = if params.settle_time > 0.0 {
         let settle = SettleParams { dt: p.dt, max_time: params.settle_time, ..Default::default() };
-        let mut scene = TableScene::drop(object, object_pose, table, settle)?;
+        let mut scene = TableScene::place(object, object_pose, table, settle)?;
         scene.settle();
         scene.object_pose()
     } else {
