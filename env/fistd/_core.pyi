@@ -295,7 +295,8 @@ def grasp_rest_on_table(
     object_pose: Pose7,
     table_height: float | None = None,
     friction: float = 0.5,
-    max_time: float = 3.0,
+    max_time: float = 5.0,
+    rest_time: float = 0.5,
 ) -> list[float]: ...
 def grasp_collides(
     mesh: Mesh, object_pose: Pose7, grasp: Grasp, table_height: float | None = None, **params: Any

@@ -125,15 +125,19 @@ def rest_on_table(
     object_pose: Sequence[float] | np.ndarray,
     table: bool | float = True,
     friction: float = 0.5,
-    max_time: float = 3.0,
+    max_time: float = 5.0,
+    rest_time: float = 0.5,
 ) -> np.ndarray:
     """The object dropped at ``object_pose`` onto a table (``True``: at its lowest point there, or a
-    height in m) and left to settle for at most ``max_time`` s: its resting pose, 7 floats."""
+    height in m) and left to settle until it has been still for ``rest_time`` s (a rocking object is
+    still for a moment at each turn), at most ``max_time`` s: its resting pose, 7 floats."""
     if table is False:
         raise ValueError("rest_on_table needs a table: True (at the object's lowest point) or a height in m")
     mesh = _mesh(object_id)
     height = _table_height(table)
-    rest = _core.grasp_rest_on_table(mesh, _pose(object_pose), height, float(friction), float(max_time))
+    rest = _core.grasp_rest_on_table(
+        mesh, _pose(object_pose), height, float(friction), float(max_time), float(rest_time)
+    )
     return np.asarray(rest, dtype=np.float64)
 
 

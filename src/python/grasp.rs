@@ -623,7 +623,8 @@ fn grasp_closing_below_table(
 /// `mesh` dropped at `object_pose` onto a table at `table_height` (None: at its lowest point there)
 /// and settled: its resting pose (x, y, z, qx, qy, qz, qw).
 #[pyfunction]
-#[pyo3(signature = (mesh, object_pose, table_height = None, friction = 0.5, max_time = 3.0))]
+#[pyo3(signature = (mesh, object_pose, table_height = None, friction = 0.5, max_time = 5.0, rest_time = 0.5))]
+#[allow(clippy::too_many_arguments)]
 fn grasp_rest_on_table(
     py: Python<'_>,
     mesh: &PyMesh,
@@ -631,11 +632,13 @@ fn grasp_rest_on_table(
     table_height: Option<f64>,
     friction: f64,
     max_time: f64,
+    rest_time: f64,
 ) -> PyResult<Vec<f64>> {
     let pose = from_array(&object_pose)?;
     let table = table_at(mesh, &pose, table_height, friction)?;
     let model = mesh.model.clone();
-    let settle = SettleParams { max_time, ..Default::default() };
+    // a rocking object is still for a moment at each turn: ask for half a second of stillness
+    let settle = SettleParams { max_time, rest_time, ..Default::default() };
     let rest = detached(py, || -> Result<_> {
         let mut scene = TableScene::drop(&model, &pose, &table, settle)?;
         scene.settle();
