@@ -15,6 +15,7 @@ runner, 16 touches, the support set, variance off) on a local Ray instance and m
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -63,7 +64,14 @@ def main() -> None:
     torch.set_num_threads(1)  # the learner in the driver, as agents/train_rllib.py runs it
 
     kw = env_kwargs(a.reward, 16, None, False)
-    print(f"bare env, {a.envs_per_runner} slots, one process: {bare_rate(kw, a.envs_per_runner, 4):.0f} /s")
+    if a.rayon_threads[0]:
+        # The bare env with the runners' pool size (read when the pool starts, at the first step).
+        os.environ["RAYON_NUM_THREADS"] = str(a.rayon_threads[0])
+    print(
+        f"bare env, {a.envs_per_runner} slots, one process, "
+        f"RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'unset')}: "
+        f"{bare_rate(kw, a.envs_per_runner, 4):.0f} /s"
+    )
     for threads in a.rayon_threads:
         ray.init(
             num_cpus=max(2, max(a.runners)),

@@ -50,8 +50,16 @@ def test_creator_flattens_as_gymnasium_does_and_spreads_seeds_over_runners_and_s
     assert len(firsts) == 2 * n  # six slots, six different first episodes
 
 
-def test_bad_rllib_input_is_reported():
+def test_bad_rllib_input_is_reported(monkeypatch):
     from fistd.agents.evaluation import load_policy
+    from fistd.agents.rllib import require_ray
+
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "ray", None)  # as if ray were not installed
+        with pytest.raises(ImportError, match=r"pip install '\.\[ray\]'"):
+            require_ray()
+        with pytest.raises(ImportError, match="Ray RLlib is not installed"):
+            load_policy("rllib:/nowhere", 8, 0)
 
     with pytest.raises(ValueError, match="rllib:<checkpoint dir>"):
         load_policy("nonsense", 8, 0)
