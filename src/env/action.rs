@@ -47,7 +47,31 @@ pub fn across(u: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
 /// across `u` (clipped to the unit disc, scaled by [`AIM_SHARE`]·R) shifts the line; the probe
 /// enters the sphere on the `u` side and travels along −u.
 pub fn poke(a: &[f64], centre: &Point3<f64>, radius: f64) -> PokeMotion {
-    let u = spherical(PI * a[0], FRAC_PI_2 * a[1]);
+    poke_from(spherical(PI * a[0], FRAC_PI_2 * a[1]), a, centre, radius)
+}
+
+/// [`poke`] over a table: a probe centre cannot go below `floor` (a probe radius above the table
+/// top), so pokes come from above. An approach side below the horizon is mirrored above it (the
+/// action keeps its meaning for every side above), and a poke whose entry point still lies below
+/// the floor (a low aim) starts farther back along its line, at the floor's height: it travels
+/// outside the workspace until it would meet the table, as a real probe aimed there would.
+pub fn poke_above(a: &[f64], centre: &Point3<f64>, radius: f64, floor: f64) -> PokeMotion {
+    let mut u = spherical(PI * a[0], FRAC_PI_2 * a[1]);
+    u.z = u.z.abs();
+    let mut m = poke_from(u, a, centre, radius);
+    if m.start.z < floor {
+        if u.z > 1e-9 {
+            let back = (floor - m.start.z) / u.z;
+            m.start += u * back;
+            m.length += back;
+        } else {
+            m.start.z = floor;
+        }
+    }
+    m
+}
+
+fn poke_from(u: Vector3<f64>, a: &[f64], centre: &Point3<f64>, radius: f64) -> PokeMotion {
     let (e1, e2) = across(&u);
     let mut aim = nalgebra::Vector2::new(a[2], a[3]);
     if aim.norm() > 1.0 {
@@ -97,6 +121,32 @@ mod tests {
         // No aim offset: the poke goes through the centre.
         let m = poke(&[0.5, 0.25, 0.0, 0.0], &c, 0.2);
         assert!(((m.start + m.direction * 0.2) - c).norm() < 1e-12);
+    }
+
+    #[test]
+    fn pokes_over_a_table_come_from_above_it() {
+        let c = Point3::origin();
+        let floor = -0.05;
+        let mut rng = crate::rng::Rng::new(3);
+        for _ in 0..500 {
+            let a: Vec<f64> = (0..4).map(|_| rng.uniform_range(-1.0, 1.0)).collect();
+            let m = poke_above(&a, &c, 0.2, floor);
+            assert!(m.start.z >= floor - 1e-12 && m.direction.z <= 1e-12, "{m:?}");
+            // the mirror image of a side below the horizon is the poke from above
+            let mut mirrored = a.clone();
+            mirrored[1] = mirrored[1].abs();
+            let above = poke(&mirrored, &c, 0.2);
+            if above.start.z >= floor {
+                assert!(
+                    (above.start - m.start).norm() < 1e-12 && (above.direction - m.direction).norm() < 1e-12
+                );
+            } else {
+                // started farther back on the same line, reaching the floor where the sphere did
+                let t = m.direction.dot(&(above.start - m.start));
+                assert!((m.start + m.direction * t - above.start).norm() < 1e-9);
+                assert!((m.length - above.length - t).abs() < 1e-9);
+            }
+        }
     }
 
     #[test]

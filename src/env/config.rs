@@ -40,6 +40,43 @@ impl ActionMode {
     }
 }
 
+/// An object resting on a table instead of fixed in space (issue 16; the paper's future work,
+/// Section V).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TableOptions {
+    /// Friction coefficient of table and object (0.5: wood or plastic on laminate).
+    pub friction: f64,
+    /// `Some`: the object is a dynamic body that a touch pushes (it may slide or topple); `None`:
+    /// it stays where it settled.
+    pub push: Option<TouchPush>,
+}
+
+impl Default for TableOptions {
+    fn default() -> Self {
+        Self { friction: 0.5, push: None }
+    }
+}
+
+/// How hard a touch presses on a movable object.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TouchPush {
+    /// The probe's largest contact force along the surface normal, N. 0.5 N is a firm fingertip
+    /// tap; light-touch skins such as the paper's triboelectric sensor register well below it.
+    pub force: f64,
+    /// How far the probe travels past first contact while it presses (m): an object that gives
+    /// way moves this far under the force, then coasts to rest against friction.
+    pub depth: f64,
+}
+
+/// The longest a press lasts (s), however little the object gives way.
+pub const MAX_PRESS_TIME: f64 = 0.2;
+
+impl Default for TouchPush {
+    fn default() -> Self {
+        Self { force: 0.5, depth: 0.002 }
+    }
+}
+
 /// Everything that shapes an episode.
 #[derive(Clone, Debug)]
 pub struct ExploreConfig {
@@ -77,6 +114,8 @@ pub struct ExploreConfig {
     pub confidence_threshold: Option<f64>,
     /// The tactile sensor's noise (exact by default).
     pub sensor_noise: SensorNoise,
+    /// A table under the object (`None`: the object is fixed in space, the paper's setting).
+    pub table: Option<TableOptions>,
 }
 
 impl Default for ExploreConfig {
@@ -98,6 +137,7 @@ impl Default for ExploreConfig {
             grasp: GraspPlanParams::default(),
             confidence_threshold: None,
             sensor_noise: SensorNoise::default(),
+            table: None,
         }
     }
 }
@@ -148,6 +188,25 @@ impl ExploreConfig {
             );
         }
         self.sensor_noise.validate()?;
+        if let Some(t) = &self.table {
+            ensure_arg!(
+                t.friction.is_finite() && t.friction >= 0.0,
+                "table_friction must be finite and >= 0, got {}",
+                t.friction
+            );
+            if let Some(p) = &t.push {
+                ensure_arg!(
+                    p.force.is_finite() && p.force >= 0.0,
+                    "touch_force must be a finite number of newtons >= 0, got {}",
+                    p.force
+                );
+                ensure_arg!(
+                    p.depth.is_finite() && (0.0..=0.05).contains(&p.depth),
+                    "touch_depth must be in [0, 0.05] m, got {}",
+                    p.depth
+                );
+            }
+        }
         self.grasp.validate()
     }
 

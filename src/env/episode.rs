@@ -20,6 +20,7 @@ use crate::recognition::classifier::{IncrementalClassifier, TriangleNet};
 use crate::recognition::support::SupportSet;
 use crate::render::{draw, Frame, RenderOptions, SceneView};
 use crate::rng::Rng;
+use crate::sim::table::{SettleParams, Table, TableScene};
 use crate::sim::{Contact, Probe, TactileWorld};
 
 /// The result of one step.
@@ -61,6 +62,10 @@ struct Episode {
     over: bool,
     /// The sensor noise's own stream (drawn only by a noisy sensor).
     noise_rng: Rng,
+    /// The table and the dynamic object on it, when touches push the object.
+    scene: Option<TableScene>,
+    /// The object's centre of mass at reset (world).
+    start_centre: Point3<f64>,
 }
 
 /// The classifier of the recognition terms and each candidate's class index in it.
@@ -229,13 +234,39 @@ impl ExploreEnv {
         })?;
         let mut rng = Rng::new(seed);
         let rotation = if self.config.random_rotation { rng.rotation() } else { UnitQuaternion::identity() };
-        let offset = rng.in_ball(self.config.max_offset);
-        let pose: Pose = Isometry3::from_parts(Translation3::from(CENTRE.coords + offset), rotation);
+        let mut offset = rng.in_ball(self.config.max_offset);
+        let mut pose: Pose = Isometry3::from_parts(Translation3::from(CENTRE.coords + offset), rotation);
+        let mut scene = None;
+        let mut table_height = None;
+        if let Some(t) = &self.config.table {
+            // Dropped in the drawn orientation, the object settles on a face; then the scene moves so
+            // that its centre of mass is at the drawn horizontal offset, level with the workspace
+            // centre (the workspace is sized about the centre of mass), the table top below it.
+            offset.z = 0.0;
+            let table = Table { height: 0.0, friction: t.friction };
+            let mut s = TableScene::drop(&assets.model, &pose, &table, SettleParams::default())?;
+            s.settle();
+            let rest = s.object_pose().translation.vector;
+            s.translate(&(CENTRE.coords + offset - rest));
+            pose = s.object_pose();
+            table_height = Some(s.table_height());
+            scene = t.push.is_some().then_some(s);
+        }
+        let floor = table_height.map(|h| h + self.config.probe_radius);
         let probe_at = match self.config.action_mode {
             ActionMode::Poke => CENTRE + nalgebra::Vector3::z() * self.workspace_radius,
-            ActionMode::Move => CENTRE + rng.on_sphere() * self.workspace_radius,
+            ActionMode::Move => loop {
+                // on the sphere, above the table (the table top is below the centre, so this ends)
+                let p = CENTRE + rng.on_sphere() * self.workspace_radius;
+                if floor.is_none_or(|f| p.z >= f) {
+                    break p;
+                }
+            },
         };
-        let world = TactileWorld::new(assets.shape.clone(), pose, self.config.probe_radius, probe_at);
+        let mut world = TactileWorld::new(assets.shape.clone(), pose, self.config.probe_radius, probe_at);
+        if let Some(h) = table_height {
+            world = world.with_table(h);
+        }
         self.episode = Some(Episode {
             object,
             world,
@@ -254,6 +285,8 @@ impl ExploreEnv {
             touches: 0,
             over: false,
             noise_rng: Rng::new(seed ^ 0x006e_6f69_7365),
+            scene,
+            start_centre: Point3::from(pose.translation.vector),
         });
         Ok(self.observe())
     }
@@ -297,15 +330,23 @@ impl ExploreEnv {
         let ep = self.episode.as_mut().expect("checked above");
         let assets = &self.objects[ep.object];
         let mut from = ep.world.probe_position();
+        let floor = ep.world.probe_floor();
         let (touched, mut free) = match mode {
             ActionMode::Poke => {
-                let m = action::poke(&a, &CENTRE, r);
+                let m = match floor {
+                    Some(f) => action::poke_above(&a, &CENTRE, r, f),
+                    None => action::poke(&a, &CENTRE, r),
+                };
                 from = m.start;
                 let res = self.probe.poke(&mut ep.world, &m.start, &m.direction, m.length)?;
                 (res.contact.into_iter().collect::<Vec<_>>(), res.free)
             }
             ActionMode::Move => {
-                let d = action::displacement(&a, max_step, &ep.world.probe_position(), &CENTRE, r);
+                let probe = ep.world.probe_position();
+                let mut d = action::displacement(&a, max_step, &probe, &CENTRE, r);
+                if let Some(f) = floor {
+                    d.z = d.z.max(f - probe.z); // not into the table
+                }
                 let res = self.probe.move_and_slide(&mut ep.world, &d)?;
                 (res.contacts, res.free)
             }
@@ -348,6 +389,8 @@ impl ExploreEnv {
             correct = is_strict_argmax(probs, class);
             terminated = self.config.confidence_threshold.is_some_and(|c| confidence.1 >= c);
         }
+        // A movable object is pushed where the probe last truly touched it, along the normal.
+        let pushed_at = touched.as_ref().unwrap_or(&contacts).last().copied();
         let before = assets.coverage.share(&ep.coverage);
         let to_object = ep.world.object_pose().inverse();
         for c in touched.as_ref().unwrap_or(&contacts) {
@@ -360,6 +403,13 @@ impl ExploreEnv {
         ep.cloud.contacts.extend(contacts);
         ep.cloud.free.extend(free);
         ep.path.push([from, ep.world.probe_position()]);
+        if let (Some(scene), Some(c), Some(push)) =
+            (&mut ep.scene, pushed_at, self.config.table.and_then(|t| t.push))
+        {
+            // force and depth were validated with the config: the press cannot fail
+            scene.press(&c.point, &(-c.normal * push.force), push.depth, super::config::MAX_PRESS_TIME)?;
+            ep.world.set_object_pose(scene.object_pose());
+        }
         ep.touches += 1;
         let truncated = ep.touches >= self.config.max_touches;
         ep.over = truncated || terminated;
@@ -414,6 +464,17 @@ impl ExploreEnv {
     pub fn object(&self) -> Result<(usize, Pose)> {
         let ep = self.episode()?;
         Ok((ep.object, *ep.world.object_pose()))
+    }
+
+    /// How far (m) the object's centre of mass has moved since reset (0 unless it is movable).
+    pub fn object_displacement(&self) -> Result<f64> {
+        let ep = self.episode()?;
+        Ok((Point3::from(ep.world.object_pose().translation.vector) - ep.start_centre).norm())
+    }
+
+    /// The table top's height (world z) when the object rests on a table.
+    pub fn table_height(&self) -> Result<Option<f64>> {
+        Ok(self.episode()?.world.table_height())
     }
 
     /// Everything sensed this episode (world metres).

@@ -15,6 +15,7 @@ use super::batch::ExploreBatchCore;
 use super::grasp::{PyGrasp, PyTrialResult};
 use super::mesh::PyMesh;
 use crate::env::assets::{ycb_assets, ObjectAssets};
+use crate::env::config::{TableOptions, TouchPush};
 use crate::env::{
     ActionMode, ExploreBatch, ExploreConfig, ExploreEnv, Observation, RewardKind, RewardSpec, SensorNoise,
 };
@@ -131,7 +132,8 @@ impl ExploreCore {
     #[pyo3(signature = (objects, ycb_dir=None, action_mode="poke", reward=None, probe_radius=0.005,
         max_touches=32, n_max=256, max_offset=0.02, random_rotation=true, workspace_radius=None,
         max_step=0.01, coverage_radius=0.01, observe_variance=true, variance_grid=16,
-        grasp_source="ugpis", classifier_weights=None, confidence_threshold=None, contact_noise=None))]
+        grasp_source="ugpis", classifier_weights=None, confidence_threshold=None, contact_noise=None,
+        table=false, movable=false, table_friction=0.5, touch_force=0.5, touch_depth=0.002))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -153,7 +155,22 @@ impl ExploreCore {
         classifier_weights: Option<PathBuf>,
         confidence_threshold: Option<f64>,
         contact_noise: Option<(f64, f64, f64)>,
+        table: bool,
+        movable: bool,
+        table_friction: f64,
+        touch_force: f64,
+        touch_depth: f64,
     ) -> PyResult<Self> {
+        if movable && !table {
+            return Err(invalid_arg!(
+                "movable=True needs table=True: the object rests on the table it slides on"
+            )
+            .into());
+        }
+        let table = table.then_some(TableOptions {
+            friction: table_friction,
+            push: movable.then_some(TouchPush { force: touch_force, depth: touch_depth }),
+        });
         let sensor_noise =
             contact_noise.map_or_else(SensorNoise::default, |(position, degrees, miss_rate)| SensorNoise {
                 position,
@@ -179,6 +196,7 @@ impl ExploreCore {
             grasp: GraspPlanParams { source: GraspSource::parse(grasp_source)?, ..Default::default() },
             confidence_threshold,
             sensor_noise,
+            table,
             ..Default::default()
         };
         config.validate()?;
@@ -285,6 +303,12 @@ impl ExploreCore {
         let (i, p) = self.env.object()?;
         let n = self.env.tactile_cloud()?.contacts.len();
         Ok((self.ids[i].clone(), pose::to_array(&p), n, self.env.coverage()?))
+    }
+
+    /// `(table_height, object_displacement)`: the table top's height (m, world z; None without a
+    /// table) and how far the object's centre has moved since reset (m).
+    fn table_state(&self) -> PyResult<(Option<f64>, f64)> {
+        Ok((self.env.table_height()?, self.env.object_displacement()?))
     }
 
     /// After the last step with `reward="grasp"`: a dict with `source`, `cloud_points`,

@@ -87,7 +87,13 @@ impl Probe {
         let dir = dir.try_normalize(1e-12).ok_or_else(|| {
             crate::invalid_arg!("poke direction must be a non-zero finite vector, got {dir:?}")
         })?;
-        let travelled = world.cast_probe(start, &dir, max_dist).unwrap_or(max_dist);
+        // A table stops the probe a probe radius above its top (it senses no object there).
+        let limit = match world.probe_floor() {
+            Some(floor) if dir.z < 0.0 => ((floor - start.z) / dir.z).clamp(0.0, max_dist),
+            Some(floor) if start.z < floor => 0.0,
+            _ => max_dist,
+        };
+        let travelled = world.cast_probe(start, &dir, limit).unwrap_or(limit);
         let end = start + dir * travelled;
         world.set_probe_position(end);
         let spacing = 2.0 * world.probe_radius();
@@ -129,6 +135,9 @@ impl Probe {
                 }
                 let n = (q - s.point).try_normalize(1e-12).unwrap_or_else(|| -step.normalize());
                 q = s.point + n * (r + 0.25 * self.skin);
+            }
+            if let Some(floor) = world.probe_floor() {
+                q.z = q.z.max(floor); // slides on the table top
             }
             if world.closest_point(&q).distance < r - 0.5 * self.skin {
                 break; // Wedged: stay where the probe last was free rather than penetrate.

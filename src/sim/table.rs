@@ -53,11 +53,21 @@ pub struct SettleParams {
     pub rest_spin: f64,
     /// ... for this long (s).
     pub rest_time: f64,
+    /// Angular damping of the object (1/s): rapier has no rolling resistance, so without it a
+    /// mug on its side rocks, and a can rolls, for ever.
+    pub angular_damping: f64,
 }
 
 impl Default for SettleParams {
     fn default() -> Self {
-        Self { dt: 1.0 / 200.0, max_time: 3.0, rest_speed: 2e-3, rest_spin: 2e-2, rest_time: 0.05 }
+        Self {
+            dt: 1.0 / 200.0,
+            max_time: 2.0,
+            rest_speed: 5e-3,
+            rest_spin: 0.1,
+            rest_time: 0.1,
+            angular_damping: 5.0,
+        }
     }
 }
 
@@ -66,12 +76,25 @@ pub fn lowest_point(mesh: &TriMesh, pose: &Pose) -> f64 {
     mesh.vertices().iter().map(|v| (pose * v).z).fold(f64::INFINITY, f64::min)
 }
 
+/// rapier's tolerances are scaled to a 1 m length unit (5 mm allowed penetration, 2 cm contact
+/// prediction, manifolds recycled over 5 cm): at the scale of a mug they make resting contacts
+/// jitter for seconds. A 10 cm unit, and fresh manifolds every step, let objects come to rest.
+pub fn scale_for_tabletop(p: &mut rapier3d::prelude::IntegrationParameters) {
+    p.length_unit = 0.1;
+    p.contact_recycling = false;
+}
+
 /// A table and an object on it, simulated.
 pub struct TableScene {
     world: PhysicsWorld,
+    table: RigidBodyHandle,
     object: RigidBodyHandle,
     settle: SettleParams,
 }
+
+/// The table slab's half side and half thickness (m): far wider than any workspace.
+const TABLE_HALF_SIDE: f32 = 20.0;
+const TABLE_HALF_THICKNESS: f32 = 0.5;
 
 /// Gap (m) between the table and the object's lowest point when it is dropped.
 const DROP_GAP: f64 = 1e-3;
@@ -88,10 +111,15 @@ impl TableScene {
         let mut world = PhysicsWorld::new();
         world.gravity = PVector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = settle.dt as f32;
+        scale_for_tabletop(&mut world.integration_parameters);
         let mu = table.friction as f32;
-        world.insert(
+        // A thick slab rather than a half-space: rapier's compound-versus-half-space contacts
+        // jitter (a VHACD mug never came to rest on one), its box contacts do not.
+        let (table_body, _) = world.insert(
             RigidBodyBuilder::fixed().translation(PVector::new(0.0, 0.0, table.height as f32)),
-            ColliderBuilder::halfspace(nalgebra::Unit::new_unchecked(PVector::Z).into()).friction(mu),
+            ColliderBuilder::cuboid(TABLE_HALF_SIDE, TABLE_HALF_SIDE, TABLE_HALF_THICKNESS)
+                .translation(PVector::new(0.0, 0.0, -TABLE_HALF_THICKNESS))
+                .friction(mu),
         );
         let mut start = *pose;
         start.translation.vector.z += table.height + DROP_GAP - lowest_point(&object.mesh, pose);
@@ -102,10 +130,11 @@ impl TableScene {
             RigidBodyBuilder::dynamic()
                 .pose(to_parry(&start))
                 .additional_mass_properties(mprops)
+                .angular_damping(settle.angular_damping as f32)
                 .can_sleep(false),
             ColliderBuilder::new(convex_decomposition(&object.mesh)).density(0.0).friction(mu),
         );
-        Ok(Self { world, object: body, settle })
+        Ok(Self { world, table: table_body, object: body, settle })
     }
 
     /// The object's pose (object frame to world).
@@ -113,8 +142,24 @@ impl TableScene {
         from_parry(self.world.bodies[self.object].position())
     }
 
-    /// Simulates until the object is at rest or [`SettleParams::max_time`] has passed; returns
-    /// whether it came to rest.
+    /// The table top's height (world z).
+    pub fn table_height(&self) -> f64 {
+        f64::from(self.world.bodies[self.table].translation().z)
+    }
+
+    /// Moves table and object together by `shift` (the scene is translation invariant, so this
+    /// changes nothing in how it evolves).
+    pub fn translate(&mut self, shift: &Vector3<f64>) {
+        let d = vec_to_parry(shift);
+        for h in [self.table, self.object] {
+            let body = &mut self.world.bodies[h];
+            let moved = body.translation() + d;
+            body.set_translation(moved, false);
+        }
+    }
+
+    /// Simulates until the object is at rest or [`SettleParams::max_time`] has passed, then holds
+    /// it still; returns whether it came to rest by itself.
     pub fn settle(&mut self) -> bool {
         let s = self.settle;
         let (max_steps, rest_steps) =
@@ -127,31 +172,60 @@ impl TableScene {
                 body.linvel().length() < s.rest_speed as f32 && body.angvel().length() < s.rest_spin as f32;
             slow = if still { slow + 1 } else { 0 };
             if slow > rest_steps {
+                self.hold_still();
                 return true;
             }
         }
+        self.hold_still();
+
         false
     }
 
-    /// Pushes the object for `duration` seconds with `force` (world, N) applied at `point` (world,
-    /// on its surface; the point moves with the object), then lets it settle. Returns whether it
-    /// came to rest.
-    pub fn push(&mut self, point: &Point3<f64>, force: &Vector3<f64>, duration: f64) -> Result<bool> {
+    /// Zeroes the object's velocity: at rest it stops the solver's residual jitter from creeping
+    /// it along; after [`SettleParams::max_time`] it ends a slow rocking that damping has not.
+    fn hold_still(&mut self) {
+        let body = &mut self.world.bodies[self.object];
+        body.set_linvel(PVector::ZERO, false);
+        body.set_angvel(PVector::ZERO, false);
+    }
+
+    /// A touch: the probe presses on the object at `point` (world, on its surface; the point moves
+    /// with the object) with `force` (world, N) until that point has moved `depth` metres along
+    /// the force (the probe's travel past first contact; a moving object then leaves it) or
+    /// `max_time` seconds have passed; then the object settles. Static friction may hold it still.
+    /// Returns whether it came to rest.
+    pub fn press(
+        &mut self,
+        point: &Point3<f64>,
+        force: &Vector3<f64>,
+        depth: f64,
+        max_time: f64,
+    ) -> Result<bool> {
         ensure_arg!(
-            duration.is_finite() && duration >= 0.0 && force.iter().all(|f| f.is_finite()),
-            "a push needs a finite force and a duration >= 0 s, got {force:?} for {duration}"
+            depth.is_finite() && depth >= 0.0 && max_time.is_finite() && max_time >= 0.0,
+            "a press needs a depth >= 0 m and a time >= 0 s, got {depth} and {max_time}"
         );
+        let dir = force.try_normalize(1e-12);
+        let (Some(dir), true) = (dir, force.iter().all(|f| f.is_finite())) else {
+            ensure_arg!(force.iter().all(|f| f.is_finite()), "the press force must be finite, got {force:?}");
+            return Ok(true); // no force: nothing touches it, nothing to simulate
+        };
         let local = self.object_pose().inverse_transform_point(point);
-        let steps = (duration / self.settle.dt).round() as usize;
+        let steps = (max_time / self.settle.dt).round() as usize;
         let (handle, f) = (self.object, vec_to_parry(force));
         for _ in 0..steps {
             let body = &mut self.world.bodies[handle];
-            let at = point_to_parry(&(from_parry(body.position()) * local));
+            let at = from_parry(body.position()) * local;
+            if (at - point).dot(&dir) >= depth {
+                break;
+            }
             body.reset_forces(true);
-            body.add_force_at_point(f, at, true);
+            body.reset_torques(true); // add_force_at_point adds a torque too
+            body.add_force_at_point(f, point_to_parry(&at), true);
             self.world.step();
         }
         self.world.bodies[handle].reset_forces(true);
+        self.world.bodies[handle].reset_torques(true);
         Ok(self.settle())
     }
 }
@@ -191,13 +265,13 @@ mod tests {
         let start = scene.object_pose().translation.vector;
         // through the centre of mass, so the cube slides without tipping
         let at = Point3::new(-0.03, 0.0, start.z);
-        scene.push(&at, &Vector3::new(0.5 * mu * m * G, 0.0, 0.0), 0.2).unwrap();
+        scene.press(&at, &Vector3::new(0.5 * mu * m * G, 0.0, 0.0), 1.0, 0.2).unwrap();
         let moved = (scene.object_pose().translation.vector - start).norm();
         assert!(moved < 5e-4, "a push of half the friction force moved the cube {moved} m");
         let (f, t) = (2.0 * mu * m * G, 0.1);
         let start = scene.object_pose().translation.vector;
         let at = Point3::new(start.x - 0.03, 0.0, start.z);
-        scene.push(&at, &Vector3::new(f, 0.0, 0.0), t).unwrap();
+        scene.press(&at, &Vector3::new(f, 0.0, 0.0), 1.0, t).unwrap();
         let moved = scene.object_pose().translation.vector - start;
         // Coulomb: accelerates at (F - mu m g)/m for t, then decelerates at mu g to rest
         let a = (f - mu * m * G) / m;
@@ -205,5 +279,14 @@ mod tests {
         let expected = 0.5 * a * t * t + v * v / (2.0 * mu * G);
         assert!((moved.x - expected).abs() < 0.15 * expected, "slid {} m, Coulomb says {expected}", moved.x);
         assert!(moved.y.abs() < 0.1 * expected && moved.z.abs() < 1e-3, "{moved}");
+        // a press that ends after 2 mm of travel: the push's work (F - mu m g) d turns into sliding
+        // against friction, so the cube stops (F - mu m g) d / (mu m g) further on
+        let start = scene.object_pose().translation.vector;
+        let at = Point3::new(start.x - 0.03, 0.0, start.z);
+        let depth = 0.002;
+        scene.press(&at, &Vector3::new(f, 0.0, 0.0), depth, 1.0).unwrap();
+        let moved = (scene.object_pose().translation.vector - start).x;
+        let expected = depth + (f - mu * m * G) * depth / (mu * m * G);
+        assert!((moved - expected).abs() < 0.25 * expected, "slid {moved} m, work-energy says {expected}");
     }
 }

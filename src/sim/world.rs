@@ -71,6 +71,7 @@ pub struct TactileWorld {
     pose: Pose,
     parry_pose: parry3d::math::Pose,
     probe_radius: f64,
+    table: Option<f64>,
 }
 
 impl TactileWorld {
@@ -90,7 +91,33 @@ impl TactileWorld {
             probe,
             &mut bodies,
         );
-        Self { bodies, colliders, object, probe, shape, pose, parry_pose, probe_radius }
+        Self { bodies, colliders, object, probe, shape, pose, parry_pose, probe_radius, table: None }
+    }
+
+    /// The same world with a table top at height `table` (world z) under the object: the probe
+    /// cannot go below it (see [`probe_floor`](Self::probe_floor)).
+    pub fn with_table(mut self, table: f64) -> Self {
+        self.table = Some(table);
+        self
+    }
+
+    /// The table top's height, when the object rests on a table.
+    pub fn table_height(&self) -> Option<f64> {
+        self.table
+    }
+
+    /// The lowest height the probe centre can reach: a probe radius above the table top.
+    pub fn probe_floor(&self) -> Option<f64> {
+        self.table.map(|t| t + self.probe_radius)
+    }
+
+    /// Moves the object to `pose` (it was pushed: a movable object on a table).
+    pub fn set_object_pose(&mut self, pose: Pose) {
+        self.pose = pose;
+        self.parry_pose = to_parry(&pose);
+        if let Some(body) = self.colliders[self.object].parent() {
+            self.bodies[body].set_position(self.parry_pose, false);
+        }
     }
 
     /// The object's pose (object frame to world).

@@ -125,6 +125,17 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
       standard deviation of each sensed contact coordinate, of the sensed normal's tilt, and the
       probability that a contact is missed (its point then reported as free space); seeded per
       episode, applied to everything observed, not to coverage (docs/environment.md);
+    - ``table`` (False): the object rests on a table instead of floating fixed in space. It is
+      dropped in the drawn orientation and settles on a face (rapier: its convex decomposition,
+      catalogue mass and inertia, ``table_friction`` 0.5); its centre of mass then sits at the
+      drawn horizontal offset, level with the workspace centre, the table top below it. The probe
+      cannot pass through the table: pokes come from above (an approach side below the horizon is
+      mirrored above it) and a stroke slides on the table top;
+    - ``movable`` (False; needs ``table``): the object is a dynamic body that each touch pushes
+      along the surface normal with at most ``touch_force`` (0.5 N) while the probe travels
+      ``touch_depth`` (2 mm) past first contact (at most 0.2 s); static friction may hold it, or it
+      may slide or topple before it comes to rest. Contacts stay where they were sensed (world frame),
+      so a moved object makes the cloud inconsistent;
     - ``probe_radius`` (0.005 m), ``max_touches`` (32), ``n_max`` (256), ``max_offset`` (0.02 m),
       ``random_rotation`` (True), ``workspace_radius`` (None: the largest candidate's radius plus
       the offset, a probe diameter and 1 cm), ``max_step`` (0.01 m), ``coverage_radius`` (0.01 m);
@@ -132,7 +143,9 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
       ``render_options`` (see :meth:`render`).
 
     ``info`` holds ``object_id``, ``object_pose`` (x, y, z, qx, qy, qz, qw: object frame to world),
-    ``n_contacts``, ``coverage`` and ``touches``; with a recognition term also ``confidence``,
+    ``n_contacts``, ``coverage``, ``touches`` and ``object_displacement`` (metres the object's
+    centre of mass has moved since reset; 0 unless ``movable``); with ``table`` also
+    ``table_height`` (the table top's world z); with a recognition term also ``confidence``,
     ``top5`` (``[(id, probability)]``), ``correct`` and ``in_top5``;
     with ``reward="grasp"``, on the last step, ``grasp_attempt``: a dict
     with ``grasp`` (a ``fistd.grasp.Grasp`` or None), ``trial`` (a ``TrialResult`` or None),
@@ -163,6 +176,11 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         classifier_weights: str | None = None,
         confidence_threshold: float | None = None,
         contact_noise: Sequence[float] | None = None,
+        table: bool = False,
+        movable: bool = False,
+        table_friction: float = 0.5,
+        touch_force: float = 0.5,
+        touch_depth: float = 0.002,
         render_mode: str | None = None,
         render_options: Mapping[str, Any] | None = None,
     ) -> None:
@@ -216,6 +234,11 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             classifier_weights=None if classifier_weights is None else str(classifier_weights),
             confidence_threshold=None if confidence_threshold is None else float(confidence_threshold),
             contact_noise=_contact_noise(contact_noise),
+            table=bool(table),
+            movable=bool(movable),
+            table_friction=float(table_friction),
+            touch_force=float(touch_force),
+            touch_depth=float(touch_depth),
         )
         self.render_mode = render_mode
         self.render_options: dict[str, Any] = dict(render_options or {})
@@ -309,6 +332,9 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "coverage": coverage,
             "touches": self._core.touches(),
         }
+        table_height, info["object_displacement"] = self._core.table_state()
+        if table_height is not None:
+            info["table_height"] = table_height
         recognition = self._core.recognition()
         if recognition is not None:
             info["confidence"], info["top5"], rank = recognition
