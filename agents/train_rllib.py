@@ -47,9 +47,11 @@ def build_config(
     envs_per_runner: int = ENVS_PER_RUNNER,
     batch: int = PPO_BATCH,
     learning_starts: int = SAC_LEARNING_STARTS,
+    num_learners: int = 0,
 ):
     """The RLlib ``AlgorithmConfig`` of a run (new API stack: RLModule, Learner, EnvRunner) with
-    the env arguments ``kw``; ``batch`` is PPO's, ``learning_starts`` SAC's."""
+    the env arguments ``kw``; ``batch`` is PPO's, ``learning_starts`` SAC's; ``num_learners`` > 0
+    trains data-parallel on that many learner actors (one CPU, or GPU, each) instead of the driver."""
     from fistd.agents.rllib import ENV_NAME, env_runner_settings, register
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
@@ -83,7 +85,7 @@ def build_config(
     return (
         config.environment(ENV_NAME, env_config=dict(kw, seed=seed))
         .env_runners(**env_runner_settings(num_env_runners, envs_per_runner))
-        .learners(num_learners=0)  # one learner in the driver: the 2-core default
+        .learners(num_learners=num_learners)  # 0: one learner in the driver
         .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=HIDDEN, head_fcnet_hiddens=[]))
         .debugging(seed=seed, log_level="ERROR")
         .reporting(metrics_num_episodes_for_smoothing=100)
@@ -123,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reward", choices=sorted(TASKS), default="recognition", help="train_ppo.py's tasks")
     p.add_argument("--num-env-runners", type=int, default=1, help="Ray actors sampling (0: the driver)")
     p.add_argument("--envs-per-runner", type=int, default=ENVS_PER_RUNNER)
+    p.add_argument("--num-learners", type=int, default=0, help="learner actors (0: learn in the driver)")
     p.add_argument("--iterations", type=int, default=10, help="training iterations (sample + update)")
     p.add_argument("--batch", type=int, default=PPO_BATCH, help="PPO: env steps per iteration")
     p.add_argument("--learning-starts", type=int, default=SAC_LEARNING_STARTS, help="SAC: steps first")
@@ -147,12 +150,11 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     if (
         min(a.iterations, a.envs_per_runner, a.batch, a.touches, a.torch_threads) < 1
-        or a.num_env_runners < 0
-        or a.rayon_threads < 0
+        or min(a.num_env_runners, a.num_learners, a.rayon_threads) < 0
     ):
         p.error(
             "--iterations, --envs-per-runner, --batch, --touches and --torch-threads must be positive; "
-            "--num-env-runners and --rayon-threads >= 0"
+            "--num-env-runners, --num-learners and --rayon-threads >= 0"
         )
     from fistd.agents.training import stop_on_sigterm
 
@@ -186,9 +188,17 @@ def main(argv: list[str] | None = None) -> int:
     t0, steps = time.perf_counter(), 0
     stop_on_sigterm()
     try:
-        algo = build_config(
-            a.algo, kw, a.seed, a.num_env_runners, a.envs_per_runner, a.batch, a.learning_starts
-        ).build_algo()
+        config = build_config(
+            a.algo,
+            kw,
+            a.seed,
+            a.num_env_runners,
+            a.envs_per_runner,
+            batch=a.batch,
+            learning_starts=a.learning_starts,
+            num_learners=a.num_learners,
+        )
+        algo = config.build_algo()
         try:
             for i in range(1, a.iterations + 1):
                 t = time.perf_counter()

@@ -5,7 +5,7 @@ the bare env the runners step: how much RLlib's sampling costs and how it scales
     python benches/bench_rllib.py --runners 1 2 --rayon-threads 0 1 --iterations 4
 
 For each number of env runners it builds agents/train_rllib.py's PPO (8 native-batch slots per
-runner, 16 touches, the support set, variance off) on a local Ray instance and measures
+runner, 16 touches, the support set, variance off unless --variance) on a local Ray instance and measures
   sampling   the runners sampling in parallel (EnvRunner.sample, --sample-steps per runner, timed in
              the driver): env steps/s summed over the runners;
   training   whole PPO iterations (sample --batch env steps, then 4 epochs of updates in the driver).
@@ -47,6 +47,7 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--iterations", type=int, default=3, help="PPO iterations timed (after one warm-up)")
     p.add_argument("--batch", type=int, default=2048)
+    p.add_argument("--variance", action="store_true", help="observe the variance grid")
     p.add_argument(
         "--rayon-threads",
         nargs="+",
@@ -63,7 +64,7 @@ def main() -> None:
 
     torch.set_num_threads(1)  # the learner in the driver, as agents/train_rllib.py runs it
 
-    kw = env_kwargs(a.reward, 16, None, False)
+    kw = env_kwargs(a.reward, 16, None, a.variance)
     if a.rayon_threads[0]:
         # The bare env with the runners' pool size (read when the pool starts, at the first step).
         os.environ["RAYON_NUM_THREADS"] = str(a.rayon_threads[0])
