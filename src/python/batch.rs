@@ -126,7 +126,7 @@ impl ExploreBatchCore {
     fn infos<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let n = self.batch.len();
         let (mut object, mut poses, mut contacts) = (vec![0i64; n], vec![[0.0; 7]; n], vec![0i64; n]);
-        let (mut coverage, mut touches) = (vec![0.0; n], vec![0i64; n]);
+        let (mut coverage, mut touches, mut displacement) = (vec![0.0; n], vec![0i64; n], vec![0.0; n]);
         let (mut confidence, mut rank, mut grasp) = (vec![f64::NAN; n], vec![-1i64; n], vec![-1i8; n]);
         let mut classifier = false;
         for (i, env) in self.batch.envs().iter().enumerate() {
@@ -136,6 +136,7 @@ impl ExploreBatchCore {
             contacts[i] = env.tactile_cloud()?.contacts.len() as i64;
             coverage[i] = env.coverage()?;
             touches[i] = env.touches()? as i64;
+            displacement[i] = env.object_displacement()?;
             if let Some(v) = env.recognition()? {
                 classifier = true;
                 confidence[i] = v.confidence;
@@ -152,6 +153,7 @@ impl ExploreBatchCore {
         d.set_item("n_contacts", PyArray1::from_vec(py, contacts))?;
         d.set_item("coverage", PyArray1::from_vec(py, coverage))?;
         d.set_item("touches", PyArray1::from_vec(py, touches))?;
+        d.set_item("object_displacement", PyArray1::from_vec(py, displacement))?;
         if classifier {
             d.set_item("confidence", PyArray1::from_vec(py, confidence))?;
             d.set_item("correct", PyArray1::from_iter(py, rank.iter().map(|&r| r == 0)))?;
