@@ -9,8 +9,9 @@ The rewards are agents/train_ppo.py's tasks (recognition = {"recognition": 1, "c
 24 support-set objects, grasp = {"grasp": 1} on raw contacts, ...; 16 touches). Each of the
 --num-env-runners env runners (a Ray actor, one CPU) steps --envs-per-runner episodes in one
 native batch (fistd.agents.rllib); with 0 the driver samples itself. The policy is RLlib's default
-MLP on the flattened observation. Every iteration samples (PPO: --batch env steps; SAC: one
-rollout fragment per runner) and trains, and prints one line. At the end, or at Ctrl-C, the
+MLP on the flattened observation. Every iteration samples and trains (PPO: --batch env steps,
+then 4 epochs; SAC: at least 100 env steps, one update of 256 replayed transitions per batch step
+of the runners' slots) and prints one line. At the end, or at Ctrl-C, the
 algorithm is saved to --out (a directory) with fistd.json beside it, which
 `python agents/evaluate.py --policy rllib:<out>` evaluates like the SB3 agents.
 Needs the extra: pip install '.[ray]'.
@@ -27,7 +28,9 @@ from pathlib import Path
 from train_ppo import CLIP_RANGE, GAE_LAMBDA, GAMMA, LEARNING_RATE, TASKS, TOUCHES, env_kwargs
 
 # -- hyper-parameters -------------------------------------------------------------------------------
-HIDDEN = [128, 128]  # the MLP on the flattened observation (actor and critic, not shared)
+# The MLP on the flattened observation: 128 x 128, then a linear head; PPO's actor and critic
+# separate, as in train_ppo.py.
+MODEL = dict(fcnet_hiddens=[128, 128], head_fcnet_hiddens=[], vf_share_layers=False)
 ENVS_PER_RUNNER = 8  # episodes one env runner steps in one native batch
 PPO_BATCH = 1024  # env steps per PPO update (train_ppo.py: 16 envs x 64)
 PPO_MINIBATCH = 256
@@ -36,7 +39,7 @@ SAC_BATCH = 256  # transitions per SAC gradient step
 SAC_BUFFER = 200_000
 SAC_LEARNING_STARTS = 2_000
 SAC_TAU = 0.005
-LOSSES = ("total_loss", "critic_loss")
+LOSSES = ("total_loss",)
 
 
 def build_config(
@@ -86,7 +89,7 @@ def build_config(
         config.environment(ENV_NAME, env_config=dict(kw, seed=seed))
         .env_runners(**env_runner_settings(num_env_runners, envs_per_runner))
         .learners(num_learners=num_learners)  # 0: one learner in the driver
-        .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=HIDDEN, head_fcnet_hiddens=[]))
+        .rl_module(model_config=DefaultModelConfig(**MODEL))
         .debugging(seed=seed, log_level="ERROR")
         .reporting(metrics_num_episodes_for_smoothing=100)
     )
@@ -207,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
                 runners = r.get("env_runners", {})
                 new = int(runners.get("num_env_steps_sampled", 0))
                 steps = int(r.get("num_env_steps_sampled_lifetime", steps + new))
-                # The learner's main loss (PPO: total_loss, SAC: critic_loss); none before SAC learns.
+                # The learner's total loss; none before SAC's first update.
                 learned = r.get("learners", {}).get("default_policy", {})
                 loss = next((f"{k} {learned[k]:.4g}" for k in LOSSES if k in learned), "no update yet")
                 print(
