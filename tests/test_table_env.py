@@ -60,6 +60,18 @@ def test_the_probe_stays_above_the_table():
     assert cloud["points"][:, 2].min() >= infos[0]["table_height"] - 1e-3
 
 
+def test_the_table_is_drawn_under_the_object():
+    frames = {}
+    for table in (False, True):
+        env = gym.make("fistd/TactileExplore-v0", object_id="025_mug", table=table, render_mode="rgb_array")
+        env.reset(seed=0)
+        frames[table] = env.render().astype(int)
+    # the table top fills the lower part of the picture; without it that is background
+    low = slice(frames[True].shape[0] * 3 // 4, None)
+    changed = np.abs(frames[True][low] - frames[False][low]).sum(axis=2) > 30
+    assert changed.mean() > 0.2
+
+
 def test_make_vec_env_steps_movable_envs():
     pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.env_util import make_vec_env

@@ -45,6 +45,8 @@ def _demo(args: argparse.Namespace) -> int:
         "fistd/TactileExplore-v0",
         object_id=args.object,
         max_touches=args.pokes,
+        table=args.table or args.movable,
+        movable=args.movable,
         render_mode="rgb_array" if save is not None else None,
         render_options={"orbit_per_touch": 0.08}
         if save is not None and save.suffix.lower() != ".png"
@@ -58,6 +60,9 @@ def _demo(args: argparse.Namespace) -> int:
         f"quaternion (x,y,z,w) = {np.round(pose[3:], 3)}"
     )
     print(f"workspace radius {env.workspace_radius:.3f} m, probe radius 5 mm, {args.pokes} pokes")
+    if "table_height" in info:
+        movable = ", movable" if args.movable else ""
+        print(f"resting on a table at z = {info['table_height']:.4f} m{movable}")
     t0 = time.perf_counter()
     total = 0.0
     touched = 0
@@ -95,6 +100,8 @@ def _demo(args: argparse.Namespace) -> int:
         f"coverage reached: {info['coverage']:.1%} of the surface within 1 cm of a contact "
         f"(summed reward {total:.4f})"
     )
+    if args.movable:
+        print(f"the object's centre moved {1000 * info['object_displacement']:.1f} mm")
     print(f"{args.pokes / dt:.0f} pokes/s")
     return 0
 
@@ -177,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--seed", type=_int_at_least("--seed", 0), default=0, help="seed of the pose and the poke order"
     )
+    p.add_argument("--table", action="store_true", help="the object rests on a table (table=True)")
+    p.add_argument("--movable", action="store_true", help="... and touches push it (movable=True)")
     p.add_argument(
         "--save",
         type=Path,

@@ -537,6 +537,7 @@ impl ExploreEnv {
             workspace: self.workspace_radius,
             variance: variance.as_ref().map(|(v, g)| (v.as_slice(), *g)),
             touches: ep.touches,
+            table: ep.world.table_height(),
         };
         draw(&view, opts)
     }

@@ -93,6 +93,8 @@ pub struct SceneView<'a> {
     pub variance: Option<(&'a [f32], usize)>,
     /// Touches so far (turns an orbiting camera).
     pub touches: usize,
+    /// The table top's height under the object, when it rests on one.
+    pub table: Option<f64>,
 }
 
 const BACKGROUND: Rgb = [0.11, 0.12, 0.14];
@@ -103,6 +105,7 @@ const PROBE: Rgb = [0.62, 0.3, 0.85];
 const PATH: Rgb = [0.55, 0.4, 0.7];
 const FREE: Rgb = [0.35, 0.6, 0.95];
 const RIM: Rgb = [0.3, 0.32, 0.36];
+const TABLE: Rgb = [0.45, 0.36, 0.26];
 
 /// Draws the scene.
 pub fn draw(scene: &SceneView, opts: &RenderOptions) -> Result<Frame> {
@@ -139,6 +142,11 @@ pub fn draw(scene: &SceneView, opts: &RenderOptions) -> Result<Frame> {
             1.0,
             RIM,
         );
+    }
+    if let Some(h) = scene.table {
+        // the table top inside the workspace, as a square the sphere's width
+        let v = [(-r, -r), (r, -r), (r, r), (-r, r)].map(|(x, y)| Point3::new(x, y, h));
+        f.mesh(&cam, &v, &[[0, 1, 2], [0, 2, 3]], TABLE);
     }
     if opts.show_object {
         let (mesh, pose) = scene.object;
