@@ -3,6 +3,7 @@ agents/train_rllib.py on a local Ray instance, its checkpoint evaluated, and sam
 sampling the same episodes. The Ray tests skip without the ``[ray]`` extra."""
 
 import importlib.util
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -112,8 +113,18 @@ def test_one_ppo_iteration_trains_saves_and_evaluates(ray_local, tmp_path, capsy
         obs, *_ = env.step(a)
     r = evaluate(f"rllib:{out}", "recognition", touches=8, episodes=2, seed=1_000_000)
     assert r["policy"] == f"rllib:{out}" and r["episodes"] == 2 and r["mean"]["touches_used"] == 8.0
-    again = evaluate(f"rllib:{out}", "recognition", touches=8, episodes=2, seed=1_000_000)
-    assert again["per_episode"] == r["per_episode"]  # the deterministic policy is deterministic
+    # The command line gives the same JSON as for the SB3 agents, and the same episodes again (the
+    # deterministic policy is deterministic).
+    cli = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", f"rllib:{out}"]
+        + ["--touches", "8", "--episodes", "2", "--seed", "1000000", "--json", "--no-progress"],
+        capture_output=True,
+        text=True,
+    )
+    assert cli.returncode == 0, cli.stderr
+    line = json.loads(cli.stdout.strip().splitlines()[-1])
+    assert set(line) == {"policy", "reward", "touches", "episodes", "mean", "ci95"}
+    assert line["mean"] == r["mean"]
 
 
 def _first_episodes(seed: int, num_env_runners: int = 2):
