@@ -9,8 +9,9 @@ The rewards are agents/train_ppo.py's tasks (recognition = {"recognition": 1, "c
 24 support-set objects, grasp = {"grasp": 1} on raw contacts, ...; 16 touches). Each of the
 --num-env-runners env runners (a Ray actor, one CPU) steps --envs-per-runner episodes in one
 native batch (fistd.agents.rllib); with 0 the driver samples itself. The policy is RLlib's default
-MLP on the flattened observation. Every iteration samples (PPO: --batch env steps; SAC: one
-rollout fragment per runner) and trains, and prints one line. At the end, or at Ctrl-C, the
+MLP on the flattened observation. Every iteration samples and trains (PPO: --batch env steps,
+then 4 epochs; SAC: at least 100 env steps, one update of 256 replayed transitions per batch step
+of the runners' slots) and prints one line. At the end, or at Ctrl-C, the
 algorithm is saved to --out (a directory) with fistd.json beside it, which
 `python agents/evaluate.py --policy rllib:<out>` evaluates like the SB3 agents.
 Needs the extra: pip install '.[ray]'.
@@ -27,7 +28,9 @@ from pathlib import Path
 from train_ppo import CLIP_RANGE, GAE_LAMBDA, GAMMA, LEARNING_RATE, TASKS, TOUCHES, env_kwargs
 
 # -- hyper-parameters -------------------------------------------------------------------------------
-HIDDEN = [128, 128]  # the MLP on the flattened observation (actor and critic, not shared)
+# The MLP on the flattened observation: 128 x 128, then a linear head; PPO's actor and critic
+# separate, as in train_ppo.py.
+MODEL = dict(fcnet_hiddens=[128, 128], head_fcnet_hiddens=[], vf_share_layers=False)
 ENVS_PER_RUNNER = 8  # episodes one env runner steps in one native batch
 PPO_BATCH = 1024  # env steps per PPO update (train_ppo.py: 16 envs x 64)
 PPO_MINIBATCH = 256
@@ -36,7 +39,7 @@ SAC_BATCH = 256  # transitions per SAC gradient step
 SAC_BUFFER = 200_000
 SAC_LEARNING_STARTS = 2_000
 SAC_TAU = 0.005
-LOSSES = ("total_loss", "critic_loss")
+LOSSES = ("total_loss",)
 
 
 def build_config(
@@ -47,9 +50,11 @@ def build_config(
     envs_per_runner: int = ENVS_PER_RUNNER,
     batch: int = PPO_BATCH,
     learning_starts: int = SAC_LEARNING_STARTS,
+    num_learners: int = 0,
 ):
     """The RLlib ``AlgorithmConfig`` of a run (new API stack: RLModule, Learner, EnvRunner) with
-    the env arguments ``kw``; ``batch`` is PPO's, ``learning_starts`` SAC's."""
+    the env arguments ``kw``; ``batch`` is PPO's, ``learning_starts`` SAC's; ``num_learners`` > 0
+    trains data-parallel on that many learner actors (one CPU, or GPU, each) instead of the driver."""
     from fistd.agents.rllib import ENV_NAME, env_runner_settings, register
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
@@ -83,8 +88,8 @@ def build_config(
     return (
         config.environment(ENV_NAME, env_config=dict(kw, seed=seed))
         .env_runners(**env_runner_settings(num_env_runners, envs_per_runner))
-        .learners(num_learners=0)  # one learner in the driver: the 2-core default
-        .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=HIDDEN, head_fcnet_hiddens=[]))
+        .learners(num_learners=num_learners)  # 0: one learner in the driver
+        .rl_module(model_config=DefaultModelConfig(**MODEL))
         .debugging(seed=seed, log_level="ERROR")
         .reporting(metrics_num_episodes_for_smoothing=100)
     )
@@ -123,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reward", choices=sorted(TASKS), default="recognition", help="train_ppo.py's tasks")
     p.add_argument("--num-env-runners", type=int, default=1, help="Ray actors sampling (0: the driver)")
     p.add_argument("--envs-per-runner", type=int, default=ENVS_PER_RUNNER)
+    p.add_argument("--num-learners", type=int, default=0, help="learner actors (0: learn in the driver)")
     p.add_argument("--iterations", type=int, default=10, help="training iterations (sample + update)")
     p.add_argument("--batch", type=int, default=PPO_BATCH, help="PPO: env steps per iteration")
     p.add_argument("--learning-starts", type=int, default=SAC_LEARNING_STARTS, help="SAC: steps first")
@@ -147,12 +153,11 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     if (
         min(a.iterations, a.envs_per_runner, a.batch, a.touches, a.torch_threads) < 1
-        or a.num_env_runners < 0
-        or a.rayon_threads < 0
+        or min(a.num_env_runners, a.num_learners, a.rayon_threads) < 0
     ):
         p.error(
             "--iterations, --envs-per-runner, --batch, --touches and --torch-threads must be positive; "
-            "--num-env-runners and --rayon-threads >= 0"
+            "--num-env-runners, --num-learners and --rayon-threads >= 0"
         )
     from fistd.agents.training import stop_on_sigterm
 
@@ -186,9 +191,17 @@ def main(argv: list[str] | None = None) -> int:
     t0, steps = time.perf_counter(), 0
     stop_on_sigterm()
     try:
-        algo = build_config(
-            a.algo, kw, a.seed, a.num_env_runners, a.envs_per_runner, a.batch, a.learning_starts
-        ).build_algo()
+        config = build_config(
+            a.algo,
+            kw,
+            a.seed,
+            a.num_env_runners,
+            a.envs_per_runner,
+            batch=a.batch,
+            learning_starts=a.learning_starts,
+            num_learners=a.num_learners,
+        )
+        algo = config.build_algo()
         try:
             for i in range(1, a.iterations + 1):
                 t = time.perf_counter()
@@ -197,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
                 runners = r.get("env_runners", {})
                 new = int(runners.get("num_env_steps_sampled", 0))
                 steps = int(r.get("num_env_steps_sampled_lifetime", steps + new))
-                # The learner's main loss (PPO: total_loss, SAC: critic_loss); none before SAC learns.
+                # The learner's total loss; none before SAC's first update.
                 learned = r.get("learners", {}).get("default_policy", {})
                 loss = next((f"{k} {learned[k]:.4g}" for k in LOSSES if k in learned), "no update yet")
                 print(

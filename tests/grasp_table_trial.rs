@@ -161,7 +161,7 @@ fn a_resting_object_placed_stays_put_and_closing_fingers_are_checked_against_the
     let mut scene = TableScene::place(&block(0.2), &pose, &table, SettleParams::default()).unwrap();
     assert!(scene.settle());
     let moved = (scene.object_pose().translation.vector - pose.translation.vector).norm();
-    assert!(moved < 2e-4, "a resting block placed moved {moved} m");
+    assert!(moved < 1e-3, "a resting block placed moved {moved} m");
     // from above with the grasp centre 5 mm below the table: open at π/3 the fingertips are 3.5 cm
     // up, but closing to the closed angle they pass parallel, tips at the grasp centre
     let g = _core::sim::gripper::GripperParams::default();

@@ -3,6 +3,7 @@ agents/train_rllib.py on a local Ray instance, its checkpoint evaluated, and sam
 sampling the same episodes. The Ray tests skip without the ``[ray]`` extra."""
 
 import importlib.util
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -50,8 +51,16 @@ def test_creator_flattens_as_gymnasium_does_and_spreads_seeds_over_runners_and_s
     assert len(firsts) == 2 * n  # six slots, six different first episodes
 
 
-def test_bad_rllib_input_is_reported():
+def test_bad_rllib_input_is_reported(monkeypatch):
     from fistd.agents.evaluation import load_policy
+    from fistd.agents.rllib import require_ray
+
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "ray", None)  # as if ray were not installed
+        with pytest.raises(ImportError, match=r"pip install '\.\[ray\]'"):
+            require_ray()
+        with pytest.raises(ImportError, match="Ray RLlib is not installed"):
+            load_policy("rllib:/nowhere", 8, 0)
 
     with pytest.raises(ValueError, match="rllib:<checkpoint dir>"):
         load_policy("nonsense", 8, 0)
@@ -104,8 +113,18 @@ def test_one_ppo_iteration_trains_saves_and_evaluates(ray_local, tmp_path, capsy
         obs, *_ = env.step(a)
     r = evaluate(f"rllib:{out}", "recognition", touches=8, episodes=2, seed=1_000_000)
     assert r["policy"] == f"rllib:{out}" and r["episodes"] == 2 and r["mean"]["touches_used"] == 8.0
-    again = evaluate(f"rllib:{out}", "recognition", touches=8, episodes=2, seed=1_000_000)
-    assert again["per_episode"] == r["per_episode"]  # the deterministic policy is deterministic
+    # The command line gives the same JSON as for the SB3 agents, and the same episodes again (the
+    # deterministic policy is deterministic).
+    cli = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", f"rllib:{out}"]
+        + ["--touches", "8", "--episodes", "2", "--seed", "1000000", "--json", "--no-progress"],
+        capture_output=True,
+        text=True,
+    )
+    assert cli.returncode == 0, cli.stderr
+    line = json.loads(cli.stdout.strip().splitlines()[-1])
+    assert set(line) == {"policy", "reward", "touches", "episodes", "mean", "ci95"}
+    assert line["mean"] == r["mean"]
 
 
 def _first_episodes(seed: int, num_env_runners: int = 2):

@@ -34,7 +34,7 @@ use crate::geometry::pose::{from_parry, to_parry, vec_to_parry};
 use crate::geometry::Pose;
 use crate::objects::ObjectModel;
 use crate::sim::gripper::{GripperParams, Side};
-use crate::sim::table::{SettleParams, Table, TableScene};
+use crate::sim::table::{SettleParams, Table, TableScene, TABLE_HALF_SIDE, TABLE_HALF_THICKNESS};
 use crate::sim::trial::{
     build, centre, convex_decomposition, finger_angle, finger_contact, Rig, TrialParams, TRAJECTORY_PERIOD,
 };
@@ -366,9 +366,11 @@ pub fn run_table_trial(
     // same physics for a translating frame. Poses are reported in the world, palm rising.
     // (A palm driven up through a joint let the object slip through the fingers unless the solver
     // ran 16 times more iterations.)
+    // the table as TableScene builds it, a thick slab (compound-versus-half-space contacts jitter)
     let (table_body, _) = rig.world.insert(
         RigidBodyBuilder::kinematic_position_based().translation(PVector::new(0.0, 0.0, table.height as f32)),
-        ColliderBuilder::halfspace(nalgebra::Unit::new_unchecked(PVector::Z))
+        ColliderBuilder::cuboid(TABLE_HALF_SIDE, TABLE_HALF_SIDE, TABLE_HALF_THICKNESS)
+            .translation(PVector::new(0.0, 0.0, -TABLE_HALF_THICKNESS))
             .friction(table.friction as f32)
             // the object's collider carries the finger pads' friction; Min beats rapier's Average
             // and gives the table's own coefficient against the object
