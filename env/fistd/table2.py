@@ -10,10 +10,9 @@ Columns: ① grasps detected (Alg. 2 with the paper's search grid), ② of them 
 the true object (the open gripper's boxes against the mesh's convex decomposition), ③ success of
 the best-ranked (up to) 30 collision-free grasps in rapier trials, ④ = ③ × ② / ①.
 
-With ``--table`` each object rests on a table instead of floating fixed: it is dropped at the
-episode's pose onto a plane at its lowest point and settled; the tactile cloud is what the probe
-sensed of the object there, and ③ uses the table trial (approach swept against table and object,
-close with the object free, lift 10 cm, hold 1 s; docs/grasping.md).
+With ``--table`` each object rests on the env's table (``table=True``: dropped and settled, the
+probe kept above the table) instead of floating fixed, and ③ uses the table trial (approach swept
+against table and object, close with the object free, lift 10 cm, hold 1 s; docs/grasping.md).
 
 Run ``fistd table2`` (or ``python -m fistd.table2``); ``--help`` lists options.
 """
@@ -91,57 +90,19 @@ def evaluate(
     }
 
 
-def _env_takes_table() -> bool:
-    """Whether ``fistd/TactileExplore-v0`` has a ``table`` option (the object resting on a table)."""
-    import inspect
-
-    from fistd.envs.tactile_explore import TactileExploreEnv
-
-    return "table" in inspect.signature(TactileExploreEnv.__init__).parameters
-
-
-def _on_table(cloud: dict[str, np.ndarray], mesh: Any, pose: np.ndarray, probe_radius: float):
-    """The env's object floats fixed at ``pose``: the cloud moved rigidly with the object onto the
-    table it settles on (``rest_on_table``), keeping only what a probe could sense there (its centre
-    at least a radius above the table). Returns the cloud, the resting pose and the table height."""
-    from scipy.spatial.transform import Rotation
-
-    from fistd import grasp as fg
-
-    height = fg.lowest_point(mesh, pose)
-    rest = fg.rest_on_table(mesh, pose, height)
-    # object frame -> world at rest, composed with world -> object frame at the env's pose
-    r0, r1 = Rotation.from_quat(pose[3:]), Rotation.from_quat(rest[3:])
-    turn = r1 * r0.inv()
-
-    def move(x: np.ndarray) -> np.ndarray:
-        return turn.apply(x - pose[:3]) + rest[:3] if len(x) else x
-
-    pts, nrm, free = move(cloud["points"]), turn.apply(cloud["normals"]), move(cloud["free"])
-    keep = (pts + probe_radius * nrm)[:, 2] >= height + probe_radius if len(pts) else np.zeros(0, bool)
-    keep_free = free[:, 2] >= height + probe_radius if len(free) else np.zeros(0, bool)
-    moved = {"points": pts[keep], "normals": nrm[keep], "free": free[keep_free]}
-    return moved, rest, height
-
-
 def clouds(
     object_id: str, pokes: int, seed: int, table: bool = False
 ) -> tuple[dict[str, Any], np.ndarray, float | None]:
-    """Runs the scripted exploration in ``fistd/TactileExplore-v0``; returns the tactile cloud, the
-    true object pose at the end and, with ``table``, the table's height (else None).
-
-    With ``table`` and an env that takes ``table=True`` the object rests on the env's own table;
-    otherwise the env's floating object is moved onto a table afterwards (:func:`_on_table`)."""
+    """Runs the scripted exploration in ``fistd/TactileExplore-v0`` (with ``table``: the object
+    resting on the env's table); returns the tactile cloud, the true object pose at the end and,
+    with ``table``, the table's height (else None)."""
     import gymnasium as gym
 
     import fistd  # noqa: F401  (registers the env)
-    from fistd import grasp as fg
-    from fistd import objects
     from fistd.policies import SpreadPokes
 
-    native = table and _env_takes_table()
     kwargs: dict[str, Any] = {"object_id": object_id, "max_touches": pokes}
-    if native:
+    if table:
         kwargs["table"] = True
     env = gym.make("fistd/TactileExplore-v0", **kwargs)
     try:
@@ -151,15 +112,8 @@ def clouds(
             obs, _, terminated, truncated, info = env.step(policy(obs))
             if terminated or truncated:
                 break
-        base = env.unwrapped
-        cloud, pose = base.tactile_cloud(), np.asarray(info["object_pose"], dtype=np.float64)
-        if not table:
-            return cloud, pose, None
-        mesh = objects.load(object_id)
-        if native:
-            height = info.get("table_height")
-            return cloud, pose, float(fg.lowest_point(mesh, pose) if height is None else height)
-        return _on_table(cloud, mesh, pose, base.probe_radius)
+        cloud, pose = env.unwrapped.tactile_cloud(), np.asarray(info["object_pose"], dtype=np.float64)
+        return cloud, pose, float(info["table_height"]) if table else None
     finally:
         env.close()
 
