@@ -8,7 +8,9 @@ For each number of env runners it builds agents/train_rllib.py's PPO (8 native-b
 runner, 16 touches, the support set, variance off unless --variance) on a local Ray instance and measures
   sampling   the runners sampling in parallel (EnvRunner.sample, --sample-steps per runner, timed in
              the driver): env steps/s summed over the runners;
-  training   whole PPO iterations (sample --batch env steps, then 4 epochs of updates in the driver).
+  training   whole PPO iterations (sample --batch env steps, then 4 epochs of updates in the driver);
+  per CPU    env steps per CPU-second of each runner process while it samples: the rate on a core of
+             its own, robust to other load on the machine.
 "bare" is the same env (env_creator, 8 slots, flattened) stepped with random actions in one process.
 """
 
@@ -84,11 +86,12 @@ def main() -> None:
         try:
             for n in a.runners:
                 config = train_rllib.build_config("ppo", kw, 0, n, a.envs_per_runner, a.batch)
-                train, rates = measure(config, a)
+                train, rates, per_cpu = measure(config, a)
                 print(
                     f"RAYON_NUM_THREADS={threads or 'unset'}, {n} env runner(s) x {a.envs_per_runner} slots: "
                     f"PPO iterations {train:.0f} env steps/s; "
-                    f"sampling {' / '.join(f'{r:.0f}' for r in rates)} env steps/s",
+                    f"sampling {' / '.join(f'{r:.0f}' for r in rates)} env steps/s; per CPU-second of a "
+                    f"runner {min(per_cpu):.0f}-{max(per_cpu):.0f}",
                     flush=True,
                 )
         finally:
@@ -105,17 +108,25 @@ def measure(config, a) -> tuple[float, list[float]]:
         for _ in range(a.iterations):
             algo.train()
         train = a.iterations * a.batch / (time.perf_counter() - t0)
-        rates = []
+        rates, per_cpu = [], []
         for _ in range(a.rounds):
             t0 = time.perf_counter()
             got = algo.env_runner_group.foreach_env_runner(
-                lambda r, k=a.sample_steps: sum(len(e) for e in r.sample(num_timesteps=k)),
-                local_env_runner=local,
+                lambda r, k=a.sample_steps: _sample_timed(r, k), local_env_runner=local
             )
-            rates.append(sum(got) / (time.perf_counter() - t0))
+            rates.append(sum(steps for steps, _ in got) / (time.perf_counter() - t0))
+            per_cpu += [steps / cpu for steps, cpu in got]
     finally:
         algo.stop()
-    return train, rates
+    return train, rates, per_cpu
+
+
+def _sample_timed(runner, k: int) -> tuple[int, float]:
+    """Env steps one runner samples and the CPU seconds its process spent on them (all threads):
+    what a core of its own would give, whatever else shares the machine."""
+    c0 = time.process_time()
+    steps = sum(len(e) for e in runner.sample(num_timesteps=k))
+    return steps, time.process_time() - c0
 
 
 if __name__ == "__main__":
