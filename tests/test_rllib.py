@@ -1,6 +1,6 @@
 """Ray RLlib: the env creator's flattening and per-runner seeds, one PPO iteration of
-agents/train_rllib.py on a local Ray instance, its checkpoint evaluated, and same-seed runs
-sampling the same episodes. The Ray tests skip without the ``[ray]`` extra."""
+agents/train_rllib.py on a local Ray instance, its checkpoint evaluated, two SAC iterations, and
+same-seed runs sampling the same episodes. The Ray tests skip without the ``[ray]`` extra."""
 
 import importlib.util
 import json
@@ -125,6 +125,27 @@ def test_one_ppo_iteration_trains_saves_and_evaluates(ray_local, tmp_path, capsy
     line = json.loads(cli.stdout.strip().splitlines()[-1])
     assert set(line) == {"policy", "reward", "touches", "episodes", "mean", "ci95"}
     assert line["mean"] == r["mean"]
+
+
+@needs_ray
+def test_sac_updates_on_the_env_and_its_checkpoint_acts_in_the_action_space(ray_local, tmp_path, capsys):
+    import train_rllib
+    from fistd.agents.evaluation import load_policy
+
+    out = tmp_path / "sac"
+    args = ["--algo", "sac", "--iterations", "2", "--num-env-runners", "1", "--envs-per-runner", "4"]
+    args += ["--learning-starts", "64", "--touches", "8", "--out", str(out)]
+    assert train_rllib.main(args) == 0
+    log = capsys.readouterr().out.splitlines()
+    lines = [x for x in log if x.startswith("iter ")]
+    assert len(lines) == 2 and "total_loss" in lines[1], log  # replayed transitions were learnt from
+    for deterministic in (True, False):
+        policy = load_policy(f"rllib:{out}", touches=8, seed=0, deterministic=deterministic)
+        env = gym.make("fistd/TactileExplore-v0", **policy.env_kwargs)
+        obs, _ = env.reset(seed=1)
+        a = policy.act(obs)
+        # The squashed Gaussian's mode or sample lies inside the bounds, not clipped onto them.
+        assert env.action_space.contains(a) and np.all(np.abs(a) < 1.0), a
 
 
 def _first_episodes(seed: int, num_env_runners: int = 2):

@@ -8,8 +8,8 @@ native batch ``TactileExploreVectorEnv`` (all the runner's episodes stepped in o
 Rust), else one ``TactileExploreEnv``. Either way:
 
 - **Observations are flattened** into one float32 ``Box`` (``gymnasium``'s ``FlattenObservation``:
-  the Dict's keys in the space's order, which is sorted, each array row-major), which RLlib's default encoders
-  take as they are (an MLP; RLlib has no default encoder for ``Dict`` spaces).
+  the Dict's keys in the space's order, which is sorted, each array row-major), which RLlib's
+  default encoders take as they are (an MLP; RLlib has no default encoder for ``Dict`` spaces).
   :func:`flatten_observation` does the same to one observation outside RLlib.
 - **Seeds are per env runner and per slot.** RLlib resets an env runner's env once with
   ``seed = config.seed + worker_index``; the creator spreads that over the runner's ``n`` slots as
@@ -124,12 +124,14 @@ def module_dir(checkpoint: str | Path) -> Path:
 def load_rllib(checkpoint: str | Path, deterministic: bool = True, seed: int = 0):
     """An RLlib checkpoint (written by ``agents/train_rllib.py``) as a
     ``fistd.agents.evaluation.LoadedPolicy``: the RLModule's inference pass on the flattened
-    observation; its action distribution's mode (``deterministic``) or a sample (seeded torch
-    generator), clipped to the action space as RLlib's env runners do. The env arguments come from
-    the checkpoint's ``fistd.json``."""
+    observation; its action distribution's mode (``deterministic``; PPO's Gaussian mean, SAC's
+    squashed mean) or a sample (torch's global generator, seeded with ``seed`` here), clipped to
+    the action space as RLlib's env runners do. The env arguments come from the checkpoint's
+    ``fistd.json``."""
     require_ray()
     import torch
     from ray.rllib.core.columns import Columns
+    from ray.rllib.core.distribution.torch.torch_distribution import TorchSquashedGaussian
     from ray.rllib.core.rl_module.rl_module import RLModule
 
     from fistd.agents.evaluation import LoadedPolicy
@@ -154,7 +156,14 @@ def load_rllib(checkpoint: str | Path, deterministic: bool = True, seed: int = 0
         with torch.no_grad():
             out = module.forward_inference({Columns.OBS: torch.from_numpy(x)[None]})
             dist = dist_cls.from_logits(out[Columns.ACTION_DIST_INPUTS])
-            a = (dist.to_deterministic() if deterministic else dist).sample()
+            if not deterministic:
+                a = dist.sample()
+            elif isinstance(dist, TorchSquashedGaussian):
+                # SAC's policy: its mode is the tanh-squashed mean (RLlib's to_deterministic()
+                # would return the mean before the squash).
+                a = dist.low + (torch.tanh(dist.loc) + 1.0) * (dist.high - dist.low) / 2.0
+            else:
+                a = dist.to_deterministic().sample()
         return np.clip(a[0].numpy().astype(np.float32), -1.0, 1.0)
 
     name = f"rllib:{checkpoint}" + ("" if deterministic else " (stochastic)")
