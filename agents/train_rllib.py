@@ -95,6 +95,15 @@ def build_config(
     )
 
 
+def hyperparameters(a: argparse.Namespace) -> dict:
+    """What the sidecar records of the run's learning settings."""
+    common = dict(lr=LEARNING_RATE, gamma=GAMMA, model=MODEL, seed=a.seed)
+    if a.algo == "ppo":
+        ppo = dict(batch=a.batch, minibatch=min(PPO_MINIBATCH, a.batch), epochs=PPO_EPOCHS)
+        return common | ppo | dict(gae_lambda=GAE_LAMBDA, clip=CLIP_RANGE)
+    return common | dict(batch=SAC_BATCH, buffer=SAC_BUFFER, learning_starts=a.learning_starts, tau=SAC_TAU)
+
+
 def save(algo, out: Path, a: argparse.Namespace, kw: dict, steps: int, wall: float) -> None:
     """The checkpoint directory and its ``fistd.json`` (what agents/evaluate.py needs)."""
     import fistd  # noqa: F401
@@ -116,6 +125,7 @@ def save(algo, out: Path, a: argparse.Namespace, kw: dict, steps: int, wall: flo
         "iterations": a.iterations,
         "num_env_runners": a.num_env_runners,
         "envs_per_runner": a.envs_per_runner,
+        "hyperparameters": hyperparameters(a),
         "wall_seconds": round(wall, 1),
     }
     (out / "fistd.json").write_text(json.dumps(meta, indent=2))
