@@ -364,8 +364,8 @@ pub fn run_table_trial(
     // trial uses, whose servoed fingers hold reliably): the table moves down instead, and while the
     // palm accelerates the world's gravity gains its acceleration (d'Alembert), which is exactly the
     // same physics for a translating frame. Poses are reported in the world, palm rising.
-    // (A palm driven up through a joint let the object slip through the fingers unless the solver
-    // ran 16 times more iterations.)
+    // (A palm driven up by a prismatic joint servo let the test box slide through the fingers with
+    // rapier's 4 solver iterations; it needed 64 to pass.)
     // the table as TableScene builds it, a thick slab (compound-versus-half-space contacts jitter)
     let (table_body, _) = rig.world.insert(
         RigidBodyBuilder::kinematic_position_based().translation(PVector::new(0.0, 0.0, table.height as f32)),
