@@ -13,7 +13,8 @@
 //! 3. **close** under gravity, the object free on the table, with today's velocity motors
 //!    ([`TrialParams::max_torque`] per finger);
 //! 4. **lift**: the finger servos hold as in today's hold phase and the palm rises
-//!    [`TableTrialParams::lift_height`] at [`TableTrialParams::lift_speed`];
+//!    [`TableTrialParams::lift_height`] at [`TableTrialParams::lift_speed`] (simulated in the palm's
+//!    frame: the table sinks and the palm's acceleration joins gravity);
 //! 5. **hold** lifted for [`TrialParams::hold_time`] (1 s).
 //!
 //! Success: after the hold the object's centre is at least 0.8 × `lift_height` above where it
