@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from train_ppo import CLIP_RANGE, GAE_LAMBDA, GAMMA, LEARNING_RATE, TASKS, TOUCHES, env_kwargs
+from train_ppo import CLIP_RANGE, GAE_LAMBDA, GAMMA, LEARNING_RATE, POINT_WIDTH, TASKS, TOUCHES, env_kwargs
 
 # -- hyper-parameters -------------------------------------------------------------------------------
 # The MLP on the flattened observation: 128 x 128, then a linear head; PPO's actor and critic
@@ -51,10 +51,12 @@ def build_config(
     batch: int = PPO_BATCH,
     learning_starts: int = SAC_LEARNING_STARTS,
     num_learners: int = 0,
+    encoder: str = "mlp",
 ):
     """The RLlib ``AlgorithmConfig`` of a run (new API stack: RLModule, Learner, EnvRunner) with
     the env arguments ``kw``; ``batch`` is PPO's, ``learning_starts`` SAC's; ``num_learners`` > 0
-    trains data-parallel on that many learner actors (one CPU, or GPU, each) instead of the driver."""
+    trains data-parallel on that many learner actors (one CPU, or GPU, each) instead of the driver;
+    ``encoder="set"`` gives PPO the SB3 agents' set encoder (fistd.agents.rllib_set) for the MLP."""
     from fistd.agents.rllib import ENV_NAME, env_runner_settings, register
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
@@ -85,11 +87,30 @@ def build_config(
             gamma=GAMMA,
             tau=SAC_TAU,
         )
+    if encoder == "set":
+        if algo != "ppo":
+            raise ValueError(
+                "the set encoder is PPO's only (SAC needs Q networks on it too); use --encoder mlp"
+            )
+        import fistd  # noqa: F401
+        import gymnasium as gym
+        from fistd.agents.rllib_set import TactileSetPPOModule, layout
+        from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+        env = gym.make("fistd/TactileExplore-v0", **kw)
+        spec = dict(
+            layout=layout(env.observation_space), point_width=POINT_WIDTH, hidden=MODEL["fcnet_hiddens"]
+        )
+        env.close()
+        config = config.rl_module(
+            rl_module_spec=RLModuleSpec(module_class=TactileSetPPOModule, model_config=spec)
+        )
+    else:
+        config = config.rl_module(model_config=DefaultModelConfig(**MODEL))
     return (
         config.environment(ENV_NAME, env_config=dict(kw, seed=seed))
         .env_runners(**env_runner_settings(num_env_runners, envs_per_runner))
         .learners(num_learners=num_learners)  # 0: one learner in the driver
-        .rl_module(model_config=DefaultModelConfig(**MODEL))
         .debugging(seed=seed, log_level="ERROR")
         .reporting(metrics_num_episodes_for_smoothing=100)
     )
@@ -97,7 +118,7 @@ def build_config(
 
 def hyperparameters(a: argparse.Namespace) -> dict:
     """What the sidecar records of the run's learning settings."""
-    common = dict(lr=LEARNING_RATE, gamma=GAMMA, model=MODEL, seed=a.seed)
+    common = dict(lr=LEARNING_RATE, gamma=GAMMA, model=MODEL, encoder=a.encoder, seed=a.seed)
     if a.algo == "ppo":
         ppo = dict(batch=a.batch, minibatch=min(PPO_MINIBATCH, a.batch), epochs=PPO_EPOCHS)
         return common | ppo | dict(gae_lambda=GAE_LAMBDA, clip=CLIP_RANGE)
@@ -135,6 +156,12 @@ def save(algo, out: Path, a: argparse.Namespace, kw: dict, steps: int, wall: flo
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
+    p.add_argument(
+        "--encoder",
+        choices=["mlp", "set"],
+        default="mlp",
+        help="PPO: RLlib's MLP, or the SB3 agents' set encoder",
+    )
     p.add_argument("--reward", choices=sorted(TASKS), default="recognition", help="train_ppo.py's tasks")
     p.add_argument("--num-env-runners", type=int, default=1, help="Ray actors sampling (0: the driver)")
     p.add_argument("--envs-per-runner", type=int, default=ENVS_PER_RUNNER)
@@ -169,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
             "--iterations, --envs-per-runner, --batch, --touches and --torch-threads must be positive; "
             "--num-env-runners, --num-learners and --rayon-threads >= 0"
         )
+    if a.encoder == "set" and a.algo != "ppo":
+        p.error("--encoder set is for --algo ppo (SAC would need its Q networks on the set encoder too)")
     from fistd.agents.training import stop_on_sigterm
 
     try:
@@ -210,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
             batch=a.batch,
             learning_starts=a.learning_starts,
             num_learners=a.num_learners,
+            encoder=a.encoder,
         )
         algo = config.build_algo()
         try:

@@ -1,6 +1,7 @@
 """Ray RLlib: the env creator's flattening and per-runner seeds, one PPO iteration of
-agents/train_rllib.py on a local Ray instance, its checkpoint evaluated, two SAC iterations, and
-same-seed runs sampling the same episodes. The Ray tests skip without the ``[ray]`` extra."""
+agents/train_rllib.py on a local Ray instance, its checkpoint evaluated, two SAC iterations, the
+set-encoder RLModule, and same-seed runs sampling the same episodes. The Ray tests skip without
+the ``[ray]`` extra."""
 
 import importlib.util
 import json
@@ -146,6 +147,53 @@ def test_sac_updates_on_the_env_and_its_checkpoint_acts_in_the_action_space(ray_
         a = policy.act(obs)
         # The squashed Gaussian's mode or sample lies inside the bounds, not clipped onto them.
         assert env.action_space.contains(a) and np.all(np.abs(a) < 1.0), a
+
+
+@needs_ray
+def test_set_encoder_module_ignores_contact_order_and_padding_and_trains(ray_local, tmp_path, capsys):
+    import torch
+    import train_rllib
+    from fistd.agents.evaluation import load_policy
+    from fistd.agents.rllib_set import TactileSetPPOModule, layout
+
+    env = gym.make("fistd/TactileExplore-v0", **KW)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        obs, *_ = env.step(np.array([0.0, 1.0, *rng.uniform(-0.2, 0.2, 2)], np.float32))
+    n = int(obs["mask"].sum())
+    assert n >= 3
+    lay = layout(env.observation_space)
+    flat_space = gym.spaces.Box(-1, 1, (gym.spaces.flatdim(env.observation_space),), np.float32)
+    torch.manual_seed(0)
+    module = TactileSetPPOModule(
+        observation_space=flat_space, action_space=env.action_space, model_config={"layout": lay}
+    )
+
+    def feats(o):
+        return module.features(torch.from_numpy(flatten_observation(o))[None])
+
+    f = feats(obs)
+    perm = rng.permutation(n)
+    shuffled = {k: v.copy() for k, v in obs.items()}
+    padded = {k: v.copy() for k, v in obs.items()}
+    for k in ("points", "normals"):
+        shuffled[k][:n] = obs[k][perm]
+        padded[k][n:] = 0.7  # garbage in the masked rows
+    torch.testing.assert_close(feats(shuffled), f, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(feats(padded), f)
+    moved = {k: v.copy() for k, v in obs.items()}
+    moved["points"][0] += 0.1  # a real contact elsewhere changes the features
+    assert not torch.allclose(feats(moved), f)
+
+    out = tmp_path / "set"
+    args = ["--encoder", "set", "--iterations", "1", "--num-env-runners", "1", "--envs-per-runner", "4"]
+    assert train_rllib.main([*args, "--batch", "64", "--touches", "8", "--out", str(out)]) == 0
+    assert "total_loss" in capsys.readouterr().out
+    policy = load_policy(f"rllib:{out}", touches=8, seed=0)
+    assert env.action_space.contains(policy.act(obs))
+    with pytest.raises(SystemExit):
+        train_rllib.main(["--algo", "sac", "--encoder", "set"])
 
 
 def _first_episodes(seed: int, num_env_runners: int = 2):
