@@ -1,6 +1,7 @@
 """Train a PPO or SAC agent with Ray RLlib on the FIST-D rewards, on one machine or a Ray cluster.
 
-    python agents/train_rllib.py --algo ppo --reward recognition --iterations 50 --num-env-runners 2
+    python agents/train_rllib.py --algo ppo --reward recognition --iterations 100 --num-env-runners 2
+    python agents/train_rllib.py --algo ppo --encoder set --iterations 100 --num-env-runners 2
     python agents/train_rllib.py --algo sac --reward grasp --iterations 200 --out agents/runs/rllib-sac
     ray start --head   # (on the head node; `ray start --address HEAD:6379` on the others)
     python agents/train_rllib.py --address auto --num-env-runners 32 --iterations 500
@@ -9,7 +10,8 @@ The rewards are agents/train_ppo.py's tasks (recognition = {"recognition": 1, "c
 24 support-set objects, grasp = {"grasp": 1} on raw contacts, ...; 16 touches). Each of the
 --num-env-runners env runners (a Ray actor, one CPU) steps --envs-per-runner episodes in one
 native batch (fistd.agents.rllib); with 0 the driver samples itself. The policy is RLlib's default
-MLP on the flattened observation. Every iteration samples and trains (PPO: --batch env steps,
+MLP on the flattened observation, or for PPO with --encoder set the SB3 agents' set encoder
+(fistd.agents.rllib_set). Every iteration samples and trains (PPO: --batch env steps,
 then 4 epochs; SAC: at least 100 env steps, one update of 256 replayed transitions per batch step
 of the runners' slots) and prints one line. At the end, or at Ctrl-C, the
 algorithm is saved to --out (a directory) with fistd.json beside it, which
