@@ -21,6 +21,11 @@ use crate::invalid_arg;
 use crate::objects::ObjectModel;
 use crate::recognition::support::{model_to_world, SupportSet};
 use crate::rng::Rng;
+use crate::sim::table::Table;
+use crate::sim::table_trial::{
+    approach_collision, closing_below_table, run_table_trial, TableTrialFailure, TableTrialParams,
+    TableTrialResult,
+};
 use crate::sim::trial::{convex_decomposition, gripper_collides, run_trial, TrialParams, TrialResult};
 use crate::sim::Contact;
 use crate::surface::{Ugpis, UgpisParams};
@@ -114,8 +119,11 @@ pub struct GraspAttempt {
     pub grasp: Option<Grasp>,
     /// Whether the open gripper at `grasp` intersects the true object.
     pub collides: bool,
-    /// The physics trial, when a collision-free grasp was found.
+    /// The physics trial, when a collision-free grasp was found (an object fixed in space).
     pub trial: Option<TrialResult>,
+    /// The table trial, when the object rests on a table: a grasp reachable from above was found
+    /// (then `collides` reports its approach striking the object).
+    pub table_trial: Option<TableTrialResult>,
     /// Why there is no trial, when there is none.
     pub failure: Option<String>,
     /// With [`GraspSource::Model`]: the support-set object the contacts were recognised as
@@ -126,7 +134,7 @@ pub struct GraspAttempt {
 impl GraspAttempt {
     /// Whether the planned grasp held the object.
     pub fn success(&self) -> bool {
-        self.trial.as_ref().is_some_and(|t| t.success)
+        self.trial.as_ref().is_some_and(|t| t.success) || self.table_trial.as_ref().is_some_and(|t| t.success)
     }
 
     /// An attempt that stopped at an error, kept with its message.
@@ -142,6 +150,7 @@ impl GraspAttempt {
             grasp: None,
             collides: false,
             trial: None,
+            table_trial: None,
             failure: Some(why),
             recognised: None,
         }
@@ -208,7 +217,11 @@ pub fn recognised_model_cloud(
 }
 
 /// Plans a grasp from an episode's observation and tries it on `object` at `object_pose`.
-/// `support` is needed by [`GraspSource::Model`] (and ignored otherwise).
+/// `support` is needed by [`GraspSource::Model`] (and ignored otherwise). With a `table` under the
+/// object the planner knows its support plane — grasps whose open gripper would dip below it on
+/// the way in, or whose fingers would while closing, are dropped — and the best remaining grasp is
+/// tried with the table trial (approach, close with the object free, lift, hold; Section IV-D's
+/// test as a pick).
 pub fn attempt_grasp(
     contacts: &[Contact],
     free: &[Point3<f64>],
@@ -216,6 +229,7 @@ pub fn attempt_grasp(
     object_pose: &Pose,
     params: &GraspPlanParams,
     support: Option<&SupportSet>,
+    table: Option<&Table>,
 ) -> Result<GraspAttempt> {
     let source = params.source;
     let model = match source {
@@ -232,9 +246,30 @@ pub fn attempt_grasp(
             Err(why) => return Ok(GraspAttempt::failed(source, contacts.len(), why)),
         },
     };
-    let grasps = detect(&cloud, com.as_ref(), &params.detect)?;
+    let mut grasps = detect(&cloud, com.as_ref(), &params.detect)?;
     let mut attempt = GraspAttempt::failed(source, cloud.len(), "no grasp passed the criteria".into());
     attempt.recognised = recognised;
+    if let Some(table) = table {
+        let trial = TrialParams { fix_while_closing: false, ..params.trial.clone() };
+        let p = TableTrialParams { trial, ..Default::default() };
+        let g = &p.trial.gripper;
+        grasps.retain(|c| {
+            approach_collision(g, &c.pose, c.opening, None, table, p.approach_distance, p.approach_step)
+                .is_none()
+                && !closing_below_table(g, &c.pose, c.opening, &c.contacts, table)
+        });
+        attempt.candidates = grasps.len();
+        let Some(best) = grasps.into_iter().next() else {
+            attempt.failure = Some("no grasp reachable from above the table".into());
+            return Ok(attempt);
+        };
+        let result = run_table_trial(object, object_pose, table, &best.pose, best.opening, &p)?;
+        attempt.collides = result.failure == Some(TableTrialFailure::ApproachHitsObject);
+        attempt.failure = result.failure.map(|f| f.reason().to_string());
+        attempt.table_trial = Some(result);
+        attempt.grasp = Some(best);
+        return Ok(attempt);
+    }
     attempt.candidates = grasps.len();
     let Some(best) = grasps.into_iter().next() else { return Ok(attempt) };
     let shape = convex_decomposition(&object.mesh);

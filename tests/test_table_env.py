@@ -95,3 +95,25 @@ def test_settings_out_of_range_are_refused():
         gym.make("fistd/TactileExplore-v0", table=True, movable=True, touch_depth=0.5)
     with pytest.raises(ValueError, match="table_friction must be finite and >= 0"):
         gym.make("fistd/TactileExplore-v0", table=True, table_friction=float("nan"))
+
+
+def test_on_a_table_the_grasp_reward_is_a_pick_from_the_table():
+    env = gym.make(
+        "fistd/TactileExplore-v0", object_id="025_mug", reward="grasp", grasp_source="raw",
+        table=True, observe_variance=False, max_touches=32,
+    )
+    outcomes = []
+    for seed in (1, 2):
+        obs, _ = env.reset(seed=seed)
+        policy = SpreadPokes(32, seed=seed)
+        for _ in range(32):
+            obs, reward, _, _, info = env.step(policy(obs))
+        a = info["grasp_attempt"]
+        assert a["trial"] is None and a["table_trial"] is not None
+        assert reward == float(a["success"]) == float(a["table_trial"].success)
+        # the planner kept only grasps that stay above the table: none fails on the table
+        assert a["failure"] != "approach collides with the table"
+        if a["success"]:
+            assert a["table_trial"].rise > 0.08  # lifted 10 cm with the gripper
+        outcomes.append(a["success"])
+    assert any(outcomes)

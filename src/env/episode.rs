@@ -415,6 +415,8 @@ impl ExploreEnv {
         ep.over = truncated || terminated;
         let mut grasp_success = None;
         if ep.over && self.config.reward.has(RewardKind::Grasp) {
+            let table = (self.config.table.zip(ep.world.table_height()))
+                .map(|(t, height)| Table { height, friction: t.friction });
             // The touch has happened: a planning failure (a degenerate GP fit, say) is this
             // episode's outcome, reported in the attempt, not an error that would lose the step.
             let attempt = attempt_grasp(
@@ -424,6 +426,7 @@ impl ExploreEnv {
                 ep.world.object_pose(),
                 &self.config.grasp,
                 self.support.as_deref(),
+                table.as_ref(),
             )
             .unwrap_or_else(|e| GraspAttempt::planning_failed(self.config.grasp.source, e.to_string()));
             grasp_success = Some(attempt.success());

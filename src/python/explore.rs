@@ -12,7 +12,7 @@ use pyo3::types::{PyDict, PyList};
 
 use super::arrays::{f32_array, points_from, rows_f64, vectors_from};
 use super::batch::ExploreBatchCore;
-use super::grasp::{PyGrasp, PyTrialResult};
+use super::grasp::{PyGrasp, PyTableTrialResult, PyTrialResult};
 use super::mesh::PyMesh;
 use crate::env::assets::{ycb_assets, ObjectAssets};
 use crate::env::config::{TableOptions, TouchPush};
@@ -111,6 +111,7 @@ pub(super) fn grasp_attempt_dict<'py>(py: Python<'py>, a: &GraspAttempt) -> PyRe
     d.set_item("grasp", a.grasp.clone().map(|inner| PyGrasp { inner }))?;
     d.set_item("collides", a.collides)?;
     d.set_item("trial", a.trial.clone().map(|inner| PyTrialResult { inner }))?;
+    d.set_item("table_trial", a.table_trial.clone().map(|inner| PyTableTrialResult { inner }))?;
     d.set_item("failure", a.failure.clone())?;
     d.set_item("success", a.success())?;
     d.set_item("recognised", a.recognised.clone())?;

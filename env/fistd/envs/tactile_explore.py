@@ -148,7 +148,9 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     ``table_height`` (the table top's world z); with a recognition term also ``confidence``,
     ``top5`` (``[(id, probability)]``), ``correct`` and ``in_top5``;
     with ``reward="grasp"``, on the last step, ``grasp_attempt``: a dict
-    with ``grasp`` (a ``fistd.grasp.Grasp`` or None), ``trial`` (a ``TrialResult`` or None),
+    with ``grasp`` (a ``fistd.grasp.Grasp`` or None), ``trial`` (a ``TrialResult`` or None;
+    with ``table=True`` ``table_trial``, a ``TableTrialResult``, instead: the planner drops grasps
+    that would dip below the table and the best one is tried as a pick from the table),
     ``success``, ``collides``, ``candidates``, ``source``, ``cloud_points``, ``failure`` and
     ``recognised`` (the support-set object planned on with ``grasp_source="model"``, else None).
     ``reset(options={"object_id": ...})`` picks a candidate.
