@@ -3,9 +3,10 @@ clouds and (3) the full object model, for the mug (A), the scissors (B) and the 
 screwdriver (C).
 
 For each object one episode of ``fistd/TactileExplore-v0`` is run with ``SpreadPokes(pokes, seed)``
-(64 pokes by default). Its tactile cloud (contacts and outward normals, world) is row (1); uGPIS
-fitted on the contacts and free-space points and sampled with 16,384 points is row (2); 16,384
-area-uniform samples of the true mesh at the true pose, with the centre of mass known, are row (3).
+(64 pokes by default; ``--policy`` picks another scripted policy of ``fistd.policies``). Its tactile
+cloud (contacts and outward normals, world) is row (1); uGPIS fitted on the contacts and free-space
+points and sampled with 16,384 points is row (2); 16,384 area-uniform samples of the true mesh at the
+true pose, with the centre of mass known, are row (3).
 Columns: ① grasps detected (Alg. 2 with the paper's search grid), ② of them collision free against
 the true object (the open gripper's boxes against the mesh's convex decomposition), ③ success of
 the best-ranked (up to) 30 collision-free grasps in rapier trials, ④ = ③ × ② / ①.
@@ -13,6 +14,8 @@ the best-ranked (up to) 30 collision-free grasps in rapier trials, ④ = ③ × 
 With ``--table`` each object rests on the env's table (``table=True``: dropped and settled, the
 probe kept above the table) instead of floating fixed, and ③ uses the table trial (approach swept
 against table and object, close with the object free, lift 10 cm, hold 1 s; docs/grasping.md).
+``--noise POS_M NORMAL_DEG [MISS]`` makes the sensor noisy (the env's ``contact_noise``), and
+``--movable`` (with ``--table``) lets each touch push the object, so that its cloud is inconsistent.
 
 Run ``fistd table2`` (or ``python -m fistd.table2``); ``--help`` lists options.
 """
@@ -26,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from fistd.policies import POLICIES
 from fistd.text import plain
 
 OBJECTS = {"A": "025_mug", "B": "037_scissors", "C": "043_phillips_screwdriver"}
@@ -90,26 +94,55 @@ def evaluate(
     }
 
 
-def clouds(
-    object_id: str, pokes: int, seed: int, table: bool = False
-) -> tuple[dict[str, Any], np.ndarray, float | None]:
-    """Runs the scripted exploration in ``fistd/TactileExplore-v0`` (with ``table``: the object
-    resting on the env's table); returns the tactile cloud, the true object pose at the end and,
-    with ``table``, the table's height (else None)."""
-    import gymnasium as gym
-
-    import fistd  # noqa: F401  (registers the env)
-    from fistd.policies import SpreadPokes
-
+def env_kwargs(
+    object_id: str,
+    pokes: int,
+    table: bool = False,
+    noise: tuple[float, ...] | None = None,
+    policy: str = "spread",
+    movable: bool = False,
+) -> dict[str, Any]:
+    """The ``fistd/TactileExplore-v0`` arguments of one exploration: ``pokes`` actions (stroke steps
+    with ``policy="strokes"``, which moves the probe: ``action_mode="move"``), ``noise`` as the env's
+    ``contact_noise``, ``movable`` (needs ``table``) as its ``movable``."""
+    if movable and not table:
+        raise ValueError("movable needs table=True")
     kwargs: dict[str, Any] = {"object_id": object_id, "max_touches": pokes}
     if table:
         kwargs["table"] = True
-    env = gym.make("fistd/TactileExplore-v0", **kwargs)
+    if noise is not None:
+        kwargs["contact_noise"] = tuple(noise)
+    if policy == "strokes":
+        kwargs["action_mode"] = "move"
+    if movable:
+        kwargs["movable"] = True
+    return kwargs
+
+
+def clouds(
+    object_id: str,
+    pokes: int,
+    seed: int,
+    table: bool = False,
+    noise: tuple[float, ...] | None = None,
+    policy: str = "spread",
+    movable: bool = False,
+) -> tuple[dict[str, Any], np.ndarray, float | None]:
+    """Runs the scripted exploration (``policy``, a name of ``fistd.policies.POLICIES``) in
+    ``fistd/TactileExplore-v0`` set up by :func:`env_kwargs`; returns the tactile cloud (as sensed,
+    noise included), the true object pose at the end and, with ``table``, the table's height (else
+    None)."""
+    import gymnasium as gym
+
+    import fistd  # noqa: F401  (registers the env)
+    from fistd.policies import make_policy
+
+    explorer = make_policy(policy, pokes, seed=seed)
+    env = gym.make("fistd/TactileExplore-v0", **env_kwargs(object_id, pokes, table, noise, policy, movable))
     try:
-        policy = SpreadPokes(pokes, seed=seed)
         obs, info = env.reset(seed=seed)
         for _ in range(pokes):
-            obs, _, terminated, truncated, info = env.step(policy(obs))
+            obs, _, terminated, truncated, info = env.step(explorer(obs))
             if terminated or truncated:
                 break
         cloud, pose = env.unwrapped.tactile_cloud(), np.asarray(info["object_pose"], dtype=np.float64)
@@ -125,12 +158,20 @@ def run(
     progress: bool = True,
     table: bool = False,
     plan_with_table: bool = False,
+    noise: tuple[float, ...] | None = None,
+    policy: str = "spread",
+    movable: bool = False,
+    letters: str = "ABC",
 ) -> dict:
     """Computes the table: ``{(row, letter): result or None (pending)}``; ``table``: the objects rest
     on a table and grasps are tried with the table trial; ``plan_with_table`` too: the planner drops
-    grasps whose gripper would dip below the table on the way in (before column ①)."""
+    grasps whose gripper would dip below the table on the way in (before column ①). ``noise``,
+    ``policy`` and ``movable`` set up the exploration (:func:`env_kwargs`); ``letters`` picks the
+    objects of :data:`OBJECTS` (default all three)."""
     if plan_with_table and not table:
         raise ValueError("plan_with_table needs table=True")
+    if movable and not table:
+        raise ValueError("movable needs table=True")
     from tqdm import tqdm
 
     from fistd import grasp as fg
@@ -143,11 +184,12 @@ def run(
         grasps = fg.detect(points, normals, **kw)
         return fg.reachable_above_table(grasps, mesh, pose, height) if plan_with_table else grasps
 
-    bar = tqdm(total=len(OBJECTS) * len(ROWS), desc="table2", disable=not progress)
-    for letter, object_id in OBJECTS.items():
+    chosen = {letter: OBJECTS[letter] for letter in letters}
+    bar = tqdm(total=len(chosen) * len(ROWS), desc="table2", disable=not progress)
+    for letter, object_id in chosen.items():
         mesh = objects.load(object_id)
         bar.set_postfix_str(f"{object_id}: exploring")
-        cloud, pose, height = clouds(object_id, pokes, seed, table)
+        cloud, pose, height = clouds(object_id, pokes, seed, table, noise, policy, movable)
         pts, nrm = cloud["points"], cloud["normals"]
         bar.set_postfix_str(f"{object_id}: raw")
         raw = plan(pts, nrm, mesh, pose, height) if len(pts) >= 10 else []
@@ -180,6 +222,8 @@ def format_table(results: dict) -> str:
     ]
     for row in ROWS:
         for letter, object_id in OBJECTS.items():
+            if (row, letter) not in results:
+                continue
             pt, pf, pw, pn = PAPER[(row, letter)]
             paper4 = 100.0 * pw / pn * pf / pt
             r = results.get((row, letter))
@@ -212,7 +256,12 @@ def format_failures(results: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     """``fistd table2``: reproduces Table II and prints it beside the paper's numbers."""
     ap = argparse.ArgumentParser(prog="fistd table2", description=plain(__doc__))
-    ap.add_argument("--pokes", type=int, default=64, help="scripted pokes per object (default 64)")
+    ap.add_argument(
+        "--pokes",
+        type=int,
+        default=64,
+        help="scripted pokes (stroke steps with --policy strokes) per object (default 64)",
+    )
     ap.add_argument("--seed", type=int, default=0, help="episode and policy seed (default 0)")
     ap.add_argument("--trials", type=int, default=MAX_TRIALS, help="trials per cell (default 30)")
     ap.add_argument(
@@ -227,6 +276,28 @@ def main(argv: list[str] | None = None) -> int:
         help="with --table: the planner drops grasps whose gripper would dip below the table on the way "
         "in (it knows its support plane), before column ①",
     )
+    ap.add_argument(
+        "--noise",
+        nargs="+",
+        type=float,
+        metavar="X",
+        help="POS_M NORMAL_DEG [MISS]: a noisy sensor (the env's contact_noise): the standard deviation "
+        "of each contact coordinate (m) and of the normal's tilt (degrees), and the probability that a "
+        "contact is missed (default: an exact sensor)",
+    )
+    ap.add_argument(
+        "--policy",
+        default="spread",
+        choices=POLICIES,
+        help="the scripted exploration policy (fistd.policies; default spread); strokes moves the probe "
+        "(action_mode=move) and --pokes counts its steps",
+    )
+    ap.add_argument(
+        "--movable",
+        action="store_true",
+        help="with --table: each touch pushes the object (the env's movable=True), so that its cloud is "
+        "inconsistent; the grasps are tried at its final pose",
+    )
     ap.add_argument("--out", help="also write the markdown table to this file")
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = ap.parse_args(argv)
@@ -234,6 +305,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--pokes and --trials must be at least 1")
     if args.plan_with_table and not args.table:
         ap.error("--plan-with-table needs --table")
+    if args.movable and not args.table:
+        ap.error("--movable needs --table")
+    if args.noise is not None and len(args.noise) not in (2, 3):
+        ap.error("--noise takes POS_M NORMAL_DEG [MISS]: two or three numbers")
     t0 = time.perf_counter()
     try:
         results = run(
@@ -243,6 +318,9 @@ def main(argv: list[str] | None = None) -> int:
             progress=not args.no_progress,
             table=args.table,
             plan_with_table=args.plan_with_table,
+            noise=None if args.noise is None else tuple(args.noise),
+            policy=args.policy,
+            movable=args.movable,
         )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -255,7 +333,12 @@ def main(argv: list[str] | None = None) -> int:
     kind = "table trial, objects resting on a table" if args.table else "today's trial"
     if args.plan_with_table:
         kind += ", planner knows the table"
-    print(f"\n{kind}; {args.pokes} pokes, seed {args.seed}, {time.perf_counter() - t0:.0f} s")
+    if args.movable:
+        kind += ", movable objects"
+    if args.noise is not None:
+        kind += ", contact noise " + " / ".join(f"{v:g}" for v in args.noise)
+    actions = f"{args.pokes} pokes" if args.policy == "spread" else f"{args.pokes} {args.policy} actions"
+    print(f"\n{kind}; {actions}, seed {args.seed}, {time.perf_counter() - t0:.0f} s")
     if results.get((ROWS[1], "A"), 0) is None:
         print("row (2) is pending uGPIS (fistd.surface.UGPIS is not available)")
     if args.out:

@@ -1,0 +1,69 @@
+"""``fistd table2``'s exploration options: ``--noise``, ``--policy`` and ``--movable`` reach the env,
+repeat per seed and leave the full-model row alone; bad combinations are refused."""
+
+import numpy as np
+import pytest
+from fistd import table2
+
+
+def test_env_kwargs_map_the_options():
+    assert table2.env_kwargs("025_mug", 64) == {"object_id": "025_mug", "max_touches": 64}
+    kw = table2.env_kwargs("025_mug", 32, table=True, noise=[0.002, 10.0], policy="strokes", movable=True)
+    assert kw == {
+        "object_id": "025_mug",
+        "max_touches": 32,
+        "table": True,
+        "contact_noise": (0.002, 10.0),
+        "action_mode": "move",
+        "movable": True,
+    }
+    with pytest.raises(ValueError, match="movable needs table"):
+        table2.env_kwargs("025_mug", 8, movable=True)
+
+
+def test_noise_reaches_the_cloud_and_repeats_per_seed():
+    exact, pose, _ = table2.clouds("025_mug", 12, seed=3)
+    a, pose_a, _ = table2.clouds("025_mug", 12, seed=3, noise=(0.002, 10.0))
+    b, _, _ = table2.clouds("025_mug", 12, seed=3, noise=(0.002, 10.0))
+    np.testing.assert_array_equal(pose, pose_a)  # the same episode ...
+    for k in ("points", "normals"):
+        np.testing.assert_array_equal(a[k], b[k])  # ... repeated exactly per seed
+    assert a["points"].shape == exact["points"].shape
+    offsets = np.linalg.norm(a["points"] - exact["points"], axis=1)
+    assert 0.0 < np.median(offsets) < 0.01  # moved by about sqrt(3) * 2 mm, not more
+    tilt = np.degrees(np.arccos(np.clip(np.sum(a["normals"] * exact["normals"], axis=1), -1, 1)))
+    assert 1.0 < np.median(tilt) < 30.0
+    c, _, _ = table2.clouds("025_mug", 12, seed=4, noise=(0.002, 10.0))
+    assert not np.array_equal(c["points"][: len(a["points"])], a["points"][: len(c["points"])])
+
+
+def test_policy_changes_the_exploration():
+    spread, _, _ = table2.clouds("025_mug", 12, seed=0)
+    one_side, _, _ = table2.clouds("025_mug", 12, seed=0, policy="one-side")
+    strokes, _, _ = table2.clouds("025_mug", 24, seed=0, policy="strokes")
+    assert len(spread["points"]) and len(one_side["points"]) and len(strokes["points"])
+    assert not np.array_equal(spread["points"][:5], one_side["points"][:5])
+
+
+def test_noise_leaves_the_full_model_row_alone():
+    exact = table2.run(pokes=16, seed=0, max_trials=3, progress=False, letters="A")
+    noisy = table2.run(pokes=16, seed=0, max_trials=3, progress=False, letters="A", noise=(0.002, 10.0))
+    assert set(exact) == {(row, "A") for row in table2.ROWS}
+    assert noisy[(table2.ROWS[2], "A")] == exact[(table2.ROWS[2], "A")]
+    assert any(noisy[(row, "A")] != exact[(row, "A")] for row in table2.ROWS[:2])  # the tactile rows do
+    assert "B 037_scissors" not in table2.format_table(exact)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--noise", "0.001"], "two or three numbers"),
+        (["--noise", "0.001", "5", "0.1", "2"], "two or three numbers"),
+        (["--movable"], "--movable needs --table"),
+        (["--policy", "nonsense"], "invalid choice"),
+    ],
+)
+def test_bad_options_are_refused(argv, message, capsys):
+    with pytest.raises(SystemExit):
+        table2.main(argv)
+    assert message in capsys.readouterr().err
