@@ -115,12 +115,13 @@ def test_one_ppo_iteration_trains_saves_and_evaluates(ray_local, tmp_path, capsy
     r = evaluate(f"rllib:{out}", "recognition", touches=8, episodes=2, seed=1_000_000)
     assert r["policy"] == f"rllib:{out}" and r["episodes"] == 2 and r["mean"]["touches_used"] == 8.0
     # The command line gives the same JSON as for the SB3 agents, and the same episodes again (the
-    # deterministic policy is deterministic).
+    # deterministic policy is deterministic); a path relative to the working directory works too.
     cli = subprocess.run(
-        [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", f"rllib:{out}"]
+        [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", "rllib:ppo"]
         + ["--touches", "8", "--episodes", "2", "--seed", "1000000", "--json", "--no-progress"],
         capture_output=True,
         text=True,
+        cwd=tmp_path,
     )
     assert cli.returncode == 0, cli.stderr
     line = json.loads(cli.stdout.strip().splitlines()[-1])

@@ -136,7 +136,7 @@ def load_rllib(checkpoint: str | Path, deterministic: bool = True, seed: int = 0
 
     from fistd.agents.evaluation import LoadedPolicy
 
-    checkpoint = Path(checkpoint)
+    checkpoint = Path(checkpoint).resolve()  # RLlib reads relative paths as URIs without a scheme
     module = RLModule.from_checkpoint(str(module_dir(checkpoint)))
     module.eval()
     sidecar = checkpoint / SIDECAR
