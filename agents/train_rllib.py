@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -54,11 +55,13 @@ def build_config(
     learning_starts: int = SAC_LEARNING_STARTS,
     num_learners: int = 0,
     encoder: str = "mlp",
+    entropy_coeff: float = 0.0,
 ):
     """The RLlib ``AlgorithmConfig`` of a run (new API stack: RLModule, Learner, EnvRunner) with
     the env arguments ``kw``; ``batch`` is PPO's, ``learning_starts`` SAC's; ``num_learners`` > 0
     trains data-parallel on that many learner actors (one CPU, or GPU, each) instead of the driver;
-    ``encoder="set"`` gives PPO the SB3 agents' set encoder (fistd.agents.rllib_set) for the MLP."""
+    ``encoder="set"`` gives PPO the SB3 agents' set encoder (fistd.agents.rllib_set) for the MLP;
+    ``entropy_coeff`` weights PPO's entropy bonus (0: none, as SB3's PPO default)."""
     from fistd.agents.rllib import ENV_NAME, env_runner_settings, register
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
@@ -74,7 +77,7 @@ def build_config(
             gamma=GAMMA,
             lambda_=GAE_LAMBDA,
             clip_param=CLIP_RANGE,
-            entropy_coeff=0.0,
+            entropy_coeff=entropy_coeff,
         )
     else:
         from ray.rllib.algorithms.sac import SACConfig
@@ -123,7 +126,7 @@ def hyperparameters(a: argparse.Namespace) -> dict:
     common = dict(lr=LEARNING_RATE, gamma=GAMMA, model=MODEL, encoder=a.encoder, seed=a.seed)
     if a.algo == "ppo":
         ppo = dict(batch=a.batch, minibatch=min(PPO_MINIBATCH, a.batch), epochs=PPO_EPOCHS)
-        return common | ppo | dict(gae_lambda=GAE_LAMBDA, clip=CLIP_RANGE)
+        return common | ppo | dict(gae_lambda=GAE_LAMBDA, clip=CLIP_RANGE, entropy_coeff=a.entropy_coeff)
     return common | dict(batch=SAC_BATCH, buffer=SAC_BUFFER, learning_starts=a.learning_starts, tau=SAC_TAU)
 
 
@@ -170,6 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--num-learners", type=int, default=0, help="learner actors (0: learn in the driver)")
     p.add_argument("--iterations", type=int, default=10, help="training iterations (sample + update)")
     p.add_argument("--batch", type=int, default=PPO_BATCH, help="PPO: env steps per iteration")
+    p.add_argument(
+        "--entropy-coeff", type=float, default=0.0, help="PPO: weight of the entropy bonus (default 0)"
+    )
     p.add_argument("--learning-starts", type=int, default=SAC_LEARNING_STARTS, help="SAC: steps first")
     p.add_argument("--address", default=None, help="join this Ray cluster ('auto', HOST:PORT); default local")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray instance (default all)")
@@ -198,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
             "--iterations, --envs-per-runner, --batch, --touches and --torch-threads must be positive; "
             "--num-env-runners, --num-learners and --rayon-threads >= 0"
         )
+    if not (a.entropy_coeff >= 0 and math.isfinite(a.entropy_coeff)):
+        p.error(f"--entropy-coeff must be a finite number >= 0, got {a.entropy_coeff}")
     if a.encoder == "set" and a.algo != "ppo":
         p.error("--encoder set is for --algo ppo (SAC would need its Q networks on the set encoder too)")
     from fistd.agents.training import stop_on_sigterm
@@ -242,6 +250,7 @@ def main(argv: list[str] | None = None) -> int:
             learning_starts=a.learning_starts,
             num_learners=a.num_learners,
             encoder=a.encoder,
+            entropy_coeff=a.entropy_coeff,
         )
         algo = config.build_algo()
         try:

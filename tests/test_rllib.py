@@ -195,6 +195,9 @@ def test_set_encoder_module_ignores_contact_order_and_padding_and_trains(ray_loc
     assert env.action_space.contains(policy.act(obs))
     with pytest.raises(SystemExit):
         train_rllib.main(["--algo", "sac", "--encoder", "set"])
+    with pytest.raises(SystemExit):
+        train_rllib.main(["--entropy-coeff", "-0.1"])
+    assert "--entropy-coeff must be a finite number >= 0" in capsys.readouterr().err
 
 
 def _first_episodes(seed: int, num_env_runners: int = 2):
