@@ -164,7 +164,7 @@ impl PyTrialResult {
     /// Where each finger (+y, -y) touched the object at the end (world), or None.
     #[getter]
     fn contacts(&self) -> Vec<Option<(f64, f64, f64)>> {
-        self.inner.contacts.iter().map(|c| c.map(|p| (p.x, p.y, p.z))).collect()
+        finger_contacts(&self.inner.contacts)
     }
     /// Each finger's angle (rad) when closing ended.
     #[getter]
@@ -179,8 +179,7 @@ impl PyTrialResult {
     /// `(T, 7)` object poses every 0.02 s of simulated time through the trial (its replay).
     #[getter]
     fn trajectory<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let rows: Vec<Vec<f64>> = self.inner.trajectory.iter().map(|p| to_array(p).to_vec()).collect();
-        PyArray2::from_vec2(py, &rows).expect("rows of 7")
+        pose_rows(py, &self.inner.trajectory)
     }
 
     /// Pickles every field.
@@ -189,7 +188,7 @@ impl PyTrialResult {
         let mut state =
             vec![r.displacement, r.total_displacement, r.rotation, r.closed_angles[0], r.closed_angles[1]];
         state.extend(to_array(&r.final_pose));
-        state.extend(r.contacts.iter().flat_map(|c| c.map_or([f64::NAN; 3], |p| [p.x, p.y, p.z])));
+        state.extend(contacts_state(&r.contacts));
         state.extend(r.trajectory.iter().flat_map(to_array));
         let touched = r.contacts.map(|c| c.is_some());
         let restore = py.import("fistd._core")?.getattr("_trial_result_from_state")?;
@@ -204,6 +203,22 @@ impl PyTrialResult {
             self.inner.contacts.iter().filter(|c| c.is_some()).count()
         )
     }
+}
+
+/// Both trials' finger contacts as Python sees them: a point or None per finger.
+fn finger_contacts(contacts: &[Option<Point3<f64>>; 2]) -> Vec<Option<(f64, f64, f64)>> {
+    contacts.iter().map(|c| c.map(|p| (p.x, p.y, p.z))).collect()
+}
+
+/// Finger contacts flattened for pickling (NaN for a finger that touched nothing).
+fn contacts_state(contacts: &[Option<Point3<f64>>; 2]) -> impl Iterator<Item = f64> + '_ {
+    contacts.iter().flat_map(|c| c.map_or([f64::NAN; 3], |p| [p.x, p.y, p.z]))
+}
+
+/// Poses as a `(T, 7)` array of (x, y, z, qx, qy, qz, qw) rows.
+fn pose_rows<'py>(py: Python<'py>, poses: &[crate::geometry::Pose]) -> Bound<'py, PyArray2<f64>> {
+    let rows: Vec<Vec<f64>> = poses.iter().map(|p| to_array(p).to_vec()).collect();
+    PyArray2::from_vec2(py, &rows).expect("rows of 7")
 }
 
 /// The outcome of a table trial (settle, approach, close, lift, hold).
@@ -247,7 +262,7 @@ impl PyTableTrialResult {
     /// Where each finger (+y, -y) touched the object at the end (world), or None.
     #[getter]
     fn contacts(&self) -> Vec<Option<(f64, f64, f64)>> {
-        self.inner.contacts.iter().map(|c| c.map(|p| (p.x, p.y, p.z))).collect()
+        finger_contacts(&self.inner.contacts)
     }
     /// Each finger's angle (rad) when closing ended (the opening if the approach failed).
     #[getter]
@@ -263,8 +278,7 @@ impl PyTableTrialResult {
     /// row, the rest pose, if the approach failed).
     #[getter]
     fn trajectory<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let rows: Vec<Vec<f64>> = self.inner.trajectory.iter().map(|p| to_array(p).to_vec()).collect();
-        PyArray2::from_vec2(py, &rows).expect("rows of 7")
+        pose_rows(py, &self.inner.trajectory)
     }
 
     /// Pickles every field.
@@ -274,7 +288,7 @@ impl PyTableTrialResult {
         for pose in [&r.rest_pose, &r.grasp_pose, &r.final_pose] {
             state.extend(to_array(pose));
         }
-        state.extend(r.contacts.iter().flat_map(|c| c.map_or([f64::NAN; 3], |p| [p.x, p.y, p.z])));
+        state.extend(contacts_state(&r.contacts));
         state.extend(r.trajectory.iter().flat_map(to_array));
         let touched = r.contacts.map(|c| c.is_some());
         let failure = r.failure.and_then(|f| TableTrialFailure::ALL.iter().position(|g| *g == f));

@@ -7,15 +7,15 @@
 //! slide or topple before it comes to rest again. Everything runs on one thread with a fixed step,
 //! so a scene is deterministic.
 use nalgebra::{Point3, Vector3};
-use parry3d::math::{Matrix as PMatrix, Vector as PVector};
-use rapier3d::prelude::{ColliderBuilder, MassProperties, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle};
+use parry3d::math::Vector as PVector;
+use rapier3d::prelude::{ColliderBuilder, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle};
 
 use crate::ensure_arg;
 use crate::error::Result;
 use crate::geometry::pose::{from_parry, point_to_parry, to_parry, vec_to_parry};
 use crate::geometry::{Pose, TriMesh};
 use crate::objects::ObjectModel;
-use crate::sim::trial::convex_decomposition;
+use crate::sim::trial::{convex_decomposition, object_mass_properties};
 
 /// A horizontal support plane (world z up).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -93,8 +93,17 @@ pub struct TableScene {
 }
 
 /// The table slab's half side and half thickness (m): far wider than any workspace.
-pub(crate) const TABLE_HALF_SIDE: f32 = 20.0;
-pub(crate) const TABLE_HALF_THICKNESS: f32 = 0.5;
+const TABLE_HALF_SIDE: f32 = 20.0;
+const TABLE_HALF_THICKNESS: f32 = 0.5;
+
+/// The table's collider for a body at the table top's height: a thick slab below it rather than a
+/// half-space, because rapier's compound-versus-half-space contacts jitter (a VHACD mug never came
+/// to rest on one) and its box contacts do not.
+pub(crate) fn table_slab(table: &Table) -> ColliderBuilder {
+    ColliderBuilder::cuboid(TABLE_HALF_SIDE, TABLE_HALF_SIDE, TABLE_HALF_THICKNESS)
+        .translation(PVector::new(0.0, 0.0, -TABLE_HALF_THICKNESS))
+        .friction(table.friction as f32)
+}
 
 /// Gap (m) between the table and the object's lowest point when it is dropped.
 const DROP_GAP: f64 = 1e-3;
@@ -122,21 +131,14 @@ impl TableScene {
         world.integration_parameters.dt = settle.dt as f32;
         scale_for_tabletop(&mut world.integration_parameters);
         let mu = table.friction as f32;
-        // A thick slab rather than a half-space: rapier's compound-versus-half-space contacts
-        // jitter (a VHACD mug never came to rest on one), its box contacts do not.
         let (table_body, _) = world.insert(
             RigidBodyBuilder::fixed().translation(PVector::new(0.0, 0.0, table.height as f32)),
-            ColliderBuilder::cuboid(TABLE_HALF_SIDE, TABLE_HALF_SIDE, TABLE_HALF_THICKNESS)
-                .translation(PVector::new(0.0, 0.0, -TABLE_HALF_THICKNESS))
-                .friction(mu),
+            table_slab(table),
         );
-        let i = object.inertia;
-        let inertia = PMatrix::from_cols_array(&std::array::from_fn(|k| i[(k % 3, k / 3)] as f32));
-        let mprops = MassProperties::with_inertia_matrix(PVector::ZERO, object.mass as f32, inertia);
         let (body, _) = world.insert(
             RigidBodyBuilder::dynamic()
                 .pose(to_parry(pose))
-                .additional_mass_properties(mprops)
+                .additional_mass_properties(object_mass_properties(object))
                 .angular_damping(settle.angular_damping as f32)
                 .can_sleep(false),
             ColliderBuilder::new(convex_decomposition(&object.mesh)).density(0.0).friction(mu),
@@ -184,7 +186,6 @@ impl TableScene {
             }
         }
         self.hold_still();
-
         false
     }
 

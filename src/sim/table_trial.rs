@@ -27,7 +27,7 @@ use parry3d::math::Vector as PVector;
 use parry3d::query;
 use parry3d::shape::{Cuboid, SharedShape};
 use rapier3d::dynamics::SpringCoefficients;
-use rapier3d::prelude::{CoefficientCombineRule, ColliderBuilder, RigidBodyBuilder, RigidBodyType};
+use rapier3d::prelude::{CoefficientCombineRule, RigidBodyBuilder, RigidBodyType};
 
 use crate::ensure_arg;
 use crate::error::Result;
@@ -35,7 +35,7 @@ use crate::geometry::pose::{from_parry, to_parry, vec_to_parry};
 use crate::geometry::Pose;
 use crate::objects::ObjectModel;
 use crate::sim::gripper::{GripperParams, Side};
-use crate::sim::table::{SettleParams, Table, TableScene, TABLE_HALF_SIDE, TABLE_HALF_THICKNESS};
+use crate::sim::table::{table_slab, SettleParams, Table, TableScene};
 use crate::sim::trial::{
     build, centre, convex_decomposition, finger_angle, finger_contact, Rig, TrialParams, TRAJECTORY_PERIOD,
 };
@@ -367,12 +367,10 @@ pub fn run_table_trial(
     // same physics for a translating frame. Poses are reported in the world, palm rising.
     // (A palm driven up by a prismatic joint servo let the test box slide through the fingers with
     // rapier's 4 solver iterations; it needed 64 to pass.)
-    // the table as TableScene builds it, a thick slab (compound-versus-half-space contacts jitter)
+    // the table as TableScene builds it
     let (table_body, _) = rig.world.insert(
         RigidBodyBuilder::kinematic_position_based().translation(PVector::new(0.0, 0.0, table.height as f32)),
-        ColliderBuilder::cuboid(TABLE_HALF_SIDE, TABLE_HALF_SIDE, TABLE_HALF_THICKNESS)
-            .translation(PVector::new(0.0, 0.0, -TABLE_HALF_THICKNESS))
-            .friction(table.friction as f32)
+        table_slab(table)
             // the object's collider carries the finger pads' friction; Min beats rapier's Average
             // and gives the table's own coefficient against the object
             .friction_combine_rule(CoefficientCombineRule::Min),

@@ -182,6 +182,14 @@ pub fn gripper_collides(
     })
 }
 
+/// The catalogue mass and inertia of `object` as rapier mass properties (centre of mass at the
+/// object frame's origin), for a body whose collider has density 0.
+pub(crate) fn object_mass_properties(object: &ObjectModel) -> MassProperties {
+    let i = object.inertia;
+    let inertia = PMatrix::from_cols_array(&std::array::from_fn(|k| i[(k % 3, k / 3)] as f32));
+    MassProperties::with_inertia_matrix(PVector::ZERO, object.mass as f32, inertia)
+}
+
 /// Damping (N·m·s/rad) of the finger servos in the gravity phase, about critical for a 40 g, 8 cm
 /// finger at the default stiffness.
 const HOLD_DAMPING: f32 = 0.1;
@@ -305,9 +313,7 @@ pub(crate) fn build(
     world.integration_parameters.dt = params.dt as f32;
     let mu = params.friction as f32;
 
-    let i = object.inertia;
-    let inertia = PMatrix::from_cols_array(&std::array::from_fn(|k| i[(k % 3, k / 3)] as f32));
-    let mprops = MassProperties::with_inertia_matrix(PVector::ZERO, object.mass as f32, inertia);
+    let mprops = object_mass_properties(object);
     let (obj_body, obj_col) = world.insert(
         RigidBodyBuilder::new(object_body)
             .pose(to_parry(object_pose))
