@@ -4,11 +4,13 @@
     python agents/evaluate.py --policy trained:recognition --touches 16 --episodes 72
     python agents/evaluate.py --policy random --reward grasp --curve 8 16 32 --out results/random
     python agents/evaluate.py --policy rllib:agents/runs/rllib-ppo-recognition-s0 --touches 16
+    python agents/evaluate.py --policy disambiguate --touches 16 --episodes 480 --posterior
 
 Episodes cycle through the objects (default: the 24 of the support set) with seeds S, S+1, ...
 With --json the last line of stdout is one JSON object: {"policy", "reward", "touches", "episodes",
 "mean": {"top1", "top5", "confidence", "grasp_success", "coverage", "contacts", "touches_used",
-"return"}, "ci95": {same keys}} (shares in [0, 1]; null where a quantity does not apply).
+"return", "top1_posterior"}, "ci95": {same keys}} (shares in [0, 1]; null where a quantity does not
+apply; top1_posterior only with --posterior).
 --curve T1 T2 ... evaluates every budget and writes <out>.csv and <out>.png (accuracy and grasp
 success against touches).
 """
@@ -106,6 +108,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="what the grasp reward plans on (default: the policy's training env, else the env's ugpis)",
     )
+    ap.add_argument(
+        "--posterior",
+        action="store_true",
+        help="also score top1_posterior: fistd.Recognizer.hypotheses (classifier and registration) "
+        "on the final cloud",
+    )
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
@@ -120,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
                 a.objects,
                 progress=not a.no_progress,
                 deterministic=not a.stochastic,
+                posterior=a.posterior,
                 env_overrides={"grasp_source": a.grasp_source} if a.grasp_source else None,
             )
             for t in budgets

@@ -408,3 +408,17 @@ def triplet_descriptors(points: F64, normals: F64, triplets: I64, scale_invarian
 def batch_descriptors(
     points: F32, normals: F32, triplets_per_point: int = 2, scale_invariant: bool = False, seed: int = 0
 ) -> F32: ...
+
+class ProbePredictor:
+    def __init__(self, meshes: list[Mesh], probe_radius: float) -> None: ...
+    def __len__(self) -> int: ...
+    @property
+    def probe_radius(self) -> float: ...
+    def travel(
+        self,
+        models: list[int],
+        transforms: npt.NDArray[np.float64],
+        origins: npt.NDArray[np.float64],
+        directions: npt.NDArray[np.float64],
+        lengths: npt.NDArray[np.float64],
+    ) -> npt.NDArray[np.float64]: ...

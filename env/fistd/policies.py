@@ -279,12 +279,12 @@ def _aimed(u: np.ndarray, rng: np.random.Generator, sigma: float) -> np.ndarray:
 
 
 #: Every scripted policy by name: ``make_policy(name, touches, seed)``.
-POLICIES = ("spread", "random", "max-variance", "strokes", "one-side", "clustered", "rim")
+POLICIES = ("spread", "random", "max-variance", "strokes", "one-side", "clustered", "rim", "disambiguate")
 
 
 def make_policy(name: str, touches: int, seed: int | None = None):
     """A scripted policy by its name in :data:`POLICIES` (``strokes`` needs ``action_mode="move"``,
-    ``max-variance`` the variance observation)."""
+    ``max-variance`` the variance observation, ``disambiguate`` a ``bind(env)`` before acting)."""
     if name == "spread":
         return SpreadPokes(touches, seed=seed)
     if name == "random":
@@ -299,6 +299,10 @@ def make_policy(name: str, touches: int, seed: int | None = None):
         return Clustered(seed=seed)
     if name == "rim":
         return RimPokes(seed=seed)
+    if name == "disambiguate":
+        from fistd.disambiguate import Disambiguate
+
+        return Disambiguate(touches, seed=seed)
     raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICIES)}")
 
 

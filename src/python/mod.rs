@@ -9,6 +9,7 @@ mod objects;
 mod recognition;
 mod render;
 mod surface;
+mod touch;
 
 use pyo3::prelude::*;
 
@@ -33,5 +34,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     grasp::register(m)?;
     surface::register(m)?;
     recognition::register(m)?;
+    touch::register(m)?;
     Ok(())
 }

@@ -6,5 +6,6 @@ pub mod descriptor;
 pub mod registration;
 pub mod support;
 pub mod tactile_data;
+pub mod touch_prediction;
 
 pub use augment::{AugmentParams, Augmenter, MeshGraph, OrientedCloud};

@@ -47,6 +47,66 @@ impl ObjectShape {
         let n: Vector3<f64> = (0..3).map(|k| self.vertex_normals[idx[k] as usize] * w[k]).sum();
         n.try_normalize(1e-12).unwrap_or_else(Vector3::z)
     }
+
+    /// The closest point of the surface, placed at `pose`, to `p` (world).
+    pub fn closest_point(&self, pose: &Pose, p: &Point3<f64>) -> SurfacePoint {
+        let local = pose.inverse_transform_point(p);
+        let (proj, (face, location)) =
+            self.trimesh().project_local_point_and_get_location(point_to_parry(&local), false);
+        let w = location.barycentric_coordinates().unwrap_or([1.0 / 3.0; 3]).map(f64::from);
+        let point = pose * point_from_parry(proj.point);
+        let normal = pose.rotation * self.smooth_normal(face as usize, w);
+        SurfacePoint { point, distance: (p - point).norm(), normal }
+    }
+
+    /// Casts a ball of `radius` from `from` along the unit `dir` for at most `max_dist` against
+    /// the shape placed at `pose`; returns the travelled distance at first touch.
+    ///
+    /// parry's ball-versus-trimesh cast finds the first touch but stops up to ~0.5 mm inside the
+    /// surface (measured), so its answer is refined by sphere tracing from a point safely before it:
+    /// advancing by the current gap never penetrates, and the gap shrinks geometrically.
+    pub fn cast_ball(
+        &self,
+        pose: &Pose,
+        radius: f64,
+        from: &Point3<f64>,
+        dir: &Vector3<f64>,
+        max_dist: f64,
+    ) -> Option<f64> {
+        let ball = Ball::new(radius as f32);
+        let start = parry3d::math::Pose::from_translation(point_to_parry(from));
+        let vel = vec_to_parry(&(dir * max_dist));
+        let opts = ShapeCastOptions::with_max_time_of_impact(1.0);
+        let hit = query::cast_shapes(
+            &start,
+            vel,
+            &ball,
+            &to_parry(pose),
+            parry3d::math::Vector::ZERO,
+            self.trimesh(),
+            opts,
+        )
+        .ok()??;
+        let rough = hit.time_of_impact as f64 * max_dist;
+        let gap = |t: f64| self.closest_point(pose, &(from + dir * t)).distance - radius;
+        let mut t = rough;
+        let mut back = 1e-3;
+        while t > 0.0 && gap(t) < 0.0 {
+            t = (rough - back).max(0.0);
+            back *= 2.0;
+        }
+        for _ in 0..64 {
+            let g = gap(t);
+            if g < 1e-6 {
+                break;
+            }
+            t += g;
+            if t > max_dist {
+                return None;
+            }
+        }
+        Some(t)
+    }
 }
 
 /// The closest point of the object's surface to a query point.
@@ -153,55 +213,13 @@ impl TactileWorld {
     /// The closest point on the object's surface to `p` (the surface, not the solid: a point
     /// inside a closed mesh gets its distance to the nearest wall).
     pub fn closest_point(&self, p: &Point3<f64>) -> SurfacePoint {
-        let local = self.pose.inverse_transform_point(p);
-        let (proj, (face, location)) =
-            self.shape.trimesh().project_local_point_and_get_location(point_to_parry(&local), false);
-        let w = location.barycentric_coordinates().unwrap_or([1.0 / 3.0; 3]).map(f64::from);
-        let point = self.pose * point_from_parry(proj.point);
-        let normal = self.pose.rotation * self.shape.smooth_normal(face as usize, w);
-        SurfacePoint { point, distance: (p - point).norm(), normal }
+        self.shape.closest_point(&self.pose, p)
     }
 
     /// Casts the probe ball from `from` along the unit `dir` for at most `max_dist`; returns the
-    /// travelled distance at first touch.
-    ///
-    /// parry's ball-versus-trimesh cast finds the first touch but stops up to ~0.5 mm inside the
-    /// surface (measured), so its answer is refined by sphere tracing from a point safely before it:
-    /// advancing by the current gap never penetrates, and the gap shrinks geometrically.
+    /// travelled distance at first touch (see [`ObjectShape::cast_ball`]).
     pub fn cast_probe(&self, from: &Point3<f64>, dir: &Vector3<f64>, max_dist: f64) -> Option<f64> {
-        let ball = Ball::new(self.probe_radius as f32);
-        let start = parry3d::math::Pose::from_translation(point_to_parry(from));
-        let vel = vec_to_parry(&(dir * max_dist));
-        let opts = ShapeCastOptions::with_max_time_of_impact(1.0);
-        let hit = query::cast_shapes(
-            &start,
-            vel,
-            &ball,
-            &self.parry_pose,
-            parry3d::math::Vector::ZERO,
-            self.shape.trimesh(),
-            opts,
-        )
-        .ok()??;
-        let rough = hit.time_of_impact as f64 * max_dist;
-        let gap = |t: f64| self.closest_point(&(from + dir * t)).distance - self.probe_radius;
-        let mut t = rough;
-        let mut back = 1e-3;
-        while t > 0.0 && gap(t) < 0.0 {
-            t = (rough - back).max(0.0);
-            back *= 2.0;
-        }
-        for _ in 0..64 {
-            let g = gap(t);
-            if g < 1e-6 {
-                break;
-            }
-            t += g;
-            if t > max_dist {
-                return None;
-            }
-        }
-        Some(t)
+        self.shape.cast_ball(&self.pose, self.probe_radius, from, dir, max_dist)
     }
 
     /// Casts a ray against the object: (distance, unit surface normal facing the ray origin).

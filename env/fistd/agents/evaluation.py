@@ -34,8 +34,21 @@ def checkpoints_dir() -> Path:
     return repo if repo.is_dir() else Path.cwd() / "agents" / "checkpoints"
 
 
-SCRIPTED = ("spread", "random", "max-variance", "strokes", "one-side", "clustered", "rim")
-METRICS = ("top1", "top5", "confidence", "grasp_success", "coverage", "contacts", "touches_used", "return")
+from fistd.policies import POLICIES as SCRIPTED  # noqa: E402  (one list of scripted policies)
+
+#: ``top1_posterior`` is the verdict of :meth:`fistd.Recognizer.hypotheses` on the final cloud
+#: (classifier and registration together; only with ``posterior=True``, else ``None``).
+METRICS = (
+    "top1",
+    "top5",
+    "confidence",
+    "grasp_success",
+    "coverage",
+    "contacts",
+    "touches_used",
+    "return",
+    "top1_posterior",
+)
 
 
 def parse_reward(text: str | Mapping[str, float]) -> str | dict[str, float]:
@@ -67,6 +80,7 @@ class LoadedPolicy:
     reset: Any  # () -> None, at every episode start
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     wrap: Any = None  # env -> env, the wrapper the policy acts through (None: the bare env)
+    bind: Any = None  # env -> None, once the env exists (a policy that needs its radii)
 
 
 def load_trained(spec: str, deterministic: bool = True, seed: int = 0) -> LoadedPolicy:
@@ -130,7 +144,7 @@ def load_policy(spec: str, touches: int, seed: int, deterministic: bool = True) 
             kwargs["action_mode"] = "move"
         if spec == "max-variance":
             kwargs["observe_variance"] = True
-        return LoadedPolicy(spec, p, p.reset, kwargs)
+        return LoadedPolicy(spec, p, p.reset, kwargs, bind=getattr(p, "bind", None))
     if spec.startswith("trained:") or spec.endswith(".zip"):
         return load_trained(spec, deterministic, seed)
     if spec.startswith("rllib:"):
@@ -153,10 +167,12 @@ def evaluate(
     progress: bool = False,
     env_overrides: Mapping[str, Any] | None = None,
     deterministic: bool = True,
+    posterior: bool = False,
 ) -> dict[str, Any]:
-    """Runs the evaluation; returns ``{"policy", "reward", "touches", "episodes", "mean": {...},
-    "ci95": {...}, "per_episode": [...]}`` (shares in [0, 1], ``None`` where a metric does not
-    apply; ``ci95`` is the half-width 1.96·s/√n of a normal interval)."""
+    """Runs the evaluation (with ``posterior``, also the ``top1_posterior`` verdict); returns
+    ``{"policy", "reward", "touches", "episodes", "mean": {...}, "ci95": {...}, "per_episode":
+    [...]}`` (shares in [0, 1], ``None`` where a metric does not apply; ``ci95`` is the
+    half-width 1.96·s/√n of a normal interval)."""
     import gymnasium as gym
 
     import fistd  # noqa: F401
@@ -172,8 +188,11 @@ def evaluate(
     kwargs = dict(observe_variance=False) | pol.env_kwargs | dict(env_overrides or {})
     kwargs.update(objects=list(objects), reward=env_terms, max_touches=int(touches))
     env = gym.make("fistd/TactileExplore-v0", **kwargs)
+    if pol.bind is not None:
+        pol.bind(env)
     if pol.wrap is not None:
         env = pol.wrap(env)
+    judge = _posterior_judge(env) if posterior else None
     has_grasp = "grasp" in terms
     rows = []
     it = range(episodes)
@@ -202,6 +221,7 @@ def evaluate(
                 "contacts": float(info["n_contacts"]),
                 "touches_used": float(info["touches"]),
                 "return": float(ret),
+                "top1_posterior": judge(obs, info["object_id"]) if judge else None,
             }
         )
     env.close()
@@ -225,6 +245,36 @@ def evaluate(
     }
 
 
+def _posterior_judge(env):
+    """``(final obs, true id) -> 1.0 / 0.0``: whether :meth:`fistd.Recognizer.hypotheses` on the
+    observed contacts names the true object (0 for a cloud it cannot take: too few points). The
+    same rule for every policy: it reads the final observation only, not how it was gathered."""
+    from fistd.disambiguate import _support
+
+    u = env.unwrapped
+    weights = u._init_kwargs.get("classifier_weights") or _default_weights()
+    rec, _ = _support(str(weights), float(u.probe_radius))
+    radius = float(u.workspace_radius)
+
+    def judge(obs, object_id):
+        m = obs["mask"] > 0.5
+        try:
+            h = rec.hypotheses(
+                obs["points"][m].astype(np.float64) * radius, obs["normals"][m].astype(np.float64)
+            )
+        except ValueError:
+            return 0.0
+        return float(h.best == object_id)
+
+    return judge
+
+
+def _default_weights():
+    from fistd.recognition import DEFAULT_WEIGHTS
+
+    return DEFAULT_WEIGHTS
+
+
 def summary_line(result: Mapping[str, Any]) -> str:
     """One readable line of an evaluation's means."""
     m = result["mean"]
@@ -235,6 +285,7 @@ def summary_line(result: Mapping[str, Any]) -> str:
     return (
         f"{result['policy']}: {result['episodes']} episodes, {result['touches']} touches: "
         f"top-1 {pct('top1')}, "
-        f"top-5 {pct('top5')}, p(true) {m['confidence']:.3f}, grasp {pct('grasp_success')}, "
+        + (f"top-1 posterior {pct('top1_posterior')}, " if m.get("top1_posterior") is not None else "")
+        + f"top-5 {pct('top5')}, p(true) {m['confidence']:.3f}, grasp {pct('grasp_success')}, "
         f"coverage {pct('coverage')}, contacts {m['contacts']:.1f}, return {m['return']:.3f}"
     )

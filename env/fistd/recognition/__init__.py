@@ -10,6 +10,6 @@
   top-5 candidates with scale.
 """
 
-from fistd.recognition.recognizer import DEFAULT_WEIGHTS, SUPPORT_SET, Recognition, Recognizer
+from fistd.recognition.recognizer import DEFAULT_WEIGHTS, SUPPORT_SET, Hypotheses, Recognition, Recognizer
 
-__all__ = ["DEFAULT_WEIGHTS", "SUPPORT_SET", "Recognition", "Recognizer"]
+__all__ = ["DEFAULT_WEIGHTS", "SUPPORT_SET", "Hypotheses", "Recognition", "Recognizer"]

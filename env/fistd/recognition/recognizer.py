@@ -3,6 +3,7 @@ followed by scaled registration of the top-5 candidates (Section III-A)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,6 +53,10 @@ DEFAULT_LOSS_THRESHOLD = 4.7e-6
 #: (three points always align exactly), so a low loss says nothing.
 MIN_POINTS_FOR_SUCCESS = 10
 
+#: The residual scale σ of :meth:`Recognizer.hypotheses`' registration likelihood, m: the same
+#: order as the success threshold's RMS (2.2 mm) and the contacts' registration residuals.
+DEFAULT_RESIDUAL_SIGMA = 0.003
+
 
 @dataclass
 class Recognition:
@@ -68,6 +73,30 @@ class Recognition:
     #: Eq. 1 of each top-5 candidate, same order.
     losses: list[float] = field(default_factory=list)
     success: bool = False
+
+
+@dataclass
+class Hypotheses:
+    """The result of :meth:`Recognizer.hypotheses`: the top candidates, most probable under the
+    classifier first, with their registrations and posterior weights."""
+
+    #: Indices into :attr:`Recognizer.classes`.
+    indices: list[int]
+    object_ids: list[str]
+    #: Posterior weights (sum 1) from the classifier prior and the registration fit.
+    weights: np.ndarray
+    #: The classifier's probabilities of the same candidates.
+    classifier: np.ndarray
+    #: ``(K, 4, 4)`` similarities mapping the tactile (world) frame into each model's frame.
+    transforms: np.ndarray
+    scales: np.ndarray
+    #: Eq. 1 of each registration, m².
+    losses: np.ndarray
+
+    @property
+    def best(self) -> str:
+        """The candidate of highest posterior weight."""
+        return self.object_ids[int(np.argmax(self.weights))]
 
 
 class Recognizer:
@@ -123,15 +152,8 @@ class Recognizer:
         """Probabilities aligned with :attr:`classes`, float32."""
         return self.net.classify(np.asarray(points, np.float64), np.asarray(normals, np.float64), seed)
 
-    def recognize(
-        self, points: np.ndarray, normals: np.ndarray, top_k: int = 5, seed: int = 0
-    ) -> Recognition:
-        """Classify, register the ``top_k`` candidates with scale, keep the lowest Eq. 1 loss.
-
-        The cloud needs at least 3 distinct points spread over more than 1 mm (else
-        ``ValueError``); ``success`` also needs at least :data:`MIN_POINTS_FOR_SUCCESS` distinct
-        points, since a handful of points fits any model (the threshold was calibrated on clouds
-        of tens to hundreds of points)."""
+    def _checked(self, points: np.ndarray, top_k: int) -> tuple[np.ndarray, int]:
+        """The cloud as float64 and its number of distinct points, or ``ValueError``."""
         k = len(self.classes)
         if isinstance(top_k, bool) or not isinstance(top_k, int | np.integer) or not 1 <= top_k <= k:
             raise ValueError(f"top_k must be an integer in 1..{k}, got {top_k!r}")
@@ -145,6 +167,18 @@ class Recognizer:
                 f"a cloud of {distinct} distinct points spanning {1e3 * spread:.2f} mm cannot be recognised; "
                 "it needs at least 3 distinct points spread over more than 1 mm"
             )
+        return pts, distinct
+
+    def recognize(
+        self, points: np.ndarray, normals: np.ndarray, top_k: int = 5, seed: int = 0
+    ) -> Recognition:
+        """Classify, register the ``top_k`` candidates with scale, keep the lowest Eq. 1 loss.
+
+        The cloud needs at least 3 distinct points spread over more than 1 mm (else
+        ``ValueError``); ``success`` also needs at least :data:`MIN_POINTS_FOR_SUCCESS` distinct
+        points, since a handful of points fits any model (the threshold was calibrated on clouds
+        of tens to hundreds of points)."""
+        pts, distinct = self._checked(points, top_k)
         prob = self.classify(pts, normals, seed)
         order = [int(i) for i in np.argsort(-prob)[:top_k]]
         regs = self._support().register(pts, order)
@@ -159,4 +193,40 @@ class Recognizer:
             top5=[(self.classes[i], float(prob[i])) for i in order],
             losses=[float(x) for x in losses],
             success=bool(loss < self.loss_threshold and distinct >= MIN_POINTS_FOR_SUCCESS),
+        )
+
+    def hypotheses(
+        self,
+        points: np.ndarray,
+        normals: np.ndarray,
+        top_k: int = 5,
+        sigma: float = DEFAULT_RESIDUAL_SIGMA,
+        seed: int = 0,
+    ) -> Hypotheses:
+        """The ``top_k`` candidates, each registered, weighted by classifier and fit together.
+
+        The weight of candidate i is its posterior under the classifier's (calibrated)
+        probability as the prior and the registration residuals as a Gaussian likelihood:
+        ``w_i ∝ p_i · exp(-n · L_i / (2σ²))``, with ``L_i`` the candidate's Eq. 1 loss (the mean
+        squared point-to-model distance, m²) over the ``n`` points, normalised over the ``top_k``.
+        Section III-A picks the lowest loss alone; the posterior keeps the classifier's evidence
+        too, which matters when a few points fit several models about as well (docs/DEVIATIONS.md).
+        Same input rules as :meth:`recognize`."""
+        if not (isinstance(sigma, int | float) and math.isfinite(sigma) and sigma > 0):
+            raise ValueError(f"sigma must be a positive number of metres, got {sigma!r}")
+        pts, _ = self._checked(points, top_k)
+        prob = self.classify(pts, normals, seed)
+        order = [int(i) for i in np.argsort(-prob)[:top_k]]
+        regs = self._support().register(pts, order)
+        losses = np.array([r[2] for r in regs])
+        logw = np.log(np.maximum(prob[order].astype(np.float64), 1e-12)) - len(pts) * losses / (2 * sigma**2)
+        w = np.exp(logw - logw.max())
+        return Hypotheses(
+            indices=order,
+            object_ids=[self.classes[i] for i in order],
+            weights=w / w.sum(),
+            classifier=prob[order].astype(np.float64),
+            transforms=np.stack([np.asarray(r[0]) for r in regs]),
+            scales=np.array([r[1] for r in regs]),
+            losses=losses,
         )

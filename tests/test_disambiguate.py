@@ -1,0 +1,216 @@
+"""Touch selection by the support set: the probe-travel predictor, the posterior over registered
+candidates, and the ``disambiguate`` policy."""
+
+import fistd  # noqa: F401
+import gymnasium as gym
+import numpy as np
+import pytest
+from fistd import _core
+from fistd import objects as library
+from fistd.disambiguate import Disambiguate, poke_line
+from fistd.policies import SpreadPokes, fibonacci_directions, poke_action
+from fistd.recognition import Recognizer
+from fistd.recognition.recognizer import SUPPORT_SET
+from scipy.spatial.transform import Rotation
+
+
+def world_to_model(pose7):
+    """The 4×4 world → object-frame map of an ``info["object_pose"]`` (object frame → world)."""
+    r = Rotation.from_quat(pose7[3:]).as_matrix()
+    m = np.eye(4)
+    m[:3, :3] = r.T
+    m[:3, 3] = -r.T @ pose7[:3]
+    return m
+
+
+@pytest.fixture(scope="module")
+def mug_env():
+    env = gym.make("fistd/TactileExplore-v0", objects=["025_mug"], observe_variance=False, max_touches=64)
+    yield env
+    env.close()
+
+
+def test_predicted_travel_is_what_the_env_senses_at_the_true_pose(mug_env):
+    # The true object at its true pose as the hypothesis: the predictor must give the env's own
+    # probe casts (an independent code path: the env's rapier world), hits and misses alike.
+    _, info = mug_env.reset(seed=3)
+    u = mug_env.unwrapped
+    pred = _core.ProbePredictor([library.load("025_mug")], u.probe_radius)
+    rng = np.random.default_rng(0)
+    lines = [
+        poke_line(s, rng.normal(scale=0.3, size=2), u.workspace_radius) for s in fibonacci_directions(40)
+    ]
+    starts, dirs, lengths = (np.array([ln[i] for ln in lines]) for i in range(3))
+    got = pred.travel([0], world_to_model(info["object_pose"])[None], starts, dirs, lengths)[0]
+    want = np.array([u.cast_spheres(s[None], d[None], length)[0] for s, d, length in lines])
+    assert np.isfinite(want).sum() >= 10 and np.isinf(want).sum() >= 3  # both kinds are tested
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+    np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], atol=1e-6)
+
+
+def test_poke_line_is_the_path_the_env_pokes_along(mug_env):
+    # After a poke that touches, the probe centre rests where the line meets the object.
+    mug_env.reset(seed=5)
+    u = mug_env.unwrapped
+    side, aim = np.array([0.3, -0.5, 0.8]), np.array([0.1, -0.05])
+    start, d, length = poke_line(side, aim, u.workspace_radius)
+    travel = u.cast_spheres(start[None], d[None], length)[0]
+    assert np.isfinite(travel)
+    obs, *_ = mug_env.step(poke_action(side, tuple(aim)))
+    np.testing.assert_allclose(obs["probe"] * u.workspace_radius, start + travel * d, atol=2e-4)
+
+
+def test_the_predictor_refuses_bad_input_and_names_what_is_valid():
+    pred = _core.ProbePredictor([library.load("025_mug")], 0.005)
+    one = np.zeros((1, 3))
+    d = np.array([[0.0, 0.0, -1.0]])
+    length = np.array([0.2])
+    with pytest.raises(ValueError, match="below 1"):
+        pred.travel([1], np.eye(4)[None], one, d, length)
+    with pytest.raises(ValueError, match=r"shape \(1, 4, 4\)"):
+        pred.travel([0], np.stack([np.eye(4)] * 2), one, d, length)
+    shear = np.eye(4)
+    shear[0, 1] = 0.3
+    with pytest.raises(ValueError, match="rotation"):
+        pred.travel([0], shear[None], one, d, length)
+    with pytest.raises(ValueError, match="must not be zero"):
+        pred.travel([0], np.eye(4)[None], one, np.zeros((1, 3)), length)
+    with pytest.raises(ValueError, match="same length"):
+        pred.travel([0], np.eye(4)[None], one, d, np.array([0.2, 0.3]))
+    with pytest.raises(ValueError, match="probe_radius"):
+        _core.ProbePredictor([library.load("025_mug")], 0.0)
+    assert np.isfinite(pred.travel([0], np.eye(4)[None], np.array([[0.0, 0.0, 0.3]]), d, np.array([0.5])))[
+        0, 0
+    ]
+
+
+@pytest.fixture(scope="module")
+def recognizer():
+    return Recognizer()
+
+
+def spread_cloud(object_id, touches, seed):
+    env = gym.make(
+        "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=touches
+    )
+    env.reset(seed=seed, options={"object_id": object_id})
+    p = SpreadPokes(touches, seed=seed)
+    for _ in range(touches):
+        env.step(p())
+    cloud = env.unwrapped.tactile_cloud()
+    env.close()
+    return cloud["points"], cloud["normals"]
+
+
+def test_hypotheses_weigh_the_classifier_by_the_registration_fit(recognizer):
+    pts, nrm = spread_cloud("025_mug", 24, 7)
+    h = recognizer.hypotheses(pts, nrm)
+    assert h.best == "025_mug" and abs(h.weights.sum() - 1) < 1e-12
+    # The closed form, from the parts it reports.
+    logw = np.log(h.classifier) - len(pts) * h.losses / (2 * 0.003**2)
+    np.testing.assert_allclose(
+        h.weights, np.exp(logw - logw.max()) / np.exp(logw - logw.max()).sum(), rtol=1e-9
+    )
+    # An uninformative fit (σ huge) leaves the classifier's ranking, renormalised over the top 5.
+    flat = recognizer.hypotheses(pts, nrm, sigma=1e3)
+    np.testing.assert_allclose(flat.weights, flat.classifier / flat.classifier.sum(), rtol=1e-6)
+    # Each registration maps the cloud onto its model: the best one within a few mm.
+    rec = recognizer.recognize(pts, nrm)
+    assert rec.loss == pytest.approx(float(h.losses[h.object_ids.index(rec.object_id)]))
+    with pytest.raises(ValueError, match="sigma"):
+        recognizer.hypotheses(pts, nrm, sigma=0.0)
+    with pytest.raises(ValueError, match="top_k"):
+        recognizer.hypotheses(pts, nrm, top_k=0)
+
+
+def test_disambiguate_starts_as_spread_pokes_then_chooses():
+    env = gym.make(
+        "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=12
+    )
+    pol = Disambiguate(12, seed=4, spread_first=6)
+    with pytest.raises(RuntimeError, match="bind"):
+        pol({})
+    pol.bind(env)
+    spread = SpreadPokes(12, seed=4)
+    obs, _ = env.reset(seed=11, options={"object_id": "037_scissors"})
+    for t in range(12):
+        a = pol(obs)
+        if t < 6:
+            np.testing.assert_array_equal(a, spread())
+        assert env.action_space.contains(a)
+        obs, *_ = env.step(a)
+    assert pol.log[:6] == ["spread"] * 6 and "chosen" in pol.log[6:]
+    pol.reset()
+    assert pol.log == []
+    env.close()
+
+
+def test_disambiguate_refuses_what_it_cannot_predict():
+    with pytest.raises(ValueError, match="top_k"):
+        Disambiguate(16, top_k=0)
+    with pytest.raises(ValueError, match="aim_sigma"):
+        Disambiguate(16, aim_sigma=-1)
+    table = gym.make("fistd/TactileExplore-v0", objects=["025_mug"], observe_variance=False, table=True)
+    with pytest.raises(ValueError, match="table"):
+        Disambiguate(16).bind(table)
+    table.close()
+    move = gym.make(
+        "fistd/TactileExplore-v0", objects=["025_mug"], observe_variance=False, action_mode="move"
+    )
+    with pytest.raises(ValueError, match="poke"):
+        Disambiguate(16).bind(move)
+    move.close()
+
+
+def test_the_harness_runs_it_and_scores_the_posterior():
+    from fistd.agents.evaluation import evaluate
+
+    r = evaluate("disambiguate", touches=10, episodes=2, objects=("025_mug", "011_banana"), posterior=True)
+    assert r["mean"]["touches_used"] == 10
+    assert all(row["top1_posterior"] in (0.0, 1.0) for row in r["per_episode"])
+    plain = evaluate("spread", touches=4, episodes=1, objects=("025_mug",))
+    assert plain["mean"]["top1_posterior"] is None
+
+
+def test_a_poke_record_holds_what_each_poke_sensed_and_judges_hypotheses_by_it(mug_env):
+    from fistd.disambiguate import PokeRecord, line_of_action
+    from fistd.recognition import Hypotheses
+
+    obs, info = mug_env.reset(seed=9)
+    u = mug_env.unwrapped
+    r = u.workspace_radius
+    record = PokeRecord()
+    rng = np.random.default_rng(1)
+    for side in fibonacci_directions(12):
+        aim = tuple(rng.normal(scale=0.6, size=2))
+        a = poke_action(side, aim)
+        np.testing.assert_allclose(
+            np.concatenate(line_of_action(a, r)[:2]),
+            np.concatenate(poke_line(side, np.array(aim), r)[:2]),
+            atol=1e-6,
+        )
+        obs, *_ = mug_env.step(a)
+        record.add(line_of_action(a, r), obs["probe"] * r)
+    start, d, length = (np.array(x) for x in (record.starts, record.directions, record.lengths))
+    want = np.array(
+        [min(u.cast_spheres(s[None], v[None], l_)[0], l_) for s, v, l_ in zip(start, d, length, strict=True)]
+    )
+    np.testing.assert_allclose(record.travels, want, atol=1e-4)
+    assert (
+        0 < sum(t < l_ for t, l_ in zip(record.travels, record.lengths, strict=True)) < 12
+    )  # hits and misses
+    pred = _core.ProbePredictor([library.load("025_mug")], u.probe_radius)
+    true = world_to_model(info["object_pose"])
+    off = true.copy()
+    off[:3, 3] += [0.0, 0.0, 0.02]  # the same model 2 cm off
+    hyp = Hypotheses(
+        [0, 0],
+        ["true", "off"],
+        np.array([0.5, 0.5]),
+        np.array([0.5, 0.5]),
+        np.stack([true, off]),
+        np.ones(2),
+        np.zeros(2),
+    )
+    ll = record.log_likelihood(pred, hyp)
+    assert ll[0] > -0.1 and ll[1] < ll[0] - 5
