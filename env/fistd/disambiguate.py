@@ -122,8 +122,9 @@ class Disambiguate:
     """Spread pokes first, then the poke that best separates the registered candidates.
 
     ``spread_first`` pokes follow the schedule :class:`fistd.policies.SpreadPokes` would use for
-    ``touches`` pokes; every later poke is the best of ``candidates`` lines (half through the
-    centre, half with aim offsets of standard deviation ``aim_sigma``) scored by the weighted
+    ``touches`` pokes; every later poke is the best of ``candidates`` lines from evenly spread sides
+    (through the centre; with ``aim_sigma`` > 0 half of them get aim offsets of that standard
+    deviation, which miss more often and did worse on calibration seeds) scored by the weighted
     variance of the predicted probe travel over the ``top_k`` hypotheses (a miss counts as the
     whole line); below ``min_spread`` (m, standard deviation) no line separates them and the
     schedule's next side is poked. The policy reads the workspace and probe radii from the env:
@@ -137,7 +138,7 @@ class Disambiguate:
         spread_first: int = 8,
         candidates: int = 96,
         top_k: int = 5,
-        aim_sigma: float = 0.15,
+        aim_sigma: float = 0.0,
         min_spread: float = 0.001,
         weights: str | Path | None = None,
     ) -> None:
