@@ -140,6 +140,8 @@ def clouds(
     explorer = make_policy(policy, pokes, seed=seed)
     env = gym.make("fistd/TactileExplore-v0", **env_kwargs(object_id, pokes, table, noise, policy, movable))
     try:
+        if hasattr(explorer, "bind"):  # a policy that needs the env's radii (disambiguate)
+            explorer.bind(env)
         obs, info = env.reset(seed=seed)
         for _ in range(pokes):
             obs, _, terminated, truncated, info = env.step(explorer(obs))

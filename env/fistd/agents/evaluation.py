@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from fistd.policies import POLICIES as SCRIPTED  # one list of the scripted policies
 from fistd.recognition.recognizer import SUPPORT_SET
 
 
@@ -33,8 +34,6 @@ def checkpoints_dir() -> Path:
     repo = Path(__file__).resolve().parents[3] / "agents" / "checkpoints"
     return repo if repo.is_dir() else Path.cwd() / "agents" / "checkpoints"
 
-
-from fistd.policies import POLICIES as SCRIPTED  # noqa: E402  (one list of scripted policies)
 
 #: ``top1_posterior`` is the verdict of :meth:`fistd.Recognizer.hypotheses` on the final cloud
 #: (classifier and registration together; only with ``posterior=True``, else ``None``).
