@@ -19,7 +19,7 @@ use crate::geometry::Pose;
 use crate::grasp::{detect, DetectParams, Grasp, GraspCloud, MIN_POINTS};
 use crate::invalid_arg;
 use crate::objects::ObjectModel;
-use crate::recognition::support::{model_to_world, SupportSet};
+use crate::recognition::support::{model_to_world, Selection, SupportSet};
 use crate::rng::Rng;
 use crate::sim::table::Table;
 use crate::sim::table_trial::{
@@ -81,6 +81,8 @@ pub struct GraspPlanParams {
     /// uGPIS for [`GraspSource::Ugpis`]; hyper-parameters fixed (no Adam epochs), the unified
     /// parameter set of the reconstruction table, because an episode's end must stay cheap.
     pub ugpis: UgpisParams,
+    /// How [`GraspSource::Model`] picks the recognised candidate (the paper's lowest loss).
+    pub selection: Selection,
 }
 
 impl Default for GraspPlanParams {
@@ -90,6 +92,7 @@ impl Default for GraspPlanParams {
             detect: DetectParams::default(),
             trial: TrialParams::default(),
             ugpis: UgpisParams { train_epochs: 0, ..UgpisParams::default() },
+            selection: Selection::LowestLoss,
         }
     }
 }
@@ -198,13 +201,14 @@ pub fn model_free_cloud(
 pub fn recognised_model_cloud(
     contacts: &[Contact],
     support: &SupportSet,
+    selection: Selection,
 ) -> Result<Option<(String, GraspCloud, Point3<f64>)>> {
     if contacts.len() < 3 {
         return Ok(None);
     }
     let p: Vec<Point3<f64>> = contacts.iter().map(|c| c.point).collect();
     let n: Vec<Vector3<f64>> = contacts.iter().map(|c| c.normal).collect();
-    let rec = support.recognize(&p, &n, 0)?;
+    let rec = support.recognize_by(&p, &n, 0, selection)?;
     if !rec.accepted {
         return Ok(None);
     }
@@ -272,7 +276,7 @@ pub fn attempt_grasp(
     let model = match source {
         GraspSource::Model => {
             let s = support.ok_or_else(|| invalid_arg!("grasp source \"model\" needs a support set"))?;
-            recognised_model_cloud(contacts, s)?
+            recognised_model_cloud(contacts, s, params.selection)?
         }
         _ => None,
     };

@@ -10,7 +10,7 @@ use _core::env::{ExploreConfig, ExploreEnv, RewardKind};
 use _core::geometry::sampling::sample_surface;
 use _core::pipeline::{GraspPlanParams, GraspSource};
 use _core::recognition::classifier::TriangleNet;
-use _core::recognition::support::SupportSet;
+use _core::recognition::support::{Selection, SupportSet};
 use _core::rng::Rng;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 
@@ -60,4 +60,26 @@ fn support_set_names_a_missing_class_and_recognises_a_posed_model() {
     let origin =
         _core::recognition::support::model_to_world(&rec.transform, &[nalgebra::Point3::origin()], &[]).0[0];
     assert!((origin.coords - pose.translation.vector).norm() < 5e-3, "{origin:?}");
+    // The posterior rule on the same dense cloud: the same object, the same registration.
+    let post = support.recognize_by(&wp, &wn, 0, Selection::POSTERIOR).unwrap();
+    assert_eq!((post.object_id.as_str(), post.loss), ("035_power_drill", rec.loss));
+    // A sparse cloud: with σ huge the fit is uninformative and the posterior picks the
+    // classifier's most probable candidate; with σ tiny it picks the lowest loss.
+    let few = |v: &[nalgebra::Point3<f64>]| v.iter().step_by(40).copied().collect::<Vec<_>>();
+    let few_n: Vec<_> = wn.iter().step_by(40).copied().collect();
+    let (sp, sn) = (few(&wp), few_n);
+    let by_loss = support.recognize(&sp, &sn, 0).unwrap();
+    let flat = support.recognize_by(&sp, &sn, 0, Selection::Posterior { sigma: 1e3 }).unwrap();
+    assert_eq!(flat.class, flat.candidates[0].0);
+    let sharp = support.recognize_by(&sp, &sn, 0, Selection::Posterior { sigma: 1e-9 }).unwrap();
+    assert_eq!((sharp.class, sharp.loss), (by_loss.class, by_loss.loss));
+}
+
+#[test]
+fn recognition_rules_parse_by_name_and_name_the_valid_ones() {
+    for name in ["lowest_loss", "posterior"] {
+        assert_eq!(Selection::parse(name).unwrap().name(), name);
+    }
+    let err = Selection::parse("best").unwrap_err().to_string();
+    assert!(err.contains("lowest_loss") && err.contains("posterior"), "{err}");
 }

@@ -214,3 +214,19 @@ def test_a_poke_record_holds_what_each_poke_sensed_and_judges_hypotheses_by_it(m
     )
     ll = record.log_likelihood(pred, hyp)
     assert ll[0] > -0.1 and ll[1] < ll[0] - 5
+
+
+def test_the_env_framework_can_pick_by_the_posterior(recognizer):
+    # recognition_rule="posterior": the env's framework picks what Recognizer.hypotheses picks.
+    with pytest.raises(ValueError, match="lowest_loss"):
+        gym.make("fistd/TactileExplore-v0", objects=["025_mug"], recognition_rule="best")
+    kw = dict(objects=list(SUPPORT_SET), observe_variance=False, max_touches=20, reward="grasp")
+    env = gym.make("fistd/TactileExplore-v0", grasp_source="model", recognition_rule="posterior", **kw)
+    env.reset(seed=21, options={"object_id": "006_mustard_bottle"})
+    p = SpreadPokes(20, seed=21)
+    for _ in range(20):
+        *_, info = env.step(p())
+    cloud = env.unwrapped.tactile_cloud()
+    h = recognizer.hypotheses(cloud["points"], cloud["normals"])
+    assert info["grasp_attempt"]["recognised"] == h.best == "006_mustard_bottle"
+    env.close()

@@ -59,6 +59,7 @@ class ExploreCore:
         table_friction: float = 0.5,
         touch_force: float = 0.5,
         touch_depth: float = 0.002,
+        recognition_rule: str = "lowest_loss",
     ) -> None: ...
     @property
     def object_ids(self) -> list[str]: ...

@@ -24,7 +24,7 @@ use crate::invalid_arg;
 use crate::objects::YcbLibrary;
 use crate::pipeline::{GraspAttempt, GraspPlanParams, GraspSource};
 use crate::recognition::classifier::TriangleNet;
-use crate::recognition::support::SupportSet;
+use crate::recognition::support::{Selection, SupportSet};
 
 /// The classifier's confidence in the true object, its top 5 `(id, probability)`, and the true
 /// object's rank (how many others are at least as probable).
@@ -134,7 +134,8 @@ impl ExploreCore {
         max_touches=32, n_max=256, max_offset=0.02, random_rotation=true, workspace_radius=None,
         max_step=0.01, coverage_radius=0.01, observe_variance=true, variance_grid=16,
         grasp_source="ugpis", classifier_weights=None, confidence_threshold=None, contact_noise=None,
-        table=false, movable=false, table_friction=0.5, touch_force=0.5, touch_depth=0.002))]
+        table=false, movable=false, table_friction=0.5, touch_force=0.5, touch_depth=0.002,
+        recognition_rule="lowest_loss"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -161,6 +162,7 @@ impl ExploreCore {
         table_friction: f64,
         touch_force: f64,
         touch_depth: f64,
+        recognition_rule: &str,
     ) -> PyResult<Self> {
         if movable && !table {
             return Err(invalid_arg!(
@@ -194,7 +196,11 @@ impl ExploreCore {
             coverage_radius,
             observe_variance,
             variance_grid,
-            grasp: GraspPlanParams { source: GraspSource::parse(grasp_source)?, ..Default::default() },
+            grasp: GraspPlanParams {
+                source: GraspSource::parse(grasp_source)?,
+                selection: Selection::parse(recognition_rule)?,
+                ..Default::default()
+            },
             confidence_threshold,
             sensor_noise,
             table,

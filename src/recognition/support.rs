@@ -24,6 +24,41 @@ pub const DEFAULT_TOP_K: usize = 5;
 /// Surface samples added to each model's vertices for registration (as `fistd.Recognizer`).
 const TARGET_SAMPLES: usize = 4000;
 
+/// How [`SupportSet::recognize_by`] picks among the registered candidates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Selection {
+    /// The lowest Eq. 1 loss (Section III-A).
+    LowestLoss,
+    /// The highest posterior `ln p_i - n L_i / (2σ²)`: the classifier's probability as the prior,
+    /// the registration residuals of the `n` registered points as a Gaussian likelihood of
+    /// standard deviation `sigma` (m); as `fistd.Recognizer.hypotheses` (docs/DEVIATIONS.md).
+    Posterior { sigma: f64 },
+}
+
+impl Selection {
+    /// The posterior rule at the residual scale `fistd.Recognizer.hypotheses` uses (3 mm).
+    pub const POSTERIOR: Self = Self::Posterior { sigma: 0.003 };
+
+    /// `"lowest_loss"` or `"posterior"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "lowest_loss" => Ok(Self::LowestLoss),
+            "posterior" => Ok(Self::POSTERIOR),
+            _ => {
+                Err(invalid_arg!("unknown recognition rule {name:?}; valid: \"lowest_loss\", \"posterior\""))
+            }
+        }
+    }
+
+    /// The name [`parse`](Self::parse) takes.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::LowestLoss => "lowest_loss",
+            Self::Posterior { .. } => "posterior",
+        }
+    }
+}
+
 /// The support set: a classifier and one CAD model (with its registration target) per class.
 pub struct SupportSet {
     net: Arc<TriangleNet>,
@@ -102,6 +137,18 @@ impl SupportSet {
         normals: &[Vector3<f64>],
         seed: u64,
     ) -> Result<Recognition> {
+        self.recognize_by(points, normals, seed, Selection::LowestLoss)
+    }
+
+    /// [`recognize`](Self::recognize) with the candidate picked by `selection`; the picked
+    /// candidate's loss still decides acceptance.
+    pub fn recognize_by(
+        &self,
+        points: &[Point3<f64>],
+        normals: &[Vector3<f64>],
+        seed: u64,
+        selection: Selection,
+    ) -> Result<Recognition> {
         ensure_arg!(points.len() == normals.len(), "one normal per point");
         ensure_arg!(points.len() >= 3, "recognition needs at least 3 points, got {}", points.len());
         let keep = subset(points.len(), CLASSIFIER_POINTS, seed);
@@ -114,8 +161,15 @@ impl SupportSet {
             .par_iter()
             .map(|&c| register(&p, &self.targets[c], &self.params))
             .collect::<Result<Vec<_>>>()?;
-        let (best, reg) =
-            regs.iter().enumerate().min_by(|a, b| a.1.loss.total_cmp(&b.1.loss)).expect("top_k >= 1");
+        let score = |k: usize| match selection {
+            Selection::LowestLoss => -regs[k].loss,
+            Selection::Posterior { sigma } => {
+                (prob[order[k]].max(1e-12) as f64).ln()
+                    - p.len() as f64 * regs[k].loss / (2.0 * sigma * sigma)
+            }
+        };
+        let best = (0..regs.len()).max_by(|&a, &b| score(a).total_cmp(&score(b))).expect("top_k >= 1");
+        let reg = &regs[best];
         let class = order[best];
         Ok(Recognition {
             class,

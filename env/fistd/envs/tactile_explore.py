@@ -136,6 +136,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     - ``action_mode``: ``"poke"`` or ``"move"``; ``reward``: ``"coverage"``, ``"variance"``,
       ``"grasp"``, ``"recognition"``, ``"log_recognition"``, ``"correct"``, ``"touch_cost"``, or a
       dict of them with weights;
+    - ``recognition_rule`` (``"lowest_loss"``, Section III-A, or ``"posterior"``): how
+      ``grasp_source="model"`` picks among the registered top 5 — the lowest Eq. 1 loss, or the
+      classifier's probability times the registration fit (``fistd.Recognizer.hypotheses``,
+      σ = 3 mm; docs/DEVIATIONS.md). The picked candidate's loss still decides acceptance.
     - ``grasp_source`` (``"ugpis"``, ``"raw"`` or ``"model"``), ``classifier_weights`` (None: the
       shipped ``fistd.recognition.DEFAULT_WEIGHTS``) and ``confidence_threshold`` (None);
     - ``observe_variance`` (True) and ``variance_grid`` (G = 16);
@@ -204,6 +208,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         table_friction: float = 0.5,
         touch_force: float = 0.5,
         touch_depth: float = 0.002,
+        recognition_rule: str = "lowest_loss",
         render_mode: str | None = None,
         render_options: Mapping[str, Any] | None = None,
     ) -> None:
@@ -262,6 +267,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             table_friction=float(table_friction),
             touch_force=float(touch_force),
             touch_depth=float(touch_depth),
+            recognition_rule=str(recognition_rule),
         )
         self.render_mode = render_mode
         self.render_options: dict[str, Any] = dict(render_options or {})
