@@ -1,7 +1,9 @@
 """The probe's ray and sphere casts against trimesh's ray casting, same mesh and rays, one run.
 
 Peers: trimesh with Embree (``embreex``, trimesh's fast backend) and trimesh's pure-numpy
-``ray_triangle`` backend (on fewer rays: it is slow). fistd runs on one thread.
+``ray_triangle`` backend (on fewer rays: it is slow). fistd runs on one thread, except
+``ProbePredictor`` (the same probe casts against a posed support-set model, what the
+``disambiguate`` policy predicts with), which spreads its casts over the process's thread pool.
 
     python benches/bench_raycast.py
 """
@@ -53,7 +55,17 @@ def main() -> None:
         rows.append(("trimesh ray_triangle", k, best_of(pure.intersects_first, o[:k], d[:k], repeat=1)))
         t_ray = best_of(env.cast_rays, o, d)
         t_sph = best_of(env.cast_spheres, o, d)
-        line = f"{object_id:24s} fistd rays {n / t_ray:10.0f}/s, probe-sphere casts {n / t_sph:9.0f}/s"
+        world_to_model = np.linalg.inv(T)
+        pred = fistd._core.ProbePredictor([m], env.probe_radius)
+        lengths = np.full(n, 0.6)
+        got = pred.travel([0], world_to_model[None], o, d, lengths)[0]
+        want = env.cast_spheres(o, d, 0.6)
+        assert np.allclose(got[np.isfinite(want)], want[np.isfinite(want)], atol=1e-6)  # same casts
+        t_pred = best_of(pred.travel, [0], world_to_model[None], o, d, lengths)
+        line = (
+            f"{object_id:24s} fistd rays {n / t_ray:10.0f}/s, probe-sphere casts {n / t_sph:9.0f}/s, "
+            f"ProbePredictor {n / t_pred:9.0f}/s (all threads)"
+        )
         for name, count, t in rows:
             rate = count / t
             ratios = f"fistd rays {n / t_ray / rate:6.1f}x, spheres {n / t_sph / rate:6.1f}x"
