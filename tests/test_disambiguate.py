@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from fistd import _core
 from fistd import objects as library
-from fistd.disambiguate import Disambiguate, poke_line
+from fistd.disambiguate import Disambiguate, poke_lines
 from fistd.policies import SpreadPokes, fibonacci_directions, poke_action
 from fistd.recognition import Recognizer
 from fistd.recognition.recognizer import SUPPORT_SET
@@ -37,27 +37,44 @@ def test_predicted_travel_is_what_the_env_senses_at_the_true_pose(mug_env):
     u = mug_env.unwrapped
     pred = _core.ProbePredictor([library.load("025_mug")], u.probe_radius)
     rng = np.random.default_rng(0)
-    lines = [
-        poke_line(s, rng.normal(scale=0.3, size=2), u.workspace_radius) for s in fibonacci_directions(40)
-    ]
-    starts, dirs, lengths = (np.array([ln[i] for ln in lines]) for i in range(3))
+    actions = np.stack(
+        [poke_action(s, tuple(rng.normal(scale=0.3, size=2))) for s in fibonacci_directions(40)]
+    )
+    starts, dirs, lengths = poke_lines(actions, u.workspace_radius)
     got = pred.travel([0], world_to_model(info["object_pose"])[None], starts, dirs, lengths)[0]
-    want = np.array([u.cast_spheres(s[None], d[None], length)[0] for s, d, length in lines])
+    want = np.array(
+        [u.cast_spheres(s[None], d[None], n)[0] for s, d, n in zip(starts, dirs, lengths, strict=True)]
+    )
     assert np.isfinite(want).sum() >= 10 and np.isinf(want).sum() >= 3  # both kinds are tested
     np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
     np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], atol=1e-6)
 
 
-def test_poke_line_is_the_path_the_env_pokes_along(mug_env):
-    # After a poke that touches, the probe centre rests where the line meets the object.
+def test_poke_lines_are_the_paths_the_env_pokes_along(mug_env):
+    # Each action's line runs from the side it encodes towards the centre, and after the poke the
+    # probe centre rests where the line first meets the object, or at the line's end on a miss.
+    # Some aims lie outside [-1, 1]: the env clips them, and so must the lines.
     mug_env.reset(seed=5)
     u = mug_env.unwrapped
-    side, aim = np.array([0.3, -0.5, 0.8]), np.array([0.1, -0.05])
-    start, d, length = poke_line(side, aim, u.workspace_radius)
-    travel = u.cast_spheres(start[None], d[None], length)[0]
-    assert np.isfinite(travel)
-    obs, *_ = mug_env.step(poke_action(side, tuple(aim)))
-    np.testing.assert_allclose(obs["probe"] * u.workspace_radius, start + travel * d, atol=2e-4)
+    rng = np.random.default_rng(2)
+    sides = fibonacci_directions(16)
+    actions = np.stack([poke_action(s, tuple(rng.normal(scale=0.5, size=2))) for s in sides])
+    starts, dirs, lengths = poke_lines(actions, u.workspace_radius)
+    np.testing.assert_allclose(dirs, -sides, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(starts, axis=1), u.workspace_radius, rtol=1e-9)
+    hits = 0
+    for a, s, d, n in zip(actions, starts, dirs, lengths, strict=True):
+        travel = min(u.cast_spheres(s[None], d[None], n)[0], n)
+        hits += travel < n
+        obs, *_ = mug_env.step(a)
+        np.testing.assert_allclose(obs["probe"] * u.workspace_radius, s + travel * d, atol=2e-4)
+    assert 0 < hits < len(actions)  # both kinds are tested
+    with pytest.raises(ValueError, match=r"shape \(M, 4\)"):
+        poke_lines(np.zeros((2, 3)), 0.1)
+    with pytest.raises(ValueError, match="radius"):
+        poke_lines(np.zeros((1, 4)), 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        poke_lines(np.full((1, 4), np.nan), 0.1)
 
 
 def test_the_predictor_refuses_bad_input_and_names_what_is_valid():
@@ -184,11 +201,6 @@ def test_a_poke_record_holds_what_each_poke_sensed_and_judges_hypotheses_by_it(m
     for side in fibonacci_directions(12):
         aim = tuple(rng.normal(scale=0.6, size=2))
         a = poke_action(side, aim)
-        np.testing.assert_allclose(
-            np.concatenate(line_of_action(a, r)[:2]),
-            np.concatenate(poke_line(side, np.array(aim), r)[:2]),
-            atol=1e-6,
-        )
         obs, *_ = mug_env.step(a)
         record.add(line_of_action(a, r), obs["probe"] * r)
     start, d, length = (np.array(x) for x in (record.starts, record.directions, record.lengths))

@@ -423,3 +423,7 @@ class ProbePredictor:
         directions: npt.NDArray[np.float64],
         lengths: npt.NDArray[np.float64],
     ) -> npt.NDArray[np.float64]: ...
+
+def poke_lines(
+    actions: npt.NDArray[np.float64], radius: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...

@@ -18,12 +18,11 @@ workspace radius) and the support set's CAD models, never the true object or pos
 from __future__ import annotations
 
 import functools
-import math
 from pathlib import Path
 
 import numpy as np
 
-from fistd.policies import AIM_SHARE, _quat_matrix, fibonacci_directions, poke_action, spread_sides
+from fistd.policies import _quat_matrix, fibonacci_directions, poke_action, spread_sides
 
 
 @functools.lru_cache(maxsize=4)
@@ -39,21 +38,20 @@ def _support(weights: str, probe_radius: float):
     return rec, predictor
 
 
-def poke_line(side: np.ndarray, aim: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """The probe's path of a poke from ``side`` with aim offset ``aim`` in a workspace of
-    ``radius`` around the origin: ``(start, unit direction, length)``, as ``src/env/action.rs``
-    makes it (``poke_from``)."""
-    u = np.asarray(side, np.float64) / np.linalg.norm(side)
-    e1 = np.cross([0.0, 0.0, 1.0], u)
-    n = np.linalg.norm(e1)
-    e1 = e1 / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
-    e2 = np.cross(u, e1)
-    a = np.asarray(aim, np.float64)
-    if np.linalg.norm(a) > 1.0:
-        a = a / np.linalg.norm(a)
-    q = (e1 * a[0] + e2 * a[1]) * (AIM_SHARE * radius)
-    half = math.sqrt(max(radius * radius - q @ q, 0.0))
-    return q + u * half, -u, 2.0 * half
+def poke_lines(actions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The probe paths of poke actions ``(M, 4)`` in a workspace of ``radius`` around the origin:
+    ``(starts (M, 3), unit directions (M, 3), lengths (M,))``, computed by the env's own poke
+    (``src/env/action.rs``)."""
+    from fistd import _core
+
+    return _core.poke_lines(np.atleast_2d(np.asarray(actions, np.float64)), float(radius))
+
+
+def observed_cloud(obs: dict[str, np.ndarray], radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The contacts and normals of an observation, in metres (the observation divides points by
+    the workspace radius)."""
+    m = obs["mask"] > 0.5
+    return obs["points"][m].astype(np.float64) * radius, obs["normals"][m].astype(np.float64)
 
 
 #: Standard deviation (m) of a poke's observed travel about a hypothesis' prediction: registration
@@ -65,12 +63,10 @@ TRAVEL_CAP = 0.015
 
 
 def line_of_action(action: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """The probe's path of a poke action, decoded as the env decodes it (azimuth π·a₀, elevation
-    (π/2)·a₁, aim (a₂, a₃)); see :func:`poke_line`."""
-    a = np.asarray(action, np.float64)
-    az, el = math.pi * a[0], 0.5 * math.pi * a[1]
-    side = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
-    return poke_line(side, a[2:4], radius)
+    """The probe's path ``(start, unit direction, length)`` of one poke action (see
+    :func:`poke_lines`)."""
+    starts, dirs, lengths = poke_lines(action, radius)
+    return starts[0], dirs[0], float(lengths[0])
 
 
 class PokeRecord:
@@ -82,9 +78,6 @@ class PokeRecord:
         self.directions: list[np.ndarray] = []
         self.lengths: list[float] = []
         self.travels: list[float] = []
-
-    def __len__(self) -> int:
-        return len(self.travels)
 
     def add(self, line: tuple[np.ndarray, np.ndarray, float], probe_after: np.ndarray) -> None:
         """Records a poke along ``line`` after which the probe centre was at ``probe_after`` (m)."""
@@ -204,18 +197,13 @@ class Disambiguate:
             )
         if len(self.log) < self.spread_first:
             return self._scheduled("spread")
-        m = obs["mask"] > 0.5
-        pts = obs["points"][m].astype(np.float64) * self.workspace_radius
+        pts, normals = observed_cloud(obs, self.workspace_radius)
         if len(np.unique(np.round(pts, 6), axis=0)) < 3:
             return self._scheduled("spread")
         rec, predictor = _support(self.weights, self.probe_radius)
-        hyp = rec.hypotheses(pts, obs["normals"][m].astype(np.float64), top_k=self.top_k)
-        hyp = weigh_outcomes(hyp, self.record, predictor)
-        sides, aims = self._candidate_lines()
-        lines = [poke_line(u, a, self.workspace_radius) for u, a in zip(sides, aims, strict=True)]
-        starts = np.array([ln[0] for ln in lines])
-        dirs = np.array([ln[1] for ln in lines])
-        lengths = np.array([ln[2] for ln in lines])
+        hyp = weigh_outcomes(rec.hypotheses(pts, normals, top_k=self.top_k), self.record, predictor)
+        actions = self._candidate_actions()
+        starts, dirs, lengths = poke_lines(actions, self.workspace_radius)
         travel = predictor.travel(hyp.indices, hyp.transforms, starts, dirs, lengths)
         travel = np.minimum(travel, lengths[None, :])  # a miss senses the whole line as free
         w = hyp.weights
@@ -225,12 +213,13 @@ class Disambiguate:
         if score[j] < self.min_spread**2:
             return self._scheduled("settled")
         self.log.append("chosen")
-        return self._act(poke_action(sides[j], (float(aims[j, 0]), float(aims[j, 1]))))
+        return self._act(actions[j])
 
-    def _candidate_lines(self) -> tuple[np.ndarray, np.ndarray]:
+    def _candidate_actions(self) -> np.ndarray:
+        """``(candidates, 4)`` poke actions from evenly spread sides under a fresh rotation."""
         q = self._rng.normal(size=4)
         sides = fibonacci_directions(self.candidates) @ _quat_matrix(q / np.linalg.norm(q)).T
         aims = np.zeros((self.candidates, 2))
         half = self.candidates // 2
         aims[half:] = self._rng.normal(scale=self.aim_sigma, size=(self.candidates - half, 2))
-        return sides, aims
+        return np.stack([poke_action(u, (a[0], a[1])) for u, a in zip(sides, aims, strict=True)])

@@ -3,14 +3,15 @@
 //! `fistd.policies.Disambiguate`.
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
 
-use super::arrays::{points_from, vectors_from};
+use super::arrays::{points_from, rows_f64, vectors_from};
 use super::detached;
 use super::mesh::PyMesh;
+use crate::env::action;
 use crate::recognition::registration::Similarity;
 use crate::recognition::touch_prediction::{predicted_travel, Hypothesis, PokeLine};
 use crate::sim::world::ObjectShape;
@@ -126,7 +127,39 @@ impl PyProbePredictor {
     }
 }
 
-/// Adds `ProbePredictor` to the `_core` module.
+/// `(starts, directions, lengths)` of [`poke_lines`].
+type Lines<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
+
+/// The probe paths of poke actions `(M, 4)` in a workspace of `radius` around the origin, exactly
+/// as the env pokes (`crate::env::action::clipped`, then `poke`; no table): `(starts (M, 3), unit directions
+/// (M, 3), lengths (M,))`.
+#[pyfunction]
+fn poke_lines<'py>(
+    py: Python<'py>,
+    actions: PyReadonlyArray2<'py, f64>,
+    radius: f64,
+) -> PyResult<Lines<'py>> {
+    let a = actions.as_array();
+    ensure_arg!(a.ncols() == 4, "actions must have shape (M, 4), got {:?}", a.shape());
+    ensure_arg!(radius > 0.0 && radius.is_finite(), "radius must be positive, got {radius}");
+    // Clipped to [-1, 1] and checked as the env's step does, then decoded by the env's poke.
+    let lines = a
+        .rows()
+        .into_iter()
+        .map(|r| {
+            let c = action::clipped(&r.to_vec(), 4)?;
+            Ok(action::poke(&c, &Point3::origin(), radius))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok((
+        rows_f64(py, lines.iter().map(|l| [l.start.x, l.start.y, l.start.z])),
+        rows_f64(py, lines.iter().map(|l| [l.direction.x, l.direction.y, l.direction.z])),
+        PyArray1::from_vec(py, lines.iter().map(|l| l.length).collect()),
+    ))
+}
+
+/// Adds `ProbePredictor` and `poke_lines` to the `_core` module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_class::<PyProbePredictor>()
+    m.add_class::<PyProbePredictor>()?;
+    m.add_function(wrap_pyfunction!(poke_lines, m)?)
 }

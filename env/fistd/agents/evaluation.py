@@ -248,7 +248,7 @@ def _posterior_judge(env):
     """``(final obs, true id) -> 1.0 / 0.0``: whether :meth:`fistd.Recognizer.hypotheses` on the
     observed contacts names the true object (0 for a cloud it cannot take: too few points). The
     same rule for every policy: it reads the final observation only, not how it was gathered."""
-    from fistd.disambiguate import _support
+    from fistd.disambiguate import _support, observed_cloud
 
     u = env.unwrapped
     weights = u._init_kwargs.get("classifier_weights") or _default_weights()
@@ -256,11 +256,8 @@ def _posterior_judge(env):
     radius = float(u.workspace_radius)
 
     def judge(obs, object_id):
-        m = obs["mask"] > 0.5
         try:
-            h = rec.hypotheses(
-                obs["points"][m].astype(np.float64) * radius, obs["normals"][m].astype(np.float64)
-            )
+            h = rec.hypotheses(*observed_cloud(obs, radius))
         except ValueError:
             return 0.0
         return float(h.best == object_id)

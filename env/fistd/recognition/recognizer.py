@@ -169,6 +169,13 @@ class Recognizer:
             )
         return pts, distinct
 
+    def _registered(self, pts: np.ndarray, normals: np.ndarray, top_k: int, seed: int):
+        """The classifier's probabilities, its ``top_k`` classes (most probable first) and their
+        registrations ``(4×4, scale, loss)``."""
+        prob = self.classify(pts, normals, seed)
+        order = [int(i) for i in np.argsort(-prob)[:top_k]]
+        return prob, order, self._support().register(pts, order)
+
     def recognize(
         self, points: np.ndarray, normals: np.ndarray, top_k: int = 5, seed: int = 0
     ) -> Recognition:
@@ -179,9 +186,7 @@ class Recognizer:
         points, since a handful of points fits any model (the threshold was calibrated on clouds
         of tens to hundreds of points)."""
         pts, distinct = self._checked(points, top_k)
-        prob = self.classify(pts, normals, seed)
-        order = [int(i) for i in np.argsort(-prob)[:top_k]]
-        regs = self._support().register(pts, order)
+        prob, order, regs = self._registered(pts, normals, top_k, seed)
         losses = [r[2] for r in regs]
         b = int(np.argmin(losses))
         m, s, loss = regs[b]
@@ -215,9 +220,7 @@ class Recognizer:
         if not (isinstance(sigma, int | float) and math.isfinite(sigma) and sigma > 0):
             raise ValueError(f"sigma must be a positive number of metres, got {sigma!r}")
         pts, _ = self._checked(points, top_k)
-        prob = self.classify(pts, normals, seed)
-        order = [int(i) for i in np.argsort(-prob)[:top_k]]
-        regs = self._support().register(pts, order)
+        prob, order, regs = self._registered(pts, normals, top_k, seed)
         losses = np.array([r[2] for r in regs])
         logw = np.log(np.maximum(prob[order].astype(np.float64), 1e-12)) - len(pts) * losses / (2 * sigma**2)
         w = np.exp(logw - logw.max())
