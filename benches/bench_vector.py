@@ -4,6 +4,7 @@ own vectorisers and one env alone, variance observation off and on, in one run.
     python benches/bench_vector.py                 # N = 8 envs, 32-touch episodes
     python benches/bench_vector.py --envs 4 --seconds 5
     python benches/bench_vector.py --sweep 2 8 --grid 8   # variance grids of 8³ cells
+    python benches/bench_vector.py --paired 8 --rounds 10  # one env and N = 8 native, alternated
 
 Random poke actions, coverage reward, the mug; every vectoriser autoresets. "native" is
 TactileExploreVectorEnv (gym.make_vec), "native SB3" its SB3 VecEnv adapter; SubprocVecEnv and
@@ -52,6 +53,21 @@ def rate_single(seconds: float, **kw) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def paired(n: int, rounds: int, seconds: float, grid: int) -> None:
+    """One env and the native batch of ``n``, variance on, measured back to back ``rounds`` times."""
+    kw = dict(KW, observe_variance=True, variance_grid=grid)
+    venv = gym.make_vec("fistd/TactileExplore-v0", n, **kw)
+    ratios = []
+    for r in range(rounds):
+        one = rate_single(seconds, **kw)
+        nat = rate_vector(venv, n, seconds)
+        ratios.append(nat / one)
+        print(f"round {r + 1:2d}: one env {one:6.0f} /s, native N={n} {nat:6.0f} /s: {nat / one:.2f}x", flush=True)
+    q = np.quantile(ratios, [0.0, 0.5, 1.0])
+    met = sum(x >= 1.8 for x in ratios)
+    print(f"ratio over {rounds} rounds: min {q[0]:.2f}x, median {q[1]:.2f}x, max {q[2]:.2f}x; >= 1.8x in {met}")
+
+
 def main() -> None:
     from fistd.agents.sb3 import make_sb3_vec_env
     from stable_baselines3.common.env_util import make_vec_env
@@ -74,7 +90,20 @@ def main() -> None:
         help="cells per axis of the variance grid in --sweep (the env's variance_grid, default 16): the "
         "per-env cache is n x grid^3 floats",
     )
+    p.add_argument(
+        "--paired",
+        type=int,
+        default=None,
+        metavar="N",
+        help="instead: variance on, one env and the native batch of N alternated for --rounds rounds; "
+        "each round's ratio is taken from back-to-back measurements, so a slow minute of a shared "
+        "machine slows both sides of it",
+    )
+    p.add_argument("--rounds", type=int, default=10, help="rounds of --paired")
     a = p.parse_args()
+    if a.paired:
+        paired(a.paired, a.rounds, a.seconds, a.grid)
+        return
     if a.sweep:
         kw = dict(KW, observe_variance=True, variance_grid=a.grid)
         one = rate_single(a.seconds, **kw)

@@ -145,3 +145,33 @@ fn variance_can_be_dropped_from_the_observation() {
     assert!(obs.get(ObservationKey::Variance).is_none());
     assert!(env.variance_state().unwrap().is_none());
 }
+
+/// A new episode reuses the finished one's variance memory (`VarianceField::restart`): what it
+/// observes must equal, bit for bit, the same episode in an env that never ran another.
+#[test]
+fn a_restarted_episode_observes_what_a_fresh_env_does() {
+    let lib = common::ycb();
+    let assets = ycb_assets(&lib, "025_mug", 0.01).unwrap();
+    let config = ExploreConfig { variance_grid: 8, max_touches: 64, ..Default::default() };
+    let mut used = ExploreEnv::new(config.clone(), vec![assets.clone()]).unwrap();
+    let mut fresh = ExploreEnv::new(config, vec![assets]).unwrap();
+    let mut rng = _core::rng::Rng::new(4);
+    let mut action = || -> Vec<f64> { (0..4).map(|_| rng.uniform_range(-1.0, 1.0)).collect() };
+    used.reset(0, 11).unwrap();
+    for _ in 0..40 {
+        used.step(&action()).unwrap();
+    }
+    let a0 = used.reset(0, 12).unwrap();
+    let b0 = fresh.reset(0, 12).unwrap();
+    assert_eq!(a0.get(ObservationKey::Variance), b0.get(ObservationKey::Variance));
+    for _ in 0..12 {
+        let a = action();
+        let (x, y) = (used.step(&a).unwrap(), fresh.step(&a).unwrap());
+        assert_eq!(x.observation.get(ObservationKey::Variance), y.observation.get(ObservationKey::Variance));
+        assert_eq!(x.reward, y.reward);
+    }
+    let (s, t) = (used.variance_state().unwrap().unwrap(), fresh.variance_state().unwrap().unwrap());
+    assert_eq!(s.contacts(), t.contacts());
+    assert_eq!(s.free_points(), t.free_points());
+    assert!(!s.contacts().is_empty(), "the episode must have touched the object");
+}

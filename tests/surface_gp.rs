@@ -299,3 +299,37 @@ fn single_precision_cache_follows_touches_within_its_rounding() {
     single.set_hyper(GpHyper { lengthscale: 0.06, ..h }).unwrap();
     assert_eq!(single.variance_grid_precision(), Some(CachePrecision::Single));
 }
+
+#[test]
+fn assign_from_is_a_clone_that_keeps_the_memory() {
+    use _core::surface::CachePrecision;
+    let h = hyper();
+    let grid = points(150, 41);
+    let mut prior = ExactGp::fit(&[], &[], h).unwrap();
+    prior.set_variance_grid_with(&grid, CachePrecision::Single).unwrap();
+    // A used GP: many more points than the prior it is reset to, a removal, another precision.
+    let mut used = prior.clone();
+    for t in 0..5u64 {
+        let xn = points(20, 500 + t);
+        used.append(&xn, &targets(&xn)).unwrap();
+    }
+    used.remove(&[3]).unwrap();
+    used.assign_from(&prior);
+    let mut fresh = prior.clone();
+    assert_eq!(used.len(), 0);
+    for t in 0..4u64 {
+        let xn = points(7, 700 + t);
+        used.append(&xn, &targets(&xn)).unwrap();
+        fresh.append(&xn, &targets(&xn)).unwrap();
+        // Bit for bit: the same arithmetic on the same numbers, only the allocations differ.
+        assert_eq!(used.grid_variance().unwrap(), fresh.grid_variance().unwrap());
+        assert_eq!(used.predict_mean(&grid).unwrap(), fresh.predict_mean(&grid).unwrap());
+    }
+    assert_eq!(used.inputs(), fresh.inputs());
+    // A double-precision GP assigned from a single-precision one takes its precision.
+    let mut double = ExactGp::fit(&points(30, 9), &targets(&points(30, 9)), h).unwrap();
+    double.set_variance_grid(&grid).unwrap();
+    double.assign_from(&prior);
+    assert_eq!(double.variance_grid_precision(), Some(CachePrecision::Single));
+    assert_eq!(double.grid_variance().unwrap(), prior.grid_variance().unwrap());
+}

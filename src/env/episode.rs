@@ -267,13 +267,19 @@ impl ExploreEnv {
         if let Some(h) = table_height {
             world = world.with_table(h);
         }
+        // The finished episode's variance state lends its memory to the new one.
+        let old_variance = self.episode.take().and_then(|e| e.variance);
+        let variance = self.variance.as_ref().map(|f| match old_variance {
+            Some(old) => f.restart(old),
+            None => f.state(),
+        });
         self.episode = Some(Episode {
             object,
             world,
             buffer: ContactBuffer::new(self.config.n_max),
             cloud: TactileCloud::default(),
             coverage: assets.coverage.state(),
-            variance: self.variance.as_ref().map(VarianceField::state),
+            variance,
             // its own stream: the triplet draws must not shift with the pose draws
             recognition: self.recognition.as_ref().map(|r| {
                 let clf = IncrementalClassifier::new(r.net.clone(), seed ^ 0x7269);

@@ -107,6 +107,17 @@ impl VarianceField {
         }
     }
 
+    /// [`state`](Self::state) in the memory of a finished episode's state, so the next episode's
+    /// factor and variance cache do not grow from nothing again.
+    pub fn restart(&self, mut old: VarianceState) -> VarianceState {
+        old.gp.assign_from(&self.start);
+        old.seen = GridIndex::new(Vec::new(), self.thin);
+        old.contacts.clear();
+        old.free.clear();
+        old.u = self.u;
+        old
+    }
+
     /// The posterior variance per cell divided by the kernel's output scale (its prior), in [0, 1].
     pub fn observe(&self, s: &VarianceState) -> Vec<f32> {
         let v = s.gp.grid_variance().unwrap_or_default();

@@ -7,8 +7,8 @@ use nalgebra::{Point3, Vector3};
 use parry3d::query::{self, PointQueryWithLocation, Ray, RayCast, ShapeCastOptions};
 use parry3d::shape::{Ball, SharedShape, TriMesh as ParryTriMesh};
 use rapier3d::prelude::{
-    ActiveCollisionTypes, ColliderBuilder, ColliderHandle, ColliderSet, RigidBodyBuilder, RigidBodyHandle,
-    RigidBodySet,
+    ActiveCollisionTypes, ColliderBuilder, ColliderHandle, ColliderSet, MassProperties, RigidBodyBuilder,
+    RigidBodyHandle, RigidBodySet,
 };
 
 use crate::error::{FistdError, Result};
@@ -141,8 +141,10 @@ impl TactileWorld {
         let mut colliders = ColliderSet::new();
         let parry_pose = to_parry(&pose);
         let object_body = bodies.insert(RigidBodyBuilder::fixed().pose(parry_pose));
-        let object =
-            colliders.insert_with_parent(ColliderBuilder::new(shape.shape.clone()), object_body, &mut bodies);
+        // A fixed body's mass is never used, and by density rapier would integrate it over the
+        // trimesh at every reset (~4 % of a variance-on step in a profile of the batched env).
+        let collider = ColliderBuilder::new(shape.shape.clone()).mass_properties(MassProperties::default());
+        let object = colliders.insert_with_parent(collider, object_body, &mut bodies);
         let probe = bodies
             .insert(RigidBodyBuilder::kinematic_position_based().translation(point_to_parry(&probe_at)));
         // A kinematic probe only touches fixed geometry with all collision types on.

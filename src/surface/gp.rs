@@ -25,7 +25,7 @@ use super::kernel_sums::WeightedPoints;
 use super::thin_products::{solve_lower_thin, sub_product, Storage};
 use super::vector_state::{settle, settle_here};
 use rayon::prelude::*;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 /// Relative jitters tried (times the mean diagonal) when the Cholesky factorisation fails.
 const JITTERS: [f64; 7] = [0.0, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3];
@@ -164,8 +164,27 @@ impl CacheRows {
 #[derive(Debug, Clone)]
 struct VarianceGrid {
     q: Vec<[f64; 3]>,
+    /// `q` prepared for the kernel (`GpHyper::cross_points`) with output scale `qw_scale`: every
+    /// touch evaluates `K(Q, X2)`, and `q` never changes. Shared by clones.
+    qw: Arc<WeightedPoints>,
+    qw_scale: f64,
     v: CacheRows,
     ssq: Vec<f64>,
+}
+
+impl VarianceGrid {
+    /// `clone_from` that keeps the rows' allocation (see [`ExactGp::assign_from`]).
+    fn assign_from(&mut self, src: &VarianceGrid) {
+        self.q.clone_from(&src.q);
+        self.qw = Arc::clone(&src.qw);
+        self.qw_scale = src.qw_scale;
+        self.ssq.clone_from(&src.ssq);
+        match (&mut self.v, &src.v) {
+            (CacheRows::Double(d), CacheRows::Double(s)) => d.clone_from(s),
+            (CacheRows::Single(d), CacheRows::Single(s)) => d.clone_from(s),
+            (d, s) => *d = s.clone(),
+        }
+    }
 }
 
 /// Runs `$body` with `$v` bound to the cache rows' vector, whatever their type.
@@ -665,6 +684,29 @@ impl ExactGp {
         Ok((gp, TrainReport { losses, hyper }))
     }
 
+    /// Makes `self` a copy of `src`, keeping `self`'s allocations: an episode that restarts from
+    /// the prior reuses the memory its variance cache grew into instead of growing a fresh one
+    /// (a clone starts with no spare capacity, so every episode reallocated and page-faulted its
+    /// way back up to `n × m` floats).
+    pub fn assign_from(&mut self, src: &ExactGp) {
+        self.x.clone_from(&src.x);
+        self.y.clone_from(&src.y);
+        self.sign.clone_from(&src.sign);
+        self.live.clone_from(&src.live);
+        self.live_x.clone_from(&src.live_x);
+        self.live_y.clone_from(&src.live_y);
+        self.hyper = src.hyper;
+        self.jitter = src.jitter;
+        self.ld = src.ld;
+        self.l.clone_from(&src.l);
+        self.beta.clone_from(&src.beta);
+        self.alpha = src.alpha.clone();
+        match (&mut self.grid, &src.grid) {
+            (Some(dst), Some(g)) => dst.assign_from(g),
+            (dst, g) => *dst = g.clone(),
+        }
+    }
+
     /// Appends training points, extending the factor by a block instead of refactoring:
     /// `L21 = K12ᵀ L11⁻ᵀ D1`, `L22 D2 L22ᵀ = K22 + s² I − L21 D1 L21ᵀ`; `O(n² k)`. The variance
     /// grid gains rows `V2 = L22⁻¹ (K(X2, Q) − L21 V1)` (`O(n k m)`, one matrix product). If the
@@ -828,7 +870,11 @@ impl ExactGp {
             let mq = g.q.len();
             // Bt = K(Q, X2) - V1^T Zs  (m x k, column a = new row a of V before the L22 solve).
             let mut bt = vec![0.0; mq * k];
-            self.hyper.fill_cross(&g.q, xb, &mut bt, mq);
+            if g.qw_scale == self.hyper.outputscale {
+                self.hyper.fill_cross_prepared(&g.qw, xb, &mut bt, mq);
+            } else {
+                self.hyper.fill_cross(&g.q, xb, &mut bt, mq);
+            }
             // V1 is point-major, i.e. V1ᵀ column-major with stride m.
             let par = mq * n * k > 200_000;
             with_rows!(&g.v, v => sub_product(&mut bt, mq, v, mq, &zs, n, (mq, n, k), par));
@@ -1028,7 +1074,8 @@ impl ExactGp {
         }
         // Room for the rows later touches append (amortised growth without 65 MB copies).
         v.reserve(mq * (n / 4 + 64));
-        VarianceGrid { q: q.to_vec(), v: wrap(v), ssq }
+        let qw = Arc::new(self.hyper.cross_points(q));
+        VarianceGrid { q: q.to_vec(), qw, qw_scale: self.hyper.outputscale, v: wrap(v), ssq }
     }
 
     /// The attached variance-grid points, if any.

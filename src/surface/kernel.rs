@@ -130,12 +130,28 @@ impl GpHyper {
         if a.is_empty() || b.is_empty() {
             return;
         }
+        self.fill_cross_prepared(&self.cross_points(a), b, out, ld);
+    }
+
+    /// `a` as [`fill_cross_prepared`](Self::fill_cross_prepared) takes it: by coordinate, each
+    /// weighted by the output scale. Worth keeping for a fixed `a` (a variance grid).
+    pub fn cross_points(&self, a: &[[f64; 3]]) -> WeightedPoints {
+        WeightedPoints::new(a, &vec![self.outputscale; a.len()])
+    }
+
+    /// [`fill_cross`](Self::fill_cross) with `a` prepared by [`cross_points`](Self::cross_points)
+    /// (with this kernel's output scale).
+    pub fn fill_cross_prepared(&self, sa: &WeightedPoints, b: &[[f64; 3]], out: &mut [f64], ld: usize) {
+        let na = sa.len();
+        debug_assert!(ld >= na && out.len() >= ld * b.len().saturating_sub(1) + na);
+        if na == 0 || b.is_empty() {
+            return;
+        }
         let g = -0.5 / (self.lengthscale * self.lengthscale);
-        let sa = WeightedPoints::new(a, &vec![self.outputscale; a.len()]);
-        let f = |(j, col): (usize, &mut [f64])| sa.column(&b[j], g, 0, &mut col[..a.len()]);
+        let f = |(j, col): (usize, &mut [f64])| sa.column(&b[j], g, 0, &mut col[..na]);
         let end = (ld * b.len()).min(out.len());
         let out = &mut out[..end];
-        if a.len() * b.len() > 20_000 && crate::parallel::inner_parallelism() {
+        if na * b.len() > 20_000 && crate::parallel::inner_parallelism() {
             out.par_chunks_mut(ld).enumerate().for_each(f);
         } else {
             out.chunks_mut(ld).enumerate().for_each(f);

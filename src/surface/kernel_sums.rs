@@ -9,6 +9,7 @@
 //! with it to rounding, not bit for bit.
 
 /// Training inputs by coordinate, with one weight per point.
+#[derive(Debug)]
 pub struct WeightedPoints {
     x: Vec<f64>,
     y: Vec<f64>,
@@ -28,6 +29,16 @@ impl WeightedPoints {
             z: points.iter().map(|p| p[2]).collect(),
             w: weights.to_vec(),
         }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.w.len()
+    }
+
+    /// Whether there are no points.
+    pub fn is_empty(&self) -> bool {
+        self.w.is_empty()
     }
 
     /// `(Σ w_i e_i, Σ w_i e_i (x_i − q))` with `e_i = exp(g |q − x_i|²)`.
