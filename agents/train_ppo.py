@@ -59,11 +59,15 @@ TASKS = {
 }
 
 
-def env_kwargs(task: str, touches: int, object_id: str | None, variance: bool) -> dict:
+def env_kwargs(
+    task: str, touches: int, object_id: str | None, variance: bool, probabilities: bool = False
+) -> dict:
     from fistd.recognition.recognizer import SUPPORT_SET
 
     # A poke senses at most one contact, so a buffer of `touches` rows holds every contact.
     kw = dict(TASKS[task], max_touches=touches, n_max=touches, observe_variance=variance)
+    if probabilities:
+        kw["observe_probabilities"] = True
     kw["objects"] = [object_id] if object_id else list(SUPPORT_SET)
     return kw
 
@@ -78,6 +82,11 @@ def add_common_args(
     p.add_argument("--touches", type=int, default=TOUCHES)
     p.add_argument("--object", default=None, help="train on one object instead of the support set")
     p.add_argument("--variance", action="store_true", help="observe the variance grid (slower steps)")
+    p.add_argument(
+        "--probabilities",
+        action="store_true",
+        help="observe the classifier's probabilities of the 24 support-set classes (its belief)",
+    )
     p.add_argument("--n-envs", type=int, default=n_envs)
     p.add_argument("--eval-every", type=int, default=eval_every, help="env steps between evaluations")
     p.add_argument(
@@ -117,7 +126,7 @@ def main() -> int:
 
     torch.set_num_threads(2)
     out = a.out or Path(f"agents/runs/{a.task}-s{a.seed}")
-    kw = env_kwargs(a.task, a.touches, a.object, a.variance)
+    kw = env_kwargs(a.task, a.touches, a.object, a.variance, a.probabilities)
     venv = make_sb3_vec_env(a.n_envs, seed=a.seed, **kw)
     policy_kwargs = dict(
         features_extractor_class=TactileCloudExtractor,

@@ -43,7 +43,7 @@ def main() -> int:
 
     torch.set_num_threads(2)
     out = a.out or Path(f"agents/runs/sac-{a.task}-s{a.seed}")
-    kw = env_kwargs(a.task, a.touches, a.object, a.variance)
+    kw = env_kwargs(a.task, a.touches, a.object, a.variance, a.probabilities)
     venv = VecMonitor(make_sb3_vec_env(a.n_envs, seed=a.seed, **kw))
     hyper = dict(
         buffer_size=BUFFER_SIZE,

@@ -62,10 +62,11 @@ def paired(n: int, rounds: int, seconds: float, grid: int) -> None:
         one = rate_single(seconds, **kw)
         nat = rate_vector(venv, n, seconds)
         ratios.append(nat / one)
-        print(f"round {r + 1:2d}: one env {one:6.0f} /s, native N={n} {nat:6.0f} /s: {nat / one:.2f}x", flush=True)
+        print(f"round {r + 1:2d}: one env {one:6.0f} /s, native N={n} {nat:6.0f} /s: {nat / one:.2f}x")
     q = np.quantile(ratios, [0.0, 0.5, 1.0])
     met = sum(x >= 1.8 for x in ratios)
-    print(f"ratio over {rounds} rounds: min {q[0]:.2f}x, median {q[1]:.2f}x, max {q[2]:.2f}x; >= 1.8x in {met}")
+    print(f"ratio over {rounds} rounds: min {q[0]:.2f}x, median {q[1]:.2f}x, max {q[2]:.2f}x", end="; ")
+    print(f">= 1.8x in {met}")
 
 
 def main() -> None:

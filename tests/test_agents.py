@@ -50,6 +50,35 @@ def test_extractor_ignores_contact_order_and_padding(variance):
     assert torch.isfinite(ext(empty)).all()
 
 
+def test_extractor_reads_the_observed_probabilities():
+    from fistd.agents.extractor import TactileCloudExtractor
+
+    env = gym.make(
+        "fistd/TactileExplore-v0",
+        objects=["031_spoon"],
+        n_max=16,
+        max_touches=4,
+        observe_variance=False,
+        observe_probabilities=True,
+    )
+    from fistd.policies import SpreadPokes
+
+    pol = SpreadPokes(4, seed=0)
+    obs, _ = env.reset(seed=0)
+    for _ in range(4):
+        obs, *_ = env.step(pol(obs))
+    assert obs["probabilities"].max() > 0.1, "the pokes must have moved the belief"
+    batch = {k: torch.from_numpy(v[None]) for k, v in obs.items()}
+    torch.manual_seed(0)
+    ext = TactileCloudExtractor(env.observation_space)
+    without = {k: v for k, v in env.observation_space.spaces.items() if k != "probabilities"}
+    assert ext.features_dim == TactileCloudExtractor(gym.spaces.Dict(without)).features_dim + 24
+    f = ext(batch)
+    np.testing.assert_array_equal(f[0, -24:].detach().numpy(), obs["probabilities"])  # concatenated as it is
+    other = dict(batch, probabilities=torch.roll(batch["probabilities"], 1, dims=1))
+    assert not torch.equal(ext(other), f)
+
+
 def test_evaluation_uses_the_same_episodes_for_every_policy():
     from fistd.agents.evaluation import METRICS, evaluate
 
@@ -138,7 +167,9 @@ def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):
     assert 0.0 <= res["mean"]["coverage"] <= 1.0
 
 
-@pytest.mark.parametrize("script", ["train_ppo.py", "train_sac.py", "train_ppo.py --residual"])
+@pytest.mark.parametrize(
+    "script", ["train_ppo.py", "train_sac.py", "train_ppo.py --residual --probabilities"]
+)
 def test_training_scripts_run_end_to_end(tmp_path, script):
     """A tiny run of each script: it trains, evaluates on held-out seeds, writes the learning
     curve and a checkpoint that agents/evaluate.py then loads."""
@@ -201,3 +232,5 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
     assert 0.0 <= json.loads(ev.stdout.splitlines()[-1])["mean"]["coverage"] <= 1.0
     if "--residual" in extra:  # the sidecar tells the harness to act through the wrapper
         assert json.loads(stem.with_suffix(".json").read_text())["residual"] == {"tilt": 0.35, "aim": 0.1}
+    if "--probabilities" in extra:  # observed in training, so in the episodes the harness evaluates
+        assert json.loads(stem.with_suffix(".json").read_text())["env_kwargs"]["observe_probabilities"]

@@ -78,3 +78,38 @@ def test_never_touching_is_not_optimal(reward):
         spread.append(episode(reward, seed=100 + i, object_id=oid, touches=16)[0].sum())
         rim.append(episode(reward, seed=100 + i, object_id=oid, touches=16, policy=RimPokes(seed=i))[0].sum())
     assert np.mean(spread) > np.mean(rim) + 0.02
+
+
+def test_the_observed_probabilities_are_the_belief_the_recognition_reward_reads():
+    from fistd.recognition.recognizer import SUPPORT_SET
+
+    objects = ["024_bowl", "031_spoon", "032_knife"]
+    kw = dict(objects=objects, max_touches=10, observe_variance=False)
+    env = gym.make("fistd/TactileExplore-v0", reward="coverage", observe_probabilities=True, **kw)
+    assert env.observation_space["probabilities"].shape == (len(SUPPORT_SET),)
+    plain = gym.make("fistd/TactileExplore-v0", reward="recognition", **kw)
+    assert "probabilities" not in plain.observation_space.spaces
+    pol = SpreadPokes(10, seed=4)
+    obs, info = env.reset(seed=4)
+    plain.reset(seed=4)
+    np.testing.assert_allclose(obs["probabilities"], 1 / len(SUPPORT_SET), rtol=1e-6)  # no contact yet
+    confidences = []
+    for _ in range(10):
+        a = pol(obs)
+        obs, _, _, _, info = env.step(a)
+        _, r, _, _, plain_info = plain.step(a)
+        p = obs["probabilities"]
+        assert env.observation_space.contains(obs)
+        assert p.sum() == pytest.approx(1.0, abs=1e-5)
+        # In SUPPORT_SET order: the true class's entry is the env's confidence, the largest its top 1,
+        # and a coverage-reward env's belief is the recognition-reward env's on the same touches.
+        assert p[SUPPORT_SET.index(info["object_id"])] == pytest.approx(info["confidence"], rel=1e-6)
+        assert SUPPORT_SET[int(np.argmax(p))] == info["top5"][0][0]
+        assert info["confidence"] == pytest.approx(plain_info["confidence"], rel=1e-6)
+        confidences.append(info["confidence"])
+    assert max(confidences) > 0.5, "ten spread pokes must move the belief off uniform"
+    vec = gym.make_vec("fistd/TactileExplore-v0", 2, reward="coverage", observe_probabilities=True, **kw)
+    vobs, _ = vec.reset(seed=0)
+    assert vobs["probabilities"].shape == (2, len(SUPPORT_SET))
+    with pytest.raises(ValueError, match="not in the classifier's support set"):
+        gym.make("fistd/TactileExplore-v0", object_id="002_master_chef_can", observe_probabilities=True)

@@ -50,6 +50,7 @@ class ExploreCore:
         coverage_radius: float = 0.01,
         observe_variance: bool = True,
         variance_grid: int = 16,
+        observe_probabilities: bool = False,
         grasp_source: str = "ugpis",
         classifier_weights: str | PathLike[str] | None = None,
         confidence_threshold: float | None = None,

@@ -104,6 +104,9 @@ pub struct ExploreConfig {
     pub observe_variance: bool,
     /// Cells per axis of the variance grid over the workspace cube.
     pub variance_grid: usize,
+    /// Whether the observation holds the classifier's probabilities (`probabilities`); needs the
+    /// classifier, which is then run every touch whatever the reward.
+    pub observe_probabilities: bool,
     /// uGPIS parameters of the env's variance field (bounds and training are fixed by the env).
     pub ugpis: UgpisParams,
     /// The model-free grasp path of `reward = Grasp`.
@@ -133,6 +136,7 @@ impl Default for ExploreConfig {
             coverage_radius: 0.01,
             observe_variance: true,
             variance_grid: 16,
+            observe_probabilities: false,
             ugpis: UgpisParams::default(),
             grasp: GraspPlanParams::default(),
             confidence_threshold: None,
@@ -208,6 +212,12 @@ impl ExploreConfig {
             }
         }
         self.grasp.validate()
+    }
+
+    /// Whether the env needs the classifier (a recognition term in the reward, or observed
+    /// probabilities).
+    pub fn needs_classifier(&self) -> bool {
+        self.reward.needs_classifier() || self.observe_probabilities
     }
 
     /// Whether episodes need the variance field (observed, or rewarded).

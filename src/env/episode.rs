@@ -135,11 +135,12 @@ impl ExploreEnv {
         } else {
             None
         };
-        let recognition = match (config.reward.needs_classifier(), classifier) {
+        let recognition = match (config.needs_classifier(), classifier) {
             (true, None) => {
                 return Err(crate::invalid_arg!(
-                    "reward {:?} needs a classifier (ExploreEnv::with_classifier)",
-                    config.reward.describe()
+                    "reward {:?}{} needs a classifier (ExploreEnv::with_classifier)",
+                    config.reward.describe(),
+                    if config.observe_probabilities { " with observe_probabilities" } else { "" }
                 ))
             }
             (true, Some(net)) => {
@@ -160,7 +161,11 @@ impl ExploreEnv {
             _ => None,
         };
         let observed_grid = config.observe_variance.then_some(config.variance_grid);
-        let layout = ObservationLayout::new(config.n_max, observed_grid);
+        let observed_classes = recognition
+            .as_ref()
+            .filter(|_| config.observe_probabilities)
+            .map(|r: &Recognition| r.net.classes().len());
+        let layout = ObservationLayout::new(config.n_max, observed_grid, observed_classes);
         Ok(Self {
             config,
             objects,
@@ -466,6 +471,11 @@ impl ExploreEnv {
                 (Some(field), Some(state), true) => Some(field.observe(state)),
                 _ => None,
             },
+            probabilities: ep
+                .recognition
+                .as_ref()
+                .filter(|_| self.config.observe_probabilities)
+                .map(|(_, p)| p.as_slice()),
         })
     }
 

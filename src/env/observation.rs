@@ -22,6 +22,9 @@ pub enum ObservationKey {
     Budget,
     /// `(G, G, G)` uGPIS posterior variance over the workspace cube, divided by its prior.
     Variance,
+    /// `(C,)` the classifier's current probability of each of its C support-set classes (the
+    /// belief the recognition reward is computed from), in the classifier's class order.
+    Probabilities,
 }
 
 impl ObservationKey {
@@ -34,6 +37,7 @@ impl ObservationKey {
             Self::Probe => "probe",
             Self::Budget => "budget",
             Self::Variance => "variance",
+            Self::Probabilities => "probabilities",
         }
     }
 }
@@ -77,6 +81,8 @@ pub struct ObservationInput<'a> {
     pub workspace: (Point3<f64>, f64),
     /// The variance grid, when observed.
     pub variance: Option<Vec<f32>>,
+    /// The classifier's probabilities, when observed.
+    pub probabilities: Option<&'a [f32]>,
 }
 
 /// The keys an env observes and how to fill them.
@@ -87,8 +93,9 @@ pub struct ObservationLayout {
 }
 
 impl ObservationLayout {
-    /// The layout with the buffer size `n_max`, and a `g`³ variance grid when `variance` is given.
-    pub fn new(n_max: usize, variance: Option<usize>) -> Self {
+    /// The layout with the buffer size `n_max`, a `g`³ variance grid when `variance` is given,
+    /// and the probabilities of `classes` classes when that is given.
+    pub fn new(n_max: usize, variance: Option<usize>, classes: Option<usize>) -> Self {
         let spec = |key, shape: Vec<usize>, low, high| KeySpec { key, shape, low, high };
         let mut specs = vec![
             spec(ObservationKey::Points, vec![n_max, 3], -1.0, 1.0),
@@ -99,6 +106,9 @@ impl ObservationLayout {
         ];
         if let Some(g) = variance {
             specs.push(spec(ObservationKey::Variance, vec![g, g, g], 0.0, 1.0));
+        }
+        if let Some(c) = classes {
+            specs.push(spec(ObservationKey::Probabilities, vec![c], 0.0, 1.0));
         }
         Self { specs, n_max }
     }
@@ -143,6 +153,10 @@ impl ObservationLayout {
                     ObservationKey::Variance => {
                         input.variance.clone().expect("the layout has a variance key only when observed")
                     }
+                    ObservationKey::Probabilities => input
+                        .probabilities
+                        .expect("the layout has a probabilities key only when observed")
+                        .to_vec(),
                 };
                 (s.key, data)
             })

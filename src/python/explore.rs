@@ -133,7 +133,7 @@ impl ExploreCore {
     #[pyo3(signature = (objects, ycb_dir=None, action_mode="poke", reward=None, probe_radius=0.005,
         max_touches=32, n_max=256, max_offset=0.02, random_rotation=true, workspace_radius=None,
         max_step=0.01, coverage_radius=0.01, observe_variance=true, variance_grid=16,
-        grasp_source="ugpis", classifier_weights=None, confidence_threshold=None, contact_noise=None,
+        observe_probabilities=false, grasp_source="ugpis", classifier_weights=None, confidence_threshold=None, contact_noise=None,
         table=false, movable=false, table_friction=0.5, touch_force=0.5, touch_depth=0.002,
         recognition_rule="lowest_loss"))]
     #[allow(clippy::too_many_arguments)]
@@ -153,6 +153,7 @@ impl ExploreCore {
         coverage_radius: f64,
         observe_variance: bool,
         variance_grid: usize,
+        observe_probabilities: bool,
         grasp_source: &str,
         classifier_weights: Option<PathBuf>,
         confidence_threshold: Option<f64>,
@@ -196,6 +197,7 @@ impl ExploreCore {
             coverage_radius,
             observe_variance,
             variance_grid,
+            observe_probabilities,
             grasp: GraspPlanParams {
                 source: GraspSource::parse(grasp_source)?,
                 selection: Selection::parse(recognition_rule)?,
@@ -210,7 +212,7 @@ impl ExploreCore {
         let plans_on_models =
             config.reward.has(RewardKind::Grasp) && config.grasp.source == GraspSource::Model;
         let library = ycb_dir.map(YcbLibrary::new).transpose()?;
-        let classifier = match (config.reward.needs_classifier(), &classifier_weights) {
+        let classifier = match (config.needs_classifier(), &classifier_weights) {
             (true, Some(path)) => Some(Arc::new(TriangleNet::load(path)?)),
             _ => None,
         };

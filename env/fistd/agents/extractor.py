@@ -5,7 +5,8 @@ variance grid) and two small vectors (probe, budget). ``TactileCloudExtractor`` 
 what it is: a PointNet-style encoder — a shared MLP per contact, then masked max and mean pools,
 so the features do not depend on the contacts' order or on the padding — a small 3-D CNN over the
 variance grid (if observed), and the probe, the budget, the contact count and the contacts'
-centroid concatenated (and the ``plan`` of a residual env, ``fistd.agents.residual``). Use it
+centroid concatenated (and the ``plan`` of a residual env, ``fistd.agents.residual``, and the
+classifier's ``probabilities`` when the env observes them: ``observe_probabilities=True``). Use it
 with ``policy_kwargs=dict(features_extractor_class=TactileCloudExtractor)`` on
 ``MultiInputPolicy``.
 """
@@ -37,8 +38,10 @@ class TactileCloudExtractor(BaseFeaturesExtractor):
         self.has_grid = "variance" in keys
         # the next scheduled approach side of a residual env (fistd.agents.residual)
         self.has_plan = "plan" in keys
+        # the classifier's belief (observe_probabilities=True), concatenated as it is
+        self.n_classes = observation_space["probabilities"].shape[0] if "probabilities" in keys else 0
         features = 2 * point_width + 3 + 1 + 1 + 3 + (grid_features if self.has_grid else 0)
-        features += 3 if self.has_plan else 0
+        features += (3 if self.has_plan else 0) + self.n_classes
         super().__init__(observation_space, features_dim=features)
         self.point_mlp = nn.Sequential(
             nn.Linear(6, 64),
@@ -75,6 +78,8 @@ class TactileCloudExtractor(BaseFeaturesExtractor):
         parts = [pooled_max, pooled_mean, centroid, obs["probe"], obs["budget"], count / mask.shape[1]]
         if self.has_plan:
             parts.append(obs["plan"])
+        if self.n_classes:
+            parts.append(obs["probabilities"])
         if self.has_grid:
             parts.append(self.grid(obs["variance"].unsqueeze(1)))
         return torch.cat(parts, dim=1)

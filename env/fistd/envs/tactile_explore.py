@@ -93,6 +93,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
       sensed points (contacts occupied, free space void), at the cell centres of a G×G×G grid over
       the workspace cube, divided by the prior variance, so in [0, 1]; indexed ``[ix, iy, iz]``.
       It is 1 where nothing was sensed and never rises as touches add data.
+    - ``probabilities`` ``(C,)`` (only with ``observe_probabilities=True``): Triangle-Net's current
+      probability of each of its C = 24 support-set classes (``fistd.recognition.SUPPORT_SET``
+      order), updated from the new contacts every touch — the belief the recognition reward is
+      computed from. Every candidate must be in the support set.
 
     Until ``n_max`` contacts have arrived the buffer holds them all in order; after that it keeps
     a spatially even subset (a new contact replaces one of the closest kept pair when it lies
@@ -142,7 +146,8 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
       σ = 3 mm; docs/DEVIATIONS.md). The picked candidate's loss still decides acceptance.
     - ``grasp_source`` (``"ugpis"``, ``"raw"`` or ``"model"``), ``classifier_weights`` (None: the
       shipped ``fistd.recognition.DEFAULT_WEIGHTS``) and ``confidence_threshold`` (None);
-    - ``observe_variance`` (True) and ``variance_grid`` (G = 16);
+    - ``observe_variance`` (True) and ``variance_grid`` (G = 16); ``observe_probabilities``
+      (False: the classifier then runs only for a recognition reward);
     - ``contact_noise`` (None: an exact sensor): ``(position_m, normal_deg[, miss_rate])``, the
       standard deviation of each sensed contact coordinate, of the sensed normal's tilt, and the
       probability that a contact is missed (its point then reported as free space); or a sensor
@@ -199,6 +204,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         coverage_radius: float = 0.01,
         observe_variance: bool = True,
         variance_grid: int = 16,
+        observe_probabilities: bool = False,
         grasp_source: str = "ugpis",
         classifier_weights: str | None = None,
         confidence_threshold: float | None = None,
@@ -239,7 +245,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             raise TypeError(
                 f"reward must be a name or a dict of names to weights, got {type(reward).__name__}"
             )
-        if classifier_weights is None:  # loaded only when a reward term needs it
+        if classifier_weights is None:  # loaded only when a reward term or the observation needs it
             from fistd.recognition import DEFAULT_WEIGHTS
 
             classifier_weights = str(DEFAULT_WEIGHTS)
@@ -258,6 +264,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             coverage_radius=float(coverage_radius),
             observe_variance=bool(observe_variance),
             variance_grid=int(variance_grid),
+            observe_probabilities=bool(observe_probabilities),
             grasp_source=grasp_source,
             classifier_weights=None if classifier_weights is None else str(classifier_weights),
             confidence_threshold=None if confidence_threshold is None else float(confidence_threshold),
