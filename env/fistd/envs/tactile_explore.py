@@ -94,9 +94,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
       the workspace cube, divided by the prior variance, so in [0, 1]; indexed ``[ix, iy, iz]``.
       It is 1 where nothing was sensed and never rises as touches add data.
     - ``probabilities`` ``(C,)`` (only with ``observe_probabilities=True``): Triangle-Net's current
-      probability of each of its C = 24 support-set classes (``fistd.recognition.SUPPORT_SET``
-      order), updated from the new contacts every touch — the belief the recognition reward is
-      computed from. Every candidate must be in the support set.
+      probability of each of its C classes (in the weights' order: the 24 of
+      ``fistd.recognition.SUPPORT_SET`` for the shipped weights), updated from the new contacts
+      every touch — the belief the recognition reward is computed from. Every candidate must be
+      in the support set.
 
     Until ``n_max`` contacts have arrived the buffer holds them all in order; after that it keeps
     a spatially even subset (a new contact replaces one of the closest kept pair when it lies
