@@ -7,7 +7,7 @@
 
 --residual trains corrections to SpreadPokes' schedule instead of whole pokes (residual policy
 learning, fistd.agents.residual: a zero action is a spread episode; docs/agents.md has what it
-reached).
+reached). --sides N makes each poke a choice of one of N evenly spread sides (fistd.agents.sides).
 
 Tasks (the reward, and what an episode is):
   recognition  {"recognition": 1, "correct": 1} on the 24 support-set objects, 16 touches: the
@@ -112,10 +112,19 @@ def main() -> int:
         action="store_true",
         help="act as corrections to SpreadPokes' schedule (residual policy learning, fistd.agents.residual)",
     )
+    p.add_argument(
+        "--sides",
+        type=int,
+        default=None,
+        metavar="N",
+        help="act by picking one of N evenly spread sides per poke (Discrete(N), fistd.agents.sides)",
+    )
     a = p.parse_args()
     check_args(p, a)
     if not a.learning_rate > 0 or a.n_steps < 1:
         p.error("--learning-rate must be > 0 and --n-steps >= 1")
+    if a.sides is not None and (a.residual or a.sides < 2):
+        p.error("--sides needs N >= 2 and cannot be combined with --residual")
 
     import torch
     from fistd.agents.extractor import TactileCloudExtractor
@@ -138,6 +147,10 @@ def main() -> int:
 
         venv = vec_spread_residual(venv, seed=a.seed)
         policy_kwargs["log_std_init"] = LOG_STD_RESIDUAL
+    if a.sides is not None:
+        from fistd.agents.sides import vec_side_choice
+
+        venv = vec_side_choice(venv, a.sides)
     venv = VecMonitor(venv)
     common = dict(
         n_steps=a.n_steps,
@@ -172,6 +185,8 @@ def main() -> int:
         "hyperparameters": {k: v for k, v in common.items() if k not in ("policy_kwargs", "tensorboard_log")}
         | {"net_arch": NET_ARCH, "n_envs": a.n_envs, "point_width": POINT_WIDTH},
     }
+    if a.sides is not None:
+        meta["sides"] = {"n_sides": a.sides}
     if a.residual:
         meta["residual"] = {"tilt": TILT, "aim": AIM}
         meta["hyperparameters"]["log_std_init"] = LOG_STD_RESIDUAL

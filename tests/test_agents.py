@@ -168,7 +168,8 @@ def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "script", ["train_ppo.py", "train_sac.py", "train_ppo.py --residual --probabilities"]
+    "script",
+    ["train_ppo.py", "train_sac.py", "train_ppo.py --residual --probabilities", "train_ppo.py --sides 8"],
 )
 def test_training_scripts_run_end_to_end(tmp_path, script):
     """A tiny run of each script: it trains, evaluates on held-out seeds, writes the learning
@@ -232,5 +233,7 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
     assert 0.0 <= json.loads(ev.stdout.splitlines()[-1])["mean"]["coverage"] <= 1.0
     if "--residual" in extra:  # the sidecar tells the harness to act through the wrapper
         assert json.loads(stem.with_suffix(".json").read_text())["residual"] == {"tilt": 0.35, "aim": 0.1}
+    if "--sides" in extra:  # the harness acts through the same side-choice wrapper
+        assert json.loads(stem.with_suffix(".json").read_text())["sides"] == {"n_sides": 8}
     if "--probabilities" in extra:  # observed in training, so in the episodes the harness evaluates
         assert json.loads(stem.with_suffix(".json").read_text())["env_kwargs"]["observe_probabilities"]

@@ -128,6 +128,14 @@ def load_trained(spec: str, deterministic: bool = True, seed: int = 0) -> Loaded
         def wrap(env):
             return SpreadResidual(env, **scales)
 
+    if "sides" in meta:  # trained with train_ppo.py --sides N: picks one of N sides per poke
+        from fistd.agents.sides import SideChoice
+
+        n_sides = int(meta["sides"]["n_sides"])
+
+        def wrap(env):
+            return SideChoice(env, n_sides)
+
     return LoadedPolicy(name, act, reset, dict(meta.get("env_kwargs", {})), wrap)
 
 

@@ -6,7 +6,8 @@ what it is: a PointNet-style encoder — a shared MLP per contact, then masked m
 so the features do not depend on the contacts' order or on the padding — a small 3-D CNN over the
 variance grid (if observed), and the probe, the budget, the contact count and the contacts'
 centroid concatenated (and the ``plan`` of a residual env, ``fistd.agents.residual``, and the
-classifier's ``probabilities`` when the env observes them: ``observe_probabilities=True``). Use it
+classifier's ``probabilities`` when the env observes them: ``observe_probabilities=True``, and
+the ``sides_used`` of a side-choice env, ``fistd.agents.sides``). Use it
 with ``policy_kwargs=dict(features_extractor_class=TactileCloudExtractor)`` on
 ``MultiInputPolicy``.
 """
@@ -40,8 +41,10 @@ class TactileCloudExtractor(BaseFeaturesExtractor):
         self.has_plan = "plan" in keys
         # the classifier's belief (observe_probabilities=True), concatenated as it is
         self.n_classes = observation_space["probabilities"].shape[0] if "probabilities" in keys else 0
+        # the sides already poked by a side-choice env (fistd.agents.sides)
+        self.n_sides = observation_space["sides_used"].shape[0] if "sides_used" in keys else 0
         features = 2 * point_width + 3 + 1 + 1 + 3 + (grid_features if self.has_grid else 0)
-        features += (3 if self.has_plan else 0) + self.n_classes
+        features += (3 if self.has_plan else 0) + self.n_classes + self.n_sides
         super().__init__(observation_space, features_dim=features)
         self.point_mlp = nn.Sequential(
             nn.Linear(6, 64),
@@ -80,6 +83,8 @@ class TactileCloudExtractor(BaseFeaturesExtractor):
             parts.append(obs["plan"])
         if self.n_classes:
             parts.append(obs["probabilities"])
+        if self.n_sides:
+            parts.append(obs["sides_used"])
         if self.has_grid:
             parts.append(self.grid(obs["variance"].unsqueeze(1)))
         return torch.cat(parts, dim=1)

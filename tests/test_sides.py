@@ -1,0 +1,82 @@
+"""The side-choice action (fistd.agents.sides): each poke is one of N evenly spread sides."""
+
+import fistd  # noqa: F401
+import gymnasium as gym
+import numpy as np
+import pytest
+from fistd.agents.sides import SideChoice, side_actions, vec_side_choice
+from fistd.policies import fibonacci_directions
+
+KW = dict(object_id="025_mug", max_touches=6, observe_variance=False)
+
+
+def test_a_side_is_the_poke_through_the_centre_from_that_lattice_direction():
+    acts = side_actions(8)
+    env = gym.make("fistd/TactileExplore-v0", **KW)
+    base = env.unwrapped
+    for a, d in zip(acts, fibonacci_directions(8), strict=True):
+        # the env decodes the action back into the approach side it was made from
+        az, el = a[0] * np.pi, a[1] * np.pi / 2
+        np.testing.assert_allclose(
+            [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], d, atol=1e-6
+        )
+        np.testing.assert_array_equal(a[2:], 0.0)
+    assert base.action_space.contains(acts[0])
+
+
+def test_the_wrapper_is_the_bare_env_stepped_with_the_side_actions():
+    wrapped = SideChoice(gym.make("fistd/TactileExplore-v0", **KW), n_sides=8)
+    bare = gym.make("fistd/TactileExplore-v0", **KW)
+    obs, _ = wrapped.reset(seed=5)
+    ref, _ = bare.reset(seed=5)
+    np.testing.assert_array_equal(obs["sides_used"], 0.0)
+    acts = side_actions(8)
+    for i in [3, 0, 3, 7, 1, 2]:
+        obs, r, term, trunc, _ = wrapped.step(np.int64(i))
+        ref, rr, rterm, rtrunc, _ = bare.step(acts[i])
+        for k in ref:
+            np.testing.assert_array_equal(obs[k], ref[k])
+        assert (r, term, trunc) == (rr, rterm, rtrunc)
+        assert obs["sides_used"][i] == 1.0 and wrapped.observation_space.contains(obs)
+    assert obs["sides_used"].sum() == 5  # side 3 twice
+    obs, _ = wrapped.reset(seed=6)
+    np.testing.assert_array_equal(obs["sides_used"], 0.0)
+
+
+def test_the_vec_form_matches_the_per_slot_streams():
+    from fistd.agents.sb3 import make_sb3_vec_env
+
+    venv = vec_side_choice(make_sb3_vec_env(2, seed=0, **KW), n_sides=8)
+    assert venv.action_space == gym.spaces.Discrete(8)
+    singles = [SideChoice(gym.make("fistd/TactileExplore-v0", **KW), n_sides=8) for _ in range(2)]
+    obs = venv.reset()
+    for i, s in enumerate(singles):  # make_sb3_vec_env seeds slot i with seed + i
+        ref, _ = s.reset(seed=i)
+        for k in ref:
+            np.testing.assert_array_equal(obs[k][i], ref[k])
+    rng = np.random.default_rng(0)
+    for _ in range(KW["max_touches"]):
+        acts = rng.integers(0, 8, 2)
+        obs, rewards, dones, infos = venv.step(acts)
+        for i, s in enumerate(singles):
+            ref, r, term, trunc, _ = s.step(acts[i])
+            assert rewards[i] == pytest.approx(r)
+            got = infos[i]["terminal_observation"] if dones[i] else {k: v[i] for k, v in obs.items()}
+            for k in ref:
+                np.testing.assert_array_equal(got[k], ref[k])
+    assert dones.all()
+    np.testing.assert_array_equal(obs["sides_used"], 0.0)  # the next episodes start unused
+
+
+def test_bad_side_actions_and_modes_are_refused_and_the_env_goes_on():
+    env = SideChoice(gym.make("fistd/TactileExplore-v0", **KW), n_sides=8)
+    env.reset(seed=0)
+    for bad in (8, -1, 1.5, np.array([1, 2]), np.nan):
+        with pytest.raises(ValueError, match="side"):
+            env.step(bad)
+    obs, *_ = env.step(2)
+    assert obs["sides_used"].sum() == 1
+    with pytest.raises(ValueError, match="n_sides"):
+        SideChoice(gym.make("fistd/TactileExplore-v0", **KW), n_sides=1)
+    with pytest.raises(ValueError, match="poke"):
+        SideChoice(gym.make("fistd/TactileExplore-v0", action_mode="move", **KW))
