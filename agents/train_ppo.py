@@ -106,6 +106,7 @@ def main() -> int:
     p.add_argument("--recurrent", action="store_true", help="RecurrentPPO (sb3-contrib) with an LSTM")
     p.add_argument("--learning-rate", type=float, default=LEARNING_RATE, help=f"Adam step ({LEARNING_RATE})")
     p.add_argument("--n-steps", type=int, default=N_STEPS, help=f"steps per env and update ({N_STEPS})")
+    p.add_argument("--ent-coef", type=float, default=ENT_COEF, help=f"entropy bonus weight ({ENT_COEF})")
     p.add_argument("--resume", type=Path, default=None, help="continue training this checkpoint (.zip)")
     p.add_argument(
         "--residual",
@@ -123,6 +124,8 @@ def main() -> int:
     check_args(p, a)
     if not a.learning_rate > 0 or a.n_steps < 1:
         p.error("--learning-rate must be > 0 and --n-steps >= 1")
+    if not a.ent_coef >= 0:
+        p.error("--ent-coef must be >= 0")
     if a.sides is not None and (a.residual or a.sides < 2):
         p.error("--sides needs N >= 2 and cannot be combined with --residual")
 
@@ -160,7 +163,7 @@ def main() -> int:
         gamma=GAMMA,
         gae_lambda=GAE_LAMBDA,
         clip_range=CLIP_RANGE,
-        ent_coef=ENT_COEF,
+        ent_coef=a.ent_coef,
         policy_kwargs=policy_kwargs,
         seed=a.seed,
         device="cpu",
