@@ -80,3 +80,17 @@ def test_bad_side_actions_and_modes_are_refused_and_the_env_goes_on():
         SideChoice(gym.make("fistd/TactileExplore-v0", **KW), n_sides=1)
     with pytest.raises(ValueError, match="poke"):
         SideChoice(gym.make("fistd/TactileExplore-v0", action_mode="move", **KW))
+
+
+def test_the_shipped_side_choice_agent_acts_through_its_wrapper():
+    from fistd.agents.evaluation import evaluate, load_trained
+
+    pol = load_trained("trained:recognition-sides")
+    assert pol.env_kwargs["observe_probabilities"] and pol.wrap is not None
+    env = pol.wrap(gym.make("fistd/TactileExplore-v0", **pol.env_kwargs))
+    assert isinstance(env, SideChoice) and env.n_sides == 32
+    obs, _ = env.reset(seed=1_000_000)
+    a = pol.act(obs)
+    assert env.action_space.contains(int(np.asarray(a).reshape(-1)[0]))
+    res = evaluate(pol, {"recognition": 1.0, "correct": 1.0}, 16, 2, 1_000_000)
+    assert res["mean"]["contacts"] > 8  # distinct sides through the centre hit the object
