@@ -164,10 +164,11 @@ impl CacheRows {
 #[derive(Debug, Clone)]
 struct VarianceGrid {
     q: Vec<[f64; 3]>,
-    /// `q` prepared for the kernel (`GpHyper::cross_points`) with output scale `qw_scale`: every
-    /// touch evaluates `K(Q, X2)`, and `q` never changes. Shared by clones.
+    /// `q` prepared for the kernel (`GpHyper::cross_points`): every touch evaluates `K(Q, X2)`,
+    /// and `q` never changes. A change of hyper-parameters refactors and so rebuilds the whole
+    /// grid ([`ExactGp::factor_from_scratch`]), so this always has the GP's output scale. Shared
+    /// by clones.
     qw: Arc<WeightedPoints>,
-    qw_scale: f64,
     v: CacheRows,
     ssq: Vec<f64>,
 }
@@ -177,7 +178,6 @@ impl VarianceGrid {
     fn assign_from(&mut self, src: &VarianceGrid) {
         self.q.clone_from(&src.q);
         self.qw = Arc::clone(&src.qw);
-        self.qw_scale = src.qw_scale;
         self.ssq.clone_from(&src.ssq);
         match (&mut self.v, &src.v) {
             (CacheRows::Double(d), CacheRows::Double(s)) => d.clone_from(s),
@@ -870,11 +870,7 @@ impl ExactGp {
             let mq = g.q.len();
             // Bt = K(Q, X2) - V1^T Zs  (m x k, column a = new row a of V before the L22 solve).
             let mut bt = vec![0.0; mq * k];
-            if g.qw_scale == self.hyper.outputscale {
-                self.hyper.fill_cross_prepared(&g.qw, xb, &mut bt, mq);
-            } else {
-                self.hyper.fill_cross(&g.q, xb, &mut bt, mq);
-            }
+            self.hyper.fill_cross_prepared(&g.qw, xb, &mut bt, mq);
             // V1 is point-major, i.e. V1ᵀ column-major with stride m.
             let par = mq * n * k > 200_000;
             with_rows!(&g.v, v => sub_product(&mut bt, mq, v, mq, &zs, n, (mq, n, k), par));
@@ -1075,7 +1071,7 @@ impl ExactGp {
         // Room for the rows later touches append (amortised growth without 65 MB copies).
         v.reserve(mq * (n / 4 + 64));
         let qw = Arc::new(self.hyper.cross_points(q));
-        VarianceGrid { q: q.to_vec(), qw, qw_scale: self.hyper.outputscale, v: wrap(v), ssq }
+        VarianceGrid { q: q.to_vec(), qw, v: wrap(v), ssq }
     }
 
     /// The attached variance-grid points, if any.
