@@ -7,7 +7,8 @@
 
 --residual trains corrections to SpreadPokes' schedule instead of whole pokes (residual policy
 learning, fistd.agents.residual: a zero action is a spread episode; docs/agents.md has what it
-reached). --sides N makes each poke a choice of one of N evenly spread sides (fistd.agents.sides).
+reached). --sides N makes each poke a choice of one of N evenly spread sides (fistd.agents.sides);
+--maskable (with --sides) trains sb3-contrib's MaskablePPO, which never picks a side already poked.
 
 Tasks (the reward, and what an episode is):
   recognition  {"recognition": 1, "correct": 1} on the 24 support-set objects, 16 touches: the
@@ -76,6 +77,8 @@ def add_common_args(
     p: argparse.ArgumentParser, timesteps: int, n_envs: int, eval_every: int, prefix: str
 ) -> None:
     """The options every training script takes (checked once parsed by :func:`check_args`)."""
+    from fistd.agents.training import EVAL_EPISODES
+
     p.add_argument("--task", choices=sorted(TASKS), default="recognition")
     p.add_argument("--timesteps", type=int, default=timesteps)
     p.add_argument("--seed", type=int, default=0)
@@ -90,14 +93,20 @@ def add_common_args(
     p.add_argument("--n-envs", type=int, default=n_envs)
     p.add_argument("--eval-every", type=int, default=eval_every, help="env steps between evaluations")
     p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=EVAL_EPISODES,
+        help=f"held-out episodes per evaluation ({EVAL_EPISODES}); the best policy is kept as <out>-best",
+    )
+    p.add_argument(
         "--out", type=Path, default=None, help=f"checkpoint stem (default agents/runs/{prefix}<task>-s<seed>)"
     )
     p.add_argument("--logdir", type=Path, default=Path("agents/runs/tb"), help="tensorboard log folder")
 
 
 def check_args(p: argparse.ArgumentParser, a: argparse.Namespace) -> None:
-    if a.timesteps < 1 or a.n_envs < 1 or a.touches < 1 or a.eval_every < 1:
-        p.error("--timesteps, --n-envs, --touches and --eval-every must be positive")
+    if a.timesteps < 1 or a.n_envs < 1 or a.touches < 1 or a.eval_every < 1 or a.eval_episodes < 1:
+        p.error("--timesteps, --n-envs, --touches, --eval-every and --eval-episodes must be positive")
 
 
 def main() -> int:
@@ -120,6 +129,11 @@ def main() -> int:
         metavar="N",
         help="act by picking one of N evenly spread sides per poke (Discrete(N), fistd.agents.sides)",
     )
+    p.add_argument(
+        "--maskable",
+        action="store_true",
+        help="with --sides: MaskablePPO (sb3-contrib), masking the sides already poked",
+    )
     a = p.parse_args()
     check_args(p, a)
     if not a.learning_rate > 0 or a.n_steps < 1:
@@ -128,6 +142,8 @@ def main() -> int:
         p.error("--ent-coef must be >= 0")
     if a.sides is not None and (a.residual or a.sides < 2):
         p.error("--sides needs N >= 2 and cannot be combined with --residual")
+    if a.maskable and (a.sides is None or a.recurrent):
+        p.error("--maskable masks sides: it needs --sides and cannot be combined with --recurrent")
 
     import torch
     from fistd.agents.extractor import TactileCloudExtractor
@@ -174,6 +190,10 @@ def main() -> int:
         from sb3_contrib import RecurrentPPO
 
         algo, cls, policy = "RecurrentPPO", RecurrentPPO, "MultiInputLstmPolicy"
+    elif a.maskable:
+        from sb3_contrib import MaskablePPO
+
+        algo, cls, policy = "MaskablePPO", MaskablePPO, "MultiInputPolicy"
     else:
         algo, cls, policy = "PPO", PPO, "MultiInputPolicy"
     if a.resume is not None:
@@ -193,7 +213,9 @@ def main() -> int:
     if a.residual:
         meta["residual"] = {"tilt": TILT, "aim": AIM}
         meta["hyperparameters"]["log_std_init"] = LOG_STD_RESIDUAL
-    run = TrainingRun(model, out, kw, meta, a.eval_every, resumed_from=a.resume)
+    run = TrainingRun(
+        model, out, kw, meta, a.eval_every, resumed_from=a.resume, eval_episodes=a.eval_episodes
+    )
     stop_on_sigterm()
     try:
         model.learn(

@@ -70,7 +70,7 @@ def main() -> int:
         **hyper,
     )
     meta = {"algo": "SAC", "task": a.task, "seed": a.seed, "hyperparameters": hyper | {"n_envs": a.n_envs}}
-    run = TrainingRun(model, out, kw, meta, a.eval_every)
+    run = TrainingRun(model, out, kw, meta, a.eval_every, eval_episodes=a.eval_episodes)
     stop_on_sigterm()
     try:
         model.learn(

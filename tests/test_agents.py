@@ -1,6 +1,7 @@
 """What agents use: the set-encoder features extractor, the evaluation harness and its command
 line, and checkpoints that the harness loads."""
 
+import csv
 import json
 import subprocess
 import sys
@@ -169,7 +170,12 @@ def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):
 
 @pytest.mark.parametrize(
     "script",
-    ["train_ppo.py", "train_sac.py", "train_ppo.py --residual --probabilities", "train_ppo.py --sides 8"],
+    [
+        "train_ppo.py",
+        "train_sac.py",
+        "train_ppo.py --residual --probabilities",
+        "train_ppo.py --sides 8 --maskable",
+    ],
 )
 def test_training_scripts_run_end_to_end(tmp_path, script):
     """A tiny run of each script: it trains, evaluates on held-out seeds, writes the learning
@@ -233,7 +239,22 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
     assert 0.0 <= json.loads(ev.stdout.splitlines()[-1])["mean"]["coverage"] <= 1.0
     if "--residual" in extra:  # the sidecar tells the harness to act through the wrapper
         assert json.loads(stem.with_suffix(".json").read_text())["residual"] == {"tilt": 0.35, "aim": 0.1}
+    best = json.loads(stem.with_name("agent-best.json").read_text())["best"]  # the best evaluation's policy
+    curve = list(csv.DictReader(stem.with_suffix(".curve.csv").open()))
+    top = max(curve, key=lambda r: float(r["eval_return"]))  # the first of equal ones, as kept
+    assert (best["eval_return"], best["env_steps"]) == (float(top["eval_return"]), int(top["env_steps"]))
+    assert stem.with_name("agent-best.zip").is_file()
     if "--sides" in extra:  # the harness acts through the same side-choice wrapper
         assert json.loads(stem.with_suffix(".json").read_text())["sides"] == {"n_sides": 8}
+    if "--maskable" in extra:  # and masks the sides already poked: 6 touches, 6 distinct sides
+        import gymnasium as gym
+        from fistd.agents.evaluation import load_trained
+
+        pol = load_trained(str(stem.with_name("agent-best.zip")))
+        env = pol.wrap(gym.make("fistd/TactileExplore-v0", **pol.env_kwargs))
+        obs, _ = env.reset(seed=3)
+        for _ in range(6):
+            obs, *_ = env.step(pol.act(obs))
+        assert obs["sides_used"].sum() == 6
     if "--probabilities" in extra:  # observed in training, so in the episodes the harness evaluates
         assert json.loads(stem.with_suffix(".json").read_text())["env_kwargs"]["observe_probabilities"]

@@ -94,3 +94,30 @@ def test_the_shipped_side_choice_agent_acts_through_its_wrapper():
     assert env.action_space.contains(int(np.asarray(a).reshape(-1)[0]))
     res = evaluate(pol, {"recognition": 1.0, "correct": 1.0}, 16, 2, 1_000_000)
     assert res["mean"]["contacts"] > 8  # distinct sides through the centre hit the object
+
+
+def test_the_action_masks_are_the_sides_not_yet_poked_in_both_forms():
+    from fistd.agents.sb3 import make_sb3_vec_env
+    from sb3_contrib.common.maskable.utils import get_action_masks, is_masking_supported
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    env = SideChoice(gym.make("fistd/TactileExplore-v0", **KW), n_sides=4)
+    env.reset(seed=0)
+    assert is_masking_supported(env) and get_action_masks(env).tolist() == [True] * 4
+    for i, expected in [(2, [1, 1, 0, 1]), (0, [0, 1, 0, 1]), (1, [0, 0, 0, 1])]:
+        env.step(i)
+        assert get_action_masks(env).tolist() == [bool(e) for e in expected]
+    env.step(3)  # every side poked, two touches left: every side is allowed again
+    assert get_action_masks(env).all()
+
+    venv = VecMonitor(vec_side_choice(make_sb3_vec_env(2, seed=0, **KW), n_sides=4))
+    assert is_masking_supported(venv) and not venv.has_attr("no_such_attribute")
+    venv.reset()
+    venv.step(np.array([1, 3]))
+    venv.step(np.array([2, 3]))  # slot 1 repeats a side
+    np.testing.assert_array_equal(
+        get_action_masks(venv), [[True, False, False, True], [True, True, True, False]]
+    )
+    assert venv.env_method("action_masks", indices=[1])[0].tolist() == [True, True, True, False]
+    clouds = venv.env_method("tactile_cloud")  # the adapter's own per-slot methods still answer
+    assert len(clouds) == 2 and all(len(c) > 0 for c in clouds)

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from fistd.agents.sides import unused_sides
 from fistd.policies import POLICIES as SCRIPTED  # one list of the scripted policies
 from fistd.recognition.recognizer import SUPPORT_SET
 
@@ -94,8 +95,10 @@ def load_trained(spec: str, deterministic: bool = True, seed: int = 0) -> Loaded
     meta_path = path.with_suffix(".json")
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     algo = meta.get("algo", "PPO")
-    if algo == "RecurrentPPO":
-        from sb3_contrib import RecurrentPPO as cls
+    if algo in ("RecurrentPPO", "MaskablePPO"):
+        import sb3_contrib
+
+        cls = getattr(sb3_contrib, algo)
     else:
         import stable_baselines3
 
@@ -112,6 +115,9 @@ def load_trained(spec: str, deterministic: bool = True, seed: int = 0) -> Loaded
             )
             state["start"] = np.zeros((1,), dtype=bool)
             return a
+        if algo == "MaskablePPO":  # trained with masks over the sides (fistd.agents.sides)
+            masks = unused_sides(obs["sides_used"])
+            return model.predict(obs, deterministic=deterministic, action_masks=masks)[0]
         return model.predict(obs, deterministic=deterministic)[0]
 
     def reset():

@@ -11,6 +11,10 @@ episode, so a policy can see what it has done; poking a side again repeats the s
 senses nothing new. A policy that pokes ``n`` distinct sides is a spread episode; the categorical
 policy can also choose, from what the contacts and the belief say, which sides to leave out.
 
+Both forms expose ``action_masks()`` (the sides not yet poked), the method sb3-contrib's
+``MaskablePPO`` reads, so a masked policy never spends a touch on a repeat
+(``agents/train_ppo.py --sides N --maskable``).
+
     env = SideChoice(gym.make("fistd/TactileExplore-v0", max_touches=16), n_sides=32)
     venv = vec_side_choice(make_sb3_vec_env(16, seed=0, max_touches=16), n_sides=32)
 """
@@ -40,6 +44,14 @@ def _with_used_space(space: spaces.Dict, n: int) -> spaces.Dict:
     if "sides_used" in space.spaces:
         raise ValueError("the observation already has a 'sides_used' key; wrap the env once")
     return spaces.Dict(dict(space.spaces) | {"sides_used": spaces.Box(0.0, 1.0, (n,), np.float32)})
+
+
+def unused_sides(used: np.ndarray) -> np.ndarray:
+    """The action mask of ``sides_used`` rows (``(n,)`` or ``(k, n)``): True for a side not yet
+    poked. A row whose sides are all used allows every side again (a budget above ``n``), so a
+    mask never leaves a policy without a valid action."""
+    free = np.asarray(used) < 0.5
+    return free | ~free.any(axis=-1, keepdims=True)
 
 
 def _side(action: Any, n: int) -> int:
@@ -77,6 +89,10 @@ class SideChoice(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, r, term, trunc, info = self.env.step(self.actions[i])
         self.used[i] = 1.0
         return obs | {"sides_used": self.used.copy()}, r, term, trunc, info
+
+    def action_masks(self) -> np.ndarray:
+        """``(n_sides,)`` bool: the sides not yet poked this episode (:func:`unused_sides`)."""
+        return unused_sides(self.used)
 
 
 def vec_side_choice(venv, n_sides: int = N_SIDES):
@@ -117,5 +133,15 @@ def vec_side_choice(venv, n_sides: int = N_SIDES):
                     }
                 self.used[i] = 0.0
             return obs | {"sides_used": self.used.copy()}, rewards, dones, infos
+
+        # MaskablePPO asks a VecEnv for ``env_method("action_masks")``; the masks live here, not
+        # in the wrapped envs, so these two answer for that method and forward everything else.
+        def has_attr(self, attr_name: str) -> bool:
+            return attr_name == "action_masks" or self.venv.has_attr(attr_name)
+
+        def env_method(self, method_name: str, *args, indices=None, **kwargs):
+            if method_name != "action_masks":
+                return self.venv.env_method(method_name, *args, indices=indices, **kwargs)
+            return list(unused_sides(self.used[list(self._get_indices(indices))]))
 
     return VecSideChoice()

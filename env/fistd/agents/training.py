@@ -40,8 +40,14 @@ def resumed_steps(checkpoint: Path, counted: int) -> int:
 
 class TrainingRun:
     """Saves ``model`` to ``<out>.zip`` + ``<out>.json`` and evaluates it every ``every`` env steps
-    on ``EVAL_EPISODES`` held-out episodes with the training reward; rows go to
-    ``<out>.curve.csv`` (and ``<out>.curve.png`` at :meth:`finish`)."""
+    on ``eval_episodes`` held-out episodes with the training reward; rows go to
+    ``<out>.curve.csv`` (and ``<out>.curve.png`` at :meth:`finish`).
+
+    The policy of the evaluation with the highest mean return so far is also kept, as
+    ``<out>-best.zip`` + ``.json`` (the sidecar says at which step and what it scored): PPO's
+    return can peak and then fall (docs/agents.md), and the last policy is then not the best one.
+    The evaluation seeds (``EVAL_SEED`` on) are not the harness's default held-out seeds, so a
+    policy picked here is still measured on episodes it was not picked on."""
 
     def __init__(
         self,
@@ -51,6 +57,7 @@ class TrainingRun:
         meta: dict[str, Any],
         every: int,
         resumed_from: Path | None = None,
+        eval_episodes: int = EVAL_EPISODES,
     ) -> None:
         self.model = model
         self.out = out
@@ -59,6 +66,10 @@ class TrainingRun:
         self.meta["env_kwargs"] = {k: v for k, v in env_kwargs.items() if k != "objects"}
         self.meta["objects"] = list(env_kwargs["objects"])
         self.every = every
+        self.eval_episodes = int(eval_episodes)
+        self.meta["eval"] = {"episodes": self.eval_episodes, "seed": EVAL_SEED}
+        self.best = self.out.with_name(self.out.name + "-best")
+        self.best_return = -np.inf
         self.rows: list[dict[str, Any]] = []
         self.t0 = time.perf_counter()
         if resumed_from is not None:
@@ -78,6 +89,9 @@ class TrainingRun:
         if curve.exists():
             with open(curve, newline="") as f:
                 self.rows = [{k: _number(v) for k, v in row.items()} for row in csv.DictReader(f)]
+        best = checkpoint.with_name(checkpoint.stem + "-best.json")
+        if best.exists():  # a resumed run's best must beat the one it resumes from
+            self.best_return = float(json.loads(best.read_text())["best"]["eval_return"])
 
     def save(self) -> None:
         self.model.save(str(self.out.with_suffix(".zip")))
@@ -88,9 +102,8 @@ class TrainingRun:
     def evaluate(self) -> dict[str, Any]:
         self.save()
         policy = load_trained(str(self.out.with_suffix(".zip")))
-        r = evaluate(
-            policy, self.kw["reward"], self.kw["max_touches"], EVAL_EPISODES, EVAL_SEED, self.kw["objects"]
-        )
+        kw = self.kw
+        r = evaluate(policy, kw["reward"], kw["max_touches"], self.eval_episodes, EVAL_SEED, kw["objects"])
         returns = [e["r"] for e in self.model.ep_info_buffer] or [float("nan")]
         row = {
             "env_steps": int(self.model.num_timesteps),
@@ -102,6 +115,8 @@ class TrainingRun:
             w = csv.DictWriter(f, fieldnames=list(row))
             w.writeheader()
             w.writerows(self.rows)
+        if row["eval_return"] > self.best_return:
+            self._keep_best(row)
         for k in ("top1", "grasp_success", "coverage", "return"):
             if r["mean"][k] is not None:
                 self.model.logger.record(f"eval/{k}", r["mean"][k])
@@ -111,6 +126,12 @@ class TrainingRun:
             flush=True,
         )
         return r
+
+    def _keep_best(self, row: dict[str, Any]) -> None:
+        self.best_return = float(row["eval_return"])
+        self.best.with_suffix(".zip").write_bytes(self.out.with_suffix(".zip").read_bytes())
+        meta = dict(self.meta) | {"best": {k: row[k] for k in ("env_steps", "wall_seconds", "eval_return")}}
+        self.best.with_suffix(".json").write_text(json.dumps(meta, indent=2))
 
     def callback(self):
         """An SB3 callback that evaluates every ``every`` env steps."""
