@@ -92,6 +92,9 @@ def test_the_shipped_side_choice_agent_acts_through_its_wrapper():
     obs, _ = env.reset(seed=1_000_000)
     a = pol.act(obs)
     assert env.action_space.contains(int(np.asarray(a).reshape(-1)[0]))
+    for _ in range(16):  # MaskablePPO, acting through the masks: 16 touches, 16 distinct sides
+        obs, *_ = env.step(pol.act(obs))
+    assert obs["sides_used"].sum() == 16
     res = evaluate(pol, {"recognition": 1.0, "correct": 1.0}, 16, 2, 1_000_000)
     assert res["mean"]["contacts"] > 8  # distinct sides through the centre hit the object
 
