@@ -5,12 +5,16 @@
     python agents/evaluate.py --policy random --reward grasp --curve 8 16 32 --out results/random
     python agents/evaluate.py --policy rllib:agents/runs/rllib-ppo-recognition-s0 --touches 16
     python agents/evaluate.py --policy disambiguate --touches 16 --episodes 480 --posterior
+    python agents/evaluate.py --policy trained:recognition-sides --against spread --touches 16 --episodes 480
 
 Episodes cycle through the objects (default: the 24 of the support set) with seeds S, S+1, ...
 With --json the last line of stdout is one JSON object: {"policy", "reward", "touches", "episodes",
 "mean": {"top1", "top5", "confidence", "grasp_success", "coverage", "contacts", "touches_used",
 "return", "top1_posterior"}, "ci95": {same keys}} (shares in [0, 1]; null where a quantity does not
 apply; top1_posterior only with --posterior).
+--against Q also evaluates policy Q on the same episodes and prints the paired difference (policy
+minus Q, per episode, with its 95 % half-width); with --json the object gains "paired":
+{"against", "difference": {metric}, "ci95": {metric}}.
 --curve T1 T2 ... evaluates every budget and writes <out>.csv and <out>.png (accuracy and grasp
 success against touches).
 """
@@ -26,7 +30,7 @@ from pathlib import Path
 
 os.environ.setdefault("FISTD_CHECKPOINTS", str(Path(__file__).resolve().parent / "checkpoints"))
 
-from fistd.agents.evaluation import METRICS, SCRIPTED, evaluate, summary_line  # noqa: E402
+from fistd.agents.evaluation import METRICS, SCRIPTED, evaluate, paired_difference, summary_line  # noqa: E402
 from fistd.recognition.recognizer import SUPPORT_SET  # noqa: E402
 
 
@@ -78,6 +82,19 @@ def write_curve(results: list[dict], out: Path) -> None:
     plt.close(fig)
 
 
+def paired_line(paired: dict) -> str:
+    """The paired differences that apply, in points for shares: ``top1 +1.2 ± 2.3 points``."""
+    parts = []
+    for k, d in paired["difference"].items():
+        if d is None or k == "touches_used":
+            continue
+        ci = paired["ci95"][k]
+        share = k in ("top1", "top5", "grasp_success", "coverage", "top1_posterior")
+        scale, unit = (100.0, " points") if share else (1.0, "")
+        parts.append(f"{k} {scale * d:+.2f} ± {scale * (ci or 0.0):.2f}{unit}")
+    return f"paired, minus {paired['against']}: " + ", ".join(parts)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
@@ -114,8 +131,16 @@ def main(argv: list[str] | None = None) -> int:
         help="also score top1_posterior: fistd.Recognizer.hypotheses (classifier and registration) "
         "on the final cloud",
     )
+    ap.add_argument(
+        "--against",
+        default=None,
+        metavar="Q",
+        help="also evaluate policy Q on the same episodes and report the paired difference",
+    )
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
+    if a.against is not None and a.curve:
+        ap.error("--against compares at one budget (--touches); it cannot be combined with --curve")
     try:
         budgets = a.curve or [a.touches]
         results = [
@@ -133,17 +158,38 @@ def main(argv: list[str] | None = None) -> int:
             )
             for t in budgets
         ]
+        paired = None
+        if a.against is not None:
+            baseline = evaluate(
+                a.against,
+                a.reward,
+                a.touches,
+                a.episodes,
+                a.seed,
+                a.objects,
+                progress=not a.no_progress,
+                deterministic=not a.stochastic,
+                posterior=a.posterior,
+                env_overrides={"grasp_source": a.grasp_source} if a.grasp_source else None,
+            )
+            paired = paired_difference(results[-1], baseline)
     except (ValueError, KeyError, FileNotFoundError, ImportError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     for r in results:
         print(summary_line(r))
+    if paired is not None:
+        print(summary_line(baseline))
+        print(paired_line(paired))
     if a.curve:
         write_curve(results, a.out)
         print(f"wrote {a.out.with_suffix('.csv')} and {a.out.with_suffix('.png')}")
     if a.json:
         r = results[-1]
-        print(json.dumps({k: r[k] for k in ("policy", "reward", "touches", "episodes", "mean", "ci95")}))
+        out = {k: r[k] for k in ("policy", "reward", "touches", "episodes", "mean", "ci95")}
+        if paired is not None:
+            out["paired"] = paired
+        print(json.dumps(out))
     return 0
 
 

@@ -132,6 +132,34 @@ def test_evaluate_cli_prints_json_last(tmp_path):
     assert bad.returncode == 2 and "valid: spread" in bad.stderr
 
 
+def test_the_paired_difference_is_the_mean_of_per_episode_differences(tmp_path):
+    from fistd.agents.evaluation import evaluate, paired_difference
+
+    rim, spread = (evaluate(p, "recognition", 6, 6, 1_000_000) for p in ("rim", "spread"))
+    d = paired_difference(rim, spread)
+    conf = [np.array([e["confidence"] for e in r["per_episode"]]) for r in (rim, spread)]
+    per = conf[0] - conf[1]
+    assert d["against"] == "spread" and d["difference"]["grasp_success"] is None
+    means = rim["mean"]["confidence"] - spread["mean"]["confidence"]
+    assert d["difference"]["confidence"] == pytest.approx(means)
+    assert d["ci95"]["confidence"] == pytest.approx(1.96 * per.std(ddof=1) / np.sqrt(6))
+    same = paired_difference(spread, spread)
+    assert same["difference"]["top1"] == 0.0 and same["ci95"]["top1"] == 0.0
+    with pytest.raises(ValueError, match="same episodes"):
+        paired_difference(rim, evaluate("spread", "recognition", 6, 6, 1_000_001))
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", "rim", "--against", "spread"]
+        + ["--reward", "recognition", "--touches", "6", "--episodes", "6", "--json", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["paired"]["difference"]["confidence"] == pytest.approx(d["difference"]["confidence"])
+    assert "paired, minus spread: top1" in out.stdout
+
+
 def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):
     from fistd.agents.evaluation import evaluate, load_trained
     from fistd.agents.extractor import TactileCloudExtractor

@@ -258,6 +258,26 @@ def evaluate(
     }
 
 
+def paired_difference(result: Mapping[str, Any], baseline: Mapping[str, Any]) -> dict[str, Any]:
+    """``result`` minus ``baseline``, episode by episode: two evaluations of the same episodes
+    (same seed, objects, touches and reward). Returns ``{"against", "difference": {metric},
+    "ci95": {metric}}``, the mean per-episode difference and its normal 95 % half-width
+    (``None`` where a metric does not apply to both). Pairing removes the episodes' own spread,
+    so the interval is much narrower than the two evaluations' separate ones."""
+    a, b = result["per_episode"], baseline["per_episode"]
+    if [(r["seed"], r["object_id"]) for r in a] != [(r["seed"], r["object_id"]) for r in b]:
+        raise ValueError("a paired difference needs evaluations of the same episodes (seed and objects)")
+    diff, ci = {}, {}
+    for k in METRICS:
+        if any(r[k] is None for r in a + b):
+            diff[k] = ci[k] = None
+            continue
+        d = np.array([x[k] - y[k] for x, y in zip(a, b, strict=True)], np.float64)
+        diff[k] = float(d.mean())
+        ci[k] = float(1.96 * d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else None
+    return {"against": baseline["policy"], "difference": diff, "ci95": ci}
+
+
 def _posterior_judge(env):
     """``(final obs, true id) -> 1.0 / 0.0``: whether :meth:`fistd.Recognizer.hypotheses` on the
     observed contacts names the true object (0 for a cloud it cannot take: too few points). The
