@@ -124,3 +124,22 @@ def test_the_action_masks_are_the_sides_not_yet_poked_in_both_forms():
     assert venv.env_method("action_masks", indices=[1])[0].tolist() == [True, True, True, False]
     clouds = venv.env_method("tactile_cloud")  # the adapter's own per-slot methods still answer
     assert len(clouds) == 2 and all(len(c) > 0 for c in clouds)
+
+
+def test_the_random_sides_baseline_pokes_distinct_lattice_sides_of_the_side_choice_space():
+    from fistd.agents.evaluation import evaluate
+    from fistd.policies import make_policy
+
+    table = side_actions(32)
+    p, again = make_policy("random-sides", 16, seed=4), make_policy("random-sides", 16, seed=4)
+    picks = []
+    for _ in range(16):
+        a = p()
+        np.testing.assert_array_equal(a, again())  # seeded
+        (rows,) = np.flatnonzero((table == a).all(axis=1)).reshape(1, -1)
+        picks.append(int(rows[0]))
+    assert len(set(picks)) == 16  # distinct sides, as the masked action space allows
+    p.reset()
+    assert len({tuple(p()) for _ in range(32)}) == 32  # a fresh episode can use every side again
+    res = evaluate("random-sides", "recognition", 6, 2, 1_000_000)
+    assert res["policy"] == "random-sides" and res["mean"]["contacts"] > 3

@@ -178,6 +178,28 @@ class RandomPokes:
         return self._rng.uniform(-1, 1, size=4).astype(np.float32)
 
 
+class RandomSides:
+    """Pokes through the centre from distinct sides of a fixed ``n_sides`` Fibonacci lattice, each
+    picked uniformly among those not yet poked: the masked side-choice action space
+    (``fistd.agents.sides``, ``train_ppo.py --sides N --maskable``) with a random policy, the
+    baseline a trained side-choice agent has to beat. Once every side is used, all are free again."""
+
+    def __init__(self, n_sides: int = 32, seed: int | None = None) -> None:
+        if not (isinstance(n_sides, (int, np.integer)) and n_sides >= 2):
+            raise ValueError(f"n_sides must be an integer >= 2, got {n_sides!r}")
+        self._actions = np.stack([poke_action(d) for d in fibonacci_directions(int(n_sides))])
+        self._rng = np.random.default_rng(seed)
+        self.reset()
+
+    def reset(self) -> None:
+        self._free = list(range(len(self._actions)))
+
+    def __call__(self, obs: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        if not self._free:
+            self.reset()
+        return self._actions[self._free.pop(int(self._rng.integers(len(self._free))))]
+
+
 class Strokes:
     """Continuous strokes (Fig. 1(c)) for ``action_mode="move"``: the probe is pushed towards the
     workspace centre while it slides along a tangent that turns every ``turn_every`` steps, so
@@ -279,7 +301,17 @@ def _aimed(u: np.ndarray, rng: np.random.Generator, sigma: float) -> np.ndarray:
 
 
 #: Every scripted policy by name: ``make_policy(name, touches, seed)``.
-POLICIES = ("spread", "random", "max-variance", "strokes", "one-side", "clustered", "rim", "disambiguate")
+POLICIES = (
+    "spread",
+    "random",
+    "random-sides",
+    "max-variance",
+    "strokes",
+    "one-side",
+    "clustered",
+    "rim",
+    "disambiguate",
+)
 
 
 def make_policy(name: str, touches: int, seed: int | None = None):
@@ -289,6 +321,8 @@ def make_policy(name: str, touches: int, seed: int | None = None):
         return SpreadPokes(touches, seed=seed)
     if name == "random":
         return RandomPokes(seed=seed)
+    if name == "random-sides":
+        return RandomSides(seed=seed)
     if name == "max-variance":
         return MaxVariance(seed=seed)
     if name == "strokes":
