@@ -141,37 +141,26 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.against is not None and a.curve:
         ap.error("--against compares at one budget (--touches); it cannot be combined with --curve")
+
+    def run(policy: str, touches: int) -> dict:
+        return evaluate(
+            policy,
+            a.reward,
+            touches,
+            a.episodes,
+            a.seed,
+            a.objects,
+            progress=not a.no_progress,
+            deterministic=not a.stochastic,
+            posterior=a.posterior,
+            env_overrides={"grasp_source": a.grasp_source} if a.grasp_source else None,
+        )
+
     try:
-        budgets = a.curve or [a.touches]
-        results = [
-            evaluate(
-                a.policy,
-                a.reward,
-                t,
-                a.episodes,
-                a.seed,
-                a.objects,
-                progress=not a.no_progress,
-                deterministic=not a.stochastic,
-                posterior=a.posterior,
-                env_overrides={"grasp_source": a.grasp_source} if a.grasp_source else None,
-            )
-            for t in budgets
-        ]
+        results = [run(a.policy, t) for t in a.curve or [a.touches]]
         paired = None
-        if a.against is not None:
-            baseline = evaluate(
-                a.against,
-                a.reward,
-                a.touches,
-                a.episodes,
-                a.seed,
-                a.objects,
-                progress=not a.no_progress,
-                deterministic=not a.stochastic,
-                posterior=a.posterior,
-                env_overrides={"grasp_source": a.grasp_source} if a.grasp_source else None,
-            )
+        if a.against is not None:  # the same episodes, so the difference can be taken per episode
+            baseline = run(a.against, a.touches)
             paired = paired_difference(results[-1], baseline)
     except (ValueError, KeyError, FileNotFoundError, ImportError) as e:
         print(f"error: {e}", file=sys.stderr)
