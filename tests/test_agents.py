@@ -286,3 +286,45 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
         assert obs["sides_used"].sum() == 6
     if "--probabilities" in extra:  # observed in training, so in the episodes the harness evaluates
         assert json.loads(stem.with_suffix(".json").read_text())["env_kwargs"]["observe_probabilities"]
+
+
+def test_a_run_keeps_its_best_evaluation_and_a_resumed_run_only_replaces_it_with_a_better_one(
+    tmp_path, monkeypatch
+):
+    """TrainingRun's ``-best`` files, with the evaluation replaced by a scripted score sequence."""
+    import fistd.agents.training as training
+    from fistd.agents.evaluation import METRICS
+
+    class Model:  # what TrainingRun touches of an SB3 model
+        num_timesteps = 0
+        ep_info_buffer: list = []
+        logger = type("Logger", (), {"record": lambda *a: None})()
+
+        def save(self, path):
+            Path(path).write_bytes(f"policy at {self.num_timesteps}".encode())
+
+    scores = iter([0.2, 0.5, 0.3, 0.4, 0.6])
+    monkeypatch.setattr(training, "load_trained", lambda path: None)
+
+    def fake_evaluate(*args):
+        mean = dict.fromkeys(METRICS, None) | {"return": next(scores), "top1": 0.5}
+        return {"mean": mean, "policy": "p", "episodes": 1, "touches": 1}
+
+    monkeypatch.setattr(training, "evaluate", fake_evaluate)
+    monkeypatch.setattr(training, "summary_line", lambda r: "")
+    kw = {"reward": "coverage", "max_touches": 1, "objects": ["025_mug"]}
+    model, out = Model(), tmp_path / "run"
+    run = training.TrainingRun(model, out, kw, {}, every=1)
+    for step in (10, 20, 30):
+        model.num_timesteps = step
+        run.evaluate()
+    best = json.loads((tmp_path / "run-best.json").read_text())["best"]
+    assert (best["env_steps"], best["eval_return"]) == (20, 0.5)
+    assert (tmp_path / "run-best.zip").read_bytes() == b"policy at 20"
+    # resumed into the same stem: 0.4 does not replace the kept 0.5, 0.6 does
+    again = training.TrainingRun(model, out, kw, {}, every=1, resumed_from=out.with_suffix(".zip"))
+    for step in (40, 50):
+        model.num_timesteps = step
+        again.evaluate()
+        kept = json.loads((tmp_path / "run-best.json").read_text())["best"]["env_steps"]
+        assert kept == (20 if step == 40 else 50)

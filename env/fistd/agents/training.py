@@ -90,7 +90,8 @@ class TrainingRun:
             with open(curve, newline="") as f:
                 self.rows = [{k: _number(v) for k, v in row.items()} for row in csv.DictReader(f)]
         best = checkpoint.with_name(checkpoint.stem + "-best.json")
-        if best.exists():  # a resumed run's best must beat the one it resumes from
+        # Resumed into the same stem: the kept best is overwritten only by a better one.
+        if best.resolve() == self.best.with_suffix(".json").resolve() and best.exists():
             self.best_return = float(json.loads(best.read_text())["best"]["eval_return"])
 
     def save(self) -> None:
