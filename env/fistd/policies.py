@@ -33,6 +33,14 @@ def poke_action(direction: np.ndarray, aim: tuple[float, float] = (0.0, 0.0)) ->
     return np.array([az / math.pi, el / (math.pi / 2), aim[0], aim[1]], dtype=np.float32)
 
 
+def side_actions(n_sides: int) -> np.ndarray:
+    """The poke actions of the ``n_sides`` sides of a Fibonacci lattice, shape ``(n_sides, 4)``
+    (aimed at the centre): the action table of ``fistd.agents.sides`` and of :class:`RandomSides`."""
+    if not (isinstance(n_sides, (int, np.integer)) and 2 <= n_sides <= 4096):
+        raise ValueError(f"n_sides must be an integer in [2, 4096], got {n_sides!r}")
+    return np.stack([poke_action(d) for d in fibonacci_directions(int(n_sides))])
+
+
 def spread_sides(n: int, rng: np.random.Generator) -> np.ndarray:
     """One episode's schedule of :class:`SpreadPokes`: ``n`` evenly spread approach sides turned by a
     random rotation and shuffled, shape (n, 3), drawn from ``rng``."""
@@ -185,9 +193,7 @@ class RandomSides:
     baseline a trained side-choice agent has to beat. Once every side is used, all are free again."""
 
     def __init__(self, n_sides: int = 32, seed: int | None = None) -> None:
-        if not (isinstance(n_sides, (int, np.integer)) and n_sides >= 2):
-            raise ValueError(f"n_sides must be an integer >= 2, got {n_sides!r}")
-        self._actions = np.stack([poke_action(d) for d in fibonacci_directions(int(n_sides))])
+        self._actions = side_actions(n_sides)
         self._rng = np.random.default_rng(seed)
         self.reset()
 

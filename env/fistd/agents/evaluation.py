@@ -240,13 +240,7 @@ def evaluate(
     env.close()
     mean, ci = {}, {}
     for k in METRICS:
-        vals = [r[k] for r in rows if r[k] is not None]
-        if not vals:
-            mean[k] = ci[k] = None
-            continue
-        v = np.asarray(vals, np.float64)
-        mean[k] = float(v.mean())
-        ci[k] = float(1.96 * v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else None
+        mean[k], ci[k] = _mean_ci([r[k] for r in rows if r[k] is not None])
     return {
         "policy": pol.name,
         "reward": reward,
@@ -269,13 +263,18 @@ def paired_difference(result: Mapping[str, Any], baseline: Mapping[str, Any]) ->
         raise ValueError("a paired difference needs evaluations of the same episodes (seed and objects)")
     diff, ci = {}, {}
     for k in METRICS:
-        if any(r[k] is None for r in a + b):
-            diff[k] = ci[k] = None
-            continue
-        d = np.array([x[k] - y[k] for x, y in zip(a, b, strict=True)], np.float64)
-        diff[k] = float(d.mean())
-        ci[k] = float(1.96 * d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else None
+        applies = all(r[k] is not None for r in a + b)
+        diff[k], ci[k] = _mean_ci([x[k] - y[k] for x, y in zip(a, b, strict=True)] if applies else [])
     return {"against": baseline["policy"], "difference": diff, "ci95": ci}
+
+
+def _mean_ci(values: Sequence[float]) -> tuple[float | None, float | None]:
+    """The mean and the normal 95 % half-width 1.96·s/√n (``None`` for no values; no interval
+    for one)."""
+    if not values:
+        return None, None
+    v = np.asarray(values, np.float64)
+    return float(v.mean()), (float(1.96 * v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else None)
 
 
 def _posterior_judge(env):

@@ -27,17 +27,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from fistd.policies import fibonacci_directions, poke_action
+from fistd.policies import side_actions
+
+__all__ = ["N_SIDES", "SideChoice", "side_actions", "unused_sides", "vec_side_choice"]
 
 #: Default number of sides: twice the default 16-touch budget, so half of them are left out.
 N_SIDES = 32
-
-
-def side_actions(n_sides: int) -> np.ndarray:
-    """The env's poke actions of the ``n_sides`` sides, shape ``(n_sides, 4)`` (aim at the centre)."""
-    if not (isinstance(n_sides, (int, np.integer)) and 2 <= n_sides <= 4096):
-        raise ValueError(f"n_sides must be an integer in [2, 4096], got {n_sides!r}")
-    return np.stack([poke_action(d) for d in fibonacci_directions(int(n_sides))])
 
 
 def _with_used_space(space: spaces.Dict, n: int) -> spaces.Dict:

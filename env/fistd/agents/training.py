@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import signal
 import time
 from pathlib import Path
@@ -130,7 +131,7 @@ class TrainingRun:
 
     def _keep_best(self, row: dict[str, Any]) -> None:
         self.best_return = float(row["eval_return"])
-        self.best.with_suffix(".zip").write_bytes(self.out.with_suffix(".zip").read_bytes())
+        shutil.copyfile(self.out.with_suffix(".zip"), self.best.with_suffix(".zip"))
         meta = dict(self.meta) | {"best": {k: row[k] for k in ("env_steps", "wall_seconds", "eval_return")}}
         self.best.with_suffix(".json").write_text(json.dumps(meta, indent=2))
 
