@@ -1,6 +1,7 @@
 """The native vectorised env: the same episodes as N single envs, Gymnasium's autoreset modes,
 errors that change nothing, the SB3 adapter, and fork safety (AsyncVectorEnv, SubprocVecEnv)."""
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -150,3 +151,39 @@ def test_forked_workers_do_not_hang(kind):
         timeout=240,
     )
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
+
+
+NO_GLOBAL_POOL_SCRIPT = """
+import os, numpy as np, gymnasium as gym, fistd
+def threads():  # every thread but the extension's own pool ("fistd-<i>")
+    return [t for t in os.listdir("/proc/self/task")
+            if not open(f"/proc/self/task/{t}/comm").read().startswith("fistd-")]
+env = gym.make("fistd/TactileExplore-v0", object_id="025_mug", max_touches=400, observe_variance=True)
+env.reset(seed=0)
+before = len(threads())
+rng = np.random.default_rng(0)
+for _ in range(400):
+    *_, term, trunc, _ = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+    if term or trunc:
+        break
+n = len(env.unwrapped.tactile_cloud()["free"])
+print(before, len(threads()), n)
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs Linux's /proc")
+def test_sequential_variance_steps_never_start_rayons_global_pool():
+    """A default-grid variance step runs where it is called, without the thread pool: every
+    parallel region it reaches must then stay sequential. One that called rayon directly would
+    start rayon's global pool (new threads), which a forked child cannot use. Checked over a
+    400-touch episode, whose thousands of points reach the GP's largest (parallel) code paths."""
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(NO_GLOBAL_POOL_SCRIPT)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    before, after, free = map(int, out.stdout.split())
+    assert free > 2000, "the episode must grow the GP past its parallel thresholds"
+    assert after == before, f"{after - before} threads started during the steps"

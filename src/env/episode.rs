@@ -23,6 +23,11 @@ use crate::rng::Rng;
 use crate::sim::table::{SettleParams, Table, TableScene};
 use crate::sim::{Contact, Probe, TactileWorld};
 
+/// The variance grid size (cells) from which a variance step runs split over the thread pool:
+/// measured on 2 cores, a 20³ grid's step is about as fast either way, a 24³ grid's ~1.2× faster
+/// on the pool, and a 16³ grid's (the default) ~1.4× faster sequentially, without the hand-off.
+pub const PARALLEL_VARIANCE_CELLS: usize = 8_000;
+
 /// The result of one step.
 #[derive(Clone, Debug)]
 pub struct StepOutcome {
@@ -306,14 +311,17 @@ impl ExploreEnv {
         self.episode.as_ref().ok_or_else(|| FistdError::InvalidState("call reset() before step()".into()))
     }
 
-    /// Whether the next [`step`](Self::step) may run parallel code (the variance field's update,
-    /// or the grasp reward's planning on a step that can end the episode); the bindings run such
-    /// steps on the process's thread pool ([`crate::parallel`]) and the others where they are
-    /// called, which spares a hand-off to the pool (~0.1 ms) on every cheap step.
+    /// Whether the next [`step`](Self::step) may run parallel code that pays for the hand-off to
+    /// the process's thread pool ([`crate::parallel`]): the grasp reward's planning on a step that
+    /// can end the episode (0.2-1.5 s), or the variance update on a grid of at least
+    /// [`PARALLEL_VARIANCE_CELLS`] cells. The bindings run such steps on the pool and every other
+    /// step sequentially where it is called: on the default 16³ grid a variance step is ~1.4×
+    /// faster that way than split over two cores (docs/PERFORMANCE.md).
     pub fn next_step_may_run_parallel(&self) -> bool {
         let ends = self.episode.as_ref().is_none_or(|e| e.touches + 1 >= self.config.max_touches)
             || self.config.confidence_threshold.is_some();
-        self.variance.is_some() || (self.config.reward.has(RewardKind::Grasp) && ends)
+        let big_variance = self.variance.as_ref().is_some_and(|f| f.side().pow(3) >= PARALLEL_VARIANCE_CELLS);
+        big_variance || (self.config.reward.has(RewardKind::Grasp) && ends)
     }
 
     /// Whether an episode is under way (reset and not over), so that [`step`](Self::step) can run.

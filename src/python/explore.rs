@@ -302,7 +302,9 @@ impl ExploreCore {
         let out = if env.next_step_may_run_parallel() {
             detached(py, || env.step_as(mode, &action))
         } else {
-            py.detach(|| env.step_as(mode, &action))
+            // Sequential where it is called: an inner parallel region here would reach for
+            // rayon's global pool, which a forked child cannot use.
+            py.detach(|| crate::parallel::sequential(|| env.step_as(mode, &action)))
         }?;
         Ok((observation_dict(py, &self.env, out.observation)?, out.reward, out.terminated, out.truncated))
     }

@@ -37,9 +37,16 @@ const COMPACT_MIN_DEAD: usize = 256;
 /// Blocks of more rows than this (and more than a quarter of the factor) refit instead.
 const LARGEST_BLOCK: usize = 256;
 
+/// Whether this thread may split work over the pool (not inside a batch slot, nor on an env step
+/// run where it was called: [`crate::parallel::sequential`]). Every parallel region of this file
+/// asks, so that a sequential step never reaches for rayon's global pool.
+fn inner() -> bool {
+    crate::parallel::inner_parallelism()
+}
+
 /// Parallelism for an operation of `work` flops: threads only pay off on big blocks.
 fn par_for(work: usize) -> Par {
-    if work > 200_000 && crate::parallel::inner_parallelism() {
+    if work > 200_000 && inner() {
         Par::rayon(0)
     } else {
         Par::Seq
@@ -342,7 +349,7 @@ impl ExactGp {
         }
         let ld = self.ld;
         let mean_diag = self.hyper.outputscale + self.hyper.noise;
-        let par = if n >= PARALLEL_CHOLESKY_FROM { Par::rayon(0) } else { Par::Seq };
+        let par = if n >= PARALLEL_CHOLESKY_FROM && inner() { Par::rayon(0) } else { Par::Seq };
         let mut mem =
             MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default()));
         let mut ok = false;
@@ -416,7 +423,7 @@ impl ExactGp {
         let g = -0.5 / (h.lengthscale * h.lengthscale);
         let wx = WeightedPoints::new(&self.live_x, self.alpha());
         let f = |p: &[f64; 3]| h.mean + h.outputscale * wx.sum(p, g);
-        Ok(if q.len() * self.len() > 20_000 {
+        Ok(if q.len() * self.len() > 20_000 && inner() {
             q.par_iter().map(f).collect()
         } else {
             q.iter().map(f).collect()
@@ -461,15 +468,24 @@ impl ExactGp {
             self.hyper.fill_cross(&self.x, chunk, &mut v, n);
             if let (Some(a), Some(m)) = (alpha, mean.as_mut()) {
                 let m0 = self.hyper.mean;
-                m.par_extend(v.par_chunks(n).with_min_len(64).map(|col| m0 + dot(col, a)));
+                let f = |col: &[f64]| m0 + dot(col, a);
+                if inner() {
+                    m.par_extend(v.par_chunks(n).with_min_len(64).map(f));
+                } else {
+                    m.extend(v.chunks(n).map(f));
+                }
             }
             let rhs = MatMut::from_column_major_slice_mut(&mut v[..], n, chunk.len());
             let par = par_for(n * n * chunk.len());
             solve_lower_triangular_in_place(self.lref(), rhs, par);
             settle(par);
             let sg = &self.sign;
-            let sums = v.par_chunks(n).with_min_len(64).map(|c| (os - signed_squares(c, sg)).max(0.0));
-            out.par_extend(sums);
+            let f = |c: &[f64]| (os - signed_squares(c, sg)).max(0.0);
+            if inner() {
+                out.par_extend(v.par_chunks(n).with_min_len(64).map(f));
+            } else {
+                out.extend(v.chunks(n).map(f));
+            }
         }
         (mean, out)
     }
@@ -482,7 +498,7 @@ impl ExactGp {
         let il2 = 1.0 / (h.lengthscale * h.lengthscale);
         let wx = WeightedPoints::new(&self.live_x, self.alpha());
         let f = |p: &[f64; 3]| wx.sum_and_moment(p, -0.5 * il2).1.map(|g| g * h.outputscale * il2);
-        Ok(if q.len() * self.len() > 20_000 {
+        Ok(if q.len() * self.len() > 20_000 && inner() {
             q.par_iter().map(f).collect()
         } else {
             q.iter().map(f).collect()
@@ -499,7 +515,11 @@ impl ExactGp {
             let (s, gr) = wx.sum_and_moment(p, -0.5 * il2);
             (h.mean + h.outputscale * s, gr.map(|g| g * h.outputscale * il2))
         };
-        Ok(if q.len() * self.len() > 20_000 { q.par_iter().map(f).unzip() } else { q.iter().map(f).unzip() })
+        Ok(if q.len() * self.len() > 20_000 && inner() {
+            q.par_iter().map(f).unzip()
+        } else {
+            q.iter().map(f).unzip()
+        })
     }
 
     /// Posterior mean on every sample of a regular grid, using the separability of the RBF
@@ -529,7 +549,7 @@ impl ExactGp {
         let (ex, ey, ez) = (axis(0, nx), axis(1, ny), axis(2, nz));
         let eyt = MatRef::from_column_major_slice(&ey[..], ny, n).transpose();
         let mut out = vec![0.0; nx * ny * nz];
-        out.par_chunks_mut(nx * ny).enumerate().for_each(|(c, slice)| {
+        let slice_of = |(c, slice): (usize, &mut [f64])| {
             let mut lhs = ex.clone();
             for i in 0..n {
                 let w = h.outputscale * alpha[i] * ez[c + i * nz];
@@ -540,7 +560,12 @@ impl ExactGp {
             faer::linalg::matmul::matmul(dst, Accum::Replace, l, eyt, 1.0, Par::Seq);
             settle_here();
             slice.iter_mut().for_each(|v| *v += h.mean);
-        });
+        };
+        if inner() {
+            out.par_chunks_mut(nx * ny).enumerate().for_each(slice_of);
+        } else {
+            out.chunks_mut(nx * ny).enumerate().for_each(slice_of);
+        }
         out
     }
 
@@ -578,7 +603,7 @@ impl ExactGp {
         if n == 0 {
             return (lml, [0.0; 4]);
         }
-        let par = if n >= PARALLEL_INVERSE_FROM { Par::rayon(0) } else { Par::Seq };
+        let par = if n >= PARALLEL_INVERSE_FROM && inner() { Par::rayon(0) } else { Par::Seq };
         ws.ainv.resize(n * n, 0.0);
         if ws.mem.as_ref().is_none_or(|(size, _)| *size != n) {
             ws.mem = Some((n, MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, par))));
@@ -594,26 +619,27 @@ impl ExactGp {
         let ainv = MatRef::from_column_major_slice(&ws.ainv[..], n, n);
         // Only the lower triangle of A^-1 is computed; off-diagonal terms count twice.
         let unit = WeightedPoints::new(x, &vec![1.0; n]);
-        let (g_ls, g_os, tr) = (0..n)
-            .into_par_iter()
-            .map_init(
-                || vec![0.0; n],
-                |kr, j| {
-                    let col = ainv.col(j);
-                    let (mut gl, mut go) = (0.0, 0.0);
-                    let tr = col[j];
-                    let kr = &mut kr[..n - j];
-                    unit.column(&x[j], -0.5 * il2, j, kr);
-                    for (i, k) in (j..n).zip(kr.iter()) {
-                        let d2 = sq_dist(&x[i], &x[j]);
-                        let w = if i == j { 1.0 } else { 2.0 } * (alpha[i] * alpha[j] - col[i]);
-                        gl += w * k * d2;
-                        go += w * k;
-                    }
-                    (gl, go, tr)
-                },
-            )
-            .reduce(|| (0.0, 0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+        let term = |kr: &mut Vec<f64>, j: usize| {
+            let col = ainv.col(j);
+            let (mut gl, mut go) = (0.0, 0.0);
+            let tr = col[j];
+            let kr = &mut kr[..n - j];
+            unit.column(&x[j], -0.5 * il2, j, kr);
+            for (i, k) in (j..n).zip(kr.iter()) {
+                let d2 = sq_dist(&x[i], &x[j]);
+                let w = if i == j { 1.0 } else { 2.0 } * (alpha[i] * alpha[j] - col[i]);
+                gl += w * k * d2;
+                go += w * k;
+            }
+            (gl, go, tr)
+        };
+        let add = |a: (f64, f64, f64), b: (f64, f64, f64)| (a.0 + b.0, a.1 + b.1, a.2 + b.2);
+        let (g_ls, g_os, tr) = if inner() {
+            (0..n).into_par_iter().map_init(|| vec![0.0; n], term).reduce(|| (0.0, 0.0, 0.0), add)
+        } else {
+            let mut kr = vec![0.0; n];
+            (0..n).map(|j| term(&mut kr, j)).fold((0.0, 0.0, 0.0), add)
+        };
         let aa: f64 = alpha.iter().map(|a| a * a).sum();
         // dK/dl = os * kr * d2 / l^3 ; dK/dos = kr ; dA/dnoise = I.
         let d_ls = 0.5 * g_ls * h.outputscale * il2 / h.lengthscale;
@@ -1059,14 +1085,20 @@ impl ExactGp {
             solve_lower_triangular_in_place(self.lref(), rhs, par);
             settle(par);
             let sg = &self.sign;
-            ssq.par_iter_mut().zip(vc.par_chunks(n)).with_min_len(64).for_each(|(acc, col)| {
-                *acc = signed_squares(col, sg);
-            });
-            v.par_chunks_mut(mq).enumerate().for_each(|(i, row)| {
+            let narrow = |(i, row): (usize, &mut [T])| {
                 for (j, r) in row.iter_mut().enumerate() {
                     *r = T::narrow(vc[i + j * n]);
                 }
-            });
+            };
+            if inner() {
+                ssq.par_iter_mut().zip(vc.par_chunks(n)).with_min_len(64).for_each(|(acc, col)| {
+                    *acc = signed_squares(col, sg);
+                });
+                v.par_chunks_mut(mq).enumerate().for_each(narrow);
+            } else {
+                ssq.iter_mut().zip(vc.chunks(n)).for_each(|(acc, col)| *acc = signed_squares(col, sg));
+                v.chunks_mut(mq).enumerate().for_each(narrow);
+            }
         }
         // Room for the rows later touches append (amortised growth without 65 MB copies).
         v.reserve(mq * (n / 4 + 64));
@@ -1147,7 +1179,7 @@ fn fill_lower(h: &GpHyper, x: &[[f64; 3]], out: &mut [f64], ld: usize, d: f64) {
         sx.column(&x[j], g, j + 1, &mut col[j + 1..n]);
     };
     let cols = &mut out[..ld * n];
-    if n * n > 40_000 {
+    if n * n > 40_000 && inner() {
         cols.par_chunks_mut(ld).enumerate().for_each(f);
     } else {
         cols.chunks_mut(ld).enumerate().for_each(f);
@@ -1196,7 +1228,7 @@ fn rotate_grid<T: Storage>(
     if mq == 0 || rots.is_empty() {
         return;
     }
-    let nthreads = rayon::current_num_threads().max(1);
+    let nthreads = if inner() { rayon::current_num_threads().max(1) } else { 1 };
     let chunk = mq.div_ceil(nthreads * 2).max(64);
     let nch = mq.div_ceil(chunk);
     // Per column chunk, the list of its slices of every V row and every extra row.
@@ -1212,11 +1244,16 @@ fn rotate_grid<T: Storage>(
             parts[t].1.push(piece);
         }
     }
-    parts.into_par_iter().for_each(|(mut rows, mut exts)| {
+    let apply = |(mut rows, mut exts): Slices<'_, T>| {
         for &(kk, s, c, sn) in rots {
             rotate(rows[kk as usize - j1], exts[s as usize], c, sn);
         }
-    });
+    };
+    if inner() {
+        parts.into_par_iter().for_each(apply);
+    } else {
+        parts.into_iter().for_each(apply);
+    }
 }
 
 /// In-place signed Cholesky `A = L D Lᵀ` of a small symmetric column-major matrix with the
