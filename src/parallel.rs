@@ -55,6 +55,47 @@ pub fn install<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     pool().install(f)
 }
 
+/// Maps `f` over `items` with the calling thread taking part: it and `threads - 1` pool threads
+/// take the items from one shared queue, in order. A batch of envs steps through here: the
+/// caller starts on the first slot at once, and only one pool thread (on 2 cores) has to wake,
+/// where `install` would wake a pool thread for the caller and then the others, and wake the
+/// caller again at the end. `f` runs on threads outside the pool too, so its parallel regions
+/// must enter the pool through [`install`] or stay sequential ([`sequential`]). Results are in
+/// the items' order.
+pub fn map_with_caller<T: Send, R: Send>(items: &mut [T], f: impl Fn(usize, &mut T) -> R + Sync) -> Vec<R> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let n = items.len();
+    // Each slot is handed out once by the queue; its lock only passes the `&mut` to that thread.
+    let slots: Vec<Mutex<(&mut T, Option<R>)>> = items.iter_mut().map(|t| Mutex::new((t, None))).collect();
+    let next = AtomicUsize::new(0);
+    let work = || loop {
+        let i = next.fetch_add(1, Ordering::Relaxed);
+        let Some(slot) = slots.get(i) else { break };
+        let mut slot = slot.lock().unwrap_or_else(|e| e.into_inner());
+        let r = f(i, slot.0);
+        slot.1 = Some(r);
+    };
+    let pool = pool();
+    let helpers = pool.current_num_threads().min(n).saturating_sub(1);
+    if helpers == 0 {
+        work();
+    } else {
+        pool.in_place_scope(|s| {
+            for _ in 0..helpers {
+                s.spawn(|_| work());
+            }
+            work();
+        });
+    }
+    slots
+        .into_iter()
+        .map(|m| {
+            let (_, r) = m.into_inner().unwrap_or_else(|e| e.into_inner());
+            r.expect("the queue hands out every item")
+        })
+        .collect()
+}
+
 thread_local! {
     static SEQUENTIAL: Cell<bool> = const { Cell::new(false) };
 }
@@ -96,5 +137,38 @@ mod tests {
         assert!(names.iter().all(|n| n.starts_with("fistd-")), "{names:?}");
         assert_eq!(install(|| install(|| 3)), 3);
         assert!(threads() >= 1);
+    }
+
+    #[test]
+    fn map_with_caller_runs_every_item_once_in_order_and_uses_the_pool() {
+        for n in [0usize, 1, 2, 3, 8, 17] {
+            let mut items: Vec<usize> = (0..n).collect();
+            let out = map_with_caller(&mut items, |i, x| {
+                *x += 100;
+                i
+            });
+            assert_eq!(items, (100..100 + n).collect::<Vec<_>>(), "each item mutated exactly once");
+            assert_eq!(out, (0..n).collect::<Vec<_>>());
+        }
+        // Equal 20 ms items: the caller and the pool share them (so it takes about half as long on
+        // two threads), and it works nested in the pool too (as inside `install`).
+        if threads() >= 2 {
+            for nested in [false, true] {
+                let mut items = vec![(); 8];
+                let mut run = || {
+                    map_with_caller(&mut items, |_, _| {
+                        std::thread::sleep(std::time::Duration::from_millis(20));
+                        std::thread::current().name().map(str::to_string)
+                    })
+                };
+                let names = if nested { install(run) } else { run() };
+                let pooled =
+                    names.iter().filter(|n| n.as_deref().is_some_and(|n| n.starts_with("fistd-"))).count();
+                assert!(pooled >= 1, "no item ran on the pool: {names:?}");
+                if !nested {
+                    assert!(pooled < 8, "the caller ran none: {names:?}");
+                }
+            }
+        }
     }
 }

@@ -164,16 +164,15 @@ impl ExploreBatch {
         // With a slot per thread or more, the slots keep every core busy; their inner parallel
         // regions would only add scheduling.
         let one_slot_per_thread = n >= crate::parallel::threads();
-        let results: Vec<Result<(Observation, SlotOutcome)>> = crate::parallel::install(|| {
-            envs.par_iter_mut()
-                .zip(commands)
-                .zip(actions.par_chunks_exact(dim))
-                .with_max_len(1)
-                .map(|((env, c), row)| match *c {
-                    SlotCommand::Step => if one_slot_per_thread {
-                        crate::parallel::sequential(|| env.step(row))
+        let results: Vec<Result<(Observation, SlotOutcome)>> =
+            crate::parallel::map_with_caller(envs, |slot, env| match commands[slot] {
+                SlotCommand::Step => {
+                    let row = &actions[slot * dim..(slot + 1) * dim];
+                    // Fewer slots than threads leave cores for a slot's own parallel step.
+                    if !one_slot_per_thread && env.next_step_may_run_parallel() {
+                        crate::parallel::install(|| env.step(row))
                     } else {
-                        env.step(row)
+                        crate::parallel::sequential(|| env.step(row))
                     }
                     .map(|o| {
                         let out = SlotOutcome {
@@ -183,13 +182,12 @@ impl ExploreBatch {
                             reset: false,
                         };
                         (o.observation, out)
-                    }),
-                    SlotCommand::Reset { object, seed } => env
-                        .reset(object, seed)
-                        .map(|o| (o, SlotOutcome { reset: true, ..Default::default() })),
-                })
-                .collect()
-        });
+                    })
+                }
+                SlotCommand::Reset { object, seed } => {
+                    env.reset(object, seed).map(|o| (o, SlotOutcome { reset: true, ..Default::default() }))
+                }
+            });
         let mut outcomes = Vec::with_capacity(n);
         let mut first_error = None;
         for (slot, r) in results.into_iter().enumerate() {

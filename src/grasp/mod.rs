@@ -193,8 +193,10 @@ pub fn detect(cloud: &GraspCloud, com: Option<&Point3<f64>>, params: &DetectPara
     let prep = Prepared::new(cloud, params);
     let obb = com.and_then(|_| Obb::from_points(cloud.points()));
     let interest = cloud::farthest_points(cloud.points(), params.n_interest);
-    let mut grasps: Vec<Grasp> =
-        interest.par_iter().flat_map_iter(|&i| grasps_at(&prep, i, com, obb.as_ref(), params)).collect();
+    // On the crate's pool even when called from a batch slot run on the caller's thread.
+    let mut grasps: Vec<Grasp> = crate::parallel::install(|| {
+        interest.par_iter().flat_map_iter(|&i| grasps_at(&prep, i, com, obb.as_ref(), params)).collect()
+    });
     grasps.sort_by(|a, b| b.score.total_cmp(&a.score));
     Ok(grasps)
 }

@@ -88,7 +88,8 @@ impl ExploreBatchCore {
         let flat: Vec<f64> = a.iter().copied().collect();
         let cmds = commands(n, &reset_slots, &objects, &seeds)?;
         let batch = &mut self.batch;
-        let out = detached(py, || batch.step(&flat, &cmds))?;
+        // Not `detached`: the batch's own map runs slots on this thread and the pool's.
+        let out = py.detach(|| batch.step(&flat, &cmds))?;
         Ok((
             PyArray1::from_iter(py, out.iter().map(|o| o.reward)),
             PyArray1::from_iter(py, out.iter().map(|o| o.terminated)),

@@ -49,17 +49,19 @@ impl NearestGrid {
         let ext = hi - lo;
         let h = (ext.x * ext.y * ext.z / max_cells as f64).cbrt().max(1e-9);
         let dims = [0, 1, 2].map(|a| ((ext[a] / h).ceil() as usize).max(1));
-        let nearest: Vec<u32> = (0..dims[2])
-            .into_par_iter()
-            .flat_map_iter(|z| {
-                (0..dims[1]).flat_map(move |y| {
-                    (0..dims[0]).map(move |x| {
-                        let c = lo + Vector3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * h;
-                        tree.query(&[c.x, c.y, c.z]).nearest_one::<SquaredEuclidean<f64>>().execute().item
+        let nearest: Vec<u32> = crate::parallel::install(|| {
+            (0..dims[2])
+                .into_par_iter()
+                .flat_map_iter(|z| {
+                    (0..dims[1]).flat_map(move |y| {
+                        (0..dims[0]).map(move |x| {
+                            let c = lo + Vector3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * h;
+                            tree.query(&[c.x, c.y, c.z]).nearest_one::<SquaredEuclidean<f64>>().execute().item
+                        })
                     })
                 })
-            })
-            .collect();
+                .collect()
+        });
         Self { lo, inv_h: 1.0 / h, dims, nearest }
     }
 
@@ -447,7 +449,7 @@ pub fn register_all(
     targets: &[&ModelCloud],
     params: &RegistrationParams,
 ) -> Result<Vec<Registration>> {
-    targets.par_iter().map(|t| register(source, t, params)).collect()
+    crate::parallel::install(|| targets.par_iter().map(|t| register(source, t, params)).collect())
 }
 
 #[cfg(test)]

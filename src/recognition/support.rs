@@ -157,10 +157,12 @@ impl SupportSet {
         let mut order: Vec<usize> = (0..prob.len()).collect();
         order.sort_by(|a, b| prob[*b].total_cmp(&prob[*a]));
         order.truncate(self.top_k.max(1));
-        let regs = order
-            .par_iter()
-            .map(|&c| register(&p, &self.targets[c], &self.params))
-            .collect::<Result<Vec<_>>>()?;
+        let regs = crate::parallel::install(|| {
+            order
+                .par_iter()
+                .map(|&c| register(&p, &self.targets[c], &self.params))
+                .collect::<Result<Vec<_>>>()
+        })?;
         let score = |k: usize| match selection {
             Selection::LowestLoss => -regs[k].loss,
             Selection::Posterior { sigma } => {
