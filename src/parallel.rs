@@ -12,13 +12,38 @@ use std::sync::{Arc, Mutex};
 use rayon::{ThreadPool, ThreadPoolBuilder};
 
 static POOL: Mutex<Option<(u32, Arc<ThreadPool>)>> = Mutex::new(None);
+static HELPERS: Mutex<Option<(u32, Arc<ThreadPool>)>> = Mutex::new(None);
 
 /// The current process's pool (built on first use in each process; one thread per core, or
 /// `RAYON_NUM_THREADS`).
 pub fn pool() -> Arc<ThreadPool> {
+    process_pool(&POOL, "fistd", || {
+        std::env::var("RAYON_NUM_THREADS")
+            .ok()
+            .and_then(|v| v.parse::<usize>().ok())
+            .filter(|&n| n > 0)
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+    })
+}
+
+/// The threads that step batch slots beside the calling thread ([`map_with_caller`]): one fewer
+/// than [`pool`]'s, in a pool of their own, so that no idle thread is woken to spin (rayon's
+/// idle workers `sched_yield` while they look for work: 34 times per batch step on 2 cores when
+/// the batch used the main pool, taking turns with the two threads that step).
+fn helpers_pool() -> Arc<ThreadPool> {
+    process_pool(&HELPERS, "fistd-helper", || pool().current_num_threads().saturating_sub(1).max(1))
+}
+
+/// The pool in `slot` if this process built it, else a new one of `threads()` threads named
+/// `name-<i>`.
+fn process_pool(
+    slot: &Mutex<Option<(u32, Arc<ThreadPool>)>>,
+    name: &'static str,
+    threads: impl FnOnce() -> usize,
+) -> Arc<ThreadPool> {
     let pid = std::process::id();
     // A poisoned lock only means a panic elsewhere while holding it; the pool itself is fine.
-    let mut slot = POOL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut slot = slot.lock().unwrap_or_else(|e| e.into_inner());
     if let Some((owner, pool)) = slot.as_ref() {
         if *owner == pid {
             return Arc::clone(pool);
@@ -29,15 +54,10 @@ pub fn pool() -> Arc<ThreadPool> {
             std::mem::forget(stale);
         }
     }
-    let threads = std::env::var("RAYON_NUM_THREADS")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-        .filter(|&n| n > 0)
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let pool = Arc::new(
         ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(|i| format!("fistd-{i}"))
+            .num_threads(threads())
+            .thread_name(move |i| format!("{name}-{i}"))
             .build()
             .expect("building a thread pool only fails when threads cannot be spawned"),
     );
@@ -48,16 +68,18 @@ pub fn pool() -> Arc<ThreadPool> {
 /// Runs `f` on this process's pool: parallel iterators and faer's `Par::rayon` inside it use
 /// that pool, never rayon's global one. Cheap when already on one of its threads.
 pub fn install<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    if rayon::current_thread_index().is_some() {
-        // Already on a pool thread of this process (nested call): stay there.
+    let pool = pool();
+    if pool.current_thread_index().is_some() {
+        // Already on one of its threads (nested call): stay there.
         return f();
     }
-    pool().install(f)
+    // From any other thread, the batch's helpers included: hand over to the pool.
+    pool.install(f)
 }
 
-/// Maps `f` over `items` with the calling thread taking part: it and `threads - 1` pool threads
+/// Maps `f` over `items` with the calling thread taking part: it and `threads - 1` helper threads
 /// take the items from one shared queue, in order. A batch of envs steps through here: the
-/// caller starts on the first slot at once, and only one pool thread (on 2 cores) has to wake,
+/// caller starts on the first slot at once, and only one helper thread (on 2 cores) has to wake,
 /// where `install` would wake a pool thread for the caller and then the others, and wake the
 /// caller again at the end. `f` runs on threads outside the pool too, so its parallel regions
 /// must enter the pool through [`install`] or stay sequential ([`sequential`]). Results are in
@@ -75,12 +97,12 @@ pub fn map_with_caller<T: Send, R: Send>(items: &mut [T], f: impl Fn(usize, &mut
         let r = f(i, slot.0);
         slot.1 = Some(r);
     };
-    let pool = pool();
-    let helpers = pool.current_num_threads().min(n).saturating_sub(1);
+    let threads = pool().current_num_threads();
+    let helpers = threads.min(n).saturating_sub(1);
     if helpers == 0 {
         work();
     } else {
-        pool.in_place_scope(|s| {
+        helpers_pool().in_place_scope(|s| {
             for _ in 0..helpers {
                 s.spawn(|_| work());
             }
@@ -117,11 +139,7 @@ pub fn inner_parallelism() -> bool {
 
 /// The number of threads parallel work is split over.
 pub fn threads() -> usize {
-    if rayon::current_thread_index().is_some() {
-        rayon::current_num_threads()
-    } else {
-        pool().current_num_threads()
-    }
+    pool().current_num_threads()
 }
 
 #[cfg(test)]
@@ -150,7 +168,7 @@ mod tests {
             assert_eq!(items, (100..100 + n).collect::<Vec<_>>(), "each item mutated exactly once");
             assert_eq!(out, (0..n).collect::<Vec<_>>());
         }
-        // Equal 20 ms items: the caller and the pool share them (so it takes about half as long on
+        // Equal 20 ms items: the caller and the helper threads share them (so it takes about half as long on
         // two threads), and it works nested in the pool too (as inside `install`).
         if threads() >= 2 {
             for nested in [false, true] {
@@ -162,8 +180,10 @@ mod tests {
                     })
                 };
                 let names = if nested { install(run) } else { run() };
-                let pooled =
-                    names.iter().filter(|n| n.as_deref().is_some_and(|n| n.starts_with("fistd-"))).count();
+                let pooled = names
+                    .iter()
+                    .filter(|n| n.as_deref().is_some_and(|n| n.starts_with("fistd-helper-")))
+                    .count();
                 assert!(pooled >= 1, "no item ran on the pool: {names:?}");
                 if !nested {
                     assert!(pooled < 8, "the caller ran none: {names:?}");
