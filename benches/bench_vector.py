@@ -5,6 +5,7 @@ own vectorisers and one env alone, variance observation off and on, in one run.
     python benches/bench_vector.py --envs 4 --seconds 5
     python benches/bench_vector.py --sweep 2 8 --grid 8   # variance grids of 8³ cells
     python benches/bench_vector.py --paired 8 --rounds 10  # one env and N = 8 native, alternated
+    python benches/bench_vector.py --interleaved 8         # the same in 0.25 s turns, 5 repeats
 
 Random poke actions, coverage reward, the mug; every vectoriser autoresets. "native" is
 TactileExploreVectorEnv (gym.make_vec), "native SB3" its SB3 VecEnv adapter; SubprocVecEnv and
@@ -69,6 +70,51 @@ def paired(n: int, rounds: int, seconds: float, grid: int) -> None:
     print(f">= 1.8x in {met}")
 
 
+def interleaved(n: int, repeats: int, turns: int, turn: float, grid: int) -> None:
+    """One env and the native batch of ``n`` (variance on) take ``turns`` turns of ``turn`` seconds
+    each, alternately, in one process; each keeps stepping its own episodes from turn to turn. The
+    ratio is of the summed rates, so a slow second of a shared VM falls on both sides about
+    equally; ``repeats`` such measurements give its spread."""
+    kw = dict(KW, observe_variance=True, variance_grid=grid)
+    rng = np.random.default_rng(0)
+    one_actions = rng.uniform(-1, 1, (64, 4)).astype(np.float32)
+    batch_actions = rng.uniform(-1, 1, (64, n, 4)).astype(np.float32)
+    ratios = []
+    for r in range(repeats):
+        env = gym.make("fistd/TactileExplore-v0", **kw)
+        venv = gym.make_vec("fistd/TactileExplore-v0", n, **kw)
+        env.reset(seed=r)
+        venv.reset(seed=r)
+        k1 = kn = 0
+        s1 = sn = 0
+        t1 = tn = 0.0
+        for _ in range(turns):
+            t0 = time.perf_counter()
+            while time.perf_counter() - t0 < turn:
+                _, _, term, trunc, _ = env.step(one_actions[k1 % 64])
+                k1 += 1
+                s1 += 1
+                if term or trunc:
+                    env.reset()
+            t1 += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            while time.perf_counter() - t0 < turn:
+                venv.step(batch_actions[kn % 64])
+                kn += 1
+                sn += n
+            tn += time.perf_counter() - t0
+        one, nat = s1 / t1, sn / tn
+        ratios.append(nat / one)
+        print(f"repeat {r + 1}: one env {one:6.0f} /s, native N={n} {nat:6.0f} /s: {nat / one:.2f}x")
+        env.close()
+        venv.close()
+    q = np.quantile(ratios, [0.0, 0.5, 1.0])
+    print(
+        f"ratio over {repeats} repeats of {turns} x {turn} s turns: min {q[0]:.2f}x, median {q[1]:.2f}x, "
+        f"max {q[2]:.2f}x"
+    )
+
+
 def main() -> None:
     from fistd.agents.sb3 import make_sb3_vec_env
     from stable_baselines3.common.env_util import make_vec_env
@@ -101,7 +147,19 @@ def main() -> None:
         "machine slows both sides of it",
     )
     p.add_argument("--rounds", type=int, default=10, help="rounds of --paired")
+    p.add_argument(
+        "--interleaved",
+        type=int,
+        default=None,
+        metavar="N",
+        help="instead: one env and the native batch of N in alternating 0.25 s turns (40 each), "
+        "--repeats times; the steadiest ratio on a VM whose speed drifts",
+    )
+    p.add_argument("--repeats", type=int, default=5, help="repeats of --interleaved")
     a = p.parse_args()
+    if a.interleaved:
+        interleaved(a.interleaved, a.repeats, 40, 0.25, a.grid)
+        return
     if a.paired:
         paired(a.paired, a.rounds, a.seconds, a.grid)
         return
