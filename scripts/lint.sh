@@ -5,3 +5,4 @@ cd "$(dirname "$0")/.."
 cargo fmt --check
 cargo clippy --quiet --all-targets -- -D warnings
 python3 -m ruff check env agents tests benches
+python3 -m ruff format --check .
