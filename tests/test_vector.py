@@ -187,3 +187,31 @@ def test_sequential_variance_steps_never_start_rayons_global_pool():
     before, after, free = map(int, out.stdout.split())
     assert free > 2000, "the episode must grow the GP past its parallel thresholds"
     assert after == before, f"{after - before} threads started during the steps"
+
+
+def test_sb3_info_list_matches_an_element_by_element_reading():
+    """The adapter's list of info dicts (read with one ``tolist`` per key) holds the same values of
+    the same Python types as reading every env's entry one numpy scalar at a time; a partly
+    masked key reaches only the envs its mask names."""
+    from fistd.agents.sb3 import _info_list
+
+    venv = fistd.TactileExploreVectorEnv(3, **KW, observe_variance=False)
+    venv.reset(seed=0)
+    *_, info = venv.step(np.zeros((3, 4), np.float32))
+    info = dict(
+        info, grasp_success=np.array([True, False, True]), _grasp_success=np.array([True, False, False])
+    )
+    got = _info_list(info, 3)
+    for i in range(3):
+        want = {}
+        for key, value in info.items():
+            if key.startswith("_") or not info["_" + key][i]:
+                continue
+            v = value[i]
+            want[key] = v.item() if isinstance(v, np.generic) else v
+        assert got[i].keys() == want.keys()
+        for key, v in want.items():
+            assert type(got[i][key]) is type(v), (key, type(got[i][key]), type(v))
+            np.testing.assert_array_equal(got[i][key], v)
+    assert "grasp_success" in got[0] and "grasp_success" not in got[1] and "grasp_success" not in got[2]
+    assert isinstance(got[0]["touches"], int) and isinstance(got[0]["object_id"], str)
