@@ -158,7 +158,7 @@ mod tests {
     }
 
     #[test]
-    fn map_with_caller_runs_every_item_once_in_order_and_uses_the_pool() {
+    fn map_with_caller_runs_every_item_once_in_order_and_shares_them_with_the_helpers() {
         for n in [0usize, 1, 2, 3, 8, 17] {
             let mut items: Vec<usize> = (0..n).collect();
             let out = map_with_caller(&mut items, |i, x| {
@@ -168,8 +168,8 @@ mod tests {
             assert_eq!(items, (100..100 + n).collect::<Vec<_>>(), "each item mutated exactly once");
             assert_eq!(out, (0..n).collect::<Vec<_>>());
         }
-        // Equal 20 ms items: the caller and the helper threads share them (so it takes about half as long on
-        // two threads), and it works nested in the pool too (as inside `install`).
+        // Equal 20 ms items: the caller and the helper threads share them, called from outside the
+        // pool and nested in it (as inside `install`).
         if threads() >= 2 {
             for nested in [false, true] {
                 let mut items = vec![(); 8];
@@ -184,7 +184,7 @@ mod tests {
                     .iter()
                     .filter(|n| n.as_deref().is_some_and(|n| n.starts_with("fistd-helper-")))
                     .count();
-                assert!(pooled >= 1, "no item ran on the pool: {names:?}");
+                assert!(pooled >= 1, "no item ran on a helper: {names:?}");
                 if !nested {
                     assert!(pooled < 8, "the caller ran none: {names:?}");
                 }

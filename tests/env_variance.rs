@@ -11,6 +11,18 @@ use _core::surface::{ExactGp, UgpisParams};
 
 #[test]
 fn incremental_variance_equals_a_fit_from_scratch() {
+    incremental_variance_matches_a_fit_from_scratch();
+}
+
+/// The same episode with the GP's parallel regions turned off, as a step run where it is called
+/// (a single env's default-grid step, a batch slot): the sequential branches of the update must
+/// give the same field.
+#[test]
+fn sequential_incremental_variance_equals_a_fit_from_scratch() {
+    _core::parallel::sequential(incremental_variance_matches_a_fit_from_scratch);
+}
+
+fn incremental_variance_matches_a_fit_from_scratch() {
     let lib = common::ycb();
     let assets = ycb_assets(&lib, "025_mug", 0.01).unwrap();
     let config =

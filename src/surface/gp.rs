@@ -1228,8 +1228,8 @@ fn rotate_grid<T: Storage>(
     if mq == 0 || rots.is_empty() {
         return;
     }
-    let nthreads = if inner() { rayon::current_num_threads().max(1) } else { 1 };
-    let chunk = mq.div_ceil(nthreads * 2).max(64);
+    // Column chunks only balance threads; sequentially, one chunk walks every row once.
+    let chunk = if inner() { mq.div_ceil(rayon::current_num_threads().max(1) * 2).max(64) } else { mq };
     let nch = mq.div_ceil(chunk);
     // Per column chunk, the list of its slices of every V row and every extra row.
     type Slices<'a, T> = (Vec<&'a mut [T]>, Vec<&'a mut [f64]>);
