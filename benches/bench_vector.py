@@ -6,6 +6,7 @@ own vectorisers and one env alone, variance observation off and on, in one run.
     python benches/bench_vector.py --sweep 2 8 --grid 8   # variance grids of 8³ cells
     python benches/bench_vector.py --paired 8 --rounds 10  # one env and N = 8 native, alternated
     python benches/bench_vector.py --interleaved 8         # the same in 0.25 s turns, 5 repeats
+    python benches/bench_vector.py --interleaved 8 --variance-off
 
 Random poke actions, coverage reward, the mug; every vectoriser autoresets. "native" is
 TactileExploreVectorEnv (gym.make_vec), "native SB3" its SB3 VecEnv adapter; SubprocVecEnv and
@@ -70,12 +71,12 @@ def paired(n: int, rounds: int, seconds: float, grid: int) -> None:
     print(f">= 1.8x in {met}")
 
 
-def interleaved(n: int, repeats: int, turns: int, turn: float, grid: int) -> None:
-    """One env and the native batch of ``n`` (variance on) take ``turns`` turns of ``turn`` seconds
-    each, alternately, in one process; each keeps stepping its own episodes from turn to turn. The
-    ratio is of the summed rates, so a slow second of a shared VM falls on both sides about
-    equally; ``repeats`` such measurements give its spread."""
-    kw = dict(KW, observe_variance=True, variance_grid=grid)
+def interleaved(n: int, repeats: int, turns: int, turn: float, grid: int, variance: bool = True) -> None:
+    """One env and the native batch of ``n`` (variance on unless ``variance`` is false) take
+    ``turns`` turns of ``turn`` seconds each, alternately, in one process; each keeps stepping its
+    own episodes from turn to turn. The ratio is of the summed rates, so a slow second of a shared
+    VM falls on both sides about equally; ``repeats`` such measurements give its spread."""
+    kw = dict(KW, observe_variance=variance, variance_grid=grid)
     rng = np.random.default_rng(0)
     one_actions = rng.uniform(-1, 1, (64, 4)).astype(np.float32)
     batch_actions = rng.uniform(-1, 1, (64, n, 4)).astype(np.float32)
@@ -156,9 +157,12 @@ def main() -> None:
         "--repeats times; the steadiest ratio on a VM whose speed drifts",
     )
     p.add_argument("--repeats", type=int, default=5, help="repeats of --interleaved")
+    p.add_argument(
+        "--variance-off", action="store_true", help="--interleaved with the variance observation off"
+    )
     a = p.parse_args()
     if a.interleaved:
-        interleaved(a.interleaved, a.repeats, 40, 0.25, a.grid)
+        interleaved(a.interleaved, a.repeats, 40, 0.25, a.grid, variance=not a.variance_off)
         return
     if a.paired:
         paired(a.paired, a.rounds, a.seconds, a.grid)

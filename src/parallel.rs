@@ -11,8 +11,11 @@ use std::sync::{Arc, Mutex};
 
 use rayon::{ThreadPool, ThreadPoolBuilder};
 
+mod helpers;
+use helpers::Helpers;
+
 static POOL: Mutex<Option<(u32, Arc<ThreadPool>)>> = Mutex::new(None);
-static HELPERS: Mutex<Option<(u32, Arc<ThreadPool>)>> = Mutex::new(None);
+static HELPERS: Mutex<Option<(u32, Arc<Helpers>)>> = Mutex::new(None);
 
 /// The current process's pool (built on first use in each process; one thread per core, or
 /// `RAYON_NUM_THREADS`).
@@ -27,11 +30,22 @@ pub fn pool() -> Arc<ThreadPool> {
 }
 
 /// The threads that step batch slots beside the calling thread ([`map_with_caller`]): one fewer
-/// than [`pool`]'s, in a pool of their own, so that no idle thread is woken to spin (rayon's
-/// idle workers `sched_yield` while they look for work: 34 times per batch step on 2 cores when
-/// the batch used the main pool, taking turns with the two threads that step).
-fn helpers_pool() -> Arc<ThreadPool> {
-    process_pool(&HELPERS, "fistd-helper", || pool().current_num_threads().saturating_sub(1).max(1))
+/// than [`pool`]'s, of this process (started on first use in each process, as the pool is).
+fn helpers() -> Arc<Helpers> {
+    let pid = std::process::id();
+    let mut slot = HELPERS.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((owner, h)) = slot.as_ref() {
+        if *owner == pid {
+            return Arc::clone(h);
+        }
+        // Inherited across fork: its threads do not exist here (see `process_pool`).
+        if let Some((_, stale)) = slot.take() {
+            std::mem::forget(stale);
+        }
+    }
+    let h = Arc::new(Helpers::start(pool().current_num_threads().saturating_sub(1)));
+    *slot = Some((pid, Arc::clone(&h)));
+    h
 }
 
 /// The pool in `slot` if this process built it, else a new one of `threads()` threads named
@@ -78,12 +92,13 @@ pub fn install<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 }
 
 /// Maps `f` over `items` with the calling thread taking part: it and `threads - 1` helper threads
+/// ([`helpers`]: they spin briefly between calls, so a batch stepped in a loop finds them awake)
 /// take the items from one shared queue, in order. A batch of envs steps through here: the
-/// caller starts on the first slot at once, and only one helper thread (on 2 cores) has to wake,
-/// where `install` would wake a pool thread for the caller and then the others, and wake the
-/// caller again at the end. `f` runs on threads outside the pool too, so its parallel regions
-/// must enter the pool through [`install`] or stay sequential ([`sequential`]). Results are in
-/// the items' order.
+/// caller starts on the first slot at once, where `install` would wake a pool thread for the
+/// caller and then the others, and wake the caller again at the end. `f` runs on threads outside
+/// the pool too, so its parallel regions must enter the pool through [`install`] or stay
+/// sequential ([`sequential`]). Results are in the items' order; a panic in `f` is re-raised
+/// here once every thread has stopped.
 pub fn map_with_caller<T: Send, R: Send>(items: &mut [T], f: impl Fn(usize, &mut T) -> R + Sync) -> Vec<R> {
     use std::sync::atomic::{AtomicUsize, Ordering};
     let n = items.len();
@@ -97,17 +112,10 @@ pub fn map_with_caller<T: Send, R: Send>(items: &mut [T], f: impl Fn(usize, &mut
         let r = f(i, slot.0);
         slot.1 = Some(r);
     };
-    let threads = pool().current_num_threads();
-    let helpers = threads.min(n).saturating_sub(1);
-    if helpers == 0 {
+    if n < 2 || threads() < 2 {
         work();
     } else {
-        helpers_pool().in_place_scope(|s| {
-            for _ in 0..helpers {
-                s.spawn(|_| work());
-            }
-            work();
-        });
+        helpers().run(&work);
     }
     slots
         .into_iter()
@@ -190,5 +198,40 @@ mod tests {
                 }
             }
         }
+    }
+    #[test]
+    fn map_with_caller_reraises_a_panic_and_keeps_working() {
+        let mut items: Vec<usize> = (0..8).collect();
+        let hit = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            map_with_caller(&mut items, |i, _| {
+                std::thread::sleep(std::time::Duration::from_millis(2));
+                assert!(i != 5, "item 5 fails");
+                i
+            })
+        }));
+        assert!(hit.is_err(), "the panic of item 5 must reach the caller");
+        // The helpers survive it, and also wake from their sleep (a pause longer than their spin).
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        assert_eq!(map_with_caller(&mut items, |i, _| i * 2), (0..8).map(|i| i * 2).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn concurrent_callers_each_get_all_their_items() {
+        // Two threads mapping at once: one has the helpers, the other runs its items itself.
+        let run = |offset: usize| {
+            std::thread::spawn(move || {
+                (0..200)
+                    .map(|_| {
+                        let mut items: Vec<usize> = (offset..offset + 6).collect();
+                        map_with_caller(&mut items, |_, x| {
+                            *x += 1;
+                            *x
+                        })
+                    })
+                    .all(|out| out == (offset + 1..offset + 7).collect::<Vec<_>>())
+            })
+        };
+        let (a, b) = (run(0), run(1000));
+        assert!(a.join().unwrap() && b.join().unwrap());
     }
 }

@@ -153,6 +153,36 @@ def test_forked_workers_do_not_hang(kind):
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
 
 
+FORKED_BATCH_SCRIPT = """
+import os, numpy as np, fistd
+kw = dict(object_id="025_mug", max_touches=8, observe_variance=True)
+actions = np.random.default_rng(0).uniform(-1, 1, (8, 2, 4)).astype(np.float32)
+def run():
+    v = fistd.TactileExploreVectorEnv(2, **kw)
+    v.reset(seed=3)
+    return [v.step(a)[1].tolist() for a in actions]
+parent = run()  # starts the helper threads here
+pid = os.fork()
+if pid == 0:
+    os._exit(0 if run() == parent else 3)
+_, status = os.waitpid(pid, 0)
+print(os.waitstatus_to_exitcode(status))
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
+def test_a_forked_child_steps_a_native_batch():
+    """The batch's helper threads belong to the process that started them: a forked child starts
+    its own (the inherited ones do not exist there) and steps the same episodes as the parent."""
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(FORKED_BATCH_SCRIPT)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert out.returncode == 0 and out.stdout.split()[-1] == "0", (out.stdout, out.stderr[-2000:])
+
+
 NO_GLOBAL_POOL_SCRIPT = """
 import os, numpy as np, gymnasium as gym, fistd
 def threads():  # every thread but the extension's own pool ("fistd-<i>")
