@@ -5,7 +5,8 @@
 //! `gymnasium.vector.AsyncVectorEnv` and SB3's `SubprocVecEnv` with the default `fork` start
 //! method once the parent had stepped an env). Every parallel region of the crate that Python can
 //! reach runs inside [`install`], which uses a pool owned by the *current* process: a child
-//! notices the changed process id and builds its own pool on first use.
+//! notices the changed process id and builds its own pool on first use. The batch's helper
+//! threads ([`map_with_caller`], `helpers.rs`) are per process in the same way.
 use std::cell::Cell;
 use std::sync::{Arc, Mutex};
 
