@@ -21,47 +21,34 @@ static HELPERS: Mutex<Option<(u32, Arc<Helpers>)>> = Mutex::new(None);
 /// The current process's pool (built on first use in each process; one thread per core, or
 /// `RAYON_NUM_THREADS`).
 pub fn pool() -> Arc<ThreadPool> {
-    process_pool(&POOL, "fistd", || {
-        std::env::var("RAYON_NUM_THREADS")
+    per_process(&POOL, || {
+        let threads = std::env::var("RAYON_NUM_THREADS")
             .ok()
             .and_then(|v| v.parse::<usize>().ok())
             .filter(|&n| n > 0)
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("fistd-{i}"))
+            .build()
+            .expect("building a thread pool only fails when threads cannot be spawned")
     })
 }
 
 /// The threads that step batch slots beside the calling thread ([`map_with_caller`]): one fewer
 /// than [`pool`]'s, of this process (started on first use in each process, as the pool is).
 fn helpers() -> Arc<Helpers> {
-    let pid = std::process::id();
-    let mut slot = HELPERS.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some((owner, h)) = slot.as_ref() {
-        if *owner == pid {
-            return Arc::clone(h);
-        }
-        // Inherited across fork: its threads do not exist here (see `process_pool`).
-        if let Some((_, stale)) = slot.take() {
-            std::mem::forget(stale);
-        }
-    }
-    let h = Arc::new(Helpers::start(pool().current_num_threads().saturating_sub(1)));
-    *slot = Some((pid, Arc::clone(&h)));
-    h
+    per_process(&HELPERS, || Helpers::start(pool().current_num_threads().saturating_sub(1)))
 }
 
-/// The pool in `slot` if this process built it, else a new one of `threads()` threads named
-/// `name-<i>`.
-fn process_pool(
-    slot: &Mutex<Option<(u32, Arc<ThreadPool>)>>,
-    name: &'static str,
-    threads: impl FnOnce() -> usize,
-) -> Arc<ThreadPool> {
+/// What `slot` holds if this process built it, else a new one from `build`.
+fn per_process<T>(slot: &Mutex<Option<(u32, Arc<T>)>>, build: impl FnOnce() -> T) -> Arc<T> {
     let pid = std::process::id();
-    // A poisoned lock only means a panic elsewhere while holding it; the pool itself is fine.
+    // A poisoned lock only means a panic elsewhere while holding it; the value itself is fine.
     let mut slot = slot.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some((owner, pool)) = slot.as_ref() {
+    if let Some((owner, value)) = slot.as_ref() {
         if *owner == pid {
-            return Arc::clone(pool);
+            return Arc::clone(value);
         }
         // Inherited across fork: its threads do not exist here. Leak it rather than drop it,
         // since dropping would try to signal threads that are not there.
@@ -69,15 +56,9 @@ fn process_pool(
             std::mem::forget(stale);
         }
     }
-    let pool = Arc::new(
-        ThreadPoolBuilder::new()
-            .num_threads(threads())
-            .thread_name(move |i| format!("{name}-{i}"))
-            .build()
-            .expect("building a thread pool only fails when threads cannot be spawned"),
-    );
-    *slot = Some((pid, Arc::clone(&pool)));
-    pool
+    let value = Arc::new(build());
+    *slot = Some((pid, Arc::clone(&value)));
+    value
 }
 
 /// Runs `f` on this process's pool: parallel iterators and faer's `Par::rayon` inside it use
@@ -113,7 +94,7 @@ pub fn map_with_caller<T: Send, R: Send>(items: &mut [T], f: impl Fn(usize, &mut
         let r = f(i, slot.0);
         slot.1 = Some(r);
     };
-    if n < 2 || threads() < 2 {
+    if n < 2 {
         work();
     } else {
         helpers().run(&work);

@@ -36,7 +36,7 @@ struct Shared {
     panic: Mutex<Option<Box<dyn Any + Send>>>,
 }
 
-/// `count` helper threads of one process, and the lock that gives one caller at a time the use of
+/// `count` helper threads of one process (none on one core), and the lock that gives one caller at a time the use of
 /// them.
 pub struct Helpers {
     shared: Arc<Shared>,
@@ -70,6 +70,9 @@ impl Helpers {
     /// done (re-raising a helper's panic here). If another caller is using the helpers (another
     /// thread's batch, or `work` itself reaching here), `work` runs on this thread alone.
     pub fn run(&self, work: &(dyn Fn() + Sync)) {
+        if self.count == 0 {
+            return work();
+        }
         let _turn = match self.caller.try_lock() {
             Ok(g) => g,
             Err(TryLockError::Poisoned(p)) => p.into_inner(),

@@ -88,7 +88,7 @@ impl ExploreBatchCore {
         let flat: Vec<f64> = a.iter().copied().collect();
         let cmds = commands(n, &reset_slots, &objects, &seeds)?;
         let batch = &mut self.batch;
-        // Not `detached`: the batch's own map runs slots on this thread and the pool's.
+        // Not `detached`: the batch's own map runs slots on this thread and its helpers.
         let out = py.detach(|| batch.step(&flat, &cmds))?;
         Ok((
             PyArray1::from_iter(py, out.iter().map(|o| o.reward)),
