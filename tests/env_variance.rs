@@ -53,9 +53,9 @@ fn incremental_variance_matches_a_fit_from_scratch() {
     scratch.set_variance_grid(&cube_grid(r, 8)).unwrap();
     let (a, b) = (state.gp().grid_variance().unwrap(), scratch.grid_variance().unwrap());
     let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-    // The incremental products run in single precision (the cache is f32, as is the
-    // observation): agreement to 1e-5 of the prior variance, not to f64 rounding.
-    assert!(worst < 1e-5 * hyper.outputscale, "incremental and from-scratch variance differ by {worst}");
+    // The incremental updates run in f64 from the kernel's per-axis factors (no V cache):
+    // agreement to f64 rounding, amplified by the conditioning of K + s² I.
+    assert!(worst < 1e-9 * hyper.outputscale, "incremental and from-scratch variance differ by {worst}");
     // An independent closed form at one cell: k** − k*ᵀ (K + s² I)⁻¹ k* with a dense solve.
     let q = cube_grid(r, 8)[300];
     let k = |p: &[f64; 3], q: &[f64; 3]| {
@@ -67,7 +67,7 @@ fn incremental_variance_matches_a_fit_from_scratch() {
         nalgebra::DMatrix::from_fn(n, n, |i, j| k(&x[i], &x[j]) + if i == j { hyper.noise } else { 0.0 });
     let ks = nalgebra::DVector::from_fn(n, |i, _| k(&x[i], &q));
     let closed = hyper.outputscale - ks.dot(&kk.cholesky().unwrap().solve(&ks));
-    assert!((a[300] - closed).abs() < 1e-5 * hyper.outputscale, "{} vs closed form {closed}", a[300]);
+    assert!((a[300] - closed).abs() < 1e-9 * hyper.outputscale, "{} vs closed form {closed}", a[300]);
 }
 
 /// Every step of long episodes, both action modes, several objects: the summed field and every

@@ -333,3 +333,76 @@ fn assign_from_is_a_clone_that_keeps_the_memory() {
     assert_eq!(double.variance_grid_precision(), Some(CachePrecision::Single));
     assert_eq!(double.grid_variance().unwrap(), prior.grid_variance().unwrap());
 }
+
+/// A product grid kept as the kernel's per-axis factors (no `V`) follows every kind of update as
+/// a `V` cache does, and both equal a direct prediction: appends, lazy removals with cancelling
+/// rows, a Givens removal, new hyper-parameters (a refit), and the grid mean.
+#[test]
+fn a_factored_product_grid_follows_every_update_exactly() {
+    let h = hyper();
+    let axes = [
+        (0..6).map(|i| -0.02 + 0.045 * i as f64).collect::<Vec<_>>(),
+        (0..5).map(|i| 0.0 + 0.04 * i as f64).collect::<Vec<_>>(),
+        (0..7).map(|i| -0.01 + 0.02 * i as f64).collect::<Vec<_>>(),
+    ];
+    // The same cells as an explicit list, x slowest and z fastest.
+    let mut cells = Vec::new();
+    for &x in &axes[0] {
+        for &y in &axes[1] {
+            for &z in &axes[2] {
+                cells.push([x, y, z]);
+            }
+        }
+    }
+    let x0 = points(40, 61);
+    let mut factored = ExactGp::fit(&x0, &targets(&x0), h).unwrap();
+    factored.set_variance_product_grid([&axes[0], &axes[1], &axes[2]]).unwrap();
+    assert_eq!(factored.variance_grid_points().unwrap(), &cells[..]);
+    let mut rows = ExactGp::fit(&x0, &targets(&x0), h).unwrap();
+    rows.set_variance_grid(&cells).unwrap();
+    let check = |a: &ExactGp, b: &ExactGp, what: &str| {
+        let direct = a.predict_variance(&cells).unwrap();
+        let (va, vb) = (a.grid_variance().unwrap(), b.grid_variance().unwrap());
+        for ((p, q), d) in va.iter().zip(&vb).zip(&direct) {
+            assert!((p - d).abs() < 1e-10 && (q - d).abs() < 1e-10, "{what}: {p} {q} vs direct {d}");
+        }
+        let (ma, md) = (a.grid_mean().unwrap(), a.predict_mean(&cells).unwrap());
+        for (p, d) in ma.iter().zip(&md) {
+            assert!((p - d).abs() < 1e-9, "{what}: mean {p} vs direct {d}");
+        }
+    };
+    check(&factored, &rows, "fresh");
+    for t in 0..5u64 {
+        let xn = points(6, 900 + t);
+        factored.append(&xn, &targets(&xn)).unwrap();
+        rows.append(&xn, &targets(&xn)).unwrap();
+        check(&factored, &rows, "append");
+    }
+    for t in 0..3u64 {
+        let xn = points(4, 950 + t);
+        let del = [t as usize, 20 + t as usize, factored.len() - 1];
+        factored.update(&del, &xn, &targets(&xn)).unwrap();
+        rows.update(&del, &xn, &targets(&xn)).unwrap();
+        check(&factored, &rows, "lazy removal");
+    }
+    factored.remove(&[1, 7]).unwrap();
+    rows.remove(&[1, 7]).unwrap();
+    check(&factored, &rows, "Givens removal");
+    let h2 = GpHyper { lengthscale: 0.07, ..h };
+    factored.set_hyper(h2).unwrap();
+    rows.set_hyper(h2).unwrap();
+    check(&factored, &rows, "new hyper-parameters");
+    // Far fewer stored values than the cells it covers is the point; a clone keeps working.
+    let mut copy = ExactGp::fit(&[], &[], h2).unwrap();
+    copy.set_variance_product_grid([&axes[0], &axes[1], &axes[2]]).unwrap();
+    copy.assign_from(&factored);
+    let xn = points(5, 990);
+    copy.append(&xn, &targets(&xn)).unwrap();
+    rows.append(&xn, &targets(&xn)).unwrap();
+    check(&copy, &rows, "assigned, then appended");
+    // Bad axes are errors that name what is valid.
+    let empty: [f64; 0] = [];
+    let err = factored.set_variance_product_grid([&axes[0], &empty, &axes[2]]).unwrap_err();
+    assert!(err.to_string().contains("axis 1 is empty"), "{err}");
+    assert!(factored.set_variance_product_grid([&axes[0], &[f64::NAN], &axes[2]]).is_err());
+}

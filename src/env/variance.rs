@@ -20,7 +20,7 @@ use nalgebra::Point3;
 use crate::error::Result;
 use crate::geometry::grid_index::GridIndex;
 use crate::surface::kernel::GpHyper;
-use crate::surface::{CachePrecision, ExactGp, UgpisParams};
+use crate::surface::{ExactGp, UgpisParams};
 
 /// The per-env part: the prior GP with its grid cache, and which cells the reward counts.
 #[derive(Clone)]
@@ -29,6 +29,8 @@ pub struct VarianceField {
     side: usize,
     /// Cells whose centre lies inside the workspace sphere, where the probe can sense.
     reachable: Vec<bool>,
+    /// The indices of the reachable cells.
+    reachable_cells: Vec<u32>,
     /// The summed prior variance over the reachable cells.
     prior_sum: f64,
     outputscale: f64,
@@ -75,15 +77,29 @@ impl VarianceField {
         let hyper = field_hyper(r, &params);
         let mut start = ExactGp::fit(&[], &[], hyper)?;
         let cells = cube_grid(r, g);
-        // Single precision: the observation is float32, and a touch costs half (docs/DEVIATIONS.md).
-        start.set_variance_grid_with(&cells, CachePrecision::Single)?;
+        // The grid is a product of three axes, so the cache is the kernel's per-axis factors
+        // (n · (g² + g) values in f64) instead of V (n · g³): a touch no longer streams MBs
+        // through memory, which is what slowed every env of a batch (docs/PERFORMANCE.md).
+        let axis: Vec<f64> = (0..g).map(|i| cells[i][2]).collect();
+        start.set_variance_product_grid([&axis, &axis, &axis])?;
+        debug_assert_eq!(start.variance_grid_points(), Some(&cells[..]));
         let reachable: Vec<bool> =
             cells.iter().map(|c| c.iter().map(|v| v * v).sum::<f64>() < r * r).collect();
         let prior_sum = reachable.iter().filter(|&&k| k).count() as f64 * hyper.outputscale;
         // Free-space points closer than one U spacing (= the default lengthscale) to one already
         // in the GP add little to it but cost a full row of the factor and of the variance cache.
         let thin = 2.0 * r / params.grid_divisions as f64;
-        Ok(Self { start, side: g, reachable, prior_sum, outputscale: hyper.outputscale, thin, u: params.u })
+        let reachable_cells = (0..cells.len() as u32).filter(|&i| reachable[i as usize]).collect();
+        Ok(Self {
+            start,
+            side: g,
+            reachable,
+            reachable_cells,
+            prior_sum,
+            outputscale: hyper.outputscale,
+            thin,
+            u: params.u,
+        })
     }
 
     /// Cells per axis.
@@ -120,15 +136,17 @@ impl VarianceField {
 
     /// The posterior variance per cell divided by the kernel's output scale (its prior), in [0, 1].
     pub fn observe(&self, s: &VarianceState) -> Vec<f32> {
-        let v = s.gp.grid_variance().unwrap_or_default();
-        v.iter().map(|x| (x / self.outputscale).clamp(0.0, 1.0) as f32).collect()
+        let os = self.outputscale;
+        let explained = s.gp.grid_explained_variance().unwrap_or_default();
+        explained.iter().map(|e| ((os - e) / os).clamp(0.0, 1.0) as f32).collect()
     }
 
     /// The summed variance over the reachable cells as a share of the prior's: 1 before the first
     /// touch, non-increasing as touches add data, ≥ 0.
     pub fn remaining_share(&self, s: &VarianceState) -> f64 {
-        let Some(v) = s.gp.grid_variance() else { return 0.0 };
-        let sum: f64 = v.iter().zip(&self.reachable).filter(|(_, k)| **k).map(|(x, _)| *x).sum();
+        let Some(explained) = s.gp.grid_explained_variance() else { return 0.0 };
+        let os = self.outputscale;
+        let sum: f64 = self.reachable_cells.iter().map(|&i| (os - explained[i as usize]).max(0.0)).sum();
         if self.prior_sum > 0.0 {
             (sum / self.prior_sum).clamp(0.0, 1.0)
         } else {

@@ -9,7 +9,9 @@
 //!   (`O(n k m)`), deletions apply the *same* Givens rotations to the rows of `V` (`O((n - j) r m)`),
 //!   so the grid variance never needs the `O(n^2 m)` recompute. The cache may be stored in `f32`
 //!   ([`CachePrecision`]); the products with it are the thin ones of
-//!   [`thin_products`](super::thin_products).
+//!   [`thin_products`](super::thin_products). On a product grid the cache can instead be the
+//!   RBF's per-axis factors ([`ExactGp::set_variance_product_grid`]): the same updates from
+//!   `K(Q, X) α`, with `n · (|ax||ay| + |az|)` stored values instead of `n · m`.
 //!
 //! Posterior variances are those of the latent `f` (no likelihood noise added), like GPyTorch's
 //! `model(x).variance` and sklearn's `predict(return_std=True)` with a kernel that has no
@@ -22,6 +24,7 @@ use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_uppe
 use faer::{Accum, MatMut, MatRef, Par};
 
 use super::kernel_sums::WeightedPoints;
+use super::product_grid::{product_points, ProductFactors};
 use super::thin_products::{solve_lower_thin, sub_product, Storage};
 use super::vector_state::{settle, settle_here};
 use rayon::prelude::*;
@@ -150,17 +153,19 @@ pub enum CachePrecision {
     Single,
 }
 
-/// The rows of `V`, point-major (row `i`, one value per query, contiguous).
+/// The rows of `V`, point-major (row `i`, one value per query, contiguous), or no `V` at all
+/// but the kernel's per-axis factors on a product grid.
 #[derive(Debug, Clone)]
 enum CacheRows {
     Double(Vec<f64>),
     Single(Vec<f32>),
+    Factored(ProductFactors),
 }
 
 impl CacheRows {
     fn precision(&self) -> CachePrecision {
         match self {
-            CacheRows::Double(_) => CachePrecision::Double,
+            CacheRows::Double(_) | CacheRows::Factored(_) => CachePrecision::Double,
             CacheRows::Single(_) => CachePrecision::Single,
         }
     }
@@ -189,17 +194,20 @@ impl VarianceGrid {
         match (&mut self.v, &src.v) {
             (CacheRows::Double(d), CacheRows::Double(s)) => d.clone_from(s),
             (CacheRows::Single(d), CacheRows::Single(s)) => d.clone_from(s),
+            (CacheRows::Factored(d), CacheRows::Factored(s)) => d.assign_from(s),
             (d, s) => *d = s.clone(),
         }
     }
 }
 
-/// Runs `$body` with `$v` bound to the cache rows' vector, whatever their type.
+/// Runs `$body` with `$v` bound to the cache rows' vector, whatever their type. Every caller
+/// handles [`CacheRows::Factored`] (which has no rows) before it gets here.
 macro_rules! with_rows {
     ($rows:expr, $v:ident => $body:expr) => {
         match $rows {
             CacheRows::Double($v) => $body,
             CacheRows::Single($v) => $body,
+            CacheRows::Factored(_) => unreachable!("a factored grid has no rows of V"),
         }
     };
 }
@@ -379,7 +387,10 @@ impl ExactGp {
         self.forward_solve(&mut b);
         self.beta = b;
         if let Some(g) = self.grid.take() {
-            self.set_variance_grid_with(&g.q, g.v.precision())?;
+            match g.v {
+                CacheRows::Factored(f) => self.attach_product_grid(f.axes().clone()),
+                v => self.set_variance_grid_with(&g.q, v.precision())?,
+            }
         }
         Ok(())
     }
@@ -896,17 +907,34 @@ impl ExactGp {
             let mq = g.q.len();
             // Bt = K(Q, X2) - V1^T Zs  (m x k, column a = new row a of V before the L22 solve).
             let mut bt = vec![0.0; mq * k];
-            self.hyper.fill_cross_prepared(&g.qw, xb, &mut bt, mq);
-            // V1 is point-major, i.e. V1ᵀ column-major with stride m.
-            let par = mq * n * k > 200_000;
-            with_rows!(&g.v, v => sub_product(&mut bt, mq, v, mq, &zs, n, (mq, n, k), par));
+            if let CacheRows::Factored(f) = &g.v {
+                f.fill_kernel(xb, &mut bt);
+            } else {
+                self.hyper.fill_cross_prepared(&g.qw, xb, &mut bt, mq);
+            }
+            if let CacheRows::Factored(f) = &g.v {
+                // V1ᵀ Zs = K(Q, X1) α with α = L11⁻ᵀ Zs = K11⁻¹ K12 (the signed factor's inverse).
+                let mut alpha = zs.clone();
+                let rhs = MatMut::from_column_major_slice_mut(&mut alpha[..], n, k);
+                let lt = MatRef::from_column_major_slice_with_stride(&self.l[..], n, n, ld).transpose();
+                solve_upper_triangular_in_place(lt, rhs, Par::Seq);
+                settle(Par::Seq);
+                f.sub_cross_product(&alpha, k, &mut bt, par_for(mq * n * k));
+            } else {
+                // V1 is point-major, i.e. V1ᵀ column-major with stride m.
+                let par = mq * n * k > 200_000;
+                with_rows!(&g.v, v => sub_product(&mut bt, mq, v, mq, &zs, n, (mq, n, k), par));
+            }
             small_forward(&s, k, &mut bt, mq);
             for (col, sg) in bt.chunks(mq).zip(sb) {
                 for (acc, v) in g.ssq.iter_mut().zip(col) {
                     *acc += sg * v * v;
                 }
             }
-            with_rows!(&mut g.v, v => push_rows(v, &bt));
+            match &mut g.v {
+                CacheRows::Factored(f) => f.push(xb),
+                rows => with_rows!(rows, v => push_rows(v, &bt)),
+            }
         }
         self.x.extend_from_slice(xb);
         self.y.extend_from_slice(yb);
@@ -1021,7 +1049,16 @@ impl ExactGp {
             self.beta[kk as usize] = c * a + sn * b;
             ext_beta[s as usize] = -sn * a + c * b;
         }
-        if let Some(g) = self.grid.as_mut() {
+        if matches!(self.grid.as_ref().map(|g| &g.v), Some(CacheRows::Factored(_))) {
+            // No rows to rotate: the factors follow the inputs, the sums come from the new factor
+            // (whose rows are all points: `remove` works on a compacted factor).
+            self.sign.truncate(np);
+            if let Some(g) = self.grid.take() {
+                if let CacheRows::Factored(f) = g.v {
+                    self.attach_product_grid(f.axes().clone());
+                }
+            }
+        } else if let Some(g) = self.grid.as_mut() {
             let mq = g.q.len();
             let mut ext: Vec<f64> = Vec::with_capacity(r * mq);
             with_rows!(&mut g.v, v => {
@@ -1064,6 +1101,34 @@ impl ExactGp {
             CachePrecision::Single => self.variance_cache::<f32>(q, CacheRows::Single),
         });
         Ok(())
+    }
+
+    /// Attaches the product grid `axes[0] × axes[1] × axes[2]` (cells x slowest, z fastest, as
+    /// [`variance_grid_points`](Self::variance_grid_points) returns them) as the variance grid,
+    /// cached as the RBF's per-axis factors instead of `V`: a touch costs the same multiply-adds
+    /// as with a `V` cache ([`set_variance_grid_with`](Self::set_variance_grid_with)) but reads
+    /// `n · (|ax||ay| + |az|)` stored values instead of `n · m`, in `f64`. Every update of the GP
+    /// keeps it as it keeps a `V` cache; a deletion ([`remove`](Self::remove)) recomputes its
+    /// sums from the new factor (`O(n² m)`).
+    pub fn set_variance_product_grid(&mut self, axes: [&[f64]; 3]) -> Result<()> {
+        for (d, a) in axes.iter().enumerate() {
+            ensure_arg!(!a.is_empty(), "product grid axis {d} is empty; every axis needs at least one value");
+            ensure_arg!(a.iter().all(|v| v.is_finite()), "product grid axis {d} has a non-finite value");
+        }
+        let axes = axes.map(<[f64]>::to_vec);
+        check_grid(self.dim(), axes.iter().map(Vec::len).product())?;
+        self.attach_product_grid(axes);
+        Ok(())
+    }
+
+    /// Attaches the product grid `axes` with the factors of the current inputs and
+    /// hyper-parameters, and sums of squares from the factor.
+    fn attach_product_grid(&mut self, axes: [Vec<f64>; 3]) {
+        let q = product_points(&axes);
+        // The sums of squares from a temporary V (a refit's cost, once); V is not kept.
+        let scratch = self.variance_cache::<f64>(&q, CacheRows::Double);
+        let f = ProductFactors::new(axes, &self.hyper, &self.x);
+        self.grid = Some(VarianceGrid { q, qw: scratch.qw, v: CacheRows::Factored(f), ssq: scratch.ssq });
     }
 
     /// The precision of the attached variance grid's cache, if any.
@@ -1118,11 +1183,30 @@ impl ExactGp {
         self.grid.as_ref().map(|g| g.ssq.iter().map(|s| (os - s).max(0.0)).collect())
     }
 
+    /// Per attached grid point, how much of the prior variance the data explain (`Σ D V²`, so
+    /// the latent variance is `outputscale − this`, clamped at 0), without allocating: what a
+    /// caller summing or rescaling [`grid_variance`](Self::grid_variance) reads every touch.
+    pub fn grid_explained_variance(&self) -> Option<&[f64]> {
+        self.grid.as_ref().map(|g| &g.ssq[..])
+    }
+
     /// Posterior mean at the attached grid points, `mean + Vᵀ beta` (`O(n m)`).
     pub fn grid_mean(&self) -> Option<Vec<f64>> {
         let g = self.grid.as_ref()?;
         let mq = g.q.len();
         let mut out = vec![self.hyper.mean; mq];
+        if let CacheRows::Factored(f) = &g.v {
+            // mean + K(Q, X) (K + s² I)⁻¹ (y − mean) over the factor rows: w = L⁻ᵀ D beta.
+            let n = self.dim();
+            let mut w: Vec<f64> = self.beta.iter().zip(&self.sign).map(|(b, s)| -b * s).collect();
+            if n > 0 {
+                let rhs = MatMut::from_column_major_slice_mut(&mut w[..], n, 1);
+                solve_upper_triangular_in_place(self.lref().transpose(), rhs, Par::Seq);
+                settle(Par::Seq);
+            }
+            f.sub_cross_product(&w, 1, &mut out, Par::Seq);
+            return Some(out);
+        }
         with_rows!(&g.v, v => {
             for ((row, b), sg) in v.chunks(mq.max(1)).zip(&self.beta).zip(&self.sign) {
                 let w = b * sg;

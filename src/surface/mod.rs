@@ -6,6 +6,7 @@ pub mod isosurface;
 pub mod kernel;
 pub mod kernel_sums;
 pub mod marching_cubes;
+mod product_grid;
 pub mod thin_products;
 pub mod ugpis;
 pub mod vector_state;
