@@ -84,6 +84,26 @@ def test_disabled_autoreset_needs_an_explicit_reset():
         v.step(np.zeros((2, 4), np.float32))
 
 
+def test_step_observations_are_the_slots_own_and_fresh_every_step():
+    """The observations a step returns (written by each slot as it steps) are what the slots hold
+    afterwards, and a later step never writes into arrays an earlier step returned."""
+    v = fistd.TactileExploreVectorEnv(4, **dict(KW, observe_variance=True))
+    v.reset(seed=3)
+    rng = np.random.default_rng(2)
+    kept = []
+    for _ in range(9):  # past the 6-touch budget: autoresets included
+        obs, *_ = v.step(rng.uniform(-1, 1, (4, 4)).astype(np.float32))
+        held = v._core.observations()
+        assert obs.keys() == held.keys()
+        for k in obs:
+            np.testing.assert_array_equal(obs[k], held[k])
+        kept.append({k: (a, a.copy()) for k, a in obs.items()})
+    for step in kept:
+        for a, snapshot in step.values():
+            np.testing.assert_array_equal(a, snapshot)
+    assert not np.shares_memory(kept[0]["variance"][0], kept[1]["variance"][0])
+
+
 def test_a_bad_action_in_one_slot_changes_nothing():
     v = fistd.TactileExploreVectorEnv(3, **KW)
     obs, _ = v.reset(seed=0)

@@ -128,7 +128,8 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             reset_slots = [int(i) for i in np.flatnonzero(self._done)]
         draws = [self._draw(i) for i in reset_slots]
-        rewards, terminated, truncated = self._core.step(
+        # The slots write their observations into the returned arrays as they step.
+        (rewards, terminated, truncated), obs = self._core.step_observe(
             np.ascontiguousarray(a), reset_slots, [d[0] for d in draws], [d[1] for d in draws]
         )
         done = terminated | truncated
@@ -151,8 +152,9 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
                 }
                 infos = self._add_info(infos, {"final_obs": obs_i, "final_info": info_i}, i)
             done[:] = False
+            obs = self._core.observations()
         self._done = done
-        return self._core.observations(), rewards, terminated, truncated, infos
+        return obs, rewards, terminated, truncated, infos
 
     def _infos(self) -> dict[str, Any]:
         raw = self._core.infos()

@@ -142,6 +142,21 @@ impl ExploreBatch {
     /// nothing. A failure inside one slot's step (which leaves that slot's episode as it was) is
     /// reported as an error naming the slot, after the other slots have stepped.
     pub fn step(&mut self, actions: &[f64], commands: &[SlotCommand]) -> Result<Vec<SlotOutcome>> {
+        self.step_into(actions, commands, &mut [])
+    }
+
+    /// [`step`](Self::step), and each slot also writes its new observation into `out` on the
+    /// thread that stepped it, while the data are still in that core's cache: `out[k]` is key
+    /// `k`'s (in [`observation_specs`](Self::observation_specs) order) stacked array, `N × size`
+    /// values, slot-major. Empty `out` writes nothing. A stacked copy made afterwards on one
+    /// thread ([`observations`](Self::observations)) reads every slot's observation from memory
+    /// again, serially: ~60 µs a batch step of 16 envs with the variance observed.
+    pub fn step_into(
+        &mut self,
+        actions: &[f64],
+        commands: &[SlotCommand],
+        out: &mut [&mut [f32]],
+    ) -> Result<Vec<SlotOutcome>> {
         let (n, dim) = (self.len(), self.action_dim());
         crate::ensure_arg!(commands.len() == n, "the batch has {n} slots, got {} commands", commands.len());
         crate::ensure_arg!(
@@ -160,34 +175,22 @@ impl ExploreBatch {
                 }
             }
         }
-        let envs = &mut self.envs;
+        let sinks = slot_sinks(out, self.observation_specs(), n)?;
+        let mut items: Vec<(&mut ExploreEnv, Vec<&mut [f32]>)> = self.envs.iter_mut().zip(sinks).collect();
         // With a slot per thread or more, the slots keep every core busy; their inner parallel
         // regions would only add scheduling.
         let one_slot_per_thread = n >= crate::parallel::threads();
         let results: Vec<Result<(Observation, SlotOutcome)>> =
-            crate::parallel::map_with_caller(envs, |slot, env| match commands[slot] {
-                SlotCommand::Step => {
-                    let row = &actions[slot * dim..(slot + 1) * dim];
-                    // Fewer slots than threads leave cores for a slot's own parallel step.
-                    if !one_slot_per_thread && env.next_step_may_run_parallel() {
-                        crate::parallel::install(|| env.step(row))
-                    } else {
-                        crate::parallel::sequential(|| env.step(row))
+            crate::parallel::map_with_caller(&mut items, |slot, (env, sink)| {
+                let r = step_slot(env, slot, commands[slot], actions, dim, one_slot_per_thread);
+                if let Ok((obs, _)) = &r {
+                    for (dst, (_, src)) in sink.iter_mut().zip(&obs.entries) {
+                        dst.copy_from_slice(src);
                     }
-                    .map(|o| {
-                        let out = SlotOutcome {
-                            reward: o.reward,
-                            terminated: o.terminated,
-                            truncated: o.truncated,
-                            reset: false,
-                        };
-                        (o.observation, out)
-                    })
                 }
-                SlotCommand::Reset { object, seed } => {
-                    env.reset(object, seed).map(|o| (o, SlotOutcome { reset: true, ..Default::default() }))
-                }
+                r
             });
+        drop(items);
         let mut outcomes = Vec::with_capacity(n);
         let mut first_error = None;
         for (slot, r) in results.into_iter().enumerate() {
@@ -218,4 +221,70 @@ impl ExploreBatch {
             .get(slot)
             .ok_or_else(|| crate::invalid_arg!("slot {slot} is out of range; valid: 0..{}", self.len()))
     }
+}
+
+/// One slot's part of a batch step: its step (with its own parallel regions only when the batch
+/// leaves cores free) or its reset.
+fn step_slot(
+    env: &mut ExploreEnv,
+    slot: usize,
+    command: SlotCommand,
+    actions: &[f64],
+    dim: usize,
+    one_slot_per_thread: bool,
+) -> Result<(Observation, SlotOutcome)> {
+    match command {
+        SlotCommand::Step => {
+            let row = &actions[slot * dim..(slot + 1) * dim];
+            // Fewer slots than threads leave cores for a slot's own parallel step.
+            if !one_slot_per_thread && env.next_step_may_run_parallel() {
+                crate::parallel::install(|| env.step(row))
+            } else {
+                crate::parallel::sequential(|| env.step(row))
+            }
+            .map(|o| {
+                let out = SlotOutcome {
+                    reward: o.reward,
+                    terminated: o.terminated,
+                    truncated: o.truncated,
+                    reset: false,
+                };
+                (o.observation, out)
+            })
+        }
+        SlotCommand::Reset { object, seed } => {
+            env.reset(object, seed).map(|o| (o, SlotOutcome { reset: true, ..Default::default() }))
+        }
+    }
+}
+
+/// Splits the stacked output arrays into each slot's pieces (`sinks[slot][k]`: key `k`'s values
+/// of that slot); no output gives every slot an empty list.
+fn slot_sinks<'a>(out: &'a mut [&mut [f32]], specs: &[KeySpec], n: usize) -> Result<Vec<Vec<&'a mut [f32]>>> {
+    let mut sinks: Vec<Vec<&mut [f32]>> = (0..n).map(|_| Vec::with_capacity(out.len())).collect();
+    if out.is_empty() {
+        return Ok(sinks);
+    }
+    crate::ensure_arg!(
+        out.len() == specs.len(),
+        "the output needs one array per observation key ({}), got {}",
+        specs.len(),
+        out.len()
+    );
+    for (buf, spec) in out.iter_mut().zip(specs) {
+        let size: usize = spec.shape.iter().product();
+        crate::ensure_arg!(
+            buf.len() == n * size,
+            "the output array of '{}' must hold {n} x {size} values, got {}",
+            spec.key.name(),
+            buf.len()
+        );
+        let mut rest: &mut [f32] = buf;
+        for sink in sinks.iter_mut() {
+            let (mine, tail) = std::mem::take(&mut rest).split_at_mut(size);
+            sink.push(mine);
+            rest = tail;
+        }
+    }
+    Ok(sinks)
 }

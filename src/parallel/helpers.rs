@@ -9,12 +9,18 @@
 //! Python between two batch steps.
 use std::any::Any;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering::SeqCst};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering::SeqCst};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, TryLockError};
 use std::time::{Duration, Instant};
 
-/// How long a helper keeps looking for the next job before it sleeps.
+/// How long a helper keeps looking for the next job before it sleeps, counted from the end of
+/// the last job (not from the helper's last item: see [`LONG_ITEM`]).
 pub const SPIN: Duration = Duration::from_micros(150);
+
+/// A helper that ran out of items waits for the caller to finish its own before the spin starts
+/// counting (the next job cannot come sooner), unless that takes longer than this: then the
+/// caller is on a long item (a grasp trial) and the helper goes to sleep after its spin.
+const LONG_ITEM: Duration = Duration::from_millis(2);
 
 /// A job's closure, type-erased and with its lifetime erased: [`Helpers::run`] does not return
 /// until every helper is done with it.
@@ -29,6 +35,8 @@ struct Shared {
     job: Mutex<Option<JobPtr>>,
     /// Helpers still running the current job.
     remaining: AtomicUsize,
+    /// Whether a job is under way on the caller (from its start until every thread is done).
+    active: AtomicBool,
     /// Helpers asleep on `wake` (or about to be).
     sleepers: AtomicUsize,
     sleep: Mutex<()>,
@@ -51,6 +59,7 @@ impl Helpers {
             epoch: AtomicU64::new(0),
             job: Mutex::new(None),
             remaining: AtomicUsize::new(0),
+            active: AtomicBool::new(false),
             sleepers: AtomicUsize::new(0),
             sleep: Mutex::new(()),
             wake: Condvar::new(),
@@ -85,6 +94,7 @@ impl Helpers {
         let erased: &'static (dyn Fn() + Sync) = unsafe { std::mem::transmute(work) };
         *lock(&s.job) = Some(JobPtr(erased));
         s.remaining.store(self.count, SeqCst);
+        s.active.store(true, SeqCst);
         s.epoch.fetch_add(1, SeqCst);
         if s.sleepers.load(SeqCst) > 0 {
             let _g = lock(&s.sleep);
@@ -105,6 +115,7 @@ impl Helpers {
                     }
                 }
                 *lock(&self.0.job) = None;
+                self.0.active.store(false, SeqCst);
                 if std::thread::panicking() {
                     lock(&self.0.panic).take();
                 }
@@ -127,9 +138,14 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 fn helper_loop(s: &Shared) {
     let mut seen = 0u64;
     loop {
-        let start = Instant::now();
+        let finished = Instant::now();
+        let mut start = finished;
         let mut now = s.epoch.load(SeqCst);
         while now == seen {
+            if s.active.load(SeqCst) && finished.elapsed() < LONG_ITEM {
+                // The caller is still on the job's last items: the next job is further off.
+                start = Instant::now();
+            }
             if start.elapsed() < SPIN {
                 std::hint::spin_loop();
             } else {

@@ -1,12 +1,12 @@
 //! `fistd._core.ExploreBatchCore`: N envs stepped in Rust with the GIL released, in parallel over
 //! the cores; `fistd.vector.TactileExploreVectorEnv` and the SB3 adapter wrap it.
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2};
+use numpy::{PyArray, PyArray1, PyArrayMethods, PyReadonlyArray2};
 use pyo3::prelude::*;
 
 use super::detached;
 use pyo3::types::PyDict;
 
-use super::arrays::{f32_array, rows_f64};
+use super::arrays::rows_f64;
 use super::explore::grasp_attempt_dict;
 use crate::env::{ExploreBatch, SlotCommand};
 use crate::geometry::pose;
@@ -97,6 +97,58 @@ impl ExploreBatchCore {
         ))
     }
 
+    /// [`step`](Self::step) that also returns the new observations stacked, `((rewards,
+    /// terminated, truncated), {key: (N, *shape) float32})`, as `observations()` would give them
+    /// after the step; each slot writes its rows on the thread that stepped it.
+    fn step_observe<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f64>,
+        reset_slots: Vec<usize>,
+        objects: Vec<usize>,
+        seeds: Vec<u64>,
+    ) -> PyResult<(StepArrays<'py>, Bound<'py, PyDict>)> {
+        let n = self.batch.len();
+        let a = actions.as_array();
+        let dim = self.batch.action_dim();
+        crate::ensure_arg!(
+            a.shape() == [n, dim],
+            "actions must have shape ({n}, {dim}), got {:?}",
+            a.shape()
+        );
+        let flat: Vec<f64> = a.iter().copied().collect();
+        let cmds = commands(n, &reset_slots, &objects, &seeds)?;
+        let arrays: Vec<Bound<'py, PyArray<f32, numpy::IxDyn>>> = self
+            .batch
+            .observation_specs()
+            .iter()
+            .map(|spec| {
+                let mut shape = vec![n];
+                shape.extend_from_slice(&spec.shape);
+                PyArray::<f32, _>::zeros(py, shape, false)
+            })
+            .collect();
+        let mut guards: Vec<_> = arrays.iter().map(|a| a.readwrite()).collect();
+        let mut sinks: Vec<&mut [f32]> =
+            guards.iter_mut().map(|g| g.as_slice_mut().expect("a fresh array is contiguous")).collect();
+        let batch = &mut self.batch;
+        // The arrays are new and not yet visible to Python, so the slots may fill them without
+        // the GIL.
+        let out = py.detach(|| batch.step_into(&flat, &cmds, &mut sinks))?;
+        drop(sinks);
+        drop(guards);
+        let d = PyDict::new(py);
+        for (spec, a) in self.batch.observation_specs().iter().zip(arrays) {
+            d.set_item(spec.key.name(), a)?;
+        }
+        let arrays = (
+            PyArray1::from_iter(py, out.iter().map(|o| o.reward)),
+            PyArray1::from_iter(py, out.iter().map(|o| o.terminated)),
+            PyArray1::from_iter(py, out.iter().map(|o| o.truncated)),
+        );
+        Ok((arrays, d))
+    }
+
     /// The slots' last observations stacked: `{key: (N, *shape) float32}` (or only `slots`).
     #[pyo3(signature = (slots=None))]
     fn observations<'py>(&self, py: Python<'py>, slots: Option<Vec<usize>>) -> PyResult<Bound<'py, PyDict>> {
@@ -104,19 +156,28 @@ impl ExploreBatchCore {
         let slots = slots.unwrap_or_else(|| (0..n).collect());
         let obs = self.batch.observations();
         let d = PyDict::new(py);
+        let mut rows = Vec::with_capacity(slots.len());
+        for &slot in &slots {
+            crate::ensure_arg!(slot < n, "slot {slot} is out of range; valid: 0..{n}");
+            match &obs[slot] {
+                Some(o) => rows.push(o),
+                None => return Err(crate::invalid_arg!("slot {slot} was never reset").into()),
+            }
+        }
         for (k, spec) in self.batch.observation_specs().iter().enumerate() {
             let size: usize = spec.shape.iter().product();
-            let mut data = Vec::with_capacity(size * slots.len());
-            for &slot in &slots {
-                crate::ensure_arg!(slot < n, "slot {slot} is out of range; valid: 0..{n}");
-                match &obs[slot] {
-                    Some(o) => data.extend_from_slice(&o.entries[k].1),
-                    None => return Err(crate::invalid_arg!("slot {slot} was never reset").into()),
-                }
-            }
             let mut shape = vec![slots.len()];
             shape.extend_from_slice(&spec.shape);
-            d.set_item(spec.key.name(), f32_array(py, data, &shape)?)?;
+            // Written in place: one copy from the slots' observations, none through a Vec.
+            let a = PyArray::<f32, _>::zeros(py, shape, false);
+            {
+                let mut rw = a.readwrite();
+                let dst = rw.as_slice_mut().expect("a fresh array is contiguous");
+                for (chunk, o) in dst.chunks_exact_mut(size.max(1)).zip(&rows) {
+                    chunk.copy_from_slice(&o.entries[k].1);
+                }
+            }
+            d.set_item(spec.key.name(), a)?;
         }
         Ok(d)
     }
