@@ -213,9 +213,15 @@ def main() -> None:
         asy.close()
         sync = gym.vector.SyncVectorEnv([lambda kw=kw: gym.make("fistd/TactileExplore-v0", **kw)] * n)
         rows.append(("gymnasium SyncVectorEnv", rate_vector(sync, n, s)))
+        # A fresh process's first env steps faster than the same env after other envs have run in
+        # the process (docs/PERFORMANCE.md), so one env is measured again last: both ratios.
+        again = rate_single(s, **kw)
         print(f"-- variance observation {'on' if variance else 'off'}")
         for name, r in rows:
-            print(f"{name:34s} {r:9.0f} /s   {r / one:5.2f}x one env")
+            print(
+                f"{name:34s} {r:9.0f} /s   {r / one:5.2f}x one env   {r / again:5.2f}x one env measured last"
+            )
+        print(f"{'one env (gym.make), measured last':34s} {again:9.0f} /s")
 
 
 if __name__ == "__main__":
