@@ -96,9 +96,6 @@ class ExploreBatchCore:
     @property
     def object_ids(self) -> list[str]: ...
     def reset(self, slots: list[int], objects: list[int], seeds: list[int]) -> None: ...
-    def step(
-        self, actions: npt.NDArray[np.float64], reset_slots: list[int], objects: list[int], seeds: list[int]
-    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_]]: ...
     def step_observe(
         self, actions: npt.NDArray[np.float64], reset_slots: list[int], objects: list[int], seeds: list[int]
     ) -> tuple[

@@ -190,7 +190,6 @@ impl ExploreBatch {
                 }
                 r
             });
-        drop(items);
         let mut outcomes = Vec::with_capacity(n);
         let mut first_error = None;
         for (slot, r) in results.into_iter().enumerate() {

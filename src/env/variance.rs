@@ -29,8 +29,6 @@ pub struct VarianceField {
     side: usize,
     /// Cells whose centre lies inside the workspace sphere, where the probe can sense.
     reachable: Vec<bool>,
-    /// The indices of the reachable cells.
-    reachable_cells: Vec<u32>,
     /// The summed prior variance over the reachable cells.
     prior_sum: f64,
     outputscale: f64,
@@ -89,17 +87,7 @@ impl VarianceField {
         // Free-space points closer than one U spacing (= the default lengthscale) to one already
         // in the GP add little to it but cost a full row of the factor and of the variance cache.
         let thin = 2.0 * r / params.grid_divisions as f64;
-        let reachable_cells = (0..cells.len() as u32).filter(|&i| reachable[i as usize]).collect();
-        Ok(Self {
-            start,
-            side: g,
-            reachable,
-            reachable_cells,
-            prior_sum,
-            outputscale: hyper.outputscale,
-            thin,
-            u: params.u,
-        })
+        Ok(Self { start, side: g, reachable, prior_sum, outputscale: hyper.outputscale, thin, u: params.u })
     }
 
     /// Cells per axis.
@@ -146,7 +134,8 @@ impl VarianceField {
     pub fn remaining_share(&self, s: &VarianceState) -> f64 {
         let Some(explained) = s.gp.grid_explained_variance() else { return 0.0 };
         let os = self.outputscale;
-        let sum: f64 = self.reachable_cells.iter().map(|&i| (os - explained[i as usize]).max(0.0)).sum();
+        let sum: f64 =
+            explained.iter().zip(&self.reachable).filter(|(_, k)| **k).map(|(e, _)| (os - e).max(0.0)).sum();
         if self.prior_sum > 0.0 {
             (sum / self.prior_sum).clamp(0.0, 1.0)
         } else {

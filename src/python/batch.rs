@@ -67,39 +67,10 @@ impl ExploreBatchCore {
     }
 
     /// One batch step: `actions` `(N, action_dim)`; the slots in `reset_slots` start a new
-    /// episode (with `objects`, `seeds`) instead of stepping. Returns `(rewards, terminated,
-    /// truncated)`; the GIL is released while the slots step in parallel.
-    fn step<'py>(
-        &mut self,
-        py: Python<'py>,
-        actions: PyReadonlyArray2<'py, f64>,
-        reset_slots: Vec<usize>,
-        objects: Vec<usize>,
-        seeds: Vec<u64>,
-    ) -> PyResult<StepArrays<'py>> {
-        let n = self.batch.len();
-        let a = actions.as_array();
-        let dim = self.batch.action_dim();
-        crate::ensure_arg!(
-            a.shape() == [n, dim],
-            "actions must have shape ({n}, {dim}), got {:?}",
-            a.shape()
-        );
-        let flat: Vec<f64> = a.iter().copied().collect();
-        let cmds = commands(n, &reset_slots, &objects, &seeds)?;
-        let batch = &mut self.batch;
-        // Not `detached`: the batch's own map runs slots on this thread and its helpers.
-        let out = py.detach(|| batch.step(&flat, &cmds))?;
-        Ok((
-            PyArray1::from_iter(py, out.iter().map(|o| o.reward)),
-            PyArray1::from_iter(py, out.iter().map(|o| o.terminated)),
-            PyArray1::from_iter(py, out.iter().map(|o| o.truncated)),
-        ))
-    }
-
-    /// [`step`](Self::step) that also returns the new observations stacked, `((rewards,
-    /// terminated, truncated), {key: (N, *shape) float32})`, as `observations()` would give them
-    /// after the step; each slot writes its rows on the thread that stepped it.
+    /// episode (with `objects`, `seeds`) instead of stepping. Returns `((rewards, terminated,
+    /// truncated), {key: (N, *shape) float32})`, the observations as `observations()` gives them
+    /// after the step. The GIL is released while the slots step in parallel, and each slot writes
+    /// its rows on the thread that stepped it.
     fn step_observe<'py>(
         &mut self,
         py: Python<'py>,
@@ -132,8 +103,8 @@ impl ExploreBatchCore {
         let mut sinks: Vec<&mut [f32]> =
             guards.iter_mut().map(|g| g.as_slice_mut().expect("a fresh array is contiguous")).collect();
         let batch = &mut self.batch;
-        // The arrays are new and not yet visible to Python, so the slots may fill them without
-        // the GIL.
+        // Not `detached`: the batch's own map runs slots on this thread and its helpers. The
+        // arrays are new and not yet visible to Python, so the slots may fill them without the GIL.
         let out = py.detach(|| batch.step_into(&flat, &cmds, &mut sinks))?;
         drop(sinks);
         drop(guards);

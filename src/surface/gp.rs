@@ -909,10 +909,6 @@ impl ExactGp {
             let mut bt = vec![0.0; mq * k];
             if let CacheRows::Factored(f) = &g.v {
                 f.fill_kernel(xb, &mut bt);
-            } else {
-                self.hyper.fill_cross_prepared(&g.qw, xb, &mut bt, mq);
-            }
-            if let CacheRows::Factored(f) = &g.v {
                 // V1ᵀ Zs = K(Q, X1) α with α = L11⁻ᵀ Zs = K11⁻¹ K12 (the signed factor's inverse).
                 let mut alpha = zs.clone();
                 let rhs = MatMut::from_column_major_slice_mut(&mut alpha[..], n, k);
@@ -921,6 +917,7 @@ impl ExactGp {
                 settle(Par::Seq);
                 f.sub_cross_product(&alpha, k, &mut bt, par_for(mq * n * k));
             } else {
+                self.hyper.fill_cross_prepared(&g.qw, xb, &mut bt, mq);
                 // V1 is point-major, i.e. V1ᵀ column-major with stride m.
                 let par = mq * n * k > 200_000;
                 with_rows!(&g.v, v => sub_product(&mut bt, mq, v, mq, &zs, n, (mq, n, k), par));
@@ -1049,15 +1046,12 @@ impl ExactGp {
             self.beta[kk as usize] = c * a + sn * b;
             ext_beta[s as usize] = -sn * a + c * b;
         }
-        if matches!(self.grid.as_ref().map(|g| &g.v), Some(CacheRows::Factored(_))) {
+        if let Some(CacheRows::Factored(f)) = self.grid.as_ref().map(|g| &g.v) {
             // No rows to rotate: the factors follow the inputs, the sums come from the new factor
             // (whose rows are all points: `remove` works on a compacted factor).
+            let axes = f.axes().clone();
             self.sign.truncate(np);
-            if let Some(g) = self.grid.take() {
-                if let CacheRows::Factored(f) = g.v {
-                    self.attach_product_grid(f.axes().clone());
-                }
-            }
+            self.attach_product_grid(axes);
         } else if let Some(g) = self.grid.as_mut() {
             let mq = g.q.len();
             let mut ext: Vec<f64> = Vec::with_capacity(r * mq);
@@ -1126,9 +1120,10 @@ impl ExactGp {
     fn attach_product_grid(&mut self, axes: [Vec<f64>; 3]) {
         let q = product_points(&axes);
         // The sums of squares from a temporary V (a refit's cost, once); V is not kept.
-        let scratch = self.variance_cache::<f64>(&q, CacheRows::Double);
+        let (_, ssq) = self.solved_cross(&q);
+        let qw = Arc::new(self.hyper.cross_points(&q));
         let f = ProductFactors::new(axes, &self.hyper, &self.x);
-        self.grid = Some(VarianceGrid { q, qw: scratch.qw, v: CacheRows::Factored(f), ssq: scratch.ssq });
+        self.grid = Some(VarianceGrid { q, qw, v: CacheRows::Factored(f), ssq });
     }
 
     /// The precision of the attached variance grid's cache, if any.
@@ -1136,32 +1131,47 @@ impl ExactGp {
         self.grid.as_ref().map(|g| g.v.precision())
     }
 
+    /// `L⁻¹ K(X, Q)` column-major (`n × m`, one column per query) and its signed column sums of
+    /// squares (`Σ D V²` per query).
+    fn solved_cross(&self, q: &[[f64; 3]]) -> (Vec<f64>, Vec<f64>) {
+        let n = self.dim();
+        let mq = q.len();
+        let mut ssq = vec![0.0; mq];
+        if n == 0 || mq == 0 {
+            return (Vec::new(), ssq);
+        }
+        let mut vc = vec![0.0; n * mq];
+        self.hyper.fill_cross(&self.x, q, &mut vc, n);
+        let rhs = MatMut::from_column_major_slice_mut(&mut vc[..], n, mq);
+        let par = par_for(n * n * mq);
+        solve_lower_triangular_in_place(self.lref(), rhs, par);
+        settle(par);
+        let sg = &self.sign;
+        if inner() {
+            ssq.par_iter_mut().zip(vc.par_chunks(n)).with_min_len(64).for_each(|(acc, col)| {
+                *acc = signed_squares(col, sg);
+            });
+        } else {
+            ssq.iter_mut().zip(vc.chunks(n)).for_each(|(acc, col)| *acc = signed_squares(col, sg));
+        }
+        (vc, ssq)
+    }
+
     fn variance_cache<T: Storage>(&self, q: &[[f64; 3]], wrap: fn(Vec<T>) -> CacheRows) -> VarianceGrid {
         let n = self.dim();
         let mq = q.len();
         // Solve L V = K(X, Q) column-major (faer's fast path), then store V point-major.
+        let (vc, ssq) = self.solved_cross(q);
         let mut v = vec![T::narrow(0.0); n * mq];
-        let mut ssq = vec![0.0; mq];
-        if n > 0 && mq > 0 {
-            let mut vc = vec![0.0; n * mq];
-            self.hyper.fill_cross(&self.x, q, &mut vc, n);
-            let rhs = MatMut::from_column_major_slice_mut(&mut vc[..], n, mq);
-            let par = par_for(n * n * mq);
-            solve_lower_triangular_in_place(self.lref(), rhs, par);
-            settle(par);
-            let sg = &self.sign;
+        if !vc.is_empty() {
             let narrow = |(i, row): (usize, &mut [T])| {
                 for (j, r) in row.iter_mut().enumerate() {
                     *r = T::narrow(vc[i + j * n]);
                 }
             };
             if inner() {
-                ssq.par_iter_mut().zip(vc.par_chunks(n)).with_min_len(64).for_each(|(acc, col)| {
-                    *acc = signed_squares(col, sg);
-                });
                 v.par_chunks_mut(mq).enumerate().for_each(narrow);
             } else {
-                ssq.iter_mut().zip(vc.chunks(n)).for_each(|(acc, col)| *acc = signed_squares(col, sg));
                 v.chunks_mut(mq).enumerate().for_each(narrow);
             }
         }
