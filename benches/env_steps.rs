@@ -16,7 +16,7 @@ fn main() {
         ("025_mug", ActionMode::Poke, false, 200_000),
         ("037_scissors", ActionMode::Poke, false, 200_000),
         ("025_mug", ActionMode::Move, false, 200_000),
-        ("025_mug", ActionMode::Poke, true, 2_000),
+        ("025_mug", ActionMode::Poke, true, 20_000),
     ];
     let filter = std::env::args().skip(1).find(|a| !a.starts_with('-')).unwrap_or_default();
     for (object, mode, observe_variance, steps) in runs {

@@ -75,27 +75,37 @@ pub fn install<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 
 /// Maps `f` over `items` with the calling thread taking part: it and `threads - 1` helper threads
 /// ([`helpers`]: they spin briefly between calls, so a batch stepped in a loop finds them awake)
-/// take the items from one shared queue, in order. A batch of envs steps through here: the
-/// caller starts on the first slot at once, where `install` would wake a pool thread for the
-/// caller and then the others, and wake the caller again at the end. `f` runs on threads outside
-/// the pool too, so its parallel regions must enter the pool through [`install`] or stay
-/// sequential ([`sequential`]). Results are in the items' order; a panic in `f` is re-raised
-/// here once every thread has stopped.
+/// share the items. Thread `t` of `T` takes the items `i ≡ t (mod T)` first, in order, then
+/// takes over what is left of the others' from the far end. So in a batch stepped in a loop each
+/// env stays on one core from step to step, where its factor and grid factors are still in that
+/// core's cache (a shared queue moved them between the cores: each slot cost ~10 % more), and a
+/// thread that finishes early still helps with the rest. The caller starts on its first item at
+/// once, where `install` would wake a pool thread for the caller and then the others, and wake
+/// the caller again at the end. `f` runs on threads outside the pool too, so its parallel regions
+/// must enter the pool through [`install`] or stay sequential ([`sequential`]). Results are in
+/// the items' order; a panic in `f` is re-raised here once every thread has stopped.
 pub fn map_with_caller<T: Send, R: Send>(items: &mut [T], f: impl Fn(usize, &mut T) -> R + Sync) -> Vec<R> {
-    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::atomic::{AtomicBool, Ordering};
     let n = items.len();
-    // Each slot is handed out once by the queue; its lock only passes the `&mut` to that thread.
+    // Each item is claimed once; its lock only passes the `&mut` to the thread that claimed it.
     let slots: Vec<Mutex<(&mut T, Option<R>)>> = items.iter_mut().map(|t| Mutex::new((t, None))).collect();
-    let next = AtomicUsize::new(0);
-    let work = || loop {
-        let i = next.fetch_add(1, Ordering::Relaxed);
-        let Some(slot) = slots.get(i) else { break };
-        let mut slot = slot.lock().unwrap_or_else(|e| e.into_inner());
-        let r = f(i, slot.0);
-        slot.1 = Some(r);
+    let claimed: Vec<AtomicBool> = (0..n).map(|_| AtomicBool::new(false)).collect();
+    let threads = threads().max(1);
+    let work = |thread: usize| {
+        let mine = thread % threads;
+        let own = (mine..n).step_by(threads);
+        let others = (0..n).rev().filter(|i| i % threads != mine);
+        for i in own.chain(others) {
+            if claimed[i].swap(true, Ordering::Relaxed) {
+                continue;
+            }
+            let mut slot = slots[i].lock().unwrap_or_else(|e| e.into_inner());
+            let r = f(i, slot.0);
+            slot.1 = Some(r);
+        }
     };
     if n < 2 {
-        work();
+        work(0);
     } else {
         helpers().run(&work);
     }
@@ -103,7 +113,7 @@ pub fn map_with_caller<T: Send, R: Send>(items: &mut [T], f: impl Fn(usize, &mut
         .into_iter()
         .map(|m| {
             let (_, r) = m.into_inner().unwrap_or_else(|e| e.into_inner());
-            r.expect("the queue hands out every item")
+            r.expect("every item is claimed once")
         })
         .collect()
 }
@@ -137,6 +147,9 @@ mod tests {
     use super::*;
     use rayon::prelude::*;
 
+    /// Held by the tests that need the helpers to themselves (a second caller runs alone).
+    static HELPERS_TO_ONESELF: Mutex<()> = Mutex::new(());
+
     #[test]
     fn installs_run_on_the_process_pool() {
         let names: Vec<String> = install(|| {
@@ -160,6 +173,7 @@ mod tests {
         }
         // Equal 20 ms items: the caller and the helper threads share them, called from outside the
         // pool and nested in it (as inside `install`).
+        let _alone = HELPERS_TO_ONESELF.lock().unwrap_or_else(|e| e.into_inner());
         if threads() >= 2 {
             for nested in [false, true] {
                 let mut items = vec![(); 8];
@@ -181,8 +195,48 @@ mod tests {
             }
         }
     }
+
+    /// Thread `t` runs its own items (`i ≡ t mod T`) from the front; what it did not get to was
+    /// taken by others from the back, so in every owner's list the items its owner ran come first.
+    /// Uneven items (the caller's own are slow) make the helpers take some of the caller's.
+    #[test]
+    fn map_with_caller_keeps_items_on_their_thread_and_steals_from_the_far_end() {
+        let t = threads();
+        let index = || match std::thread::current().name() {
+            Some(n) if n.starts_with("fistd-helper-") => {
+                1 + n["fistd-helper-".len()..].parse::<usize>().unwrap()
+            }
+            _ => 0,
+        };
+        let _alone = HELPERS_TO_ONESELF.lock().unwrap_or_else(|e| e.into_inner());
+        let mut stolen_from_caller = 0;
+        for round in 0..20 {
+            let mut items = vec![(); 12];
+            let ran = map_with_caller(&mut items, |i, _| {
+                let ms = if i % t == 0 && round % 2 == 0 { 6 } else { 1 };
+                std::thread::sleep(std::time::Duration::from_millis(ms));
+                index()
+            });
+            for owner in 0..t {
+                let by_owner: Vec<bool> = (owner..12).step_by(t).map(|i| ran[i] == owner).collect();
+                let first_stolen = by_owner.iter().position(|own| !own).unwrap_or(by_owner.len());
+                assert!(
+                    by_owner[first_stolen..].iter().all(|own| !own),
+                    "round {round}: thread {owner} ran its items out of order: {ran:?}"
+                );
+            }
+            stolen_from_caller += (0..12).step_by(t).filter(|&i| ran[i] != 0).count();
+        }
+        if t >= 2 {
+            assert!(stolen_from_caller > 0, "no helper took over any of the caller's slow items");
+        } else {
+            assert_eq!(stolen_from_caller, 0);
+        }
+    }
+
     #[test]
     fn map_with_caller_reraises_a_panic_and_keeps_working() {
+        let _alone = HELPERS_TO_ONESELF.lock().unwrap_or_else(|e| e.into_inner());
         let mut items: Vec<usize> = (0..8).collect();
         let hit = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             map_with_caller(&mut items, |i, _| {
@@ -199,6 +253,7 @@ mod tests {
 
     #[test]
     fn concurrent_callers_each_get_all_their_items() {
+        let _alone = HELPERS_TO_ONESELF.lock().unwrap_or_else(|e| e.into_inner());
         // Two threads mapping at once: one has the helpers, the other runs its items itself.
         let run = |offset: usize| {
             std::thread::spawn(move || {

@@ -25,7 +25,7 @@ const LONG_ITEM: Duration = Duration::from_millis(2);
 /// A job's closure, type-erased and with its lifetime erased: [`Helpers::run`] does not return
 /// until every helper is done with it.
 #[derive(Clone, Copy)]
-struct JobPtr(*const (dyn Fn() + Sync));
+struct JobPtr(*const (dyn Fn(usize) + Sync));
 // SAFETY: the closure is `Sync`, and `run` keeps it alive while any helper may call it.
 unsafe impl Send for JobPtr {}
 
@@ -69,29 +69,31 @@ impl Helpers {
             let s = Arc::clone(&shared);
             std::thread::Builder::new()
                 .name(format!("fistd-helper-{i}"))
-                .spawn(move || helper_loop(&s))
+                .spawn(move || helper_loop(&s, i + 1))
                 .expect("spawning a helper thread only fails when threads cannot be spawned");
         }
         Self { shared, count, caller: Mutex::new(()) }
     }
 
     /// Runs `work` on the calling thread and on every helper at once, and returns when all are
-    /// done (re-raising a helper's panic here). If another caller is using the helpers (another
-    /// thread's batch, or `work` itself reaching here), `work` runs on this thread alone.
-    pub fn run(&self, work: &(dyn Fn() + Sync)) {
+    /// done (re-raising a helper's panic here). Each call gets its thread's index: 0 on the
+    /// caller, `1 + i` on helper `i`, the same every time, so work handed out by index stays on
+    /// one core from call to call. If another caller is using the helpers (another thread's
+    /// batch, or `work` itself reaching here), `work(0)` runs on this thread alone.
+    pub fn run(&self, work: &(dyn Fn(usize) + Sync)) {
         if self.count == 0 {
-            return work();
+            return work(0);
         }
         let _turn = match self.caller.try_lock() {
             Ok(g) => g,
             Err(TryLockError::Poisoned(p)) => p.into_inner(),
-            Err(TryLockError::WouldBlock) => return work(),
+            Err(TryLockError::WouldBlock) => return work(0),
         };
         let s = &*self.shared;
         // SAFETY (lifetime erasure): `Wait` below blocks until `remaining` is 0, i.e. until no
         // helper can still call `work`, before this frame (and `work`) can go away, unwinding
         // included.
-        let erased: &'static (dyn Fn() + Sync) = unsafe { std::mem::transmute(work) };
+        let erased: &'static (dyn Fn(usize) + Sync) = unsafe { std::mem::transmute(work) };
         *lock(&s.job) = Some(JobPtr(erased));
         s.remaining.store(self.count, SeqCst);
         s.active.store(true, SeqCst);
@@ -122,7 +124,7 @@ impl Helpers {
             }
         }
         let wait = Wait(s);
-        work();
+        work(0);
         drop(wait);
         if let Some(p) = lock(&s.panic).take() {
             resume_unwind(p);
@@ -135,7 +137,7 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn helper_loop(s: &Shared) {
+fn helper_loop(s: &Shared, index: usize) {
     let mut seen = 0u64;
     loop {
         let finished = Instant::now();
@@ -163,7 +165,7 @@ fn helper_loop(s: &Shared) {
         if let Some(JobPtr(f)) = job {
             // SAFETY: `run` set this job for this epoch and waits for `remaining` to reach 0.
             let f = unsafe { &*f };
-            if let Err(p) = catch_unwind(AssertUnwindSafe(f)) {
+            if let Err(p) = catch_unwind(AssertUnwindSafe(|| f(index))) {
                 lock(&s.panic).get_or_insert(p);
             }
         }
