@@ -77,9 +77,9 @@ pub fn install<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 /// ([`helpers`]: they spin briefly between calls, so a batch stepped in a loop finds them awake)
 /// share the items. Thread `t` of `T` takes the items `i ≡ t (mod T)` first, in order, then
 /// takes over what is left of the others' from the far end. So in a batch stepped in a loop each
-/// env stays on one core from step to step, where its factor and grid factors are still in that
-/// core's cache (a shared queue moved them between the cores: each slot cost ~10 % more), and a
-/// thread that finishes early still helps with the rest. The caller starts on its first item at
+/// env stays on one core from step to step, with its state in that core's cache (with a shared
+/// queue a slot cost 13–28 % more than the same step on a thread of its own, docs/PERFORMANCE.md),
+/// and a thread that finishes early still helps with the rest. The caller starts on its first item at
 /// once, where `install` would wake a pool thread for the caller and then the others, and wake
 /// the caller again at the end. `f` runs on threads outside the pool too, so its parallel regions
 /// must enter the pool through [`install`] or stay sequential ([`sequential`]). Results are in
