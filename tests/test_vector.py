@@ -70,6 +70,41 @@ def test_same_step_autoreset_reports_the_final_observation():
     assert np.all(obs["mask"] == 0) and np.all(info["touches"] == 0)  # the new episodes
 
 
+def test_same_step_autoreset_with_slots_ending_apart_equals_single_envs():
+    # Slot 1 starts over after two steps, so its episodes end two steps after the others': each
+    # step returns the running slots' observations and the ended ones' new episodes, and
+    # final_obs holds exactly the ended slots' last observations.
+    v = fistd.TactileExploreVectorEnv(3, autoreset_mode="same_step", **KW)
+    singles = [gym.make("fistd/TactileExplore-v0", **KW) for _ in range(3)]
+    v.reset(seed=10)
+    for i, e in enumerate(singles):
+        e.reset(seed=10 + i)
+    rng = np.random.default_rng(1)
+    ended_apart = 0
+    for t in range(14):
+        if t == 2:
+            v.reset(options={"reset_mask": np.array([False, True, False])})
+            singles[1].reset()
+        a = rng.uniform(-1, 1, (3, 4)).astype(np.float32)
+        obs, r, term, trunc, info = v.step(a)
+        done = term | trunc
+        ended_apart += bool(done.any() and not done.all())
+        for i, e in enumerate(singles):
+            o, ri, ti, tri, inf = e.step(a[i])
+            assert (r[i], term[i], trunc[i]) == (ri, ti, tri)
+            if ti or tri:
+                assert info["_final_obs"][i]
+                for k in o:
+                    np.testing.assert_array_equal(info["final_obs"][i][k], o[k])
+                assert info["final_info"]["n_contacts"][i] == inf["n_contacts"]
+                o, _ = e.reset()
+            elif done.any():
+                assert not info["_final_obs"][i]
+            for k in o:
+                np.testing.assert_array_equal(obs[k][i], o[k], err_msg=f"step {t}, slot {i}, {k}")
+    assert ended_apart >= 2
+
+
 def test_disabled_autoreset_needs_an_explicit_reset():
     v = fistd.TactileExploreVectorEnv(2, autoreset_mode="disabled", **KW)
     v.reset(seed=0)

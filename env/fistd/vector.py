@@ -137,10 +137,15 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
             # As Gymnasium's own vector envs: the ended episodes' last observation and info go to
             # info["final_obs"] / info["final_info"], the rest of info is the new episodes'.
+            # The step's arrays already hold the ended episodes' last observations: those rows are
+            # copied out, and only the reset slots' new observations are read into them (not
+            # every slot's again).
             ended = [int(i) for i in np.flatnonzero(done)]
-            final = self._core.observations(ended)
+            final = {k: v[ended] for k, v in obs.items()}
             redraws = [self._draw(i) for i in ended]
             self._core.reset(ended, [d[0] for d in redraws], [d[1] for d in redraws])
+            for k, v in self._core.observations(ended).items():
+                obs[k][ended] = v
             ended_infos = infos
             infos = self._infos()
             for j, i in enumerate(ended):
@@ -152,7 +157,6 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
                 }
                 infos = self._add_info(infos, {"final_obs": obs_i, "final_info": info_i}, i)
             done[:] = False
-            obs = self._core.observations()
         self._done = done
         return obs, rewards, terminated, truncated, infos
 

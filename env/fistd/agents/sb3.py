@@ -98,12 +98,15 @@ def _info_list(info: dict[str, Any], n: int) -> list[dict[str, Any]]:
     """SB3's list of per-env info dicts from Gymnasium's dict of arrays and ``_key`` masks: Python
     scalars for 1-D arrays (one ``tolist`` per key, not one numpy scalar per env), rows otherwise."""
     out: list[dict[str, Any]] = [{} for _ in range(n)]
+    full: dict[int, bool] = {}  # the vector env shares one all-true mask among most keys
     for key, value in info.items():
         if key.startswith("_") or key in ("final_obs", "final_info"):
             continue
         mask = info["_" + key]
         rows = value.tolist() if isinstance(value, np.ndarray) and value.ndim == 1 else value
-        if mask.all():
+        if id(mask) not in full:
+            full[id(mask)] = bool(mask.all())
+        if full[id(mask)]:
             for d, r in zip(out, rows, strict=True):
                 d[key] = r
         else:
