@@ -1,6 +1,6 @@
 //! `fistd._core.ExploreBatchCore`: N envs stepped in Rust with the GIL released, in parallel over
 //! the cores; `fistd.vector.TactileExploreVectorEnv` and the SB3 adapter wrap it.
-use numpy::{PyArray, PyArray1, PyArrayMethods, PyReadonlyArray2};
+use numpy::{IxDyn, PyArray, PyArray1, PyArrayMethods, PyReadonlyArray2};
 use pyo3::prelude::*;
 
 use super::detached;
@@ -8,6 +8,7 @@ use pyo3::types::PyDict;
 
 use super::arrays::rows_f64;
 use super::explore::grasp_attempt_dict;
+use crate::env::observation::KeySpec;
 use crate::env::{ExploreBatch, SlotCommand};
 use crate::geometry::pose;
 
@@ -19,6 +20,35 @@ type StepArrays<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>, B
 pub struct ExploreBatchCore {
     pub(super) batch: ExploreBatch,
     pub(super) ids: Vec<String>,
+}
+
+/// One new zeroed `(count, *shape)` float32 array per observation key, in the specs' order.
+fn stacked_arrays<'py>(
+    py: Python<'py>,
+    specs: &[KeySpec],
+    count: usize,
+) -> Vec<Bound<'py, PyArray<f32, IxDyn>>> {
+    specs
+        .iter()
+        .map(|spec| {
+            let mut shape = vec![count];
+            shape.extend_from_slice(&spec.shape);
+            PyArray::<f32, _>::zeros(py, shape, false)
+        })
+        .collect()
+}
+
+/// `{key: array}` for [`stacked_arrays`]' arrays.
+fn key_dict<'py>(
+    py: Python<'py>,
+    specs: &[KeySpec],
+    arrays: Vec<Bound<'py, PyArray<f32, IxDyn>>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (spec, a) in specs.iter().zip(arrays) {
+        d.set_item(spec.key.name(), a)?;
+    }
+    Ok(d)
 }
 
 fn commands(n: usize, slots: &[usize], objects: &[usize], seeds: &[u64]) -> PyResult<Vec<SlotCommand>> {
@@ -89,16 +119,8 @@ impl ExploreBatchCore {
         );
         let flat: Vec<f64> = a.iter().copied().collect();
         let cmds = commands(n, &reset_slots, &objects, &seeds)?;
-        let arrays: Vec<Bound<'py, PyArray<f32, numpy::IxDyn>>> = self
-            .batch
-            .observation_specs()
-            .iter()
-            .map(|spec| {
-                let mut shape = vec![n];
-                shape.extend_from_slice(&spec.shape);
-                PyArray::<f32, _>::zeros(py, shape, false)
-            })
-            .collect();
+        let specs = self.batch.observation_specs();
+        let arrays = stacked_arrays(py, specs, n);
         let mut guards: Vec<_> = arrays.iter().map(|a| a.readwrite()).collect();
         let mut sinks: Vec<&mut [f32]> =
             guards.iter_mut().map(|g| g.as_slice_mut().expect("a fresh array is contiguous")).collect();
@@ -108,10 +130,7 @@ impl ExploreBatchCore {
         let out = py.detach(|| batch.step_into(&flat, &cmds, &mut sinks))?;
         drop(sinks);
         drop(guards);
-        let d = PyDict::new(py);
-        for (spec, a) in self.batch.observation_specs().iter().zip(arrays) {
-            d.set_item(spec.key.name(), a)?;
-        }
+        let d = key_dict(py, self.batch.observation_specs(), arrays)?;
         let arrays = (
             PyArray1::from_iter(py, out.iter().map(|o| o.reward)),
             PyArray1::from_iter(py, out.iter().map(|o| o.terminated)),
@@ -126,7 +145,6 @@ impl ExploreBatchCore {
         let n = self.batch.len();
         let slots = slots.unwrap_or_else(|| (0..n).collect());
         let obs = self.batch.observations();
-        let d = PyDict::new(py);
         let mut rows = Vec::with_capacity(slots.len());
         for &slot in &slots {
             crate::ensure_arg!(slot < n, "slot {slot} is out of range; valid: 0..{n}");
@@ -135,22 +153,18 @@ impl ExploreBatchCore {
                 None => return Err(crate::invalid_arg!("slot {slot} was never reset").into()),
             }
         }
-        for (k, spec) in self.batch.observation_specs().iter().enumerate() {
-            let size: usize = spec.shape.iter().product();
-            let mut shape = vec![slots.len()];
-            shape.extend_from_slice(&spec.shape);
+        let specs = self.batch.observation_specs();
+        let arrays = stacked_arrays(py, specs, rows.len());
+        for (k, (spec, a)) in specs.iter().zip(&arrays).enumerate() {
             // Written in place: one copy from the slots' observations, none through a Vec.
-            let a = PyArray::<f32, _>::zeros(py, shape, false);
-            {
-                let mut rw = a.readwrite();
-                let dst = rw.as_slice_mut().expect("a fresh array is contiguous");
-                for (chunk, o) in dst.chunks_exact_mut(size.max(1)).zip(&rows) {
-                    chunk.copy_from_slice(&o.entries[k].1);
-                }
+            let size: usize = spec.shape.iter().product();
+            let mut rw = a.readwrite();
+            let dst = rw.as_slice_mut().expect("a fresh array is contiguous");
+            for (chunk, o) in dst.chunks_exact_mut(size.max(1)).zip(&rows) {
+                chunk.copy_from_slice(&o.entries[k].1);
             }
-            d.set_item(spec.key.name(), a)?;
         }
-        Ok(d)
+        key_dict(py, specs, arrays)
     }
 
     /// Per-slot info arrays: `object` (index), `object_pose` (N, 7), `n_contacts`, `coverage`,
