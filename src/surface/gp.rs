@@ -179,8 +179,8 @@ struct VarianceGrid {
     /// `q` prepared for the kernel (`GpHyper::cross_points`): every touch evaluates `K(Q, X2)`,
     /// and `q` never changes. A change of hyper-parameters refactors and so rebuilds the whole
     /// grid ([`ExactGp::factor_from_scratch`]), so this always has the GP's output scale. Shared
-    /// by clones.
-    qw: Arc<WeightedPoints>,
+    /// by clones. `None` for a factored grid, whose kernel rows come from its factors.
+    qw: Option<Arc<WeightedPoints>>,
     v: CacheRows,
     ssq: Vec<f64>,
 }
@@ -189,7 +189,7 @@ impl VarianceGrid {
     /// `clone_from` that keeps the rows' allocation (see [`ExactGp::assign_from`]).
     fn assign_from(&mut self, src: &VarianceGrid) {
         self.q.clone_from(&src.q);
-        self.qw = Arc::clone(&src.qw);
+        self.qw.clone_from(&src.qw);
         self.ssq.clone_from(&src.ssq);
         match (&mut self.v, &src.v) {
             (CacheRows::Double(d), CacheRows::Double(s)) => d.clone_from(s),
@@ -917,7 +917,8 @@ impl ExactGp {
                 settle(Par::Seq);
                 f.sub_cross_product(&alpha, k, &mut bt, par_for(mq * n * k));
             } else {
-                self.hyper.fill_cross_prepared(&g.qw, xb, &mut bt, mq);
+                let qw = g.qw.as_ref().expect("a V cache keeps its prepared grid points");
+                self.hyper.fill_cross_prepared(qw, xb, &mut bt, mq);
                 // V1 is point-major, i.e. V1ᵀ column-major with stride m.
                 let par = mq * n * k > 200_000;
                 with_rows!(&g.v, v => sub_product(&mut bt, mq, v, mq, &zs, n, (mq, n, k), par));
@@ -1121,9 +1122,8 @@ impl ExactGp {
         let q = product_points(&axes);
         // The sums of squares from a temporary V (a refit's cost, once); V is not kept.
         let (_, ssq) = self.solved_cross(&q);
-        let qw = Arc::new(self.hyper.cross_points(&q));
         let f = ProductFactors::new(axes, &self.hyper, &self.x);
-        self.grid = Some(VarianceGrid { q, qw, v: CacheRows::Factored(f), ssq });
+        self.grid = Some(VarianceGrid { q, qw: None, v: CacheRows::Factored(f), ssq });
     }
 
     /// The precision of the attached variance grid's cache, if any.
@@ -1177,7 +1177,7 @@ impl ExactGp {
         }
         // Room for the rows later touches append (amortised growth without 65 MB copies).
         v.reserve(mq * (n / 4 + 64));
-        let qw = Arc::new(self.hyper.cross_points(q));
+        let qw = Some(Arc::new(self.hyper.cross_points(q)));
         VarianceGrid { q: q.to_vec(), qw, v: wrap(v), ssq }
     }
 
