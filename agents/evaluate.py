@@ -111,7 +111,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--seed", type=int, default=1_000_000, help="seed of the first episode (default 1000000)")
     ap.add_argument(
-        "--objects", nargs="+", default=list(SUPPORT_SET), help="object ids (default: the support set)"
+        "--objects",
+        nargs="+",
+        default=list(SUPPORT_SET),
+        help="object ids (default: the support set); with others (novel objects) the classifier's "
+        "metrics are null",
     )
     ap.add_argument(
         "--curve", nargs="+", type=int, default=None, help="evaluate these budgets; write --out .csv/.png"
@@ -162,7 +166,10 @@ def main(argv: list[str] | None = None) -> int:
         if a.against is not None:  # the same episodes, so the difference can be taken per episode
             baseline = run(a.against, a.touches)
             paired = paired_difference(results[-1], baseline)
-    except (ValueError, KeyError, FileNotFoundError, ImportError) as e:
+    except KeyError as e:  # str(KeyError) quotes its message
+        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
+        return 2
+    except (ValueError, FileNotFoundError, ImportError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     for r in results:

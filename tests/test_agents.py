@@ -95,6 +95,18 @@ def test_evaluation_uses_the_same_episodes_for_every_policy():
     assert r["return"] == pytest.approx(r["confidence"] - 1 / 24, abs=1e-6)
 
 
+def test_novel_objects_are_evaluated_without_the_classifiers_metrics():
+    from fistd.agents.evaluation import evaluate
+
+    r = evaluate("spread", "coverage", touches=4, episodes=2, objects=["002_master_chef_can", "025_mug"])
+    assert [e["object_id"] for e in r["per_episode"]] == ["002_master_chef_can", "025_mug"]
+    assert r["mean"]["top1"] is None and r["mean"]["confidence"] is None
+    # the return is the coverage reward's sum, as on support-set objects
+    assert r["mean"]["return"] == pytest.approx(r["mean"]["coverage"], abs=1e-6) and r["mean"]["coverage"] > 0
+    with pytest.raises(ValueError, match="support-set objects"):
+        evaluate("spread", "coverage", touches=4, episodes=1, objects=["002_master_chef_can"], posterior=True)
+
+
 def test_evaluate_cli_prints_json_last(tmp_path):
     out = subprocess.run(
         [

@@ -236,3 +236,62 @@ def test_wrong_shapes_and_options_are_refused_and_change_nothing():
         env.reset(options={"objct_id": "025_mug"})
     _, _, _, _, info = env.step(np.zeros(4, np.float32))
     assert info["touches"] == 1
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(table="no"), "table must be True or False, got 'no'"),
+        (dict(observe_variance="False"), "observe_variance must be True or False"),
+        (dict(max_touches=-1), "max_touches must be a positive integer, got -1"),
+        (dict(max_touches=1.5), "max_touches must be a positive integer, got 1.5"),
+        (dict(n_max=-5), "n_max must be a positive integer"),
+        (dict(variance_grid="8"), "variance_grid must be a positive integer"),
+        (dict(render_options={"width": -1}), r"render_options\['width'\] must be a positive integer"),
+        (dict(render_options={"depth": 3}), r"unknown render_options \['depth'\]"),
+    ],
+)
+def test_arguments_of_the_wrong_kind_are_refused_not_coerced(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        make(**kwargs)
+
+
+def test_custom_meshes_must_have_distinct_names():
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    small = objects.from_arrays(box.vertices, box.faces, mass=0.1)
+    large = objects.from_arrays(box.vertices * 2, box.faces, mass=0.3)
+    with pytest.raises(ValueError, match=r"distinct ids; \['mesh'\].*name="):
+        make(objects=[small, large])
+    large = objects.from_arrays(box.vertices * 2, box.faces, mass=0.3, name="large_box")
+    env = make(objects=[small, large])
+    env.reset(seed=0, options={"object_id": "large_box"})
+    assert env.unwrapped.current_mesh().name == "large_box"
+
+
+def test_a_refused_reset_does_not_reseed():
+    env, ref = make(objects=["025_mug", "011_banana"]), make(objects=["025_mug", "011_banana"])
+    env.reset(seed=5)
+    ref.reset(seed=5)
+    with pytest.raises(KeyError, match="not a candidate"):
+        env.reset(seed=7, options={"object_id": "no_such"})
+    a, b = env.reset()[1], ref.reset()[1]
+    assert a["object_id"] == b["object_id"]
+    np.testing.assert_array_equal(a["object_pose"], b["object_pose"])
+
+
+def test_a_deep_copy_owns_its_render_options_and_spaces():
+    import copy
+
+    env = make(render_mode="rgb_array", render_options={"width": 40, "height": 30}).unwrapped
+    twin = copy.deepcopy(env)
+    twin.render_options["width"] = 64
+    ref = copy.deepcopy(env.action_space)
+    ref.seed(1)
+    env.action_space.seed(1)
+    np.testing.assert_array_equal(env.action_space.sample(), ref.sample())
+    twin.action_space.sample()  # a shared space would move the original's stream here
+    np.testing.assert_array_equal(env.action_space.sample(), ref.sample())
+    env.reset(seed=0)
+    assert env.render().shape == (30, 40, 3)
+    assert env.render_options == {"width": 40, "height": 30}
+    assert twin.action_space is not env.action_space

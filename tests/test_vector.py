@@ -300,3 +300,91 @@ def test_sb3_info_list_matches_an_element_by_element_reading():
             np.testing.assert_array_equal(got[i][key], v)
     assert "grasp_success" in got[0] and "grasp_success" not in got[1] and "grasp_success" not in got[2]
     assert isinstance(got[0]["touches"], int) and isinstance(got[0]["object_id"], str)
+
+
+def test_vector_infos_carry_the_single_envs_keys_and_values():
+    kw = dict(KW, objects=["025_mug", "011_banana"], reward="recognition", table=True, observe_variance=False)
+    v = fistd.TactileExploreVectorEnv(2, **kw)
+    singles = [gym.make("fistd/TactileExplore-v0", **kw) for _ in range(2)]
+    _, info = v.reset(seed=3)
+    ref = [e.reset(seed=3 + i)[1] for i, e in enumerate(singles)]
+    a = np.array([[0.1, 0.5, 0.0, 0.0], [-0.4, 0.3, 0.1, 0.0]], np.float32)
+    for _ in range(2):
+        _, _, _, _, info = v.step(a)
+        ref = [e.step(a[i])[4] for i, e in enumerate(singles)]
+    keys = set(ref[0]) - {"top5"}  # the ranked list is per slot: v.top5(i)
+    assert keys == {k for k in info if not k.startswith("_")}
+    assert {"in_top5", "table_height", "object_displacement"} <= keys
+    for i, r in enumerate(ref):
+        for k in keys:
+            assert info["_" + k][i]
+            np.testing.assert_array_equal(info[k][i], r[k], err_msg=k)
+        assert v.top5(i) == r["top5"]
+
+
+def test_max_episode_steps_truncates_each_slot_as_timelimit_does():
+    kw = dict(KW, objects=["025_mug", "011_banana"], reward="coverage", observe_variance=False)
+    native = gym.make_vec("fistd/TactileExplore-v0", num_envs=2, max_episode_steps=4, **kw)
+    sync = gym.make_vec(
+        "fistd/TactileExplore-v0", num_envs=2, vectorization_mode="sync", max_episode_steps=4, **kw
+    )
+    assert native.max_episode_steps == 4
+    obs_n, _ = native.reset(seed=0)
+    obs_s, _ = sync.reset(seed=0)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(11):
+        a = rng.uniform(-1, 1, (2, 4)).astype(np.float32)
+        obs_n, r_n, term_n, trunc_n, _ = native.step(a)
+        obs_s, r_s, term_s, trunc_s, _ = sync.step(a)
+        np.testing.assert_array_equal(r_n, r_s)
+        np.testing.assert_array_equal(term_n, term_s)
+        np.testing.assert_array_equal(trunc_n, trunc_s)
+        for k in obs_s:
+            np.testing.assert_array_equal(obs_n[k], obs_s[k])
+        ends += int(trunc_n.sum())
+    assert ends == 4  # steps 4 and 9 (a next-step reset in between) in both slots, not 6 touches
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        fistd.TactileExploreVectorEnv(2, max_episode_steps=0, **kw)
+
+
+def test_reset_takes_one_object_id_per_slot_and_a_refused_one_changes_nothing():
+    kw = dict(KW, objects=["025_mug", "011_banana", "037_scissors"], observe_variance=False)
+    v = fistd.TactileExploreVectorEnv(3, **kw)
+    _, info = v.reset(seed=0, options={"object_id": ["011_banana", None, "037_scissors"]})
+    assert info["object_id"][0] == "011_banana" and info["object_id"][2] == "037_scissors"
+    before = info["object_pose"].copy()
+    with pytest.raises(ValueError, match="3 ids"):
+        v.reset(options={"object_id": ["011_banana"]})
+    with pytest.raises(KeyError, match="not a candidate"):
+        v.reset(options={"object_id": ["011_banana", "no_such", None]})
+    _, _, _, _, info = v.step(np.zeros((3, 4), np.float32))
+    np.testing.assert_array_equal(info["object_pose"], before)
+    v.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        v.reset()
+
+
+def test_sb3_adapter_applies_set_options_as_dummy_vec_env_does():
+    from fistd.agents.sb3 import make_sb3_vec_env
+
+    v = make_sb3_vec_env(4, seed=0, objects=["025_mug", "011_banana"], observe_variance=False)
+    v.set_options({"object_id": "011_banana"})
+    v.reset()
+    assert v.venv._infos()["object_id"].tolist() == ["011_banana"] * 4
+    v.set_options([{"object_id": "025_mug"}, {}, {"object_id": "025_mug"}, {"object_id": "011_banana"}])
+    v.reset()
+    ids = v.venv._infos()["object_id"].tolist()
+    assert ids[0] == ids[2] == "025_mug" and ids[3] == "011_banana"
+    v.set_options({"no_such_option": 1})
+    with pytest.raises(ValueError, match="no_such_option"):
+        v.reset()
+
+
+def test_the_vector_env_renders_with_a_viewer_port_in_its_options():
+    v = fistd.TactileExploreVectorEnv(
+        2, render_mode="rgb_array", render_options={"width": 48, "height": 32, "port": 0}, **KW
+    )
+    v.reset(seed=0)
+    frames = v.render()
+    assert [f.shape for f in frames] == [(32, 48, 3)] * 2

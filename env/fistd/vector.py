@@ -16,7 +16,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from fistd.envs.tactile_explore import TactileExploreEnv
+from fistd.envs.tactile_explore import TactileExploreEnv, frame_options
 
 _MODES = {m.value: m for m in AutoresetMode} | {m.name.lower(): m for m in AutoresetMode}
 
@@ -35,8 +35,17 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
     ``info["final_info"]`` hold what the episode ended with) or ``"disabled"`` (reset slots with
     ``reset(options={"reset_mask": mask})``).
 
-    ``info`` (arrays over slots, each with its ``_key`` mask): ``object_id``, ``object_pose``,
-    ``n_contacts``, ``coverage``, ``touches``; with a classifier ``confidence`` and ``correct``;
+    ``max_episode_steps`` (as ``gym.make``'s ``TimeLimit``): each slot's episode is also truncated
+    after that many steps; the touch budget stays ``max_touches`` (what ``budget`` observes and
+    when the end-of-episode rewards are paid).
+
+    ``reset(options=...)``: ``object_id`` (one id for every reset slot, or a sequence of ids or
+    None, one per slot) and ``reset_mask``.
+
+    ``info`` (arrays over slots, each with its ``_key`` mask; the single env's keys):
+    ``object_id``, ``object_pose``, ``n_contacts``, ``coverage``, ``touches``,
+    ``object_displacement``; with ``table=True`` ``table_height``; with a classifier
+    ``confidence``, ``correct`` and ``in_top5`` (a slot's ranked list: :meth:`top5`);
     ``grasp_success`` in the slots whose grasp was tried this step.
     """
 
@@ -50,7 +59,13 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
             raise ValueError(
                 f"autoreset_mode must be one of 'next_step', 'same_step', 'disabled', got {autoreset_mode!r}"
             )
-        kwargs.pop("max_episode_steps", None)  # make_vec forwards the spec's; the budget is max_touches
+        steps = kwargs.pop("max_episode_steps", None)
+        if steps is not None and (
+            isinstance(steps, bool) or not isinstance(steps, int | np.integer) or steps < 1
+        ):
+            raise ValueError(f"max_episode_steps must be a positive integer or None, got {steps!r}")
+        #: TimeLimit's limit, counted per slot (None: episodes end at the touch budget only).
+        self.max_episode_steps: int | None = None if steps is None else int(steps)
         render_mode = kwargs.pop("render_mode", None)
         self._proto = TactileExploreEnv(render_mode=render_mode, **kwargs)
         self._core = self._proto._core.batch(int(num_envs))
@@ -66,6 +81,7 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._rngs: list[np.random.Generator] = [seeding.np_random()[0] for _ in range(self.num_envs)]
         self._done = np.zeros(self.num_envs, dtype=bool)
+        self._steps = np.zeros(self.num_envs, dtype=np.int64)  # steps of each slot's episode
         self._started = False
 
     # -- seeding and resets -------------------------------------------------------------------------
@@ -82,12 +98,29 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
             index = int(rng.integers(len(self.object_ids)))
         return index, int(rng.integers(2**63))
 
+    def _slot_object_ids(self, object_id: Any) -> list[str | None]:
+        """``options["object_id"]`` as one id (or None) per slot, checked before anything is reset."""
+        if object_id is None or isinstance(object_id, str):
+            ids: list[str | None] = [object_id] * self.num_envs
+        else:
+            ids = list(object_id)
+            if len(ids) != self.num_envs:
+                raise ValueError(
+                    f"options['object_id'] must be one id or {self.num_envs} ids (or None), got {len(ids)}"
+                )
+        for i in ids:
+            if i is not None and i not in self.object_ids:
+                raise KeyError(f"object_id {i!r} is not a candidate; valid: {self.object_ids}")
+        return ids
+
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         options = dict(options or {})
+        if self._core is None:
+            raise RuntimeError("this vector env is closed; make a new one")
         mask = options.pop("reset_mask", None)
-        object_id = options.pop("object_id", None)
+        object_ids = self._slot_object_ids(options.pop("object_id", None))
         if options:
             raise ValueError(f"unknown reset options {sorted(options)}; valid: 'reset_mask', 'object_id'")
         if mask is None:
@@ -108,9 +141,10 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
         for i in slots:
             if seeds[i] is not None or not self._started:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
-        draws = [self._draw(i, object_id) for i in slots]
+        draws = [self._draw(i, object_ids[i]) for i in slots]
         self._core.reset(slots, [d[0] for d in draws], [d[1] for d in draws])
         self._done[slots] = False
+        self._steps[slots] = 0
         self._started = True
         return self._core.observations(), self._infos()
 
@@ -119,6 +153,8 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._core is None:
+            raise RuntimeError("this vector env is closed; make a new one")
         if not self._started:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(actions, dtype=np.float64)
@@ -132,6 +168,13 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
         (rewards, terminated, truncated), obs = self._core.step_observe(
             np.ascontiguousarray(a), reset_slots, [d[0] for d in draws], [d[1] for d in draws]
         )
+        if self.max_episode_steps is not None:
+            # as TimeLimit: the slots reset at this step's start were not stepped
+            stepped = np.ones(self.num_envs, dtype=bool)
+            stepped[reset_slots] = False
+            self._steps[reset_slots] = 0
+            self._steps[stepped] += 1
+            truncated = truncated | (stepped & (self._steps >= self.max_episode_steps))
         done = terminated | truncated
         infos = self._infos()
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
@@ -144,6 +187,7 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
             final = {k: v[ended] for k, v in obs.items()}
             redraws = [self._draw(i) for i in ended]
             self._core.reset(ended, [d[0] for d in redraws], [d[1] for d in redraws])
+            self._steps[ended] = 0
             for k, v in self._core.observations(ended).items():
                 obs[k][ended] = v
             ended_infos = infos
@@ -193,7 +237,7 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
         if self.render_mode is None:
             gym.logger.warn("render() without a render_mode: make the env with render_mode='rgb_array'")
             return None
-        opts = self._proto.render_options or None
+        opts = frame_options(self._proto.render_options)
         return tuple(self._core.render(i, opts) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any) -> None:

@@ -308,7 +308,9 @@ impl ExploreEnv {
     }
 
     fn episode(&self) -> Result<&Episode> {
-        self.episode.as_ref().ok_or_else(|| FistdError::InvalidState("call reset() before step()".into()))
+        self.episode
+            .as_ref()
+            .ok_or_else(|| FistdError::InvalidState("no episode yet: call reset() first".into()))
     }
 
     /// Whether the next [`step`](Self::step) may run parallel code that pays for the hand-off to

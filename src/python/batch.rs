@@ -168,15 +168,20 @@ impl ExploreBatchCore {
     }
 
     /// Per-slot info arrays: `object` (index), `object_pose` (N, 7), `n_contacts`, `coverage`,
-    /// `touches`; with a classifier `confidence`, `correct` (top-1) and `top5`; `grasp_success` (-1 where no
-    /// grasp was tried yet, else 0 or 1).
+    /// `touches`, `object_displacement`; with a table `table_height`; with a classifier
+    /// `confidence`, `correct` (top-1) and `in_top5` (the single env's keys); `grasp_success` (-1
+    /// where no grasp was tried yet, else 0 or 1).
     fn infos<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let n = self.batch.len();
         let (mut object, mut poses, mut contacts) = (vec![0i64; n], vec![[0.0; 7]; n], vec![0i64; n]);
         let (mut coverage, mut touches, mut displacement) = (vec![0.0; n], vec![0i64; n], vec![0.0; n]);
         let (mut confidence, mut rank, mut grasp) = (vec![f64::NAN; n], vec![-1i64; n], vec![-1i8; n]);
         let mut classifier = false;
+        let mut table: Option<Vec<f64>> = None;
         for (i, env) in self.batch.envs().iter().enumerate() {
+            if let Some(h) = env.table_height()? {
+                table.get_or_insert_with(|| vec![f64::NAN; n])[i] = h;
+            }
             let (o, p) = env.object()?;
             object[i] = o as i64;
             poses[i] = pose::to_array(&p);
@@ -201,10 +206,13 @@ impl ExploreBatchCore {
         d.set_item("coverage", PyArray1::from_vec(py, coverage))?;
         d.set_item("touches", PyArray1::from_vec(py, touches))?;
         d.set_item("object_displacement", PyArray1::from_vec(py, displacement))?;
+        if let Some(h) = table {
+            d.set_item("table_height", PyArray1::from_vec(py, h))?;
+        }
         if classifier {
             d.set_item("confidence", PyArray1::from_vec(py, confidence))?;
             d.set_item("correct", PyArray1::from_iter(py, rank.iter().map(|&r| r == 0)))?;
-            d.set_item("top5", PyArray1::from_iter(py, rank.iter().map(|&r| (0..5).contains(&r))))?;
+            d.set_item("in_top5", PyArray1::from_iter(py, rank.iter().map(|&r| (0..5).contains(&r))))?;
         }
         d.set_item("grasp_success", PyArray1::from_vec(py, grasp))?;
         Ok(d)

@@ -62,7 +62,12 @@ def parse_reward(text: str | Mapping[str, float]) -> str | dict[str, float]:
         out = {}
         for part in t.split(","):
             name, _, w = part.partition("=")
-            out[name.strip()] = float(w)
+            try:
+                out[name.strip()] = float(w)
+            except ValueError:
+                raise ValueError(
+                    f"reward {text!r}: {part!r} is not name=weight (e.g. 'recognition=1,correct=1')"
+                ) from None
         return out
     return t
 
@@ -196,7 +201,11 @@ def evaluate(
     reward = parse_reward(reward)
     terms = reward_terms(reward)
     env_terms = dict(terms)
-    if not {"recognition", "log_recognition", "correct"} & set(env_terms):
+    # the classifier's metrics need objects it knows; others (novel objects) get None there
+    recognisable = all(o in SUPPORT_SET for o in objects)
+    if posterior and not recognisable:
+        raise ValueError("posterior=True needs support-set objects: the posterior is over the support set")
+    if recognisable and not {"recognition", "log_recognition", "correct"} & set(env_terms):
         env_terms["recognition"] = 0.0  # keeps the classifier for the metrics; adds nothing
     kwargs = dict(observe_variance=False) | pol.env_kwargs | dict(env_overrides or {})
     kwargs.update(objects=list(objects), reward=env_terms, max_touches=int(touches))
@@ -226,9 +235,9 @@ def evaluate(
             {
                 "object_id": info["object_id"],
                 "seed": seed + i,
-                "top1": float(info["correct"]),
-                "top5": float(info["in_top5"]),
-                "confidence": float(info["confidence"]),
+                "top1": float(info["correct"]) if "correct" in info else None,
+                "top5": float(info["in_top5"]) if "in_top5" in info else None,
+                "confidence": float(info["confidence"]) if "confidence" in info else None,
                 "grasp_success": (float(bool(attempt and attempt["success"])) if has_grasp else None),
                 "coverage": float(info["coverage"]),
                 "contacts": float(info["n_contacts"]),
@@ -311,10 +320,12 @@ def summary_line(result: Mapping[str, Any]) -> str:
     def pct(k):
         return "n/a" if m[k] is None else f"{100 * m[k]:.1f} %"
 
+    p_true = "n/a" if m["confidence"] is None else f"{m['confidence']:.3f}"
+
     return (
         f"{result['policy']}: {result['episodes']} episodes, {result['touches']} touches: "
         f"top-1 {pct('top1')}, "
         + (f"top-1 posterior {pct('top1_posterior')}, " if m.get("top1_posterior") is not None else "")
-        + f"top-5 {pct('top5')}, p(true) {m['confidence']:.3f}, grasp {pct('grasp_success')}, "
+        + f"top-5 {pct('top5')}, p(true) {p_true}, grasp {pct('grasp_success')}, "
         f"coverage {pct('coverage')}, contacts {m['contacts']:.1f}, return {m['return']:.3f}"
     )

@@ -37,10 +37,20 @@ class TactileExploreSB3VecEnv(VecEnv):
     def reset(self):
         seeds = [int(s) if s is not None else None for s in self._seeds]
         seed: int | list[int | None] | None = None if all(s is None for s in seeds) else seeds
-        obs, _ = self.venv.reset(seed=seed)
+        obs, _ = self.venv.reset(seed=seed, options=self._slot_options())
         self._reset_seeds()
         self._reset_options()
         return obs
+
+    def _slot_options(self) -> dict[str, Any] | None:
+        """``set_options``' per-env dicts as the vector env's one dict: ``object_id`` per slot.
+        The native reset checks the keys, so an unknown one is refused, not dropped."""
+        opts = [dict(o or {}) for o in self._options]
+        if not any(opts):
+            return None
+        keys = set().union(*opts)
+        merged: dict[str, Any] = {k: [o.get(k) for o in opts] for k in keys}
+        return merged
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -49,13 +50,47 @@ def _contact_noise(spec: str | Sequence[float] | None) -> tuple[float, float, fl
                 "or (position_m, normal_deg[, miss_rate])"
             )
         return SENSOR_MODELS[spec]
-    values = [float(v) for v in spec]
+    try:
+        values = [float(v) for v in spec]
+    except (TypeError, ValueError):
+        values = []
     if len(values) not in (2, 3):
         raise ValueError(
             "contact_noise must be (position_m, normal_deg), (position_m, normal_deg, miss_rate) or a "
             f"sensor model name ({sorted(SENSOR_MODELS)}), got {spec!r}"
         )
     return (values[0], values[1], values[2] if len(values) == 3 else 0.0)
+
+
+def _flag(name: str, value: Any) -> bool:
+    """A bool argument; anything else (``"no"``, ``"False"``, 1.0) is refused rather than read as
+    truthy."""
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    raise ValueError(f"{name} must be True or False, got {value!r}")
+
+
+def _count(name: str, value: Any) -> int:
+    """A non-negative integer argument (the core checks its range and names it); floats, strings
+    and bools are refused rather than truncated."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer) or value < 0:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def frame_options(options: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """``render_options`` as the rasteriser takes them: the viewer's ``port`` dropped, unknown keys
+    and sizes that are not positive integers refused (None when nothing is left)."""
+    opts = {k: v for k, v in dict(options or {}).items() if k != "port"}
+    unknown = set(opts) - RENDER_OPTIONS
+    if unknown:
+        raise ValueError(f"unknown render_options {sorted(unknown)}; valid: {sorted(RENDER_OPTIONS)}")
+    for key in ("width", "height"):
+        if key in opts:
+            v = opts[key]
+            if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer) or v < 1:
+                raise ValueError(f"render_options[{key!r}] must be a positive integer, got {v!r}")
+    return opts or None
 
 
 class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
@@ -256,22 +291,22 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             action_mode=action_mode,
             reward=reward,
             probe_radius=float(probe_radius),
-            max_touches=int(max_touches),
-            n_max=int(n_max),
+            max_touches=_count("max_touches", max_touches),
+            n_max=_count("n_max", n_max),
             max_offset=float(max_offset),
-            random_rotation=bool(random_rotation),
+            random_rotation=_flag("random_rotation", random_rotation),
             workspace_radius=None if workspace_radius is None else float(workspace_radius),
             max_step=float(max_step),
             coverage_radius=float(coverage_radius),
-            observe_variance=bool(observe_variance),
-            variance_grid=int(variance_grid),
-            observe_probabilities=bool(observe_probabilities),
+            observe_variance=_flag("observe_variance", observe_variance),
+            variance_grid=_count("variance_grid", variance_grid),
+            observe_probabilities=_flag("observe_probabilities", observe_probabilities),
             grasp_source=grasp_source,
             classifier_weights=None if classifier_weights is None else str(classifier_weights),
             confidence_threshold=None if confidence_threshold is None else float(confidence_threshold),
             contact_noise=_contact_noise(contact_noise),
-            table=bool(table),
-            movable=bool(movable),
+            table=_flag("table", table),
+            movable=_flag("movable", movable),
             table_friction=float(table_friction),
             touch_force=float(touch_force),
             touch_depth=float(touch_depth),
@@ -279,10 +314,15 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         )
         self.render_mode = render_mode
         self.render_options: dict[str, Any] = dict(render_options or {})
-        unknown = set(self.render_options) - RENDER_OPTIONS
-        if unknown:
-            raise ValueError(f"unknown render_options {sorted(unknown)}; valid: {sorted(RENDER_OPTIONS)}")
+        frame_options(self.render_options)  # refuses bad keys and sizes now, not at the first frame
         self.object_ids: list[str] = self._core.object_ids
+        repeated = sorted({i for i in self.object_ids if self.object_ids.count(i) > 1})
+        if repeated:
+            # an id is how info, reset(options={"object_id": ...}) and current_mesh() tell objects apart
+            raise ValueError(
+                f"objects must have distinct ids; {repeated} appear more than once "
+                "(give custom meshes their own name: fistd.objects.from_arrays(..., name=...))"
+            )
         self._candidates = candidates  # ids or meshes, in the order of object_ids
         self.workspace_radius: float = self._core.workspace_radius
         self.probe_radius = float(probe_radius)
@@ -306,7 +346,6 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        super().reset(seed=seed)
         if options is None:
             options = {}
         elif not isinstance(options, Mapping):
@@ -316,10 +355,12 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         unknown = set(options) - {"object_id"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; valid: 'object_id'")
-        if "object_id" in options:
-            wanted = options["object_id"]
-            if wanted not in self.object_ids:
-                raise KeyError(f"object_id {wanted!r} is not a candidate; valid: {self.object_ids}")
+        wanted = options.get("object_id")
+        if wanted is not None and wanted not in self.object_ids:
+            raise KeyError(f"object_id {wanted!r} is not a candidate; valid: {self.object_ids}")
+        # reseeded only once the options are known to be good: a refused reset changes nothing
+        super().reset(seed=seed)
+        if wanted is not None:
             index = self.object_ids.index(wanted)
         else:
             index = int(self.np_random.integers(len(self.object_ids)))
@@ -408,7 +449,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 self._viewer = EnvViewer(self, port=int(self.render_options.get("port", 0)))
             self._viewer.update()
             return None
-        return self._core.render({k: v for k, v in self.render_options.items() if k != "port"} or None)
+        return self._core.render(frame_options(self.render_options))
 
     def close(self) -> None:
         """Stops the ``render_mode="human"`` viewer, if one was started."""
@@ -432,6 +473,10 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         new._last = None
         new._np_random = None
         new._started = False
+        # its own render options and spaces (a space's sampling stream is state too)
+        new.render_options = copy.deepcopy(self.render_options)
+        new.action_space = copy.deepcopy(self.action_space)
+        new.observation_space = copy.deepcopy(self.observation_space)
         return new
 
     def __deepcopy__(self, memo: dict[int, Any]) -> TactileExploreEnv:

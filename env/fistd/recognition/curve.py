@@ -4,8 +4,8 @@ touches, for the scripted sampling patterns, on episode seeds disjoint from trai
 For every policy, budget and support-set object, ``--episodes`` env episodes
 (``reward="recognition"``, the env's incremental classifier) give top-1, top-5 and the mean
 probability of the true object at the episode's end; ``--register`` adds the full recogniser
-(classifier top 5 + scaled registration, Section III-A) on the same final clouds. Writes a
-Markdown table (``--doc``) and a PNG plot (``--plot``), prints the table, and ``--json`` the rows.
+(classifier top 5 + scaled registration, Section III-A) on the same final clouds. Prints the
+Markdown table, writes a PNG plot (``--plot``), and ``--json`` prints the rows.
 """
 
 from __future__ import annotations
