@@ -9,11 +9,9 @@ import argparse
 from collections import Counter, defaultdict
 
 import fistd  # noqa: F401
-import gymnasium as gym
 import numpy as np
 from fistd.agents.evaluation import LoadedPolicy, evaluate
-from fistd.policies import SpreadPokes, poke_action, spread_sides
-from fistd.recognition.recognizer import SUPPORT_SET
+from fistd.policies import poke_action, spread_sides
 
 
 class AntipodalPairs:
@@ -34,33 +32,21 @@ class AntipodalPairs:
         return a
 
 
-def failures(touches: int, episodes: int) -> None:
-    env = gym.make(
-        "fistd/TactileExplore-v0",
-        objects=list(SUPPORT_SET),
-        reward={"grasp": 1.0},
-        grasp_source="raw",
-        max_touches=touches,
-        observe_variance=False,
-    )
-    policy = SpreadPokes(touches, seed=0)
+def failures(result: dict) -> None:
+    """Per object, how many grasps held and why the others failed, from one evaluation's
+    episodes (the same episodes its grasp success is the share of)."""
     per_object: dict[str, list] = defaultdict(list)
-    for i in range(episodes):
-        obs, info = env.reset(seed=1_000_000 + i, options={"object_id": SUPPORT_SET[i % len(SUPPORT_SET)]})
-        policy.reset()
-        done = False
-        while not done:
-            obs, _, term, trunc, info = env.step(policy(obs))
-            done = term or trunc
-        attempt = info["grasp_attempt"]
-        per_object[info["object_id"]].append((attempt["success"], attempt["failure"]))
+    for row in result["per_episode"]:
+        per_object[row["object_id"]].append(row["grasp_failure"])
     total: Counter = Counter()
-    for obj, rows in per_object.items():
-        reasons = Counter(f for ok, f in rows if not ok and f)
-        total.update(reasons)
-        print(f"{obj:26s} {sum(ok for ok, _ in rows):2d}/{len(rows)}  {dict(reasons)}")
-    wins = sum(ok for rows in per_object.values() for ok, _ in rows)
-    print(f"spread: {wins}/{episodes} grasps hold; failures: {dict(total.most_common())}")
+    for obj, reasons in per_object.items():
+        failed = Counter(r for r in reasons if r is not None)
+        total.update(failed)
+        print(f"{obj:26s} {reasons.count(None):2d}/{len(reasons)}  {dict(failed)}")
+    wins = sum(r is None for rs in per_object.values() for r in rs)
+    print(
+        f"{result['policy']}: {wins}/{result['episodes']} grasps hold; failures: {dict(total.most_common())}"
+    )
 
 
 def main() -> None:
@@ -68,10 +54,11 @@ def main() -> None:
     ap.add_argument("--touches", type=int, default=16)
     ap.add_argument("--episodes", type=int, default=240)
     a = ap.parse_args()
-    failures(a.touches, a.episodes)
     pairs = AntipodalPairs(a.touches)
     for name, pol in [("spread", "spread"), ("antipodal pairs", LoadedPolicy("pairs", pairs, pairs.reset))]:
         r = evaluate(pol, {"grasp": 1.0}, a.touches, a.episodes, env_overrides={"grasp_source": "raw"})
+        if name == "spread":
+            failures(r)
         m, ci = r["mean"]["grasp_success"], r["ci95"]["grasp_success"]
         print(f"{name}: grasp success {100 * m:.1f} ± {100 * ci:.1f} % ({a.episodes} episodes)")
 

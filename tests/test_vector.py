@@ -388,3 +388,5 @@ def test_the_vector_env_renders_with_a_viewer_port_in_its_options():
     v.reset(seed=0)
     frames = v.render()
     assert [f.shape for f in frames] == [(32, 48, 3)] * 2
+    with pytest.raises(ValueError, match="valid: None, 'rgb_array'"):
+        fistd.TactileExploreVectorEnv(2, render_mode="human", **KW)

@@ -67,11 +67,16 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
         #: TimeLimit's limit, counted per slot (None: episodes end at the touch budget only).
         self.max_episode_steps: int | None = None if steps is None else int(steps)
         render_mode = kwargs.pop("render_mode", None)
+        if render_mode not in (None, "rgb_array"):
+            # one browser viewer shows one episode: render a single env in "human" mode instead
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported by the vector env; valid: None, 'rgb_array'"
+            )
         self._proto = TactileExploreEnv(render_mode=render_mode, **kwargs)
         self._core = self._proto._core.batch(int(num_envs))
         self.num_envs = int(num_envs)
         self.autoreset_mode = mode
-        self.metadata = {"autoreset_mode": mode, "render_modes": self._proto.metadata["render_modes"]}
+        self.metadata = {"autoreset_mode": mode, "render_modes": ["rgb_array"]}
         self.render_mode = render_mode
         self.object_ids: list[str] = list(self._core.object_ids)
         self._ids = np.array(self.object_ids)

@@ -190,7 +190,9 @@ def evaluate(
     """Runs the evaluation (with ``posterior``, also the ``top1_posterior`` verdict); returns
     ``{"policy", "reward", "touches", "episodes", "mean": {...}, "ci95": {...}, "per_episode":
     [...]}`` (shares in [0, 1], ``None`` where a metric does not apply; ``ci95`` is the
-    half-width 1.96·s/√n of a normal interval)."""
+    half-width 1.96·s/√n of a normal interval). Each per-episode row has the metrics, its
+    ``object_id`` and ``seed``, and with a grasp reward ``grasp_failure``: why the grasp failed
+    (None when it held)."""
     import gymnasium as gym
 
     import fistd  # noqa: F401
@@ -231,6 +233,7 @@ def evaluate(
             ret += r
             done = term or trunc
         attempt = info.get("grasp_attempt")
+        held = bool(attempt and attempt["success"])
         rows.append(
             {
                 "object_id": info["object_id"],
@@ -238,7 +241,11 @@ def evaluate(
                 "top1": float(info["correct"]) if "correct" in info else None,
                 "top5": float(info["in_top5"]) if "in_top5" in info else None,
                 "confidence": float(info["confidence"]) if "confidence" in info else None,
-                "grasp_success": (float(bool(attempt and attempt["success"])) if has_grasp else None),
+                "grasp_success": float(held) if has_grasp else None,
+                # why the grasp failed: the attempt's stated reason, else the trial's verdict
+                "grasp_failure": None
+                if not has_grasp or held
+                else (attempt or {}).get("failure") or "the trial did not hold the object",
                 "coverage": float(info["coverage"]),
                 "contacts": float(info["n_contacts"]),
                 "touches_used": float(info["touches"]),
