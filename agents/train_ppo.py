@@ -45,6 +45,8 @@ GAE_LAMBDA = 0.95
 CLIP_RANGE = 0.2
 ENT_COEF = 0.0
 NET_ARCH = dict(pi=[128, 128], vf=[128, 128])
+# --side-scorer: the shared side scorer reads the features directly (fistd.agents.side_scorer)
+SIDE_SCORER_ARCH = dict(pi=[], vf=[128, 128])
 POINT_WIDTH = 64  # the set encoder's per-contact MLP width
 TOUCHES = 16
 # --residual: the policy corrects SpreadPokes' schedule (fistd.agents.residual); a small initial
@@ -134,6 +136,12 @@ def main() -> int:
         action="store_true",
         help="with --sides: MaskablePPO (sb3-contrib), masking the sides already poked",
     )
+    p.add_argument(
+        "--side-scorer",
+        action="store_true",
+        help="with --maskable: one shared network scores every side from its own features "
+        "(fistd.agents.side_scorer) instead of a linear layer of N logits",
+    )
     a = p.parse_args()
     check_args(p, a)
     if not a.learning_rate > 0 or a.n_steps < 1:
@@ -144,6 +152,8 @@ def main() -> int:
         p.error("--sides needs N >= 2 and cannot be combined with --residual")
     if a.maskable and (a.sides is None or a.recurrent):
         p.error("--maskable masks sides: it needs --sides and cannot be combined with --recurrent")
+    if a.side_scorer and not a.maskable:
+        p.error("--side-scorer scores masked sides: it needs --sides N --maskable")
 
     import torch
     from fistd.agents.extractor import TactileCloudExtractor
@@ -194,6 +204,11 @@ def main() -> int:
         from sb3_contrib import MaskablePPO
 
         algo, cls, policy = "MaskablePPO", MaskablePPO, "MultiInputPolicy"
+        if a.side_scorer:
+            from fistd.agents.side_scorer import SideFeatureExtractor, SideScoringPolicy
+
+            policy = SideScoringPolicy
+            policy_kwargs.update(features_extractor_class=SideFeatureExtractor, net_arch=SIDE_SCORER_ARCH)
     else:
         algo, cls, policy = "PPO", PPO, "MultiInputPolicy"
     if a.resume is not None:
@@ -210,6 +225,9 @@ def main() -> int:
     }
     if a.sides is not None:
         meta["sides"] = {"n_sides": a.sides}
+    if a.side_scorer:
+        meta["hyperparameters"]["net_arch"] = SIDE_SCORER_ARCH
+        meta["side_scorer"] = True
     if a.residual:
         meta["residual"] = {"tilt": TILT, "aim": AIM}
         meta["hyperparameters"]["log_std_init"] = LOG_STD_RESIDUAL
