@@ -58,3 +58,11 @@ def test_big_incremental_updates_are_no_slower_than_a_refit():
     assert t_inc < 3.0 * t_fit + 0.05, (t_inc, t_fit)
     q = rng.uniform(-0.1, 0.1, (200, 3))
     np.testing.assert_allclose(inc.predict(q)[0], ref.predict(q)[0], atol=1e-6)
+
+
+def test_a_workspace_the_object_reaches_out_of_is_refused():
+    with pytest.raises(ValueError, match=r"workspace_radius = 0.0200 m is too small.*valid: >= 0\.\d+ m"):
+        gym.make("fistd/TactileExplore-v0", workspace_radius=0.02)
+    env = gym.make("fistd/TactileExplore-v0")  # the default fits, and so does that radius given
+    r = env.unwrapped.workspace_radius
+    gym.make("fistd/TactileExplore-v0", workspace_radius=r).reset(seed=0)

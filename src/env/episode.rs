@@ -129,6 +129,17 @@ impl ExploreEnv {
         }
         let largest = objects.iter().map(|o| o.model.radius).fold(0.0, f64::max);
         let workspace_radius = config.workspace_for(largest);
+        // A workspace the object can reach out of would clip its contacts to [-1, 1] in the
+        // observation and start pokes inside it: a silent wrong answer, so refused.
+        let needed = largest + config.max_offset + 2.0 * config.probe_radius;
+        crate::ensure_arg!(
+            workspace_radius >= needed,
+            "workspace_radius = {workspace_radius:.4} m is too small: the largest candidate reaches \
+             {largest:.4} m from its centre of mass, offset by up to max_offset = {} m, and the probe \
+             needs its diameter outside it; valid: >= {needed:.4} m (None picks {:.4} m)",
+            config.max_offset,
+            needed + 0.01
+        );
         crate::ensure_arg!(
             workspace_radius <= super::config::MAX_WORKSPACE_RADIUS,
             "the largest candidate reaches {largest:.3} m from its centre of mass, which needs a workspace of \
