@@ -21,22 +21,11 @@ import fistd  # noqa: F401
 import numpy as np
 from fistd import grasp as fg
 from fistd.agents.evaluation import LoadedPolicy, evaluate, paired_difference
-from fistd.policies import poke_action, poke_through, spread_sides
+from fistd.policies import _quat_matrix, poke_action, poke_through, spread_sides
 
 # The gripper's default geometry (src/sim/gripper.rs): finger length, pivot half-separation and
 # finger thickness (m).
 FINGER_LENGTH, PIVOT_HALF, FINGER_THICKNESS = 0.08, 0.025, 0.012
-
-
-def _rotation(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def _across(side: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -82,7 +71,7 @@ class GraspCheck(_Spread):
     def _finger_pokes(self, g):
         """Pokes along the closing axis through each finger's middle and tip region (workspace
         units), the grasp frame's ``y`` (src/sim/gripper.rs)."""
-        rot, origin = _rotation(np.asarray(g.pose[3:])), np.asarray(g.pose[:3])
+        rot, origin = _quat_matrix(np.asarray(g.pose[3:])), np.asarray(g.pose[:3])
         for sign in (1, -1):
             for a in (0.5 * FINGER_LENGTH, 0.85 * FINGER_LENGTH):
                 u = np.array([-math.cos(g.opening), sign * math.sin(g.opening), 0.0])
