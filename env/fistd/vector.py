@@ -16,7 +16,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from fistd.envs.tactile_explore import TactileExploreEnv, frame_options
+from fistd.envs.tactile_explore import TactileExploreEnv, frame_options, positive_int
 
 _MODES = {m.value: m for m in AutoresetMode} | {m.name.lower(): m for m in AutoresetMode}
 
@@ -60,12 +60,8 @@ class TactileExploreVectorEnv(gym.vector.VectorEnv):
                 f"autoreset_mode must be one of 'next_step', 'same_step', 'disabled', got {autoreset_mode!r}"
             )
         steps = kwargs.pop("max_episode_steps", None)
-        if steps is not None and (
-            isinstance(steps, bool) or not isinstance(steps, int | np.integer) or steps < 1
-        ):
-            raise ValueError(f"max_episode_steps must be a positive integer or None, got {steps!r}")
         #: TimeLimit's limit, counted per slot (None: episodes end at the touch budget only).
-        self.max_episode_steps: int | None = None if steps is None else int(steps)
+        self.max_episode_steps = None if steps is None else positive_int("max_episode_steps", steps)
         render_mode = kwargs.pop("render_mode", None)
         if render_mode not in (None, "rgb_array"):
             # one browser viewer shows one episode: render a single env in "human" mode instead

@@ -48,9 +48,7 @@ class TactileExploreSB3VecEnv(VecEnv):
         opts = [dict(o or {}) for o in self._options]
         if not any(opts):
             return None
-        keys = set().union(*opts)
-        merged: dict[str, Any] = {k: [o.get(k) for o in opts] for k in keys}
-        return merged
+        return {k: [o.get(k) for o in opts] for k in set().union(*opts)}
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions

@@ -70,10 +70,10 @@ def _flag(name: str, value: Any) -> bool:
     raise ValueError(f"{name} must be True or False, got {value!r}")
 
 
-def _count(name: str, value: Any) -> int:
-    """A non-negative integer argument (the core checks its range and names it); floats, strings
+def positive_int(name: str, value: Any) -> int:
+    """An integer argument >= 1 (the core checks its upper limits and names them); floats, strings
     and bools are refused rather than truncated."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer) or value < 0:
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
 
@@ -87,9 +87,7 @@ def frame_options(options: Mapping[str, Any] | None) -> dict[str, Any] | None:
         raise ValueError(f"unknown render_options {sorted(unknown)}; valid: {sorted(RENDER_OPTIONS)}")
     for key in ("width", "height"):
         if key in opts:
-            v = opts[key]
-            if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer) or v < 1:
-                raise ValueError(f"render_options[{key!r}] must be a positive integer, got {v!r}")
+            positive_int(f"render_options[{key!r}]", opts[key])
     return opts or None
 
 
@@ -291,15 +289,15 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             action_mode=action_mode,
             reward=reward,
             probe_radius=float(probe_radius),
-            max_touches=_count("max_touches", max_touches),
-            n_max=_count("n_max", n_max),
+            max_touches=positive_int("max_touches", max_touches),
+            n_max=positive_int("n_max", n_max),
             max_offset=float(max_offset),
             random_rotation=_flag("random_rotation", random_rotation),
             workspace_radius=None if workspace_radius is None else float(workspace_radius),
             max_step=float(max_step),
             coverage_radius=float(coverage_radius),
             observe_variance=_flag("observe_variance", observe_variance),
-            variance_grid=_count("variance_grid", variance_grid),
+            variance_grid=positive_int("variance_grid", variance_grid),
             observe_probabilities=_flag("observe_probabilities", observe_probabilities),
             grasp_source=grasp_source,
             classifier_weights=None if classifier_weights is None else str(classifier_weights),
