@@ -290,6 +290,108 @@ class Clustered:
         return _aimed(u / np.linalg.norm(u), self._rng, self.aim_sigma)
 
 
+class Press:
+    """Human-like sampling by pressing regions of interest (Section IV-A, Fig. 5(b): the operator
+    collects "tactile signatures ... by pressing the regions of interest"): a person reaches one
+    region with a poke, keeps the probe on the surface and rubs around it, then moves on.
+
+    Each of ``regions`` regions (drawn per episode, directions on the sphere) gets one poke from a
+    side scattered ``spread`` around it, then ``rubs`` moves (``action_mode="move"``) that push
+    into the surface at the probe (``push``, the inward share of each move, against the normal of
+    the contact nearest the probe) while sliding along a tangent redrawn every ``turn_every``
+    moves; a probe that slid off an edge heads back to the contact nearest it. The pattern mixes
+    pokes and moves, so it is stepped with :func:`step_policy` (or
+    ``env.unwrapped.step_as(*policy.act(obs))``), not ``env.step``. With ``regions=None`` the
+    budget sets it: ``ceil(touches / (1 + rubs))``; after the last region the first comes again.
+    """
+
+    action_mode = "mixed"
+
+    def __init__(
+        self,
+        touches: int = 64,
+        regions: int | None = None,
+        rubs: int = 10,
+        spread: float = 0.25,
+        push: float = 0.5,
+        turn_every: int = 4,
+        aim_sigma: float = 0.1,
+        seed: int | None = None,
+    ) -> None:
+        if rubs < 0 or turn_every < 1 or not 0.0 < push < 1.0 or (regions is not None and regions < 1):
+            raise ValueError(
+                f"need rubs >= 0, turn_every >= 1, push in (0, 1) and regions >= 1 or None; got "
+                f"rubs={rubs}, turn_every={turn_every}, push={push}, regions={regions}"
+            )
+        self.regions = regions if regions is not None else max(1, math.ceil(touches / (1 + rubs)))
+        self.rubs, self.spread, self.push = rubs, spread, push
+        self.turn_every, self.aim_sigma = turn_every, aim_sigma
+        self._rng = np.random.default_rng(seed)
+        self.reset()
+
+    def reset(self) -> None:
+        c = self._rng.normal(size=(self.regions, 3))
+        self._centres = c / np.linalg.norm(c, axis=1, keepdims=True)
+        self._step = 0
+        self._tangent = self._rng.normal(size=3)
+        self._touch_gap: float | None = None
+
+    def act(self, obs: dict[str, np.ndarray]) -> tuple[str, np.ndarray]:
+        """The next ``(mode, action)``: ``("poke", 4 numbers)`` or ``("move", 3 numbers)``."""
+        region, k = divmod(self._step, 1 + self.rubs)
+        self._step += 1
+        if k == 0:
+            self._touch_gap = None
+            u = self._centres[region % self.regions] + self.spread * self._rng.normal(size=3)
+            return "poke", _aimed(u / np.linalg.norm(u), self._rng, self.aim_sigma)
+        probe = np.asarray(obs["probe"], np.float64)
+        nearest = self._nearest_contact(obs, probe)
+        if nearest is None:  # the poke missed: head for the centre
+            r = np.linalg.norm(probe)
+            return "move", (-probe / r if r > 1e-9 else np.array([0.0, 0.0, -1.0])).astype(np.float32)
+        point, normal = nearest
+        gap = float(np.linalg.norm(point - probe))
+        if self._touch_gap is None:  # just after the poke the probe rests on its contact
+            self._touch_gap = gap
+        if gap > 1.5 * self._touch_gap:  # slid off an edge: back to where it last touched
+            return "move", ((point - probe) / gap).astype(np.float32)
+        inward = -normal / max(np.linalg.norm(normal), 1e-9)
+        if (k - 1) % self.turn_every == 0:
+            self._tangent = self._rng.normal(size=3)
+        tan = self._tangent - self._tangent.dot(inward) * inward
+        tan /= max(np.linalg.norm(tan), 1e-9)
+        move = self.push * inward + math.sqrt(1.0 - self.push**2) * tan
+        return "move", move.astype(np.float32)
+
+    @staticmethod
+    def _nearest_contact(
+        obs: dict[str, np.ndarray], probe: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The observed contact nearest the probe and its normal (the buffer is not in arrival
+        order once full, so the last row is not the last contact), or None before any contact."""
+        filled = np.asarray(obs["mask"]) > 0.5
+        if not filled.any():
+            return None
+        pts = np.asarray(obs["points"], np.float64)[filled]
+        i = int(np.argmin(((pts - probe) ** 2).sum(1)))
+        return pts[i], np.asarray(obs["normals"], np.float64)[filled][i]
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        raise TypeError(
+            "Press mixes pokes and moves: step it with fistd.policies.step_policy(env, policy, obs) "
+            "or env.unwrapped.step_as(*policy.act(obs))"
+        )
+
+
+def step_policy(env, policy, obs: dict[str, np.ndarray]):
+    """One step of a scripted ``policy`` in ``env``: ``env.step(policy(obs))``, or for a policy
+    that mixes pokes and moves (``action_mode == "mixed"``, :class:`Press`) the env's ``step_as``
+    with the mode it asks for. Returns what ``step`` returns."""
+    if getattr(policy, "action_mode", None) == "mixed":
+        return env.unwrapped.step_as(*policy.act(obs))
+    return env.step(policy(obs))
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
@@ -316,13 +418,15 @@ POLICIES = (
     "one-side",
     "clustered",
     "rim",
+    "press",
     "disambiguate",
 )
 
 
 def make_policy(name: str, touches: int, seed: int | None = None):
     """A scripted policy by its name in :data:`POLICIES` (``strokes`` needs ``action_mode="move"``,
-    ``max-variance`` the variance observation, ``disambiguate`` a ``bind(env)`` before acting)."""
+    ``press`` :func:`step_policy`, ``max-variance`` the variance observation, ``disambiguate`` a
+    ``bind(env)`` before acting)."""
     if name == "spread":
         return SpreadPokes(touches, seed=seed)
     if name == "random":
@@ -339,6 +443,8 @@ def make_policy(name: str, touches: int, seed: int | None = None):
         return Clustered(seed=seed)
     if name == "rim":
         return RimPokes(seed=seed)
+    if name == "press":
+        return Press(touches, seed=seed)
     if name == "disambiguate":
         from fistd.disambiguate import Disambiguate
 

@@ -135,7 +135,7 @@ def clouds(
     import gymnasium as gym
 
     import fistd  # noqa: F401  (registers the env)
-    from fistd.policies import make_policy
+    from fistd.policies import make_policy, step_policy
 
     explorer = make_policy(policy, pokes, seed=seed)
     env = gym.make("fistd/TactileExplore-v0", **env_kwargs(object_id, pokes, table, noise, policy, movable))
@@ -144,7 +144,7 @@ def clouds(
             explorer.bind(env)
         obs, info = env.reset(seed=seed)
         for _ in range(pokes):
-            obs, _, terminated, truncated, info = env.step(explorer(obs))
+            obs, _, terminated, truncated, info = step_policy(env, explorer, obs)
             if terminated or truncated:
                 break
         cloud, pose = env.unwrapped.tactile_cloud(), np.asarray(info["object_pose"], dtype=np.float64)

@@ -22,6 +22,7 @@ import numpy as np
 
 from fistd.agents.sides import unused_sides
 from fistd.policies import POLICIES as SCRIPTED  # one list of the scripted policies
+from fistd.policies import step_policy
 from fistd.recognition.recognizer import SUPPORT_SET
 
 
@@ -229,7 +230,7 @@ def evaluate(
         pol.reset()
         ret, done = 0.0, False
         while not done:
-            obs, r, term, trunc, info = env.step(pol.act(obs))
+            obs, r, term, trunc, info = step_policy(env, pol.act, obs)
             ret += r
             done = term or trunc
         attempt = info.get("grasp_attempt")

@@ -50,11 +50,13 @@ class CurveRow:
 
 def run_episode(env, policy, object_id: str, seed: int):
     """One episode to the end of its budget; returns the final info and the tactile cloud."""
+    from fistd.policies import step_policy
+
     obs, info = env.reset(seed=seed, options={"object_id": object_id})
     policy.reset()
     done = False
     while not done:
-        obs, _, term, trunc, info = env.step(policy(obs))
+        obs, _, term, trunc, info = step_policy(env, policy, obs)
         done = term or trunc
     return info, env.unwrapped.tactile_cloud()
 
