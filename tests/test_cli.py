@@ -11,9 +11,19 @@ from fistd.cli import main
 def test_demo_reports_contacts_and_coverage(capsys):
     assert main(["demo", "--quiet", "--pokes", "12", "--seed", "3"]) == 0
     out = capsys.readouterr().out
-    touched = int(re.search(r"(\d+) of 12 pokes touched", out).group(1))
+    touched = int(re.search(r"(\d+) of 12 touches met", out).group(1))
     cover = float(re.search(r"coverage reached: ([\d.]+)%", out).group(1))
     assert 6 <= touched <= 12 and 2.0 < cover < 100.0
+
+
+def test_demo_runs_any_scripted_policy(capsys):
+    def contacts(*extra: str) -> int:
+        assert main(["demo", "--quiet", "--pokes", "22", "--seed", "3", *extra]) == 0
+        return int(re.search(r"; (\d+) contacts", capsys.readouterr().out).group(1))
+
+    spread, press = contacts(), contacts("--policy", "press")
+    assert spread <= 22 < press  # a poke senses one contact, a pressing rub several
+    assert contacts("--policy", "strokes") >= 0  # the move primitive, set up by the demo
 
 
 def test_objects_lists_all_78_with_masses(capsys):
@@ -91,3 +101,14 @@ def test_figures_write_pictures(tmp_path):
     assert cli.main(["figures", "grasp", "--object", "005_tomato_soup_can", "--out", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert cli.main(["figures", "grasp", "--object", "nope", "--out", str(out)]) == 2
+
+
+def test_the_policies_figure_tiles_every_pictured_policy(tmp_path):
+    pytest.importorskip("matplotlib")
+    from fistd import cli, figures
+    from PIL import Image
+
+    out = tmp_path / "p.png"
+    assert cli.main(["figures", "policies", "--object", "025_mug", "--out", str(out)]) == 0
+    rows = -(-len(figures.POLICIES) // 4)
+    assert Image.open(out).size == (4 * 360, rows * (270 + figures.TITLE_HEIGHT))

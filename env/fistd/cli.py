@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fistd.policies import POLICIES
 from fistd.text import plain
 
 
@@ -31,7 +32,7 @@ def _demo(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     import fistd  # noqa: F401  (registers the env)
-    from fistd.policies import SpreadPokes
+    from fistd.policies import make_policy, step_policy
 
     suffix = args.save.suffix.lower() if args.save is not None else None
     save = args.save if suffix in (".png", ".gif", ".mp4") else None  # a picture
@@ -41,10 +42,12 @@ def _demo(args: argparse.Namespace) -> int:
             f"--save takes a .png (last frame), .gif or .mp4 (every touch), .glb (the 3-D scene) or "
             f".ply (the cloud) path, got {args.save}"
         )
+    policy = make_policy(args.policy, args.pokes, seed=args.seed)
     env = gym.make(
         "fistd/TactileExplore-v0",
         object_id=args.object,
         max_touches=args.pokes,
+        action_mode="move" if getattr(policy, "action_mode", None) == "move" else "poke",
         table=args.table or args.movable,
         movable=args.movable,
         render_mode="rgb_array" if save is not None else None,
@@ -52,14 +55,18 @@ def _demo(args: argparse.Namespace) -> int:
         if save is not None and save.suffix.lower() != ".png"
         else None,
     ).unwrapped
-    policy = SpreadPokes(args.pokes, seed=args.seed)
+    if hasattr(policy, "bind"):  # a policy that needs the env's radii
+        policy.bind(env)
     obs, info = env.reset(seed=args.seed)
     pose = info["object_pose"]
     print(
         f"object {info['object_id']} at x,y,z = {np.round(pose[:3], 4)} m, "
         f"quaternion (x,y,z,w) = {np.round(pose[3:], 3)}"
     )
-    print(f"workspace radius {env.workspace_radius:.3f} m, probe radius 5 mm, {args.pokes} pokes")
+    print(
+        f"workspace radius {env.workspace_radius:.3f} m, probe radius 5 mm, {args.pokes} touches of "
+        f"the {args.policy} policy"
+    )
     if "table_height" in info:
         movable = ", movable" if args.movable else ""
         print(f"resting on a table at z = {info['table_height']:.4f} m{movable}")
@@ -67,9 +74,9 @@ def _demo(args: argparse.Namespace) -> int:
     total = 0.0
     touched = 0
     frames = []
-    for _ in tqdm(range(args.pokes), desc="poking", unit="poke", disable=args.quiet):
+    for _ in tqdm(range(args.pokes), desc="touching", unit="touch", disable=args.quiet):
         before = info["n_contacts"]
-        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        obs, reward, terminated, truncated, info = step_policy(env, policy, obs)
         total += reward
         touched += info["n_contacts"] > before
         if save is not None and save.suffix.lower() != ".png":
@@ -90,7 +97,7 @@ def _demo(args: argparse.Namespace) -> int:
     cloud = env.tactile_cloud()
     pts = cloud["points"]
     print(
-        f"{touched} of {args.pokes} pokes touched the object; "
+        f"{touched} of {args.pokes} touches met the object; "
         f"{len(pts)} contacts, {len(cloud['free'])} free-space points"
     )
     if len(pts):
@@ -102,7 +109,7 @@ def _demo(args: argparse.Namespace) -> int:
     )
     if args.movable:
         print(f"the object's centre moved {1000 * info['object_displacement']:.1f} mm")
-    print(f"{args.pokes / dt:.0f} pokes/s")
+    print(f"{args.pokes / dt:.0f} touches/s")
     return 0
 
 
@@ -175,12 +182,19 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(run=_objects)
     p = sub.add_parser(
         "demo",
-        help="scripted pokes spread over a YCB object",
-        description="Pokes a YCB object from evenly spread sides and reports what was sensed.",
+        help="a scripted exploration of a YCB object (spread pokes by default)",
+        description="Touches a YCB object with a scripted policy (by default pokes from evenly spread "
+        "sides) and reports what was sensed.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--object", default="025_mug", help="YCB id (see 'fistd objects')")
-    p.add_argument("--pokes", type=_int_at_least("--pokes", 1), default=30, help="number of pokes")
+    p.add_argument("--pokes", type=_int_at_least("--pokes", 1), default=30, help="number of touches")
+    p.add_argument(
+        "--policy",
+        choices=POLICIES,
+        default="spread",
+        help="the scripted policy (fistd.policies): spread pokes, press (human-like), strokes, ...",
+    )
     p.add_argument(
         "--seed", type=_int_at_least("--seed", 0), default=0, help="seed of the pose and the poke order"
     )

@@ -139,6 +139,9 @@ def grasp(object_id: str, seed: int, out: Path) -> Path:
     return out
 
 
+#: Height (px) of the title band above each tile.
+TITLE_HEIGHT = 26
+
 #: The scripted policies pictured, with their action mode and touches.
 POLICIES = [
     ("SpreadPokes", "poke", 32),
@@ -147,12 +150,14 @@ POLICIES = [
     ("OneSide", "poke", 32),
     ("Clustered", "poke", 32),
     ("Strokes", "move", 192),
+    ("Press", "mixed", 64),
 ]
 
 
 def policies(object_id: str, seed: int, out: Path) -> Path:
     """One frame per scripted policy after its episode on ``object_id`` (the env's own
-    rasteriser, no matplotlib), tiled 3 × 2, with the policy's name burnt in by the title row."""
+    rasteriser, no matplotlib), tiled four to a row, with the policy's name burnt in by the title
+    row."""
     import gymnasium as gym
 
     import fistd  # noqa: F401  (registers the env)
@@ -164,7 +169,7 @@ def policies(object_id: str, seed: int, out: Path) -> Path:
         env = gym.make(
             "fistd/TactileExplore-v0",
             object_id=object_id,
-            action_mode=mode,
+            action_mode="poke" if mode == "mixed" else mode,
             max_touches=touches,
             observe_variance=name == "MaxVariance",
             render_mode="rgb_array",
@@ -172,14 +177,19 @@ def policies(object_id: str, seed: int, out: Path) -> Path:
         )
         obs, _ = env.reset(seed=seed)
         cls = getattr(scripted, name)
-        policy = cls(touches, seed=seed) if name == "SpreadPokes" else cls(seed=seed)
+        policy = cls(touches, seed=seed) if name in ("SpreadPokes", "Press") else cls(seed=seed)
         for _ in range(touches):
-            obs, *_ = env.step(policy(obs))
+            obs, *_ = scripted.step_policy(env, policy, obs)
         frame = env.render()
         n = env.unwrapped.tactile_cloud()["points"].shape[0]
         env.close()
         tiles.append(_titled(frame, f"{name}: {touches} touches, {n} contacts"))
-    rows = [np.concatenate(tiles[i : i + 3], axis=1) for i in (0, 3)]
+    cols = 4
+    blank = np.empty_like(tiles[0])
+    blank[:] = tiles[0][-1, -1]  # the frame's background ...
+    blank[:TITLE_HEIGHT] = 255  # ... under an empty title band
+    tiles += [blank] * (-len(tiles) % cols)  # blank tiles fill the last row
+    rows = [np.concatenate(tiles[i : i + cols], axis=1) for i in range(0, len(tiles), cols)]
     write_png(out, np.concatenate(rows, axis=0))
     return out
 
@@ -191,7 +201,7 @@ def _titled(frame: np.ndarray, text: str) -> np.ndarray:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    h, w = 26, frame.shape[1]
+    h, w = TITLE_HEIGHT, frame.shape[1]
     fig = plt.figure(figsize=(w / 100, h / 100), dpi=100)
     fig.text(0.02, 0.3, text, fontsize=9)
     fig.canvas.draw()
