@@ -199,7 +199,9 @@ def main(argv: list[str] | None = None) -> int:
         "--seed", type=_int_at_least("--seed", 0), default=0, help="seed of the pose and the poke order"
     )
     p.add_argument("--table", action="store_true", help="the object rests on a table (table=True)")
-    p.add_argument("--movable", action="store_true", help="... and touches push it (movable=True)")
+    p.add_argument(
+        "--movable", action="store_true", help="... and touches push it (movable=True; implies --table)"
+    )
     p.add_argument(
         "--save",
         type=Path,

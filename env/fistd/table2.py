@@ -264,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
         "--pokes",
         type=int,
         default=64,
-        help="scripted pokes (stroke steps with --policy strokes) per object (default 64)",
+        help="scripted actions per object: pokes (stroke steps with --policy strokes, pokes and rubs "
+        "with --policy press) (default 64)",
     )
     ap.add_argument("--seed", type=int, default=0, help="episode and policy seed (default 0)")
     ap.add_argument("--trials", type=int, default=MAX_TRIALS, help="trials per cell (default 30)")
@@ -294,7 +295,8 @@ def main(argv: list[str] | None = None) -> int:
         default="spread",
         choices=POLICIES,
         help="the scripted exploration policy (fistd.policies; default spread); strokes moves the probe "
-        "(action_mode=move) and --pokes counts its steps",
+        "(action_mode=move) and --pokes counts its steps; press (human-like) pokes a few regions and "
+        "rubs around each",
     )
     ap.add_argument(
         "--movable",
