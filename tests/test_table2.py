@@ -69,9 +69,29 @@ def test_noise_leaves_the_full_model_row_alone():
         (["--noise", "gelsight"], "or a sensor model: insight"),
         (["--movable"], "--movable needs --table"),
         (["--policy", "nonsense"], "invalid choice"),
+        (["--trial", "frictio=0.3"], 'unknown parameter "frictio"; valid:'),
+        (["--trial", "friction"], "expected KEY=VALUE"),
     ],
 )
 def test_bad_options_are_refused(argv, message, capsys):
     with pytest.raises(SystemExit):
         table2.main(argv)
     assert message in capsys.readouterr().err
+
+
+def test_trial_overrides_reach_column_three_and_are_checked_first():
+    # a lower friction lets grasps slip; the same grasps are tried, so only ③ (and ④) change
+    firm = table2.run(pokes=16, seed=0, max_trials=4, progress=False, letters="A")
+    slippery = table2.run(
+        pokes=16, seed=0, max_trials=4, progress=False, letters="A", trial_params={"friction": 0.05}
+    )
+    for row in table2.ROWS:
+        a, b = firm[(row, "A")], slippery[(row, "A")]
+        assert (a["total"], a["free"], a["tried"]) == (b["total"], b["free"], b["tried"])
+    assert sum(slippery[(r, "A")]["wins"] for r in table2.ROWS) < sum(
+        firm[(r, "A")]["wins"] for r in table2.ROWS
+    )
+    with pytest.raises(ValueError, match="valid: .*friction"):
+        table2.run(pokes=4, progress=False, letters="A", trial_params={"frictio": 0.5})
+    with pytest.raises(ValueError, match="fix_while_closing does not apply"):
+        table2.run(pokes=4, progress=False, letters="A", table=True, trial_params={"fix_while_closing": True})

@@ -125,6 +125,12 @@ def trial(
     return _core.grasp_table_trial(mesh, _pose(object_pose), grasp, _table_height(table), **params)
 
 
+def check_trial_params(params: dict[str, Any], table: bool | float = False) -> None:
+    """Raises ``ValueError`` (naming the valid keys) if :func:`trial` would refuse ``params``
+    (with ``table``: as the table trial reads them), without running a trial."""
+    _core.check_trial_params(table is not False, **params)
+
+
 def rest_on_table(
     object_id: str | _objects.Mesh,
     object_pose: Sequence[float] | np.ndarray,

@@ -66,16 +66,19 @@ def evaluate(
     pose: np.ndarray,
     max_trials: int = MAX_TRIALS,
     table: float | None = None,
+    trial_params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Columns ①–④ for a list of detected grasps (best first) on ``mesh`` at ``pose``; with ``table``
     (its height, m) ③ runs the table trial, whose approach may also strike the table. ② is the
-    gripper at the grasp pose against the object in both cases, as in the paper. The result also
-    counts each ``failures`` reason of ③."""
+    gripper at the grasp pose against the object in both cases, as in the paper. ``trial_params``
+    override the trial's defaults (``fistd.grasp.trial``: ``friction``, ``max_torque``, ...). The
+    result also counts each ``failures`` reason of ③."""
     from fistd import grasp as fg
 
     free = [g for g in grasps if not fg.collides(mesh, pose, g)]
     tried = free[:max_trials]
-    results = [fg.trial(mesh, pose, g, table=False if table is None else table) for g in tried]
+    table_arg = False if table is None else table
+    results = [fg.trial(mesh, pose, g, table=table_arg, **(trial_params or {})) for g in tried]
     wins = sum(r.success for r in results)
     failures: dict[str, int] = {}
     for r in results:
@@ -164,13 +167,15 @@ def run(
     policy: str = "spread",
     movable: bool = False,
     letters: str = "ABC",
+    trial_params: dict[str, Any] | None = None,
 ) -> dict:
     """Computes the table: ``{(row, letter): result or None (pending)}``; ``table``: the objects rest
     on a table and grasps are tried with the table trial; ``plan_with_table`` too: the planner drops
     grasps whose gripper would dip below the table on the way in (before column ①), with the
     shallow second pass of ``fistd.grasp.detect_above_table``. ``noise``,
     ``policy`` and ``movable`` set up the exploration (:func:`env_kwargs`); ``letters`` picks the
-    objects of :data:`OBJECTS` (default all three)."""
+    objects of :data:`OBJECTS` (default all three); ``trial_params`` override the trial's defaults
+    in column ③ (``fistd.grasp.trial``; checked before anything runs)."""
     if plan_with_table and not table:
         raise ValueError("plan_with_table needs table=True")
     if movable and not table:
@@ -180,6 +185,8 @@ def run(
     from fistd import grasp as fg
     from fistd import objects
 
+    if trial_params:
+        fg.check_trial_params(trial_params, table=table)
     ugpis = _ugpis()
     results: dict[tuple[str, str], Any] = {}
 
@@ -197,7 +204,7 @@ def run(
         pts, nrm = cloud["points"], cloud["normals"]
         bar.set_postfix_str(f"{object_id}: raw")
         raw = plan(pts, nrm, height) if len(pts) >= 10 else []
-        results[(ROWS[0], letter)] = evaluate(raw, mesh, pose, max_trials, height)
+        results[(ROWS[0], letter)] = evaluate(raw, mesh, pose, max_trials, height, trial_params)
         bar.update()
         if ugpis is None:
             results[(ROWS[1], letter)] = None
@@ -206,12 +213,12 @@ def run(
             model = ugpis(pts, cloud["free"]).fit()
             up, un = model.sample_surface(N_UPSAMPLED)
             ugrasps = plan(up, un, height)
-            results[(ROWS[1], letter)] = evaluate(ugrasps, mesh, pose, max_trials, height)
+            results[(ROWS[1], letter)] = evaluate(ugrasps, mesh, pose, max_trials, height, trial_params)
         bar.update()
         bar.set_postfix_str(f"{object_id}: full model")
         fp, fn = fg.model_cloud(mesh, pose, N_UPSAMPLED, seed)
         full = plan(fp, fn, height, com=pose[:3])
-        results[(ROWS[2], letter)] = evaluate(full, mesh, pose, max_trials, height)
+        results[(ROWS[2], letter)] = evaluate(full, mesh, pose, max_trials, height, trial_params)
         bar.update()
     bar.close()
     return results
@@ -304,6 +311,14 @@ def main(argv: list[str] | None = None) -> int:
         help="with --table: each touch pushes the object (the env's movable=True), so that its cloud is "
         "inconsistent; the grasps are tried at its final pose",
     )
+    ap.add_argument(
+        "--trial",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a parameter of column ③'s trial (fistd.grasp.trial; repeatable), e.g. friction=0.3 "
+        "or max_torque=1",
+    )
     ap.add_argument("--out", help="also write the markdown table to this file")
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = ap.parse_args(argv)
@@ -313,6 +328,13 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--plan-with-table needs --table")
     if args.movable and not args.table:
         ap.error("--movable needs --table")
+    from fistd.grasp import _key_value, check_trial_params
+
+    try:
+        trial_params = dict(_key_value(s) for s in args.trial)
+        check_trial_params(trial_params, table=args.table)
+    except ValueError as e:
+        ap.error(str(e))
     if args.noise is not None:
         from fistd.envs.tactile_explore import SENSOR_MODELS
 
@@ -340,6 +362,7 @@ def main(argv: list[str] | None = None) -> int:
             noise=args.noise,
             policy=args.policy,
             movable=args.movable,
+            trial_params=trial_params,
         )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -358,6 +381,8 @@ def main(argv: list[str] | None = None) -> int:
         kind += ", contact noise " + (
             args.noise if isinstance(args.noise, str) else " / ".join(f"{v:g}" for v in args.noise)
         )
+    if trial_params:
+        kind += ", trial " + " ".join(args.trial)
     actions = f"{args.pokes} pokes" if args.policy == "spread" else f"{args.pokes} {args.policy} actions"
     print(f"\n{kind}; {actions}, seed {args.seed}, {time.perf_counter() - t0:.0f} s")
     if results.get((ROWS[1], "A"), 0) is None:

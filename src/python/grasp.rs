@@ -598,6 +598,19 @@ fn grasp_trial(
     Ok(PyTrialResult { inner })
 }
 
+/// Checks trial parameters as [`grasp_trial`] (`table=False`) or [`grasp_table_trial`] would read
+/// them, without running a trial: a `ValueError` names what is valid.
+#[pyfunction]
+#[pyo3(signature = (table = false, **params))]
+fn check_trial_params(py: Python<'_>, table: bool, params: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
+    if table {
+        table_trial_params(py, params)?;
+    } else {
+        trial_params(params)?;
+    }
+    Ok(())
+}
+
 /// The table plane at `height`, or at the lowest point of `mesh` at `pose` when None.
 fn table_at(
     mesh: &PyMesh,
@@ -882,6 +895,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(grasp_detect_above_table, m)?)?;
     m.add("TABLE_DEPTHS", TABLE_DEPTHS.to_vec())?;
     m.add_function(wrap_pyfunction!(grasp_trial, m)?)?;
+    m.add_function(wrap_pyfunction!(check_trial_params, m)?)?;
     m.add_function(wrap_pyfunction!(grasp_collides, m)?)?;
     m.add_function(wrap_pyfunction!(grasp_model_cloud, m)?)?;
     Ok(())
