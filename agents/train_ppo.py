@@ -18,6 +18,9 @@ Tasks (the reward, and what an episode is):
                contacts (Alg. 2, grasp_source="raw": 7 ms an attempt) holds in the physics trial;
   grasp-ugpis  the same on the uGPIS surface (grasp_source="ugpis", the env's default: 0.2-0.8 s
                an attempt, so ~40 env steps/s on two cores);
+  recognition-posterior
+               {"recognition": 1} and, at the end, 1 if the posterior (classifier and
+               registration, fistd.agents.posterior; evaluate.py --posterior) is right;
   combined     {"recognition": 1, "correct": 1, "grasp": 1};
   coverage     "coverage" on one object (--object), 16 touches.
 
@@ -57,9 +60,13 @@ TASKS = {
     "recognition": dict(reward={"recognition": 1.0, "correct": 1.0}),
     "grasp": dict(reward={"grasp": 1.0}, grasp_source="raw"),
     "grasp-ugpis": dict(reward={"grasp": 1.0}, grasp_source="ugpis"),
+    "recognition-posterior": dict(reward={"recognition": 1.0}),
     "combined": dict(reward={"recognition": 1.0, "correct": 1.0, "grasp": 1.0}),
     "coverage": dict(reward="coverage"),
 }
+# tasks whose episode-end reward adds the posterior verdict (fistd.agents.posterior), by weight
+POSTERIOR_TASKS = {"recognition-posterior": 1.0}
+PLAIN_TASKS = sorted(set(TASKS) - set(POSTERIOR_TASKS))
 
 
 def env_kwargs(
@@ -76,12 +83,19 @@ def env_kwargs(
 
 
 def add_common_args(
-    p: argparse.ArgumentParser, timesteps: int, n_envs: int, eval_every: int, prefix: str
+    p: argparse.ArgumentParser,
+    timesteps: int,
+    n_envs: int,
+    eval_every: int,
+    prefix: str,
+    tasks: list[str] | None = None,
 ) -> None:
-    """The options every training script takes (checked once parsed by :func:`check_args`)."""
+    """The options every training script takes (checked once parsed by :func:`check_args`);
+    ``--task`` among ``tasks`` (default: those without the posterior wrapper, which only this
+    script applies)."""
     from fistd.agents.training import EVAL_EPISODES
 
-    p.add_argument("--task", choices=sorted(TASKS), default="recognition")
+    p.add_argument("--task", choices=tasks or PLAIN_TASKS, default="recognition")
     p.add_argument("--timesteps", type=int, default=timesteps)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--touches", type=int, default=TOUCHES)
@@ -113,7 +127,7 @@ def check_args(p: argparse.ArgumentParser, a: argparse.Namespace) -> None:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_common_args(p, timesteps=1_000_000, n_envs=N_ENVS, eval_every=100_000, prefix="")
+    add_common_args(p, timesteps=1_000_000, n_envs=N_ENVS, eval_every=100_000, prefix="", tasks=sorted(TASKS))
     p.add_argument("--recurrent", action="store_true", help="RecurrentPPO (sb3-contrib) with an LSTM")
     p.add_argument("--learning-rate", type=float, default=LEARNING_RATE, help=f"Adam step ({LEARNING_RATE})")
     p.add_argument("--n-steps", type=int, default=N_STEPS, help=f"steps per env and update ({N_STEPS})")
@@ -180,6 +194,11 @@ def main() -> int:
         from fistd.agents.sides import vec_side_choice
 
         venv = vec_side_choice(venv, a.sides)
+    posterior_weight = POSTERIOR_TASKS.get(a.task, 0.0)
+    if posterior_weight:
+        from fistd.agents.posterior import vec_posterior_reward
+
+        venv = vec_posterior_reward(venv, posterior_weight)
     venv = VecMonitor(venv)
     common = dict(
         n_steps=a.n_steps,
@@ -232,7 +251,14 @@ def main() -> int:
         meta["residual"] = {"tilt": TILT, "aim": AIM}
         meta["hyperparameters"]["log_std_init"] = LOG_STD_RESIDUAL
     run = TrainingRun(
-        model, out, kw, meta, a.eval_every, resumed_from=a.resume, eval_episodes=a.eval_episodes
+        model,
+        out,
+        kw,
+        meta,
+        a.eval_every,
+        resumed_from=a.resume,
+        eval_episodes=a.eval_episodes,
+        posterior_weight=posterior_weight,
     )
     stop_on_sigterm()
     try:

@@ -28,7 +28,7 @@ import sys
 import time
 from pathlib import Path
 
-from train_ppo import CLIP_RANGE, GAE_LAMBDA, GAMMA, LEARNING_RATE, POINT_WIDTH, TASKS, TOUCHES, env_kwargs
+from train_ppo import CLIP_RANGE, GAE_LAMBDA, GAMMA, LEARNING_RATE, PLAIN_TASKS, POINT_WIDTH, TOUCHES, env_kwargs
 
 # -- hyper-parameters -------------------------------------------------------------------------------
 # The MLP on the flattened observation: 128 x 128, then a linear head; PPO's actor and critic
@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         default="mlp",
         help="PPO: RLlib's MLP, or the SB3 agents' set encoder",
     )
-    p.add_argument("--reward", choices=sorted(TASKS), default="recognition", help="train_ppo.py's tasks")
+    p.add_argument("--reward", choices=PLAIN_TASKS, default="recognition", help="train_ppo.py's tasks")
     p.add_argument("--num-env-runners", type=int, default=1, help="Ray actors sampling (0: the driver)")
     p.add_argument("--envs-per-runner", type=int, default=ENVS_PER_RUNNER)
     p.add_argument("--num-learners", type=int, default=0, help="learner actors (0: learn in the driver)")

@@ -215,6 +215,7 @@ def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):
         "train_sac.py",
         "train_ppo.py --residual --probabilities",
         "train_ppo.py --sides 8 --maskable",
+        "train_ppo.py --sides 8 --maskable --task recognition-posterior",
     ],
 )
 def test_training_scripts_run_end_to_end(tmp_path, script):
@@ -296,6 +297,12 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
         for _ in range(6):
             obs, *_ = env.step(pol.act(obs))
         assert obs["sides_used"].sum() == 6
+    if "recognition-posterior" in extra:  # the evaluations scored the posterior, added to the return
+        assert json.loads(stem.with_suffix(".json").read_text())["posterior_weight"] == 1.0
+        assert all(r["eval_top1_posterior"] not in ("", None) for r in curve)
+        assert all(
+            float(r["eval_return"]) >= float(r["eval_top1_posterior"]) - 1 / 24 - 1e-6 for r in curve
+        )
     if "--probabilities" in extra:  # observed in training, so in the episodes the harness evaluates
         assert json.loads(stem.with_suffix(".json").read_text())["env_kwargs"]["observe_probabilities"]
 

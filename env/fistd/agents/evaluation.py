@@ -295,30 +295,13 @@ def _mean_ci(values: Sequence[float]) -> tuple[float | None, float | None]:
 
 
 def _posterior_judge(env):
-    """``(final obs, true id) -> 1.0 / 0.0``: whether :meth:`fistd.Recognizer.hypotheses` on the
-    observed contacts names the true object (0 for a cloud it cannot take: too few points). The
-    same rule for every policy: it reads the final observation only, not how it was gathered."""
-    from fistd.disambiguate import _support, observed_cloud
+    """``(final obs, true id) -> 1.0 / 0.0``: the posterior verdict
+    (:func:`fistd.agents.posterior.posterior_judge`) for ``env``'s classifier and probe. The same
+    rule for every policy: it reads the final observation only, not how it was gathered."""
+    from fistd.agents.posterior import posterior_judge
 
     u = env.unwrapped
-    weights = u._init_kwargs.get("classifier_weights") or _default_weights()
-    rec, _ = _support(str(weights), float(u.probe_radius))
-    radius = float(u.workspace_radius)
-
-    def judge(obs, object_id):
-        try:
-            h = rec.hypotheses(*observed_cloud(obs, radius))
-        except ValueError:
-            return 0.0
-        return float(h.best == object_id)
-
-    return judge
-
-
-def _default_weights():
-    from fistd.recognition import DEFAULT_WEIGHTS
-
-    return DEFAULT_WEIGHTS
+    return posterior_judge(u._init_kwargs.get("classifier_weights"), u.probe_radius, u.workspace_radius)
 
 
 def summary_line(result: Mapping[str, Any]) -> str:

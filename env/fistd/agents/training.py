@@ -48,7 +48,11 @@ class TrainingRun:
     ``<out>-best.zip`` + ``.json`` (the sidecar says at which step and what it scored): PPO's
     return can peak and then fall (docs/agents.md), and the last policy is then not the best one.
     The evaluation seeds (``EVAL_SEED`` on) are not the harness's default held-out seeds, so a
-    policy picked here is still measured on episodes it was not picked on."""
+    policy picked here is still measured on episodes it was not picked on.
+
+    With ``posterior_weight`` (a run trained with :func:`fistd.agents.posterior.vec_posterior_reward`)
+    the evaluation also scores the posterior verdict, and its return adds ``posterior_weight`` ×
+    that verdict, as the training reward does."""
 
     def __init__(
         self,
@@ -59,6 +63,7 @@ class TrainingRun:
         every: int,
         resumed_from: Path | None = None,
         eval_episodes: int = EVAL_EPISODES,
+        posterior_weight: float = 0.0,
     ) -> None:
         self.model = model
         self.out = out
@@ -68,7 +73,10 @@ class TrainingRun:
         self.meta["objects"] = list(env_kwargs["objects"])
         self.every = every
         self.eval_episodes = int(eval_episodes)
+        self.posterior_weight = float(posterior_weight)
         self.meta["eval"] = {"episodes": self.eval_episodes, "seed": EVAL_SEED}
+        if self.posterior_weight:
+            self.meta["posterior_weight"] = self.posterior_weight
         self.best = self.out.with_name(self.out.name + "-best")
         self.best_return = -np.inf
         self.rows: list[dict[str, Any]] = []
@@ -105,7 +113,12 @@ class TrainingRun:
         self.save()
         policy = load_trained(str(self.out.with_suffix(".zip")))
         kw = self.kw
-        r = evaluate(policy, kw["reward"], kw["max_touches"], self.eval_episodes, EVAL_SEED, kw["objects"])
+        w = self.posterior_weight
+        r = evaluate(
+            policy, kw["reward"], kw["max_touches"], self.eval_episodes, EVAL_SEED, kw["objects"], posterior=w > 0
+        )
+        if w:
+            r["mean"]["return"] += w * r["mean"]["top1_posterior"]
         returns = [e["r"] for e in self.model.ep_info_buffer] or [float("nan")]
         row = {
             "env_steps": int(self.model.num_timesteps),
