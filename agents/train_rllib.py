@@ -28,7 +28,16 @@ import sys
 import time
 from pathlib import Path
 
-from train_ppo import CLIP_RANGE, GAE_LAMBDA, GAMMA, LEARNING_RATE, PLAIN_TASKS, POINT_WIDTH, TOUCHES, env_kwargs
+from train_ppo import (
+    CLIP_RANGE,
+    GAE_LAMBDA,
+    GAMMA,
+    LEARNING_RATE,
+    PLAIN_TASKS,
+    POINT_WIDTH,
+    TOUCHES,
+    env_kwargs,
+)
 
 # -- hyper-parameters -------------------------------------------------------------------------------
 # The MLP on the flattened observation: 128 x 128, then a linear head; PPO's actor and critic

@@ -300,9 +300,7 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
     if "recognition-posterior" in extra:  # the evaluations scored the posterior, added to the return
         assert json.loads(stem.with_suffix(".json").read_text())["posterior_weight"] == 1.0
         assert all(r["eval_top1_posterior"] not in ("", None) for r in curve)
-        assert all(
-            float(r["eval_return"]) >= float(r["eval_top1_posterior"]) - 1 / 24 - 1e-6 for r in curve
-        )
+        assert all(float(r["eval_return"]) >= float(r["eval_top1_posterior"]) - 1 / 24 - 1e-6 for r in curve)
     if "--probabilities" in extra:  # observed in training, so in the episodes the harness evaluates
         assert json.loads(stem.with_suffix(".json").read_text())["env_kwargs"]["observe_probabilities"]
 
@@ -325,7 +323,8 @@ def test_a_run_keeps_its_best_evaluation_and_a_resumed_run_only_replaces_it_with
     scores = iter([0.2, 0.5, 0.3, 0.4, 0.6])
     monkeypatch.setattr(training, "load_trained", lambda path: None)
 
-    def fake_evaluate(*args):
+    def fake_evaluate(*args, posterior=False):
+        assert not posterior  # no posterior_weight: the verdict is not scored
         mean = dict.fromkeys(METRICS, None) | {"return": next(scores), "top1": 0.5}
         return {"mean": mean, "policy": "p", "episodes": 1, "touches": 1}
 
@@ -347,3 +346,41 @@ def test_a_run_keeps_its_best_evaluation_and_a_resumed_run_only_replaces_it_with
         again.evaluate()
         kept = json.loads((tmp_path / "run-best.json").read_text())["best"]["env_steps"]
         assert kept == (20 if step == 40 else 50)
+
+
+def test_a_posterior_run_picks_its_best_by_the_return_plus_the_weighted_verdict(tmp_path, monkeypatch):
+    """With ``posterior_weight`` the evaluation scores the posterior and adds it to the return, as
+    the training reward does; the pick then differs from the env's return alone."""
+    import fistd.agents.training as training
+    from fistd.agents.evaluation import METRICS
+
+    class Model:
+        num_timesteps = 0
+        ep_info_buffer: list = []
+        logger = type("Logger", (), {"record": lambda *a: None})()
+
+        def save(self, path):
+            Path(path).write_bytes(f"policy at {self.num_timesteps}".encode())
+
+    # (env return, posterior verdict): by return alone step 10 is best; with 0.5 x verdict, step 20
+    scores = iter([(0.9, 0.2), (0.7, 0.8), (0.6, 0.9)])
+    monkeypatch.setattr(training, "load_trained", lambda path: None)
+
+    def fake_evaluate(*args, posterior=False):
+        assert posterior
+        ret, verdict = next(scores)
+        mean = dict.fromkeys(METRICS, None) | {"return": ret, "top1_posterior": verdict}
+        return {"mean": mean, "policy": "p", "episodes": 1, "touches": 1}
+
+    monkeypatch.setattr(training, "evaluate", fake_evaluate)
+    monkeypatch.setattr(training, "summary_line", lambda r: "")
+    kw = {"reward": {"recognition": 1.0}, "max_touches": 1, "objects": ["025_mug"]}
+    model, out = Model(), tmp_path / "run"
+    run = training.TrainingRun(model, out, kw, {}, every=1, posterior_weight=0.5)
+    for step in (10, 20, 30):
+        model.num_timesteps = step
+        run.evaluate()
+    best = json.loads((tmp_path / "run-best.json").read_text())
+    assert best["best"]["env_steps"] == 20 and best["best"]["eval_return"] == pytest.approx(1.1)
+    assert best["posterior_weight"] == 0.5
+    assert [r["eval_return"] for r in run.rows] == pytest.approx([1.0, 1.1, 1.05])

@@ -52,3 +52,24 @@ def test_only_fistd_envs_can_be_wrapped():
 
     with pytest.raises(TypeError, match="TactileExplore"):
         vec_posterior_reward(DummyVecEnv([lambda: gym.make("CartPole-v1")]))
+
+
+def test_it_wraps_sb3s_make_vec_env_too():
+    # SB3's own helper (DummyVecEnv of gym.make envs, Monitor-wrapped): the same bonus, read
+    # through get_attr and the infos SB3 fills in.
+    from stable_baselines3.common.env_util import make_vec_env
+
+    kw = dict(KW, objects=OBJECTS[:2], max_touches=6, n_max=6)
+    bare = make_vec_env("fistd/TactileExplore-v0", n_envs=2, seed=3, env_kwargs=kw)
+    wrapped = vec_posterior_reward(make_vec_env("fistd/TactileExplore-v0", n_envs=2, seed=3, env_kwargs=kw))
+    bare.reset(), wrapped.reset()
+    acts = side_actions(8)
+    ended = 0
+    for step in range(6):
+        a = acts[[step, 7 - step]]
+        _, rb, _, _ = bare.step(a)
+        _, r, d, infos = wrapped.step(a)
+        bonus = [infos[i].get("correct_posterior", 0.0) for i in range(2)]
+        np.testing.assert_allclose(r - rb, bonus, atol=1e-6)
+        ended += int(d.sum())
+    assert ended == 2 and all("correct_posterior" in i for i in infos)

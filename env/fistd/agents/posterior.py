@@ -14,6 +14,7 @@ finished episode's observation (its contacts and normals), as the harness does.
 from __future__ import annotations
 
 from collections.abc import Callable
+
 import numpy as np
 
 __all__ = ["posterior_judge", "vec_posterior_reward"]
@@ -49,7 +50,9 @@ def vec_posterior_reward(venv, weight: float = 1.0):
     if not (isinstance(weight, int | float) and np.isfinite(weight) and weight > 0):
         raise ValueError(f"weight must be a positive number, got {weight!r}")
     try:
-        kwargs, probe, radius = (venv.get_attr(k)[0] for k in ("_init_kwargs", "probe_radius", "workspace_radius"))
+        kwargs, probe, radius = (
+            venv.get_attr(k)[0] for k in ("_init_kwargs", "probe_radius", "workspace_radius")
+        )
     except AttributeError as e:
         raise TypeError("vec_posterior_reward wraps a VecEnv of fistd/TactileExplore-v0 envs") from e
     judge = posterior_judge(kwargs.get("classifier_weights"), probe, radius)
@@ -74,4 +77,3 @@ def vec_posterior_reward(venv, weight: float = 1.0):
             return obs, rewards, dones, infos
 
     return VecPosteriorReward(venv)
-

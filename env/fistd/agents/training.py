@@ -115,7 +115,13 @@ class TrainingRun:
         kw = self.kw
         w = self.posterior_weight
         r = evaluate(
-            policy, kw["reward"], kw["max_touches"], self.eval_episodes, EVAL_SEED, kw["objects"], posterior=w > 0
+            policy,
+            kw["reward"],
+            kw["max_touches"],
+            self.eval_episodes,
+            EVAL_SEED,
+            kw["objects"],
+            posterior=w > 0,
         )
         if w:
             r["mean"]["return"] += w * r["mean"]["top1_posterior"]
