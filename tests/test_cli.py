@@ -26,6 +26,42 @@ def test_demo_runs_any_scripted_policy(capsys):
     assert contacts("--policy", "strokes") >= 0  # the move primitive, set up by the demo
 
 
+def test_demo_runs_a_shipped_trained_agent_as_the_harness_does(capsys):
+    """``--policy trained:<name>``: the checkpoint's budget, observations and side wrapper; the
+    same episode stepped here by hand gives the same contacts and the same classifier verdict."""
+    pytest.importorskip("sb3_contrib")
+    import gymnasium as gym
+    from fistd.agents.evaluation import load_trained
+
+    assert main(["demo", "--quiet", "--policy", "trained:recognition-sides", "--object", "011_banana"]) == 0
+    out = capsys.readouterr().out
+    assert "16 touches of the trained:recognition-sides policy" in out  # its training budget
+    pol = load_trained("trained:recognition-sides")
+    kw = {k: v for k, v in pol.env_kwargs.items() if k not in ("reward", "objects")}
+    env = pol.wrap(
+        gym.make("fistd/TactileExplore-v0", object_id="011_banana", reward={"recognition": 0.0}, **kw)
+    )
+    obs, _ = env.reset(seed=0)
+    pol.reset()
+    for _ in range(16):
+        obs, _, _, _, info = env.step(pol.act(obs))
+    assert obs["sides_used"].sum() == 16  # masked: 16 distinct sides
+    assert f"; {info['n_contacts']} contacts" in out
+    assert f"the classifier's top guess: {info['top5'][0][0]} (p = {info['top5'][0][1]:.3f})" in out
+    assert main(["demo", "--quiet", "--policy", "trained:recognition-sides", "--pokes", "4"]) == 0
+    assert "4 touches of the trained" in capsys.readouterr().out
+
+
+def test_demo_refuses_an_unknown_policy_or_checkpoint_naming_the_valid_ones(capsys):
+    assert main(["demo", "--policy", "trained:nope"]) == 2
+    err = capsys.readouterr().err
+    assert "no checkpoint at" in err and "shipped: " in err and "recognition-sides" in err
+    with pytest.raises(SystemExit):
+        main(["demo", "--policy", "sprad"])
+    err = capsys.readouterr().err
+    assert "unknown policy 'sprad'" in err and "press" in err and "trained:<name>" in err
+
+
 def test_objects_lists_all_78_with_masses(capsys):
     assert main(["objects"]) == 0
     out = capsys.readouterr().out
@@ -64,7 +100,7 @@ def test_help_reads_cleanly():
     r = run_cli("--help")
     assert r.returncode == 0 and "recognition-curve" in r.stdout and "``" not in r.stdout
     r = run_cli("demo", "--help")
-    assert "(default: 30)" in r.stdout and "--save" in r.stdout
+    assert "(default: 30;" in r.stdout and "--save" in r.stdout
 
 
 def test_a_missing_extra_is_named(monkeypatch, capsys):

@@ -42,22 +42,41 @@ def _demo(args: argparse.Namespace) -> int:
             f"--save takes a .png (last frame), .gif or .mp4 (every touch), .glb (the 3-D scene) or "
             f".ply (the cloud) path, got {args.save}"
         )
-    policy = make_policy(args.policy, args.pokes, seed=args.seed)
+    from fistd.recognition.recognizer import SUPPORT_SET
+
+    trained = _is_trained(args.policy)
+    wrap, obs_kwargs = None, {}
+    if trained:  # a checkpoint: observed as in training, stepped through its wrapper
+        from fistd.agents.evaluation import load_trained
+
+        loaded = load_trained(args.policy, deterministic=True, seed=args.seed)
+        loaded.reset()
+        policy, wrap = loaded.act, loaded.wrap
+        obs_kwargs = {k: v for k, v in loaded.env_kwargs.items() if k in TRAINED_OBSERVATION_KWARGS}
+        pokes = getattr(args, "pokes", None) or int(loaded.env_kwargs.get("max_touches", DEMO_POKES))
+    else:
+        pokes = getattr(args, "pokes", None) or DEMO_POKES
+        policy = make_policy(args.policy, pokes, seed=args.seed)
+    args.pokes = pokes
     env = gym.make(
         "fistd/TactileExplore-v0",
         object_id=args.object,
-        max_touches=args.pokes,
+        max_touches=pokes,
         action_mode="move" if getattr(policy, "action_mode", None) == "move" else "poke",
         table=args.table or args.movable,
         movable=args.movable,
+        # a support-set object: the classifier's verdict is reported too (weight 0: no reward)
+        reward={"coverage": 1.0, "recognition": 0.0} if args.object in SUPPORT_SET else "coverage",
         render_mode="rgb_array" if save is not None else None,
         render_options={"orbit_per_touch": 0.08}
         if save is not None and save.suffix.lower() != ".png"
         else None,
+        **obs_kwargs,
     ).unwrapped
     if hasattr(policy, "bind"):  # a policy that needs the env's radii
         policy.bind(env)
-    obs, info = env.reset(seed=args.seed)
+    stepper = wrap(env) if wrap is not None else env
+    obs, info = stepper.reset(seed=args.seed)
     pose = info["object_pose"]
     print(
         f"object {info['object_id']} at x,y,z = {np.round(pose[:3], 4)} m, "
@@ -76,7 +95,10 @@ def _demo(args: argparse.Namespace) -> int:
     frames = []
     for _ in tqdm(range(args.pokes), desc="touching", unit="touch", disable=args.quiet):
         before = info["n_contacts"]
-        obs, reward, terminated, truncated, info = step_policy(env, policy, obs)
+        if trained:
+            obs, reward, terminated, truncated, info = stepper.step(policy(obs))
+        else:
+            obs, reward, terminated, truncated, info = step_policy(env, policy, obs)
         total += reward
         touched += info["n_contacts"] > before
         if save is not None and save.suffix.lower() != ".png":
@@ -107,10 +129,40 @@ def _demo(args: argparse.Namespace) -> int:
         f"coverage reached: {info['coverage']:.1%} of the surface within 1 cm of a contact "
         f"(summed reward {total:.4f})"
     )
+    if "top5" in info:
+        guess, p = info["top5"][0]
+        verdict = "right" if info["correct"] else f"wrong; p({info['object_id']}) = {info['confidence']:.3f}"
+        print(f"the classifier's top guess: {guess} (p = {p:.3f}), {verdict}")
     if args.movable:
         print(f"the object's centre moved {1000 * info['object_displacement']:.1f} mm")
     print(f"{args.pokes / dt:.0f} touches/s")
     return 0
+
+
+#: Touches of a demo when ``--pokes`` is not given (a trained policy: its training budget).
+DEMO_POKES = 30
+#: The env arguments a checkpoint's observations depend on; the demo builds its env with them.
+TRAINED_OBSERVATION_KWARGS = (
+    "n_max",
+    "observe_variance",
+    "variance_grid",
+    "observe_probabilities",
+    "action_mode",
+)
+
+
+def _is_trained(policy: str) -> bool:
+    return policy.startswith("trained:") or policy.endswith(".zip")
+
+
+def _demo_policy(text: str) -> str:
+    """An argparse type: a scripted policy's name, ``trained:<name>`` or a checkpoint ``.zip``."""
+    if text in POLICIES or _is_trained(text):
+        return text
+    raise argparse.ArgumentTypeError(
+        f"unknown policy {text!r}; valid: {', '.join(POLICIES)}, trained:<name> (a shipped "
+        "checkpoint, agents/checkpoints) or a checkpoint's .zip path"
+    )
 
 
 #: Optional packages and the extra that installs each (pyproject.toml).
@@ -182,18 +234,26 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(run=_objects)
     p = sub.add_parser(
         "demo",
-        help="a scripted exploration of a YCB object (spread pokes by default)",
+        help="an exploration of a YCB object by a scripted policy (spread pokes by default) or an agent",
         description="Touches a YCB object with a scripted policy (by default pokes from evenly spread "
-        "sides) and reports what was sensed.",
+        "sides) or a trained agent, and reports what was sensed and, on a support-set object, the "
+        "classifier's verdict.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--object", default="025_mug", help="YCB id (see 'fistd objects')")
-    p.add_argument("--pokes", type=_int_at_least("--pokes", 1), default=30, help="number of touches")
+    p.add_argument(
+        "--pokes",
+        type=_int_at_least("--pokes", 1),
+        default=argparse.SUPPRESS,  # absent: DEMO_POKES, or a trained policy's own budget
+        help=f"number of touches (default: {DEMO_POKES}; a trained policy's: its training budget)",
+    )
     p.add_argument(
         "--policy",
-        choices=POLICIES,
+        type=_demo_policy,
         default="spread",
-        help="the scripted policy (fistd.policies): spread pokes, press (human-like), strokes, ...",
+        help="a scripted policy of fistd.policies (" + ", ".join(POLICIES) + "), or a trained agent: "
+        "trained:<name> (the shipped agents/checkpoints: recognition-sides, recognition, grasp) or "
+        "a checkpoint .zip (needs fistd[train])",
     )
     p.add_argument(
         "--seed", type=_int_at_least("--seed", 0), default=0, help="seed of the pose and the poke order"
