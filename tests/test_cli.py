@@ -52,6 +52,35 @@ def test_demo_runs_a_shipped_trained_agent_as_the_harness_does(capsys):
     assert "4 touches of the trained" in capsys.readouterr().out
 
 
+def test_demo_runs_a_move_mode_checkpoint_in_move_mode(tmp_path, capsys, monkeypatch):
+    # the sidecar's action_mode decides the demo env's mode (a stroke agent's zip)
+    pytest.importorskip("stable_baselines3")
+    import json
+
+    import gymnasium as gym
+    from fistd.agents.extractor import TactileCloudExtractor
+    from stable_baselines3 import PPO
+
+    kw = dict(max_touches=5, n_max=32, observe_variance=False, action_mode="move")
+    env = gym.make("fistd/TactileExplore-v0", object_id="025_mug", **kw)
+    model = PPO(
+        "MultiInputPolicy",
+        env,
+        n_steps=32,
+        batch_size=16,
+        device="cpu",
+        policy_kwargs=dict(features_extractor_class=TactileCloudExtractor),
+    )
+    model.save(tmp_path / "mover.zip")
+    (tmp_path / "mover.json").write_text(json.dumps({"algo": "PPO", "env_kwargs": kw}))
+    made = []
+    real_make = gym.make
+    monkeypatch.setattr(gym, "make", lambda *a, **k: made.append(k) or real_make(*a, **k))
+    assert main(["demo", "--quiet", "--policy", str(tmp_path / "mover.zip")]) == 0
+    assert made[-1]["action_mode"] == "move" and made[-1]["n_max"] == 32
+    assert "5 touches of the" in capsys.readouterr().out
+
+
 def test_demo_refuses_an_unknown_policy_or_checkpoint_naming_the_valid_ones(capsys):
     assert main(["demo", "--policy", "trained:nope"]) == 2
     err = capsys.readouterr().err

@@ -58,11 +58,12 @@ def _demo(args: argparse.Namespace) -> int:
         pokes = getattr(args, "pokes", None) or DEMO_POKES
         policy = make_policy(args.policy, pokes, seed=args.seed)
     args.pokes = pokes
+    mode = obs_kwargs.pop("action_mode", None) or getattr(policy, "action_mode", None)
     env = gym.make(
         "fistd/TactileExplore-v0",
         object_id=args.object,
         max_touches=pokes,
-        action_mode="move" if getattr(policy, "action_mode", None) == "move" else "poke",
+        action_mode="move" if mode == "move" else "poke",
         table=args.table or args.movable,
         movable=args.movable,
         # a support-set object: the classifier's verdict is reported too (weight 0: no reward)
@@ -131,7 +132,12 @@ def _demo(args: argparse.Namespace) -> int:
     )
     if "top5" in info:
         guess, p = info["top5"][0]
-        verdict = "right" if info["correct"] else f"wrong; p({info['object_id']}) = {info['confidence']:.3f}"
+        if info["correct"]:
+            verdict = "right"
+        elif guess == info["object_id"]:  # the env counts only a strict maximum as right
+            verdict = "tied with another class, so not counted right"
+        else:
+            verdict = f"wrong; p({info['object_id']}) = {info['confidence']:.3f}"
         print(f"the classifier's top guess: {guess} (p = {p:.3f}), {verdict}")
     if args.movable:
         print(f"the object's centre moved {1000 * info['object_displacement']:.1f} mm")
