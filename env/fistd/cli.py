@@ -32,7 +32,7 @@ def _demo(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     import fistd  # noqa: F401  (registers the env)
-    from fistd.policies import make_policy, step_policy
+    from fistd.policies import step_policy
 
     suffix = args.save.suffix.lower() if args.save is not None else None
     save = args.save if suffix in (".png", ".gif", ".mp4") else None  # a picture
@@ -42,28 +42,21 @@ def _demo(args: argparse.Namespace) -> int:
             f"--save takes a .png (last frame), .gif or .mp4 (every touch), .glb (the 3-D scene) or "
             f".ply (the cloud) path, got {args.save}"
         )
+    from fistd.agents.evaluation import load_policy
     from fistd.recognition.recognizer import SUPPORT_SET
 
-    trained = _is_trained(args.policy)
-    wrap, obs_kwargs = None, {}
-    if trained:  # a checkpoint: observed as in training, stepped through its wrapper
-        from fistd.agents.evaluation import load_trained
-
-        loaded = load_trained(args.policy, deterministic=True, seed=args.seed)
-        loaded.reset()
-        policy, wrap = loaded.act, loaded.wrap
-        obs_kwargs = {k: v for k, v in loaded.env_kwargs.items() if k in TRAINED_OBSERVATION_KWARGS}
-        pokes = getattr(args, "pokes", None) or int(loaded.env_kwargs.get("max_touches", DEMO_POKES))
-    else:
-        pokes = getattr(args, "pokes", None) or DEMO_POKES
-        policy = make_policy(args.policy, pokes, seed=args.seed)
-    args.pokes = pokes
-    mode = obs_kwargs.pop("action_mode", None) or getattr(policy, "action_mode", None)
+    # The harness's loader: a scripted policy, or a checkpoint with the env arguments it was
+    # trained with and the wrapper it acts through.
+    loaded = load_policy(args.policy, getattr(args, "pokes", None) or DEMO_POKES, args.seed)
+    loaded.reset()
+    pokes = getattr(args, "pokes", None) or int(loaded.env_kwargs.get("max_touches", DEMO_POKES))
+    policy_kwargs = {k: v for k, v in loaded.env_kwargs.items() if k in POLICY_ENV_KWARGS}
+    mode = policy_kwargs.pop("action_mode", None) or getattr(loaded.act, "action_mode", None)
     env = gym.make(
         "fistd/TactileExplore-v0",
         object_id=args.object,
         max_touches=pokes,
-        action_mode="move" if mode == "move" else "poke",
+        action_mode="move" if mode == "move" else "poke",  # a mixed policy steps with step_as
         table=args.table or args.movable,
         movable=args.movable,
         # a support-set object: the classifier's verdict is reported too (weight 0: no reward)
@@ -72,11 +65,11 @@ def _demo(args: argparse.Namespace) -> int:
         render_options={"orbit_per_touch": 0.08}
         if save is not None and save.suffix.lower() != ".png"
         else None,
-        **obs_kwargs,
+        **policy_kwargs,
     ).unwrapped
-    if hasattr(policy, "bind"):  # a policy that needs the env's radii
-        policy.bind(env)
-    stepper = wrap(env) if wrap is not None else env
+    if loaded.bind is not None:  # a policy that needs the env's radii
+        loaded.bind(env)
+    stepper = loaded.wrap(env) if loaded.wrap is not None else env
     obs, info = stepper.reset(seed=args.seed)
     pose = info["object_pose"]
     print(
@@ -84,7 +77,7 @@ def _demo(args: argparse.Namespace) -> int:
         f"quaternion (x,y,z,w) = {np.round(pose[3:], 3)}"
     )
     print(
-        f"workspace radius {env.workspace_radius:.3f} m, probe radius 5 mm, {args.pokes} touches of "
+        f"workspace radius {env.workspace_radius:.3f} m, probe radius 5 mm, {pokes} touches of "
         f"the {args.policy} policy"
     )
     if "table_height" in info:
@@ -94,12 +87,9 @@ def _demo(args: argparse.Namespace) -> int:
     total = 0.0
     touched = 0
     frames = []
-    for _ in tqdm(range(args.pokes), desc="touching", unit="touch", disable=args.quiet):
+    for _ in tqdm(range(pokes), desc="touching", unit="touch", disable=args.quiet):
         before = info["n_contacts"]
-        if trained:
-            obs, reward, terminated, truncated, info = stepper.step(policy(obs))
-        else:
-            obs, reward, terminated, truncated, info = step_policy(env, policy, obs)
+        obs, reward, terminated, truncated, info = step_policy(stepper, loaded.act, obs)
         total += reward
         touched += info["n_contacts"] > before
         if save is not None and save.suffix.lower() != ".png":
@@ -120,7 +110,7 @@ def _demo(args: argparse.Namespace) -> int:
     cloud = env.tactile_cloud()
     pts = cloud["points"]
     print(
-        f"{touched} of {args.pokes} touches met the object; "
+        f"{touched} of {pokes} touches met the object; "
         f"{len(pts)} contacts, {len(cloud['free'])} free-space points"
     )
     if len(pts):
@@ -141,14 +131,15 @@ def _demo(args: argparse.Namespace) -> int:
         print(f"the classifier's top guess: {guess} (p = {p:.3f}), {verdict}")
     if args.movable:
         print(f"the object's centre moved {1000 * info['object_displacement']:.1f} mm")
-    print(f"{args.pokes / dt:.0f} touches/s")
+    print(f"{pokes / dt:.0f} touches/s")
     return 0
 
 
 #: Touches of a demo when ``--pokes`` is not given (a trained policy: its training budget).
 DEMO_POKES = 30
-#: The env arguments a checkpoint's observations depend on; the demo builds its env with them.
-TRAINED_OBSERVATION_KWARGS = (
+#: The env arguments a policy's observations and actions depend on (a checkpoint's sidecar, or
+#: what a scripted policy needs); the demo builds its env with them.
+POLICY_ENV_KWARGS = (
     "n_max",
     "observe_variance",
     "variance_grid",
