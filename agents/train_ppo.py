@@ -7,7 +7,9 @@
 
 --residual trains corrections to SpreadPokes' schedule instead of whole pokes (residual policy
 learning, fistd.agents.residual: a zero action is a spread episode; docs/agents.md has what it
-reached). --sides N makes each poke a choice of one of N evenly spread sides (fistd.agents.sides);
+reached). --aim keeps SpreadPokes' sides and learns where to aim each poke, the workspace centre
+or the contacts' centroid (fistd.agents.aim). --sides N makes each poke a choice of one of N
+evenly spread sides (fistd.agents.sides);
 --maskable (with --sides) trains sb3-contrib's MaskablePPO, which never picks a side already poked.
 
 Tasks (the reward, and what an episode is):
@@ -139,6 +141,12 @@ def main() -> int:
         help="act as corrections to SpreadPokes' schedule (residual policy learning, fistd.agents.residual)",
     )
     p.add_argument(
+        "--aim",
+        action="store_true",
+        help="keep SpreadPokes' sides and choose each poke's aim: the centre or the contacts' "
+        "centroid (Discrete(2), fistd.agents.aim)",
+    )
+    p.add_argument(
         "--sides",
         type=int,
         default=None,
@@ -164,6 +172,8 @@ def main() -> int:
         p.error("--ent-coef must be >= 0")
     if a.sides is not None and (a.residual or a.sides < 2):
         p.error("--sides needs N >= 2 and cannot be combined with --residual")
+    if a.aim and (a.residual or a.sides is not None):
+        p.error("--aim chooses the aim of spread pokes: it cannot be combined with --residual or --sides")
     if a.maskable and (a.sides is None or a.recurrent):
         p.error("--maskable masks sides: it needs --sides and cannot be combined with --recurrent")
     if a.side_scorer and not a.maskable:
@@ -190,6 +200,10 @@ def main() -> int:
 
         venv = vec_spread_residual(venv, seed=a.seed)
         policy_kwargs["log_std_init"] = LOG_STD_RESIDUAL
+    if a.aim:
+        from fistd.agents.aim import vec_spread_aim
+
+        venv = vec_spread_aim(venv, seed=a.seed)
     if a.sides is not None:
         from fistd.agents.sides import vec_side_choice
 
@@ -247,6 +261,8 @@ def main() -> int:
     if a.side_scorer:
         meta["hyperparameters"]["net_arch"] = SIDE_SCORER_ARCH
         meta["side_scorer"] = True
+    if a.aim:
+        meta["aim"] = {"aims": ["centre", "contacts"]}
     if a.residual:
         meta["residual"] = {"tilt": TILT, "aim": AIM}
         meta["hyperparameters"]["log_std_init"] = LOG_STD_RESIDUAL

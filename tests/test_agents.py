@@ -214,6 +214,7 @@ def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):
         "train_ppo.py",
         "train_sac.py",
         "train_ppo.py --residual --probabilities",
+        "train_ppo.py --aim",
         "train_ppo.py --sides 8 --maskable",
         "train_ppo.py --sides 8 --maskable --task recognition-posterior",
     ],
@@ -285,6 +286,15 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
     top = max(curve, key=lambda r: float(r["eval_return"]))  # the first of equal ones, as kept
     assert (best["eval_return"], best["env_steps"]) == (float(top["eval_return"]), int(top["env_steps"]))
     assert stem.with_name("agent-best.zip").is_file()
+    if "--aim" in extra:  # the harness aims spread pokes through the same wrapper
+        import gymnasium as gym
+        from fistd.agents.evaluation import load_trained
+
+        assert json.loads(stem.with_suffix(".json").read_text())["aim"] == {"aims": ["centre", "contacts"]}
+        pol = load_trained(str(stem.with_name("agent-best.zip")))
+        env = pol.wrap(gym.make("fistd/TactileExplore-v0", **pol.env_kwargs))
+        obs, _ = env.reset(seed=3)
+        assert pol.act(obs) in (0, 1) and obs["plan"].shape == (3,)
     if "--sides" in extra:  # the harness acts through the same side-choice wrapper
         assert json.loads(stem.with_suffix(".json").read_text())["sides"] == {"n_sides": 8}
     if "--maskable" in extra:  # and masks the sides already poked: 6 touches, 6 distinct sides

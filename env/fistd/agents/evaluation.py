@@ -140,6 +140,12 @@ def load_trained(spec: str, deterministic: bool = True, seed: int = 0) -> Loaded
         def wrap(env):
             return SpreadResidual(env, **scales)
 
+    if "aim" in meta:  # trained with train_ppo.py --aim: aims spread pokes, on spread's own sides
+        from fistd.agents.aim import SpreadAim
+
+        def wrap(env):
+            return SpreadAim(env, schedule_seed=seed)
+
     if "sides" in meta:  # trained with train_ppo.py --sides N: picks one of N sides per poke
         from fistd.agents.sides import SideChoice
 

@@ -1,0 +1,204 @@
+"""Spread pokes with a learnt aim: the agent keeps ``SpreadPokes``' schedule of approach sides and
+decides, poke by poke, where to aim.
+
+Each episode draws the schedule ``SpreadPokes`` uses (``max_touches`` evenly spread sides, turned
+by a random rotation and shuffled). The action is ``Discrete(2)``:
+
+- ``0`` (:data:`CENTRE`): the next scheduled side through the workspace centre — exactly
+  ``SpreadPokes``' poke, so an agent that always picks it is a spread episode;
+- ``1`` (:data:`CONTACTS`): the same side, its line through the centroid of the contacts sensed
+  so far (through the centre while there are none).
+
+Why this choice: grasps planned on raw contacts need 10 of them (``fistd.grasp``), and pokes
+through the centre miss thin objects lying off it (the spoon and the knife lose half their grasps
+that way, docs/agents.md), while for most objects aiming at the contacts moves the cloud away from
+the even cover the classifier and the planner do best on. When to aim where depends on what has
+been sensed — the contact count and the touches left, both observed — which is what the policy
+learns. The observation gains ``"plan"``, the next scheduled side (zeros once the budget is
+spent), as in ``fistd.agents.residual``.
+
+    env = SpreadAim(gym.make("fistd/TactileExplore-v0", max_touches=16))
+    venv = vec_spread_aim(make_sb3_vec_env(16, seed=0, max_touches=16), seed=0)
+
+With ``schedule_seed`` the wrapper draws its schedules from one stream across episodes, exactly as
+``SpreadPokes(max_touches, seed=schedule_seed)`` does, so the evaluation harness pairs an aim agent
+with spread pokes on the same sides (``fistd.agents.evaluation.load_trained``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from fistd.policies import poke_action, poke_through, spread_sides
+
+__all__ = ["AIMS", "CENTRE", "CONTACTS", "AimSchedule", "SpreadAim", "aimed_poke", "vec_spread_aim"]
+
+#: The two aims, by action index.
+CENTRE, CONTACTS = 0, 1
+AIMS = ("centre", "contacts")
+#: Largest aim offset (workspace units): the env's aim disc (``fistd.policies.poke_through``).
+MAX_OFFSET = 0.8
+#: Mixed into a reset seed so the schedule's stream differs from the env's own.
+_SCHEDULE_STREAM = 0xA1A1
+
+
+def aimed_poke(side: np.ndarray, obs: dict[str, np.ndarray], aim: int) -> np.ndarray:
+    """The poke action from ``side`` with ``aim`` (:data:`CENTRE` or :data:`CONTACTS`, read from
+    ``obs``'s masked contacts, workspace units); the offset across the side is capped at
+    :data:`MAX_OFFSET`."""
+    if aim == CENTRE:
+        return poke_action(side)
+    m = np.asarray(obs["mask"]) > 0.5
+    if not m.any():
+        return poke_action(side)
+    target = np.asarray(obs["points"], np.float64)[m].mean(axis=0)
+    off = target - (target @ side) * side
+    n = float(np.linalg.norm(off))
+    return poke_through(side, off * (MAX_OFFSET / n) if n > MAX_OFFSET else off)
+
+
+def _aim(action: Any) -> int:
+    a = np.asarray(action).reshape(-1)
+    if a.size != 1 or not np.isfinite(x := float(a[0])) or x not in (CENTRE, CONTACTS):
+        raise ValueError(f"an aim action is {CENTRE} (centre) or {CONTACTS} (contacts), got {action!r}")
+    return int(x)
+
+
+class AimSchedule:
+    """One episode's spread schedule and the decoding of aim actions onto it."""
+
+    def __init__(self, n: int) -> None:
+        if n < 1:
+            raise ValueError(f"the touch budget must be at least 1, got {n}")
+        self.n = int(n)
+        self.dirs = spread_sides(self.n, np.random.default_rng(_SCHEDULE_STREAM))
+        self.i = 0
+
+    def start(self, rng: np.random.Generator) -> None:
+        """A new episode: the schedule ``SpreadPokes.reset`` would draw from ``rng``."""
+        self.dirs = spread_sides(self.n, rng)
+        self.i = 0
+
+    def plan(self) -> np.ndarray:
+        """The next scheduled approach side (unit vector), zeros when the schedule is spent."""
+        if self.i >= self.n:
+            return np.zeros(3, np.float32)
+        return self.dirs[self.i].astype(np.float32)
+
+    def decode(self, action: Any, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The env action of the next poke with the aim ``action``, given the observation it is
+        chosen on; advances the schedule (past the budget the schedule wraps round, as
+        ``SpreadPokes`` does)."""
+        aim = _aim(action)
+        side = self.dirs[self.i % self.n]
+        self.i += 1
+        return aimed_poke(side, obs, aim)
+
+
+def _with_plan_space(space: spaces.Dict) -> spaces.Dict:
+    if "plan" in space.spaces:
+        raise ValueError("the observation already has a 'plan' key; wrap the env once")
+    return spaces.Dict(dict(space.spaces) | {"plan": spaces.Box(-1.0, 1.0, (3,), np.float32)})
+
+
+def _check_poke_mode(mode: str, who: str) -> None:
+    if mode != "poke":
+        raise ValueError(f"{who} aims pokes: the env needs action_mode='poke', got {mode!r}")
+
+
+class SpreadAim(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """A ``fistd/TactileExplore-v0`` env (pokes) whose action is the aim of the next spread poke
+    (module doc).
+
+    Without ``schedule_seed`` the schedule of an episode is seeded by ``reset(seed=...)`` (its own
+    stream, not the env's), so an episode is deterministic per seed, and ``reset()`` without a
+    seed continues the stream. With it, every reset draws the next schedule of one stream seeded
+    ``schedule_seed``, the sequence ``SpreadPokes(max_touches, seed=schedule_seed)`` draws.
+    """
+
+    def __init__(self, env: gym.Env, schedule_seed: int | None = None) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, schedule_seed=schedule_seed)
+        gym.Wrapper.__init__(self, env)
+        _check_poke_mode(getattr(env.unwrapped, "action_mode", "poke"), "SpreadAim")
+        self.schedule = AimSchedule(int(env.unwrapped.max_touches))
+        self.action_space = spaces.Discrete(2)
+        self.observation_space = _with_plan_space(env.observation_space)
+        self._fixed_stream = schedule_seed is not None
+        self._rng = np.random.default_rng(schedule_seed if self._fixed_stream else _SCHEDULE_STREAM)
+        if self._fixed_stream:  # SpreadPokes draws one schedule in its constructor
+            spread_sides(self.schedule.n, self._rng)
+        self._obs: dict[str, np.ndarray] | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None and not self._fixed_stream:
+            self._rng = np.random.default_rng([seed, _SCHEDULE_STREAM])
+        self.schedule.start(self._rng)
+        self._obs = obs
+        return obs | {"plan": self.schedule.plan()}, info
+
+    def step(self, action):
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        obs, r, term, trunc, info = self.env.step(self.schedule.decode(action, self._obs))
+        self._obs = obs
+        return obs | {"plan": self.schedule.plan()}, r, term, trunc, info
+
+
+def vec_spread_aim(venv, seed: int = 0):
+    """The SB3 ``VecEnv`` ``venv`` (pokes) with aim actions; slot ``i``'s schedules come from the
+    stream ``(seed, i)``. Terminal observations in the infos get a zero plan, so the value
+    bootstrap of a truncated episode sees the same keys."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class VecSpreadAim(VecEnvWrapper):
+        def __init__(self) -> None:
+            _check_poke_mode(venv.get_attr("action_mode")[0], "vec_spread_aim")
+            super().__init__(
+                venv,
+                observation_space=_with_plan_space(venv.observation_space),
+                action_space=spaces.Discrete(2),
+            )
+            n = int(venv.get_attr("max_touches")[0])
+            self.schedules = [AimSchedule(n) for _ in range(venv.num_envs)]
+            self.rngs = [np.random.default_rng([seed, i, _SCHEDULE_STREAM]) for i in range(venv.num_envs)]
+            self.obs: dict[str, np.ndarray] | None = None
+
+        def _plans(self) -> np.ndarray:
+            return np.stack([s.plan() for s in self.schedules])
+
+        def reset(self):
+            self.obs = self.venv.reset()
+            for s, rng in zip(self.schedules, self.rngs, strict=True):
+                s.start(rng)
+            return self.obs | {"plan": self._plans()}
+
+        def step_async(self, actions: np.ndarray) -> None:
+            if self.obs is None:
+                raise RuntimeError("call reset() before step()")
+            acts = np.asarray(actions).reshape(self.num_envs, -1)
+            self.venv.step_async(
+                np.stack(
+                    [
+                        s.decode(a, {k: v[i] for k, v in self.obs.items()})
+                        for i, (s, a) in enumerate(zip(self.schedules, acts, strict=True))
+                    ]
+                )
+            )
+
+        def step_wait(self):
+            obs, rewards, dones, infos = self.venv.step_wait()
+            for i in np.flatnonzero(dones):  # the slot's obs is already its next episode's first
+                self.schedules[i].start(self.rngs[i])
+                if "terminal_observation" in infos[i]:
+                    infos[i]["terminal_observation"] = infos[i]["terminal_observation"] | {
+                        "plan": np.zeros(3, np.float32)
+                    }
+            self.obs = obs
+            return obs | {"plan": self._plans()}, rewards, dones, infos
+
+    return VecSpreadAim()
