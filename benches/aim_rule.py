@@ -1,0 +1,80 @@
+"""A hand-written aim rule for spread pokes, paired with spread pokes on the same sides: what the
+``--aim`` agent (``fistd.agents.aim``) could learn, written down.
+
+The rule keeps ``SpreadPokes``' schedule and aims a poke through the contacts' centroid only when
+the contacts so far plus the pokes left, at the hit rate so far, would stay under ``--need``
+contacts (the raw-contact grasp planner needs 10); otherwise through the centre, as spread does.
+It acts through ``SpreadAim`` with the harness's seed as its schedule stream, so every episode has
+spread's sides and the difference is the aim alone. Prints the paired differences in raw-contact
+grasp success and in top-1, and the objects whose grasp count changed.
+
+    python benches/aim_rule.py                   # 16 touches, 480 episodes (~2 min on 2 cores)
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+
+import fistd  # noqa: F401
+from fistd.agents.aim import CENTRE, CONTACTS, SpreadAim
+from fistd.agents.evaluation import LoadedPolicy, evaluate, paired_difference
+
+SEED = 1_000_000  # the harness's held-out episodes
+
+
+class RescueRule:
+    """Aim at the contacts when the episode is on course for fewer than ``need`` contacts."""
+
+    def __init__(self, touches: int, need: float) -> None:
+        self.touches, self.need = touches, need
+        self.reset()
+
+    def reset(self) -> None:
+        self.poked = 0
+
+    def __call__(self, obs) -> int:
+        hits, poked = int((obs["mask"] > 0.5).sum()), self.poked
+        self.poked += 1
+        if hits and poked and hits + (self.touches - poked) * hits / poked < self.need:
+            return CONTACTS
+        return CENTRE
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--touches", type=int, default=16)
+    ap.add_argument("--episodes", type=int, default=480)
+    ap.add_argument("--need", type=float, default=11.0, help="contacts the episode should reach (11)")
+    a = ap.parse_args()
+    t, n = a.touches, a.episodes
+    rule = RescueRule(t, a.need)
+    policy = LoadedPolicy(
+        f"rescue rule (need {a.need:g})",
+        rule,
+        rule.reset,
+        wrap=lambda env: SpreadAim(env, schedule_seed=SEED),
+    )
+    raw = {"grasp_source": "raw"}
+    for reward, metric, overrides in (
+        ({"grasp": 1.0}, "grasp_success", raw),
+        ({"recognition": 1.0, "correct": 1.0}, "top1", None),
+    ):
+        ours = evaluate(policy, reward, t, n, seed=SEED, env_overrides=overrides)
+        spread = evaluate("spread", reward, t, n, seed=SEED, env_overrides=overrides)
+        d = paired_difference(ours, spread)
+        s, o = spread["mean"], ours["mean"]
+        print(
+            f"{metric}: spread {100 * s[metric]:.1f} %, rule {100 * o[metric]:.1f} %, "
+            f"paired {100 * d['difference'][metric]:+.1f} ± {100 * d['ci95'][metric]:.1f} points "
+            f"({n} episodes, {t} touches; contacts {s['contacts']:.2f} → {o['contacts']:.2f})"
+        )
+        if metric == "grasp_success":
+            change: Counter = Counter()
+            for x, y in zip(ours["per_episode"], spread["per_episode"], strict=True):
+                change[x["object_id"]] += int(x[metric]) - int(y[metric])
+            print("  grasps gained per object: " + ", ".join(f"{k} {v:+d}" for k, v in change.items() if v))
+
+
+if __name__ == "__main__":
+    main()
