@@ -245,7 +245,16 @@ def main() -> int:
     else:
         algo, cls, policy = "PPO", PPO, "MultiInputPolicy"
     if a.resume is not None:
-        model = cls.load(str(a.resume), env=venv, device="cpu", tensorboard_log=str(a.logdir))
+        # This run's step size and entropy bonus, not the checkpoint's: they are what fine-tuning
+        # changes (SB3's load would otherwise restore the saved ones and ignore the flags).
+        model = cls.load(
+            str(a.resume),
+            env=venv,
+            device="cpu",
+            tensorboard_log=str(a.logdir),
+            learning_rate=a.learning_rate,
+            ent_coef=a.ent_coef,
+        )
         model.num_timesteps = resumed_steps(a.resume, model.num_timesteps)
     else:
         model = cls(policy, venv, **common)

@@ -1,12 +1,17 @@
-"""A hand-written aim rule for spread pokes, paired with spread pokes on the same sides: what the
+"""Hand-written aim rules for spread pokes, paired with spread pokes on the same sides: what the
 ``--aim`` agent (``fistd.agents.aim``) could learn, written down.
 
-The rule keeps ``SpreadPokes``' schedule and aims a poke through the contacts' centroid only when
-the contacts so far plus the pokes left, at the hit rate so far, would stay under ``--need``
-contacts (the raw-contact grasp planner needs 10); otherwise through the centre, as spread does.
-It acts through ``SpreadAim`` with the harness's seed as its schedule stream, so every episode has
-spread's sides and the difference is the aim alone. Prints the paired differences in raw-contact
-grasp success and in top-1, and the objects whose grasp count changed.
+Both rules keep ``SpreadPokes``' schedule and choose only each poke's aim:
+
+- ``rescue``: through the contacts' centroid only when the contacts so far plus the pokes left, at
+  the hit rate so far, would stay under ``--need`` contacts (the raw-contact grasp planner needs
+  10); otherwise through the centre, as spread does;
+- ``after K`` (``--after``): the first K pokes through the centre, every later one through the
+  contacts' centroid (what the trained aim agents do, docs/agents.md).
+
+Each acts through ``SpreadAim`` with the harness's seed as its schedule stream, so every episode
+has spread's sides and the difference is the aim alone. Prints the paired differences in
+raw-contact grasp success and in top-1, and the objects whose grasp count changed.
 
     python benches/aim_rule.py                   # 16 touches, 480 episodes (~2 min on 2 cores)
 """
@@ -41,20 +46,40 @@ class RescueRule:
         return CENTRE
 
 
+class AfterRule:
+    """The first ``k`` pokes through the centre, then every poke through the contacts."""
+
+    def __init__(self, k: int) -> None:
+        self.k = k
+        self.reset()
+
+    def reset(self) -> None:
+        self.poked = 0
+
+    def __call__(self, obs) -> int:
+        self.poked += 1
+        return CONTACTS if self.poked > self.k else CENTRE
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--touches", type=int, default=16)
     ap.add_argument("--episodes", type=int, default=480)
-    ap.add_argument("--need", type=float, default=11.0, help="contacts the episode should reach (11)")
+    ap.add_argument("--need", type=float, default=11.0, help="rescue: contacts to reach (11)")
+    ap.add_argument("--after", type=int, default=3, help="after K: pokes through the centre first (3)")
     a = ap.parse_args()
-    t, n = a.touches, a.episodes
-    rule = RescueRule(t, a.need)
-    policy = LoadedPolicy(
-        f"rescue rule (need {a.need:g})",
-        rule,
-        rule.reset,
-        wrap=lambda env: SpreadAim(env, schedule_seed=SEED),
+    rules = (
+        (f"rescue (need {a.need:g})", RescueRule(a.touches, a.need)),
+        (f"after {a.after}", AfterRule(a.after)),
     )
+    for name, rule in rules:
+        print(name)
+        policy = LoadedPolicy(name, rule, rule.reset, wrap=lambda env: SpreadAim(env, schedule_seed=SEED))
+        compare(policy, a.touches, a.episodes)
+
+
+def compare(policy: LoadedPolicy, t: int, n: int) -> None:
+    """Prints ``policy`` against spread pokes, paired, on raw-contact grasps and on top-1."""
     raw = {"grasp_source": "raw"}
     for reward, metric, overrides in (
         ({"grasp": 1.0}, "grasp_success", raw),
@@ -65,7 +90,7 @@ def main() -> None:
         d = paired_difference(ours, spread)
         s, o = spread["mean"], ours["mean"]
         print(
-            f"{metric}: spread {100 * s[metric]:.1f} %, rule {100 * o[metric]:.1f} %, "
+            f"  {metric}: spread {100 * s[metric]:.1f} %, rule {100 * o[metric]:.1f} %, "
             f"paired {100 * d['difference'][metric]:+.1f} ± {100 * d['ci95'][metric]:.1f} points "
             f"({n} episodes, {t} touches; contacts {s['contacts']:.2f} → {o['contacts']:.2f})"
         )
@@ -73,7 +98,7 @@ def main() -> None:
             change: Counter = Counter()
             for x, y in zip(ours["per_episode"], spread["per_episode"], strict=True):
                 change[x["object_id"]] += int(x[metric]) - int(y[metric])
-            print("  grasps gained per object: " + ", ".join(f"{k} {v:+d}" for k, v in change.items() if v))
+            print("    grasps gained per object: " + ", ".join(f"{k} {v:+d}" for k, v in change.items() if v))
 
 
 if __name__ == "__main__":
