@@ -292,9 +292,32 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
 
         assert json.loads(stem.with_suffix(".json").read_text())["aim"] == {"aims": ["centre", "contacts"]}
         pol = load_trained(str(stem.with_name("agent-best.zip")))
-        env = pol.wrap(gym.make("fistd/TactileExplore-v0", **pol.env_kwargs))
-        obs, _ = env.reset(seed=3)
+        aim_env = pol.wrap(gym.make("fistd/TactileExplore-v0", **pol.env_kwargs))
+        obs, _ = aim_env.reset(seed=3)
         assert pol.act(obs) in (0, 1) and obs["plan"].shape == (3,)
+        # resuming takes this run's step size and entropy bonus, not the checkpoint's
+        again = subprocess.run(
+            [
+                sys.executable,
+                str(ROOT / "agents" / script),
+                *args[:-4],
+                "--timesteps",
+                "64",
+                "--eval-every",
+                "64",
+            ]
+            + ["--resume", str(stem.with_suffix(".zip")), "--ent-coef", "0.05", "--learning-rate", "1e-4"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            cwd=ROOT / "agents",
+            env=env,
+        )
+        assert again.returncode == 0, again.stderr[-3000:]
+        from stable_baselines3 import PPO
+
+        resumed = PPO.load(str(stem.with_suffix(".zip")), device="cpu")
+        assert (resumed.ent_coef, resumed.learning_rate) == (0.05, 1e-4)
     if "--sides" in extra:  # the harness acts through the same side-choice wrapper
         assert json.loads(stem.with_suffix(".json").read_text())["sides"] == {"n_sides": 8}
     if "--maskable" in extra:  # and masks the sides already poked: 6 touches, 6 distinct sides
