@@ -147,6 +147,13 @@ def main() -> int:
         "centroid (Discrete(2), fistd.agents.aim)",
     )
     p.add_argument(
+        "--aim-cost",
+        type=float,
+        default=0.0,
+        metavar="C",
+        help="with --aim: C off the training reward of each poke aimed at the contacts (0)",
+    )
+    p.add_argument(
         "--sides",
         type=int,
         default=None,
@@ -174,6 +181,8 @@ def main() -> int:
         p.error("--sides needs N >= 2 and cannot be combined with --residual")
     if a.aim and (a.residual or a.sides is not None):
         p.error("--aim chooses the aim of spread pokes: it cannot be combined with --residual or --sides")
+    if a.aim_cost and not a.aim or not a.aim_cost >= 0:
+        p.error("--aim-cost needs --aim and a value >= 0")
     if a.maskable and (a.sides is None or a.recurrent):
         p.error("--maskable masks sides: it needs --sides and cannot be combined with --recurrent")
     if a.side_scorer and not a.maskable:
@@ -203,7 +212,7 @@ def main() -> int:
     if a.aim:
         from fistd.agents.aim import vec_spread_aim
 
-        venv = vec_spread_aim(venv, seed=a.seed)
+        venv = vec_spread_aim(venv, seed=a.seed, aim_cost=a.aim_cost)
     if a.sides is not None:
         from fistd.agents.sides import vec_side_choice
 
@@ -271,7 +280,7 @@ def main() -> int:
         meta["hyperparameters"]["net_arch"] = SIDE_SCORER_ARCH
         meta["side_scorer"] = True
     if a.aim:
-        meta["aim"] = {"aims": ["centre", "contacts"]}
+        meta["aim"] = {"aims": ["centre", "contacts"], "cost": a.aim_cost}
     if a.residual:
         meta["residual"] = {"tilt": TILT, "aim": AIM}
         meta["hyperparameters"]["log_std_init"] = LOG_STD_RESIDUAL

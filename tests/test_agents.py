@@ -290,7 +290,8 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
         import gymnasium as gym
         from fistd.agents.evaluation import load_trained
 
-        assert json.loads(stem.with_suffix(".json").read_text())["aim"] == {"aims": ["centre", "contacts"]}
+        aim_meta = json.loads(stem.with_suffix(".json").read_text())["aim"]
+        assert aim_meta == {"aims": ["centre", "contacts"], "cost": 0.0}
         pol = load_trained(str(stem.with_name("agent-best.zip")))
         aim_env = pol.wrap(gym.make("fistd/TactileExplore-v0", **pol.env_kwargs))
         obs, _ = aim_env.reset(seed=3)

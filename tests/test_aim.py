@@ -146,3 +146,19 @@ def test_the_harness_pairs_an_aim_policy_with_spread_on_the_same_sides():
     contacts = evaluate(aim_policy(CONTACTS), "coverage", 8, 6, seed=seed, objects=objects)
     assert centre["per_episode"] == spread["per_episode"]
     assert contacts["per_episode"] != spread["per_episode"]
+
+
+def test_the_aim_cost_is_taken_off_each_poke_aimed_at_existing_contacts():
+    from fistd.agents.sb3 import make_sb3_vec_env
+
+    plain = vec_spread_aim(make_sb3_vec_env(2, seed=0, **KW), seed=3)
+    costly = vec_spread_aim(make_sb3_vec_env(2, seed=0, **KW), seed=3, aim_cost=0.25)
+    obs, _ = plain.reset(), costly.reset()
+    for step in range(6):
+        aims = np.array([1, step % 2])
+        had = obs["mask"].sum(axis=1) > 0
+        obs, r_plain, *_ = plain.step(aims)
+        _, r_costly, *_ = costly.step(aims)
+        np.testing.assert_allclose(r_plain - r_costly, 0.25 * ((aims == 1) & had), atol=1e-6)
+    with pytest.raises(ValueError, match="aim_cost"):
+        vec_spread_aim(make_sb3_vec_env(1, seed=0, **KW), aim_cost=-0.1)

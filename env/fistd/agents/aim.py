@@ -20,6 +20,14 @@ spent), as in ``fistd.agents.residual``.
     env = SpreadAim(gym.make("fistd/TactileExplore-v0", max_touches=16))
     venv = vec_spread_aim(make_sb3_vec_env(16, seed=0, max_touches=16), seed=0)
 
+``vec_spread_aim(..., aim_cost=c)`` takes ``c`` off the reward of every poke aimed at the contacts
+(while there are any: otherwise both aims are the same poke). Aiming elsewhere than spread pokes
+changes the cloud, and on most objects that change is as likely to lose a grasp as to win one, so
+without a cost a policy has no reason to keep spread's aim there; with it, it leaves the even cover
+only where that pays more than ``c`` — a regulariser towards the scripted default, as in
+KL-regularised RL with a default policy (Galashov et al., ICLR 2019). Training only: the harness
+scores the env's reward.
+
 With ``schedule_seed`` the wrapper draws its schedules from one stream across episodes, exactly as
 ``SpreadPokes(max_touches, seed=schedule_seed)`` does, so the evaluation harness pairs an aim agent
 with spread pokes on the same sides (``fistd.agents.evaluation.load_trained``).
@@ -149,11 +157,15 @@ class SpreadAim(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs | {"plan": self.schedule.plan()}, r, term, trunc, info
 
 
-def vec_spread_aim(venv, seed: int = 0):
+def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0):
     """The SB3 ``VecEnv`` ``venv`` (pokes) with aim actions; slot ``i``'s schedules come from the
-    stream ``(seed, i)``. Terminal observations in the infos get a zero plan, so the value
+    stream ``(seed, i)``, and ``aim_cost`` is taken off the reward of each poke aimed at existing
+    contacts (module doc). Terminal observations in the infos get a zero plan, so the value
     bootstrap of a truncated episode sees the same keys."""
     from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    if not (np.isfinite(aim_cost) and aim_cost >= 0.0):
+        raise ValueError(f"aim_cost must be a finite number >= 0, got {aim_cost!r}")
 
     class VecSpreadAim(VecEnvWrapper):
         def __init__(self) -> None:
@@ -167,6 +179,7 @@ def vec_spread_aim(venv, seed: int = 0):
             self.schedules = [AimSchedule(n) for _ in range(venv.num_envs)]
             self.rngs = [np.random.default_rng([seed, i, _SCHEDULE_STREAM]) for i in range(venv.num_envs)]
             self.obs: dict[str, np.ndarray] | None = None
+            self.cost = np.zeros(venv.num_envs)
 
         def _plans(self) -> np.ndarray:
             return np.stack([s.plan() for s in self.schedules])
@@ -181,6 +194,8 @@ def vec_spread_aim(venv, seed: int = 0):
             if self.obs is None:
                 raise RuntimeError("call reset() before step()")
             acts = np.asarray(actions).reshape(self.num_envs, -1)
+            has_contacts = (np.asarray(self.obs["mask"]) > 0.5).any(axis=1)
+            self.cost = aim_cost * ((acts[:, 0] == CONTACTS) & has_contacts)
             self.venv.step_async(
                 np.stack(
                     [
@@ -199,6 +214,6 @@ def vec_spread_aim(venv, seed: int = 0):
                         "plan": np.zeros(3, np.float32)
                     }
             self.obs = obs
-            return obs | {"plan": self._plans()}, rewards, dones, infos
+            return obs | {"plan": self._plans()}, rewards - self.cost.astype(rewards.dtype), dones, infos
 
     return VecSpreadAim()
