@@ -41,6 +41,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from fistd.agents.residual import _with_plan_space  # the same "plan" key as residual envs
 from fistd.policies import poke_action, poke_through, spread_sides
 
 __all__ = ["AIMS", "CENTRE", "CONTACTS", "AimSchedule", "SpreadAim", "aimed_poke", "vec_spread_aim"]
@@ -105,12 +106,6 @@ class AimSchedule:
         side = self.dirs[self.i % self.n]
         self.i += 1
         return aimed_poke(side, obs, aim)
-
-
-def _with_plan_space(space: spaces.Dict) -> spaces.Dict:
-    if "plan" in space.spaces:
-        raise ValueError("the observation already has a 'plan' key; wrap the env once")
-    return spaces.Dict(dict(space.spaces) | {"plan": spaces.Box(-1.0, 1.0, (3,), np.float32)})
 
 
 def _check_poke_mode(mode: str, who: str) -> None:
