@@ -181,7 +181,7 @@ def main() -> int:
         p.error("--sides needs N >= 2 and cannot be combined with --residual")
     if a.aim and (a.residual or a.sides is not None):
         p.error("--aim chooses the aim of spread pokes: it cannot be combined with --residual or --sides")
-    if a.aim_cost and not a.aim or not a.aim_cost >= 0:
+    if (a.aim_cost and not a.aim) or not a.aim_cost >= 0:
         p.error("--aim-cost needs --aim and a value >= 0")
     if a.maskable and (a.sides is None or a.recurrent):
         p.error("--maskable masks sides: it needs --sides and cannot be combined with --recurrent")

@@ -244,15 +244,19 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
     else:
         args += ["--timesteps", "300", "--eval-every", "150"]
     env = dict(__import__("os").environ, FISTD_SAC_LEARNING_STARTS="64")
-    out = subprocess.run(
-        [sys.executable, str(ROOT / "agents" / script), *args],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=ROOT / "agents",
-        env=env,
-    )
-    assert out.returncode == 0, out.stderr[-3000:]
+
+    def train(args):
+        out = subprocess.run(
+            [sys.executable, str(ROOT / "agents" / script), *args],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            cwd=ROOT / "agents",
+            env=env,
+        )
+        assert out.returncode == 0, out.stderr[-3000:]
+
+    train(args)
     assert stem.with_suffix(".zip").is_file() and stem.with_suffix(".curve.png").stat().st_size > 1000
     rows = stem.with_suffix(".curve.csv").read_text().splitlines()
     assert rows[0].startswith("env_steps,wall_seconds,train_return,eval_top1") and len(rows) >= 3
@@ -297,24 +301,8 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
         obs, _ = aim_env.reset(seed=3)
         assert pol.act(obs) in (0, 1) and obs["plan"].shape == (3,)
         # resuming takes this run's step size and entropy bonus, not the checkpoint's
-        again = subprocess.run(
-            [
-                sys.executable,
-                str(ROOT / "agents" / script),
-                *args[:-4],
-                "--timesteps",
-                "64",
-                "--eval-every",
-                "64",
-            ]
-            + ["--resume", str(stem.with_suffix(".zip")), "--ent-coef", "0.05", "--learning-rate", "1e-4"],
-            capture_output=True,
-            text=True,
-            timeout=600,
-            cwd=ROOT / "agents",
-            env=env,
-        )
-        assert again.returncode == 0, again.stderr[-3000:]
+        resume = ["--resume", str(stem.with_suffix(".zip")), "--ent-coef", "0.05", "--learning-rate", "1e-4"]
+        train([*args[:-4], "--timesteps", "64", "--eval-every", "64", *resume])
         from stable_baselines3 import PPO
 
         resumed = PPO.load(str(stem.with_suffix(".zip")), device="cpu")

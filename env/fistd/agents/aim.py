@@ -41,7 +41,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from fistd.agents.residual import _with_plan_space  # the same "plan" key as residual envs
+from fistd.agents.residual import SideSchedule, _with_plan_space  # the schedule and "plan" of residual envs
 from fistd.policies import poke_action, poke_through, spread_sides
 
 __all__ = ["AIMS", "CENTRE", "CONTACTS", "AimSchedule", "SpreadAim", "aimed_poke", "vec_spread_aim"]
@@ -77,26 +77,8 @@ def _aim(action: Any) -> int:
     return int(x)
 
 
-class AimSchedule:
+class AimSchedule(SideSchedule):
     """One episode's spread schedule and the decoding of aim actions onto it."""
-
-    def __init__(self, n: int) -> None:
-        if n < 1:
-            raise ValueError(f"the touch budget must be at least 1, got {n}")
-        self.n = int(n)
-        self.dirs = spread_sides(self.n, np.random.default_rng(_SCHEDULE_STREAM))
-        self.i = 0
-
-    def start(self, rng: np.random.Generator) -> None:
-        """A new episode: the schedule ``SpreadPokes.reset`` would draw from ``rng``."""
-        self.dirs = spread_sides(self.n, rng)
-        self.i = 0
-
-    def plan(self) -> np.ndarray:
-        """The next scheduled approach side (unit vector), zeros when the schedule is spent."""
-        if self.i >= self.n:
-            return np.zeros(3, np.float32)
-        return self.dirs[self.i].astype(np.float32)
 
     def decode(self, action: Any, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The env action of the next poke with the aim ``action``, given the observation it is

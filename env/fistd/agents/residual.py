@@ -43,15 +43,16 @@ def _check_scales(tilt: float, aim: float) -> None:
         raise ValueError(f"aim must be in [0, 1] (the env's aim units), got {aim}")
 
 
-class SpreadSchedule:
-    """One episode's spread schedule and the decoding of residual actions onto it."""
+class SideSchedule:
+    """One episode's spread schedule, ``SpreadPokes``' sides, and where in it the episode is;
+    subclasses decode their actions onto it (:class:`SpreadSchedule`,
+    ``fistd.agents.aim.AimSchedule``)."""
 
-    def __init__(self, n: int, tilt: float = TILT, aim: float = AIM) -> None:
+    def __init__(self, n: int) -> None:
         if n < 1:
             raise ValueError(f"the touch budget must be at least 1, got {n}")
-        _check_scales(tilt, aim)
-        self.n, self.tilt, self.aim = n, float(tilt), float(aim)
-        self.dirs = spread_sides(n, np.random.default_rng(_SCHEDULE_STREAM))
+        self.n = int(n)
+        self.dirs = spread_sides(self.n, np.random.default_rng(_SCHEDULE_STREAM))
         self.i = 0
 
     def start(self, rng: np.random.Generator) -> None:
@@ -64,6 +65,15 @@ class SpreadSchedule:
         if self.i >= self.n:
             return np.zeros(3, np.float32)
         return self.dirs[self.i].astype(np.float32)
+
+
+class SpreadSchedule(SideSchedule):
+    """One episode's spread schedule and the decoding of residual actions onto it."""
+
+    def __init__(self, n: int, tilt: float = TILT, aim: float = AIM) -> None:
+        _check_scales(tilt, aim)
+        super().__init__(n)
+        self.tilt, self.aim = float(tilt), float(aim)
 
     def decode(self, action: np.ndarray) -> np.ndarray:
         """The env action of the next poke corrected by ``action`` (4 values in [-1, 1]); advances
