@@ -28,7 +28,7 @@ use crate::sim::table_trial::{
 };
 use crate::sim::trial::{convex_decomposition, gripper_collides, run_trial, TrialParams, TrialResult};
 use crate::sim::Contact;
-use crate::surface::{Ugpis, UgpisParams};
+use crate::surface::{Sheet, Ugpis, UgpisParams};
 
 /// Which cloud the model-free path plans on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,7 +79,8 @@ pub struct GraspPlanParams {
     /// The physics trial.
     pub trial: TrialParams,
     /// uGPIS for [`GraspSource::Ugpis`]; hyper-parameters fixed (no Adam epochs), the unified
-    /// parameter set of the reconstruction table, because an episode's end must stay cheap.
+    /// parameter set of the reconstruction table, because an episode's end must stay cheap; the
+    /// upsampled cloud from the sheet facing the void ([`Sheet::FacingVoid`], docs/DEVIATIONS.md).
     pub ugpis: UgpisParams,
     /// How [`GraspSource::Model`] picks the recognised candidate (the paper's lowest loss).
     pub selection: Selection,
@@ -91,7 +92,7 @@ impl Default for GraspPlanParams {
             source: GraspSource::Ugpis,
             detect: DetectParams::default(),
             trial: TrialParams::default(),
-            ugpis: UgpisParams { train_epochs: 0, ..UgpisParams::default() },
+            ugpis: UgpisParams { train_epochs: 0, sheet: Sheet::FacingVoid, ..UgpisParams::default() },
             selection: Selection::LowestLoss,
         }
     }

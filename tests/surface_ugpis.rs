@@ -1,6 +1,6 @@
 //! uGPIS (Section III-B) and the GPIS baseline on a sphere: training-set construction,
 //! Eq. 5, surfaces on the right radius, incremental == from scratch, degenerate input.
-use _core::surface::{ExactGp, ExtractOptions, Gpis, GpisParams, PointKind, Ugpis, UgpisParams};
+use _core::surface::{ExactGp, ExtractOptions, Gpis, GpisParams, PointKind, Sheet, Ugpis, UgpisParams};
 use std::collections::HashMap;
 
 const R: f64 = 0.05;
@@ -184,4 +184,65 @@ fn degenerate_observations() {
     // Training on tiny data works and keeps the GPyTorch noise bound.
     let t = Ugpis::fit(&line, &[], UgpisParams { train_epochs: 5, ..p }).unwrap();
     assert!(t.gp().hyper().noise > 1e-4);
+}
+
+/// The share of `normals` pointing away from the sphere's centre (the object's outside).
+fn outward_share(points: &[[f64; 3]], normals: &[[f64; 3]]) -> f64 {
+    let out =
+        points.iter().zip(normals).filter(|(p, n)| (0..3).map(|d| p[d] * n[d]).sum::<f64>() > 0.0).count();
+    out as f64 / points.len() as f64
+}
+
+/// Contacts on the sphere, each with the probe's path out along its normal as free space (a probe
+/// of radius 5 mm: centres from 5 to 35 mm off the surface), as a poke senses them.
+fn poked_sphere(n: usize) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    let (c, nrm) = sphere(n, R, 0.3);
+    let free = c
+        .iter()
+        .zip(&nrm)
+        .flat_map(|(p, u)| (0..7).map(move |k| [0, 1, 2].map(|d| p[d] + (0.005 + 0.005 * k as f64) * u[d])))
+        .collect();
+    (c, free)
+}
+
+#[test]
+fn the_void_facing_sheet_drops_the_inner_sheet_and_bubble_flanks() {
+    // Dense (a shell with an inner sheet) and sparse (a bubble around each contact) observations.
+    for n in [200, 16] {
+        let (c, free) = poked_sphere(n);
+        let m = Ugpis::fit(&c, &free, fast(UgpisParams::default())).unwrap();
+        let opts = m.params().extract;
+        let both = m.reconstruct_sheet(&opts, Sheet::Both).unwrap();
+        let void = m.reconstruct_sheet(&opts, Sheet::FacingVoid).unwrap();
+        // The mesh is the paper's surface either way; only the upsampled cloud differs.
+        assert_eq!(both.mesh, void.mesh);
+        assert_eq!(void.points.len(), opts.n_points);
+        let (ob, ov) =
+            (outward_share(&both.points, &both.normals), outward_share(&void.points, &void.normals));
+        assert!(ob < 0.8, "{n} contacts: the whole shell has inward normals too ({ob:.2} outward)");
+        assert!(ov > 0.95, "{n} contacts: the void-facing sheet points outward ({ov:.3})");
+        // faces_void is Sheet::FacingVoid's test, checked here against the GP directly.
+        let l = m.gp().hyper().lengthscale;
+        let flags = m.faces_void(&both.points, &both.normals).unwrap();
+        let out: Vec<[f64; 3]> =
+            both.points.iter().zip(&both.normals).map(|(p, q)| [0, 1, 2].map(|d| p[d] + l * q[d])).collect();
+        let f = m.gp().predict_mean(&out).unwrap();
+        assert!(flags.iter().zip(&f).all(|(k, v)| *k == (*v < 0.25)));
+    }
+    // Without free space nothing faces void: the whole surface is sampled.
+    let (c, _) = sphere(200, R, 0.0);
+    let m = Ugpis::fit(&c, &[], fast(UgpisParams::default())).unwrap();
+    let opts = m.params().extract;
+    assert_eq!(
+        m.reconstruct_sheet(&opts, Sheet::Both).unwrap(),
+        m.reconstruct_sheet(&opts, Sheet::FacingVoid).unwrap()
+    );
+}
+
+#[test]
+fn sheet_names_parse_and_bad_ones_name_the_valid() {
+    assert_eq!(Sheet::parse("void").unwrap(), Sheet::FacingVoid);
+    assert_eq!(Sheet::parse("both").unwrap(), Sheet::Both);
+    let e = Sheet::parse("outer").unwrap_err().to_string();
+    assert!(e.contains("\"both\"") && e.contains("\"void\""), "{e}");
 }

@@ -66,6 +66,37 @@ def test_grasp_reward_plans_on_the_ugpis_surface_by_default():
     assert (a["trial"] is None) == (a["collides"] or a["grasp"] is None)
 
 
+@pytest.mark.parametrize("sheet", ["void", "both"])
+def test_ugpis_grasp_plans_on_the_void_facing_sheet(sheet):
+    # The env's grasp equals Alg. 2 on fistd.UGPIS's cloud of that sheet, recomputed here.
+    env = gym.make(
+        "fistd/TactileExplore-v0",
+        object_id="055_baseball",
+        reward="grasp",
+        observe_variance=False,
+        max_touches=16,
+        **({} if sheet == "void" else {"ugpis_sheet": sheet}),
+    ).unwrapped
+    info = run_episode(env, 16)[-1][3]
+    a = info["grasp_attempt"]
+    cloud = env.tactile_cloud()
+    pts, nrm = fistd.UGPIS(cloud["points"], cloud["free"]).fit().sample_surface(16384, sheet=sheet)
+    detected = fg.detect(pts, nrm)
+    assert a["candidates"] == len(detected)
+    # On a ball, 16 contacts leave a bubble around each: planned on both sheets no grasp passes
+    # Alg. 2 (the bubbles' normals are half inward), on the void-facing sheet grasps do.
+    if sheet == "void":
+        assert len(detected) > 0
+        np.testing.assert_allclose(a["grasp"].pose, detected[0].pose, atol=1e-9)
+    else:
+        assert a["grasp"] is None and a["failure"] == "no grasp passed the criteria"
+
+
+def test_unknown_ugpis_sheet_names_the_valid_ones():
+    with pytest.raises(ValueError, match='"both", "void"'):
+        gym.make("fistd/TactileExplore-v0", reward="grasp", ugpis_sheet="outer")
+
+
 def test_grasp_reward_with_too_few_contacts_fails_cleanly():
     # one poke from straight above: at most one contact, far below Alg. 2's minimum
     env = gym.make(

@@ -285,6 +285,26 @@ def test_ugpis_recovers_sphere():
     assert mean.shape == (1,) and var[0] >= 0
 
 
+def test_ugpis_void_sheet_keeps_the_outward_normals():
+    # Sparse pokes: a bubble around each contact, half of whose normals point into the object.
+    p, nrm = sphere_points(16, 0.05, 4)
+    free = np.concatenate([p + (0.005 + 0.005 * k) * nrm for k in range(7)])
+    model = UGPIS(p, free).fit()
+    both, nb = model.sample_surface(4096)
+    void, nv = model.sample_surface(4096, sheet="void")
+    assert void.shape == (4096, 3)
+    outward = lambda q, n: np.mean(np.sum(q * n, axis=1) > 0)  # noqa: E731 (the sphere's centre is 0)
+    assert outward(both, nb) < 0.7 and outward(void, nv) > 0.95
+    # faces_void is the stated test: the occupancy one lengthscale out along the normal below u/2.
+    flags = model.faces_void(both, nb)
+    mean, _ = model.predict(both + model.hyper["lengthscale"] * nb)
+    np.testing.assert_array_equal(flags, mean < 0.25)
+    with pytest.raises(ValueError, match='"both", "void"'):
+        model.sample_surface(16, sheet="outer")
+    with pytest.raises(ValueError, match="points but"):
+        model.faces_void(both[:3], nb[:2])
+
+
 def test_ugpis_incremental_equals_fit_with_fixed_bounds():
     p, nrm = sphere_points(200, 0.05, 3)
     free = p + 0.015 * nrm

@@ -301,13 +301,32 @@ class UGPIS:
         res = self.params["resolution"] if resolution is None else resolution
         return self._fitted().reconstruct(int(res), 0, int(self.params["seed"]))
 
-    def sample_surface(self, n: int = 16384, resolution: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def sample_surface(
+        self, n: int = 16384, resolution: int | None = None, sheet: str = "both"
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``n`` area-uniform points on the surface (projected onto the level set) and their
-        normals, the upsampled cloud for grasp detection."""
+        normals, the upsampled cloud for grasp detection.
+
+        ``sheet="both"`` samples the whole ``c``-isosurface (Section III-B). It is a thin shell
+        around the contacts whose inner sheet's normals point into the object (a bubble around
+        each contact when they are sparse); ``sheet="void"`` samples only the faces that face
+        observed free space (:meth:`faces_void`), the cloud the env's grasp path plans on
+        (docs/DEVIATIONS.md)."""
         if int(n) < 0:
             raise ValueError(f"n must be >= 0, got {n}")
         res = self.params["resolution"] if resolution is None else resolution
-        return self._fitted().sample_surface(int(n), int(res), int(self.params["seed"]))
+        return self._fitted().sample_surface(int(n), int(res), int(self.params["seed"]), str(sheet))
+
+    def faces_void(self, points: Any, normals: Any) -> np.ndarray:
+        """Whether each point with its unit outward normal faces observed void: one lengthscale
+        out along the normal, the occupancy is below ``u / 2`` (nearer the void's 0 than the
+        unexplored prior ``u``). ``sample_surface(sheet="void")`` keeps the faces whose vertices
+        mostly pass."""
+        p = _points("points", points)
+        nn = _points("normals", normals)
+        if len(p) != len(nn):
+            raise ValueError(f"{len(p)} points but {len(nn)} normals")
+        return np.asarray(self._fitted().faces_void(p, nn), dtype=bool)
 
     def add_observations(self, points: Any = None, free: Any = None) -> None:
         """Adds contacts and free-space points; after ``fit`` the GP is updated incrementally

@@ -168,6 +168,7 @@ def run(
     movable: bool = False,
     letters: str = "ABC",
     trial_params: dict[str, Any] | None = None,
+    ugpis_sheet: str = "both",
 ) -> dict:
     """Computes the table: ``{(row, letter): result or None (pending)}``; ``table``: the objects rest
     on a table and grasps are tried with the table trial; ``plan_with_table`` too: the planner drops
@@ -175,7 +176,10 @@ def run(
     shallow second pass of ``fistd.grasp.detect_above_table``. ``noise``,
     ``policy`` and ``movable`` set up the exploration (:func:`env_kwargs`); ``letters`` picks the
     objects of :data:`OBJECTS` (default all three); ``trial_params`` override the trial's defaults
-    in column ③ (``fistd.grasp.trial``; checked before anything runs)."""
+    in column ③ (``fistd.grasp.trial``; checked before anything runs); ``ugpis_sheet`` is the sheet
+    of the uGPIS shell row (2) plans on (``fistd.UGPIS.sample_surface``: ``"both"``, the whole
+    surface as Section III-B extracts it, or ``"void"``, the sheet facing the sensed free space,
+    as the env's grasp path plans)."""
     if plan_with_table and not table:
         raise ValueError("plan_with_table needs table=True")
     if movable and not table:
@@ -211,7 +215,7 @@ def run(
         else:
             bar.set_postfix_str(f"{object_id}: uGPIS")
             model = ugpis(pts, cloud["free"]).fit()
-            up, un = model.sample_surface(N_UPSAMPLED)
+            up, un = model.sample_surface(N_UPSAMPLED, sheet=ugpis_sheet)
             ugrasps = plan(up, un, height)
             results[(ROWS[1], letter)] = evaluate(ugrasps, mesh, pose, max_trials, height, trial_params)
         bar.update()
@@ -319,6 +323,13 @@ def main(argv: list[str] | None = None) -> int:
         help="override a parameter of column ③'s trial (fistd.grasp.trial; repeatable), e.g. friction=0.3 "
         "or max_torque=1",
     )
+    ap.add_argument(
+        "--ugpis-sheet",
+        default="both",
+        choices=("both", "void"),
+        help="the uGPIS surface row (2) plans on: the whole shell, as Section III-B extracts it (both, "
+        "default), or its sheet facing the sensed free space (void, the env's grasp path)",
+    )
     ap.add_argument("--out", help="also write the markdown table to this file")
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = ap.parse_args(argv)
@@ -363,6 +374,7 @@ def main(argv: list[str] | None = None) -> int:
             policy=args.policy,
             movable=args.movable,
             trial_params=trial_params,
+            ugpis_sheet=args.ugpis_sheet,
         )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -383,6 +395,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     if trial_params:
         kind += ", trial " + " ".join(args.trial)
+    if args.ugpis_sheet != "both":
+        kind += ", uGPIS sheet facing the void"
     actions = f"{args.pokes} pokes" if args.policy == "spread" else f"{args.pokes} {args.policy} actions"
     print(f"\n{kind}; {actions}, seed {args.seed}, {time.perf_counter() - t0:.0f} s")
     if results.get((ROWS[1], "A"), 0) is None:

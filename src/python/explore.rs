@@ -25,6 +25,7 @@ use crate::objects::YcbLibrary;
 use crate::pipeline::{GraspAttempt, GraspPlanParams, GraspSource};
 use crate::recognition::classifier::TriangleNet;
 use crate::recognition::support::{Selection, SupportSet};
+use crate::surface::{Sheet, UgpisParams};
 
 /// The classifier's confidence in the true object, its top 5 `(id, probability)`, and the true
 /// object's rank (how many others are at least as probable).
@@ -135,7 +136,7 @@ impl ExploreCore {
         max_step=0.01, coverage_radius=0.01, observe_variance=true, variance_grid=16,
         observe_probabilities=false, grasp_source="ugpis", classifier_weights=None, confidence_threshold=None, contact_noise=None,
         table=false, movable=false, table_friction=0.5, touch_force=0.5, touch_depth=0.002,
-        recognition_rule="lowest_loss"))]
+        recognition_rule="lowest_loss", ugpis_sheet="void"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -164,6 +165,7 @@ impl ExploreCore {
         touch_force: f64,
         touch_depth: f64,
         recognition_rule: &str,
+        ugpis_sheet: &str,
     ) -> PyResult<Self> {
         if movable && !table {
             return Err(invalid_arg!(
@@ -201,6 +203,7 @@ impl ExploreCore {
             grasp: GraspPlanParams {
                 source: GraspSource::parse(grasp_source)?,
                 selection: Selection::parse(recognition_rule)?,
+                ugpis: UgpisParams { sheet: Sheet::parse(ugpis_sheet)?, ..GraspPlanParams::default().ugpis },
                 ..Default::default()
             },
             confidence_threshold,

@@ -13,7 +13,7 @@ use super::arrays::{points_from, rows_f64};
 use crate::geometry::{io, TriMesh as GeoMesh};
 use crate::surface::{
     marching_cubes as mc, CachePrecision, ExactGp, ExtractOptions, GpHyper, Gpis, GpisParams, Grid3,
-    ImplicitSurface, TrainOptions, Ugpis, UgpisParams,
+    ImplicitSurface, Sheet, TrainOptions, Ugpis, UgpisParams,
 };
 use crate::{ensure_arg, Result};
 
@@ -318,6 +318,7 @@ impl PyUgpis {
             train_epochs: epochs,
             lr,
             extract: ExtractOptions::default(),
+            sheet: Sheet::Both,
         };
         Ok(PyUgpis { m: detached(py, || Ugpis::fit(&c, &f, params))? })
     }
@@ -350,16 +351,31 @@ impl PyUgpis {
         Ok(PySurfaceMesh { s })
     }
 
+    #[pyo3(signature = (n, resolution, seed, sheet="both"))]
     fn sample_surface<'py>(
         &self,
         py: Python<'py>,
         n: usize,
         resolution: usize,
         seed: u64,
+        sheet: &str,
     ) -> PyResult<PointsNormals<'py>> {
         let opts = extract_opts(resolution, n, seed)?;
-        let s = detached(py, || self.m.reconstruct_with(&opts))?;
+        let sheet = Sheet::parse(sheet)?;
+        let s = detached(py, || self.m.reconstruct_sheet(&opts, sheet))?;
         Ok((rows(py, &s.points), rows(py, &s.normals)))
+    }
+
+    /// Whether each point with its unit normal faces observed void (`Sheet::FacingVoid`'s test).
+    fn faces_void<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        normals: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Vec<bool>> {
+        let p = pts("points", &points)?;
+        let n = pts("normals", &normals)?;
+        Ok(detached(py, || self.m.faces_void(&p, &n))?)
     }
 
     #[pyo3(signature = (points, free=None))]

@@ -86,6 +86,20 @@ pub fn extract(
     level: f64,
     opts: &ExtractOptions,
 ) -> Result<ImplicitSurface> {
+    extract_sampling(gp, lo, hi, level, opts, |_| Ok(None))
+}
+
+/// [`extract`], with the upsampled cloud drawn only from the faces `keep` marks: it is given the
+/// extracted mesh and its vertex normals and returns one flag per face, or `None` for all of
+/// them. The mesh itself stays whole. When no marked face has area, every face is sampled.
+pub fn extract_sampling(
+    gp: &ExactGp,
+    lo: [f64; 3],
+    hi: [f64; 3],
+    level: f64,
+    opts: &ExtractOptions,
+    keep: impl FnOnce(&ImplicitSurface) -> Result<Option<Vec<bool>>>,
+) -> Result<ImplicitSurface> {
     ensure_arg!(level.is_finite(), "iso level must be finite, got {level}");
     let grid = box_grid(lo, hi, opts.resolution)?;
     let values = gp.mean_on_grid(&grid);
@@ -96,13 +110,31 @@ pub fn extract(
     if opts.n_points == 0 || out.mesh.faces.is_empty() {
         return Ok(out);
     }
+    let mask = keep(&out)?;
+    if let Some(m) = &mask {
+        ensure_arg!(
+            m.len() == out.mesh.faces.len(),
+            "face mask has {} flags for {} faces",
+            m.len(),
+            out.mesh.faces.len()
+        );
+    }
     // Area-uniform sampling: pick a face by cumulative area, then a uniform barycentric point.
     let v = &out.mesh.vertices;
-    let mut cum = Vec::with_capacity(out.mesh.faces.len());
-    let mut total = 0.0;
-    for f in &out.mesh.faces {
-        total += tri_area(v, f);
-        cum.push(total);
+    let cumulative = |use_mask: bool| {
+        let mut cum = Vec::with_capacity(out.mesh.faces.len());
+        let mut total = 0.0;
+        for (i, f) in out.mesh.faces.iter().enumerate() {
+            if !use_mask || mask.as_ref().is_none_or(|m| m[i]) {
+                total += tri_area(v, f);
+            }
+            cum.push(total);
+        }
+        (cum, total)
+    };
+    let (mut cum, mut total) = cumulative(true);
+    if mask.is_some() && (total.is_nan() || total <= 0.0) {
+        (cum, total) = cumulative(false);
     }
     if total.is_nan() || total <= 0.0 {
         return Ok(out);
@@ -112,7 +144,8 @@ pub fn extract(
     let mut face_of = Vec::with_capacity(opts.n_points);
     for _ in 0..opts.n_points {
         let t = rng.next_f64() * total;
-        let fi = cum.partition_point(|c| *c < t).min(cum.len() - 1);
+        // `<=`: a face outside the mask adds no area, so it is never the first sum above `t`.
+        let fi = cum.partition_point(|c| *c <= t).min(cum.len() - 1);
         let [a, b, c] = out.mesh.faces[fi].map(|i| v[i as usize]);
         let (r1, r2) = (rng.next_f64().sqrt(), rng.next_f64());
         let (wa, wb, wc) = (1.0 - r1, r1 * (1.0 - r2), r1 * r2);

@@ -16,4 +16,4 @@ pub use gpis::{Gpis, GpisParams};
 pub use isosurface::{ExtractOptions, ImplicitSurface};
 pub use kernel::{GpHyper, RawHyper};
 pub use marching_cubes::{marching_cubes, Grid3, TriMesh};
-pub use ugpis::{PointKind, Ugpis, UgpisParams};
+pub use ugpis::{PointKind, Sheet, Ugpis, UgpisParams};

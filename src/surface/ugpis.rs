@@ -3,7 +3,7 @@
 //! probe centres, target 0) and an uncertainty grid U (target `u`) from which the grid points
 //! within `d` of any point of O ∪ V are removed; the surface is the `c`-isosurface of Eq. 5.
 use super::gp::{check_points, ExactGp, TrainOptions};
-use super::isosurface::{extract, ExtractOptions, ImplicitSurface};
+use super::isosurface::{extract, extract_sampling, ExtractOptions, ImplicitSurface};
 use super::kernel::GpHyper;
 use crate::{ensure_arg, Result};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -57,6 +57,41 @@ pub struct UgpisParams {
     pub lr: f64,
     /// Surface extraction options.
     pub extract: ExtractOptions,
+    /// Which sheet of the shell the upsampled cloud comes from. Default [`Sheet::Both`] (the
+    /// paper's surface); the grasp path uses [`Sheet::FacingVoid`].
+    pub sheet: Sheet,
+}
+
+/// The sheets of the uGPIS surface an upsampled cloud is drawn from.
+///
+/// Eq. 5's level lies near the top of the occupancy's range, so the surface is a thin shell
+/// around the contacts: an outer sheet facing the void the probe passed through, and an inner
+/// sheet facing unexplored space (target `u`), whose normals `−∇f` point into the object; with
+/// few contacts the shell breaks into a small bubble around each one. Grasps planned on the
+/// inner sheet or a bubble's flanks close on normals that the object does not have
+/// (docs/DEVIATIONS.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sheet {
+    /// The whole `c`-isosurface (Section III-B).
+    Both,
+    /// Only the faces whose vertices mostly face observed void: one lengthscale out along the
+    /// normal, the occupancy is below `u / 2` (nearer void's 0 than unexplored space's `u`).
+    /// Falls back to the whole surface when no face does (no free space was sensed).
+    FacingVoid,
+}
+
+impl Sheet {
+    /// Every sheet's name, as [`Sheet::parse`] accepts it.
+    pub const NAMES: [&'static str; 2] = ["both", "void"];
+
+    /// Parses `"both"` or `"void"`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "both" => Ok(Self::Both),
+            "void" => Ok(Self::FacingVoid),
+            _ => Err(crate::invalid_arg!("unknown uGPIS sheet {s:?}; valid: \"both\", \"void\"")),
+        }
+    }
 }
 
 impl Default for UgpisParams {
@@ -76,6 +111,7 @@ impl Default for UgpisParams {
             train_epochs: 200,
             lr: 0.1,
             extract: ExtractOptions::default(),
+            sheet: Sheet::Both,
         }
     }
 }
@@ -355,6 +391,12 @@ impl Ugpis {
     /// [`reconstruct`](Self::reconstruct) with other extraction options (resolution, number of
     /// upsampled points, seed).
     pub fn reconstruct_with(&self, opts: &ExtractOptions) -> Result<ImplicitSurface> {
+        self.reconstruct_sheet(opts, self.params.sheet)
+    }
+
+    /// [`reconstruct_with`](Self::reconstruct_with), the cloud drawn from `sheet` whatever the
+    /// parameters say.
+    pub fn reconstruct_sheet(&self, opts: &ExtractOptions, sheet: Sheet) -> Result<ImplicitSurface> {
         let (lo, hi) = if self.contacts.is_empty() {
             (self.lo, self.hi)
         } else {
@@ -363,7 +405,26 @@ impl Ugpis {
         let pad = self.params.padding * (0..3).map(|d| hi[d] - lo[d]).fold(0.0, f64::max);
         let lo = lo.map(|v| v - pad);
         let hi = hi.map(|v| v + pad);
-        extract(&self.gp, lo, hi, self.iso_level(), opts)
+        match sheet {
+            Sheet::Both => extract(&self.gp, lo, hi, self.iso_level(), opts),
+            Sheet::FacingVoid => extract_sampling(&self.gp, lo, hi, self.iso_level(), opts, |s| {
+                let faces_void = self.faces_void(&s.mesh.vertices, &s.vertex_normals)?;
+                let mask =
+                    s.mesh.faces.iter().map(|f| f.iter().filter(|&&i| faces_void[i as usize]).count() >= 2);
+                Ok(Some(mask.collect()))
+            }),
+        }
+    }
+
+    /// Whether each surface point, with its unit normal, faces observed void: the occupancy one
+    /// lengthscale out along the normal is below `u / 2` ([`Sheet::FacingVoid`]).
+    pub fn faces_void(&self, points: &[[f64; 3]], normals: &[[f64; 3]]) -> Result<Vec<bool>> {
+        ensure_arg!(points.len() == normals.len(), "{} points but {} normals", points.len(), normals.len());
+        let l = self.gp.hyper().lengthscale;
+        let out: Vec<[f64; 3]> =
+            points.iter().zip(normals).map(|(p, n)| [0, 1, 2].map(|d| p[d] + l * n[d])).collect();
+        let f = self.gp.predict_mean(&out)?;
+        Ok(f.iter().map(|v| *v < 0.5 * self.params.u).collect())
     }
 }
 

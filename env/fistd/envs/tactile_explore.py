@@ -178,6 +178,9 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
       ``grasp_source="model"`` picks among the registered top 5 — the lowest Eq. 1 loss, or the
       classifier's probability times the registration fit (``fistd.Recognizer.hypotheses``,
       σ = 3 mm; docs/DEVIATIONS.md). The picked candidate's loss still decides acceptance.
+    - ``ugpis_sheet`` (``"void"`` or ``"both"``): the grasp path plans on the uGPIS shell's sheet
+      that faces the sensed free space (``"void"``), or on the whole surface, as Section III-B
+      extracts it (``"both"``: its inner sheet's normals point into the object);
     - ``grasp_source`` (``"ugpis"``, ``"raw"`` or ``"model"``), ``classifier_weights`` (None: the
       shipped ``fistd.recognition.DEFAULT_WEIGHTS``) and ``confidence_threshold`` (None);
     - ``observe_variance`` (True) and ``variance_grid`` (G = 16); ``observe_probabilities``
@@ -249,6 +252,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         touch_force: float = 0.5,
         touch_depth: float = 0.002,
         recognition_rule: str = "lowest_loss",
+        ugpis_sheet: str = "void",
         render_mode: str | None = None,
         render_options: Mapping[str, Any] | None = None,
     ) -> None:
@@ -309,6 +313,7 @@ class TactileExploreEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             touch_force=float(touch_force),
             touch_depth=float(touch_depth),
             recognition_rule=str(recognition_rule),
+            ugpis_sheet=str(ugpis_sheet),
         )
         self.render_mode = render_mode
         self.render_options: dict[str, Any] = dict(render_options or {})
