@@ -72,10 +72,13 @@ def main() -> None:
     print(f"| coverage | {med(t0):.3f} | |")
     extra = med(t1) - med(t0)
     print(f"| recognition | {med(t1):.3f} (+{extra:.3f} for the classifier) | {med(t_full):.3f} |")
-    for source in ("raw", "ugpis"):
-        env = gym.make("fistd/TactileExplore-v0", reward="grasp", grasp_source=source, **kw)
+    for source, sheet in (("raw", "void"), ("ugpis", "void"), ("ugpis", "both")):
+        env = gym.make(
+            "fistd/TactileExplore-v0", reward="grasp", grasp_source=source, ugpis_sheet=sheet, **kw
+        )
         last = [episode_times(env, a.touches, e, a.mode)[0][-1] for e in range(a.episodes)]
-        print(f"| grasp ({source}), last step | {med(last):.1f} | |")
+        name = source if source == "raw" else f"{source}, ugpis_sheet={sheet}"
+        print(f"| grasp ({name}), last step | {med(last):.1f} | |")
 
 
 if __name__ == "__main__":
