@@ -47,3 +47,23 @@ def test_one_object_per_scenario_end_to_end():
 def test_cli_rejects_novel_objects_from_the_support_set():
     with pytest.raises(SystemExit):
         table3.main(["--support", "025_mug", "--novel", "025_mug", "--no-progress"])
+
+
+@pytest.mark.parametrize("sheet", ["both", "void"])
+def test_the_model_free_path_plans_on_the_chosen_ugpis_sheet(sheet):
+    from types import SimpleNamespace
+
+    import fistd
+    from fistd.recognition.testset import observe_cloud
+
+    class Unrecognised:  # sends every cloud down the model-free path
+        def recognize(self, points, normals):
+            return SimpleNamespace(success=False)
+
+    cloud, _ = observe_cloud("055_baseball", "spread", 0)
+    path, recognised, found = table3.framework_grasps(Unrecognised(), cloud, 0, ugpis_sheet=sheet)
+    up, un = fistd.UGPIS(cloud["points"], cloud["free"]).fit().sample_surface(table3.N_POINTS, sheet=sheet)
+    expected = fg.detect(up, un)
+    assert (path, recognised) == ("free", "") and len(found) == len(expected)
+    for g, e in zip(found[:5], expected[:5], strict=False):
+        np.testing.assert_allclose(g.pose, e.pose, atol=1e-12)

@@ -212,15 +212,16 @@ class SamplingSession:
             return None
 
     def plan_grasp(self) -> GraspPlan:
-        """The framework's grasp (recognised → CAD model, else uGPIS; ``fistd.table3``) and its
-        trial on the true object at its true pose."""
+        """The framework's grasp (recognised → CAD model, else the uGPIS sheet facing the sensed
+        free space, as the env plans; ``fistd.table3``) and its trial on the true object at its
+        true pose."""
         from fistd import grasp as fg
         from fistd.table3 import framework_grasps
 
         c = self.cloud()
         if len(c["points"]) < 3:
             return GraspPlan("free", "", None, None, False, 0)
-        path, recognised, found = framework_grasps(self.recognizer(), c, self.seed)
+        path, recognised, found = framework_grasps(self.recognizer(), c, self.seed, ugpis_sheet="void")
         if not found:
             return GraspPlan(path, recognised, None, None, False, 0)
         g = found[0]

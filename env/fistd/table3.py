@@ -79,12 +79,18 @@ def model_in_world(mesh: Any, transform: np.ndarray, scale: float, n: int, seed:
 
 
 def framework_grasps(
-    recognizer: Any, cloud: dict[str, np.ndarray], seed: int, train: bool = False
+    recognizer: Any,
+    cloud: dict[str, np.ndarray],
+    seed: int,
+    train: bool = False,
+    ugpis_sheet: str = "both",
 ) -> tuple[str, str, list[Any]]:
     """The FIST-D framework (Fig. 2) on one tactile cloud (``points``, ``normals``, ``free``;
     world): recognise on 512 points; on success detect grasps on the registered CAD model
-    (``"model"``), else on the uGPIS surface (``"free"``). Returns ``(path, recognised id or "",
-    grasps best first)``."""
+    (``"model"``), else on the uGPIS surface (``"free"``; ``ugpis_sheet`` as
+    ``fistd.UGPIS.sample_surface``: ``"both"``, the whole surface, or ``"void"``, the sheet facing
+    the sensed free space, as the env plans). Returns ``(path, recognised id or "", grasps best
+    first)``."""
     from fistd import grasp as fg
     from fistd import objects
     from fistd.recognition.dataset import downsample
@@ -97,7 +103,7 @@ def framework_grasps(
         wp, wn, com = model_in_world(objects.load(rec.object_id), rec.transform, rec.scale, N_POINTS, seed)
         return "model", rec.object_id, fg.detect(wp, wn, com=com)
     try:
-        up, un = UGPIS(pts, cloud["free"]).fit(train=train).sample_surface(N_POINTS)
+        up, un = UGPIS(pts, cloud["free"]).fit(train=train).sample_surface(N_POINTS, sheet=ugpis_sheet)
         found = fg.detect(up, un) if len(up) >= 10 else []
     except (ValueError, RuntimeError):
         found = []
@@ -105,7 +111,13 @@ def framework_grasps(
 
 
 def run_observation(
-    recognizer: Any, object_id: str, pattern: str, seed: int, grasps: int, train: bool = False
+    recognizer: Any,
+    object_id: str,
+    pattern: str,
+    seed: int,
+    grasps: int,
+    train: bool = False,
+    ugpis_sheet: str = "both",
 ) -> Outcome:
     """Observes ``object_id`` with ``pattern`` and runs the framework on it."""
     from fistd import grasp as fg
@@ -115,7 +127,7 @@ def run_observation(
     cloud, pose = observe_cloud(object_id, pattern, seed)
     if len(cloud["points"]) < 3:
         return Outcome(object_id, pattern, "free", "", grasps, 0)
-    path, recognised, found = framework_grasps(recognizer, cloud, seed, train)
+    path, recognised, found = framework_grasps(recognizer, cloud, seed, train, ugpis_sheet)
     mesh = objects.load(object_id)
     wins = 0
     for g in found[:grasps]:
@@ -131,8 +143,10 @@ def run(
     seed: int = 0,
     progress: bool = True,
     train: bool = False,
+    ugpis_sheet: str = "both",
 ) -> dict[str, list[Outcome]]:
-    """Both scenarios: ``{"support": [...], "novel": [...]}``."""
+    """Both scenarios: ``{"support": [...], "novel": [...]}`` (``ugpis_sheet``: the model-free
+    path's uGPIS sheet, :func:`framework_grasps`)."""
     from tqdm import tqdm
 
     from fistd.recognition import Recognizer
@@ -146,7 +160,9 @@ def run(
         for scenario, oid in jobs:
             for k, pattern in enumerate(PATTERNS):
                 bar.set_postfix_str(f"{oid} {pattern}")
-                out[scenario].append(run_observation(recognizer, oid, pattern, seed + k, grasps, train))
+                out[scenario].append(
+                    run_observation(recognizer, oid, pattern, seed + k, grasps, train, ugpis_sheet)
+                )
                 bar.update()
     except KeyboardInterrupt:
         print("interrupted: the table covers the observations done so far", file=sys.stderr)
@@ -208,6 +224,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--grasps", type=int, default=GRASPS, help="grasps tried per observation (3)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--train", action="store_true", help="train uGPIS as the paper (Adam, 200 epochs)")
+    ap.add_argument(
+        "--ugpis-sheet",
+        default="both",
+        choices=("both", "void"),
+        help="the uGPIS surface the model-free path plans on: the whole shell, as Section III-B extracts "
+        "it (both, default), or its sheet facing the sensed free space (void, as the env plans)",
+    )
     ap.add_argument("--out", default=None, help="also write the markdown table to this file")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
@@ -222,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     if inside:
         ap.error(f"novel objects must lie outside the support set, got {inside}")
     t = time.time()
-    results = run(support, novel, args.grasps, args.seed, not args.no_progress, args.train)
+    results = run(support, novel, args.grasps, args.seed, not args.no_progress, args.train, args.ugpis_sheet)
     table = format_table(results) + f"\n\nseed {args.seed}, {time.time() - t:.0f} s"
     print(table)
     if args.out:
