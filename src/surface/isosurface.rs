@@ -110,32 +110,24 @@ pub fn extract_sampling(
     if opts.n_points == 0 || out.mesh.faces.is_empty() {
         return Ok(out);
     }
-    let mask = keep(&out)?;
-    if let Some(m) = &mask {
-        ensure_arg!(
-            m.len() == out.mesh.faces.len(),
-            "face mask has {} flags for {} faces",
-            m.len(),
-            out.mesh.faces.len()
-        );
-    }
     // Area-uniform sampling: pick a face by cumulative area, then a uniform barycentric point.
     let v = &out.mesh.vertices;
-    let cumulative = |use_mask: bool| {
-        let mut cum = Vec::with_capacity(out.mesh.faces.len());
-        let mut total = 0.0;
-        for (i, f) in out.mesh.faces.iter().enumerate() {
-            if !use_mask || mask.as_ref().is_none_or(|m| m[i]) {
-                total += tri_area(v, f);
-            }
-            cum.push(total);
+    let mut areas: Vec<f64> = out.mesh.faces.iter().map(|f| tri_area(v, f)).collect();
+    if let Some(m) = keep(&out)? {
+        ensure_arg!(m.len() == areas.len(), "face mask has {} flags for {} faces", m.len(), areas.len());
+        let masked: Vec<f64> = areas.iter().zip(&m).map(|(a, k)| if *k { *a } else { 0.0 }).collect();
+        if masked.iter().sum::<f64>() > 0.0 {
+            areas = masked;
         }
-        (cum, total)
-    };
-    let (mut cum, mut total) = cumulative(true);
-    if mask.is_some() && (total.is_nan() || total <= 0.0) {
-        (cum, total) = cumulative(false);
     }
+    let mut total = 0.0;
+    let cum: Vec<f64> = areas
+        .iter()
+        .map(|a| {
+            total += a;
+            total
+        })
+        .collect();
     if total.is_nan() || total <= 0.0 {
         return Ok(out);
     }

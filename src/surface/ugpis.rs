@@ -89,7 +89,10 @@ impl Sheet {
         match s {
             "both" => Ok(Self::Both),
             "void" => Ok(Self::FacingVoid),
-            _ => Err(crate::invalid_arg!("unknown uGPIS sheet {s:?}; valid: \"both\", \"void\"")),
+            _ => Err(crate::invalid_arg!(
+                "unknown uGPIS sheet {s:?}; valid: {}",
+                Self::NAMES.map(|n| format!("{n:?}")).join(", ")
+            )),
         }
     }
 }
