@@ -8,7 +8,8 @@
 --residual trains corrections to SpreadPokes' schedule instead of whole pokes (residual policy
 learning, fistd.agents.residual: a zero action is a spread episode; docs/agents.md has what it
 reached). --aim keeps SpreadPokes' sides and learns where to aim each poke, the workspace centre
-or the contacts' centroid (fistd.agents.aim). --sides N makes each poke a choice of one of N
+or the contacts' centroid (fistd.agents.aim), and with --aim-check also a poke that checks the
+planned grasp's finger paths (fistd.agents.grasp_check). --sides N makes each poke a choice of one of N
 evenly spread sides (fistd.agents.sides);
 --maskable (with --sides) trains sb3-contrib's MaskablePPO, which never picks a side already poked.
 
@@ -151,7 +152,13 @@ def main() -> int:
         type=float,
         default=0.0,
         metavar="C",
-        help="with --aim: C off the training reward of each poke aimed at the contacts (0)",
+        help="with --aim: C off the training reward of each poke aimed elsewhere than spread's (0)",
+    )
+    p.add_argument(
+        "--aim-check",
+        action="store_true",
+        help="with --aim: a third aim, a poke that checks the grasp planned on the contacts so far "
+        "where its open fingers will go (Discrete(3), fistd.agents.grasp_check)",
     )
     p.add_argument(
         "--sides",
@@ -183,6 +190,8 @@ def main() -> int:
         p.error("--aim chooses the aim of spread pokes: it cannot be combined with --residual or --sides")
     if (a.aim_cost and not a.aim) or not a.aim_cost >= 0:
         p.error("--aim-cost needs --aim and a value >= 0")
+    if a.aim_check and not a.aim:
+        p.error("--aim-check adds an aim: it needs --aim")
     if a.maskable and (a.sides is None or a.recurrent):
         p.error("--maskable masks sides: it needs --sides and cannot be combined with --recurrent")
     if a.side_scorer and not a.maskable:
@@ -212,7 +221,7 @@ def main() -> int:
     if a.aim:
         from fistd.agents.aim import vec_spread_aim
 
-        venv = vec_spread_aim(venv, seed=a.seed, aim_cost=a.aim_cost)
+        venv = vec_spread_aim(venv, seed=a.seed, aim_cost=a.aim_cost, n_aims=3 if a.aim_check else 2)
     if a.sides is not None:
         from fistd.agents.sides import vec_side_choice
 
@@ -280,7 +289,9 @@ def main() -> int:
         meta["hyperparameters"]["net_arch"] = SIDE_SCORER_ARCH
         meta["side_scorer"] = True
     if a.aim:
-        meta["aim"] = {"aims": ["centre", "contacts"], "cost": a.aim_cost}
+        from fistd.agents.aim import AIMS
+
+        meta["aim"] = {"aims": list(AIMS[: 3 if a.aim_check else 2]), "cost": a.aim_cost}
     if a.residual:
         meta["residual"] = {"tilt": TILT, "aim": AIM}
         meta["hyperparameters"]["log_std_init"] = LOG_STD_RESIDUAL

@@ -7,13 +7,17 @@ Both rules keep ``SpreadPokes``' schedule and choose only each poke's aim:
   the hit rate so far, would stay under ``--need`` contacts (the raw-contact grasp planner needs
   10); otherwise through the centre, as spread does;
 - ``after K`` (``--after``): the first K pokes through the centre, every later one through the
-  contacts' centroid (what the trained aim agents do, docs/agents.md).
+  contacts' centroid (what the trained aim agents do, docs/agents.md);
+- ``check after K`` (``--check-after``, default three quarters of the budget): the first K pokes
+  through the centre, every later one a check of the planned grasp's finger paths (the ``check``
+  aim, ``fistd.agents.grasp_check``).
 
 Each acts through ``SpreadAim`` with the harness's seed as its schedule stream, so every episode
 has spread's sides and the difference is the aim alone. Prints the paired differences in
 raw-contact grasp success and in top-1, and the objects whose grasp count changed.
 
     python benches/aim_rule.py                   # 16 touches, 480 episodes (~2 min on 2 cores)
+    python benches/aim_rule.py --touches 32 --episodes 1440
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import argparse
 from collections import Counter
 
 import fistd  # noqa: F401
-from fistd.agents.aim import CENTRE, CONTACTS, SpreadAim
+from fistd.agents.aim import CENTRE, CHECK, CONTACTS, SpreadAim
 from fistd.agents.evaluation import LoadedPolicy, evaluate, paired_difference
 
 SEED = 1_000_000  # the harness's held-out episodes
@@ -47,10 +51,10 @@ class RescueRule:
 
 
 class AfterRule:
-    """The first ``k`` pokes through the centre, then every poke through the contacts."""
+    """The first ``k`` pokes through the centre, then every poke with ``aim`` (the contacts)."""
 
-    def __init__(self, k: int) -> None:
-        self.k = k
+    def __init__(self, k: int, aim: int = CONTACTS) -> None:
+        self.k, self.aim = k, aim
         self.reset()
 
     def reset(self) -> None:
@@ -58,7 +62,7 @@ class AfterRule:
 
     def __call__(self, obs) -> int:
         self.poked += 1
-        return CONTACTS if self.poked > self.k else CENTRE
+        return self.aim if self.poked > self.k else CENTRE
 
 
 def main() -> None:
@@ -67,26 +71,35 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=480)
     ap.add_argument("--need", type=float, default=11.0, help="rescue: contacts to reach (11)")
     ap.add_argument("--after", type=int, default=3, help="after K: pokes through the centre first (3)")
-    a = ap.parse_args()
-    rules = (
-        (f"rescue (need {a.need:g})", RescueRule(a.touches, a.need)),
-        (f"after {a.after}", AfterRule(a.after)),
+    ap.add_argument(
+        "--check-after", type=int, default=None, help="check after K: centre pokes first (3/4 of --touches)"
     )
-    for name, rule in rules:
+    ap.add_argument("--seed", type=int, default=SEED, help=f"first episode seed ({SEED:,}, the held-out set)")
+    a = ap.parse_args()
+    k = a.check_after if a.check_after is not None else (3 * a.touches) // 4
+    rules = (
+        (f"rescue (need {a.need:g})", RescueRule(a.touches, a.need), 2),
+        (f"after {a.after}", AfterRule(a.after), 2),
+        (f"check after {k}", AfterRule(k, CHECK), 3),
+    )
+    for name, rule, n_aims in rules:
         print(name)
-        policy = LoadedPolicy(name, rule, rule.reset, wrap=lambda env: SpreadAim(env, schedule_seed=SEED))
-        compare(policy, a.touches, a.episodes)
+
+        def wrap(env, n_aims=n_aims):
+            return SpreadAim(env, schedule_seed=a.seed, n_aims=n_aims)
+
+        compare(LoadedPolicy(name, rule, rule.reset, wrap=wrap), a.touches, a.episodes, a.seed)
 
 
-def compare(policy: LoadedPolicy, t: int, n: int) -> None:
+def compare(policy: LoadedPolicy, t: int, n: int, seed: int = SEED) -> None:
     """Prints ``policy`` against spread pokes, paired, on raw-contact grasps and on top-1."""
     raw = {"grasp_source": "raw"}
     for reward, metric, overrides in (
         ({"grasp": 1.0}, "grasp_success", raw),
         ({"recognition": 1.0, "correct": 1.0}, "top1", None),
     ):
-        ours = evaluate(policy, reward, t, n, seed=SEED, env_overrides=overrides)
-        spread = evaluate("spread", reward, t, n, seed=SEED, env_overrides=overrides)
+        ours = evaluate(policy, reward, t, n, seed=seed, env_overrides=overrides)
+        spread = evaluate("spread", reward, t, n, seed=seed, env_overrides=overrides)
         d = paired_difference(ours, spread)
         s, o = spread["mean"], ours["mean"]
         print(

@@ -4,8 +4,9 @@
 - ``centroid``: spread sides, each poke aimed through the centroid of the contacts so far instead
   of the workspace centre (thin objects offset from the centre are met more often);
 - ``grasp-check``: 12 spread pokes, then 4 pokes through where the fingers of the current best
-  raw-contact grasp (Alg. 2 on the contacts so far) would be, along the closing axis, so that a
-  surface in the gripper's way is sensed and rejects that grasp at the next plan;
+  raw-contact grasps (Alg. 2 on the contacts so far) would be, along the closing axis
+  (``fistd.agents.grasp_check``), so that a surface in the gripper's way is sensed and rejects that
+  grasp at the next plan;
 - ``ends``: 8 spread pokes, then pokes across the contacts' principal axis at its two ends (the
   spoon's bowl or the knife's blade, the parts that tell look-alikes apart).
 
@@ -15,17 +16,16 @@
 from __future__ import annotations
 
 import argparse
-import math
 
 import fistd  # noqa: F401
 import numpy as np
-from fistd import grasp as fg
 from fistd.agents.evaluation import LoadedPolicy, evaluate, paired_difference
-from fistd.policies import _quat_matrix, poke_action, poke_through, spread_sides
+from fistd.agents.grasp_check import FingerCheck
+from fistd.policies import poke_action, poke_through, spread_sides
 
-# The gripper's default geometry (src/sim/gripper.rs): finger length, pivot half-separation and
-# finger thickness (m).
-FINGER_LENGTH, PIVOT_HALF, FINGER_THICKNESS = 0.08, 0.025, 0.012
+#: The harness's first held-out episode seed; each rule's schedules come from the stream spread
+#: pokes draw from it, so a rule and spread pokes share every episode's sides.
+SEED = 1_000_000
 
 
 def _across(side: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -57,40 +57,26 @@ class Centroid(_Spread):
 
 
 class GraspCheck(_Spread):
+    """``first`` spread pokes, then checks of the planned grasp's finger paths
+    (``fistd.agents.grasp_check.FingerCheck``), spread pokes again when nothing is left to check."""
+
     def __init__(self, n: int, first: int = 12, seed: int = 0) -> None:
         super().__init__(n, seed)
         self.first = first
+        self.check: FingerCheck | None = None
 
     def reset(self) -> None:
         super().reset()
-        self.checked: set = set()
+        if self.check is not None:
+            self.check.reset()
 
     def bind(self, env) -> None:
-        self.radius = env.unwrapped.workspace_radius
-
-    def _finger_pokes(self, g):
-        """Pokes along the closing axis through each finger's middle and tip region (workspace
-        units), the grasp frame's ``y`` (src/sim/gripper.rs)."""
-        rot, origin = _quat_matrix(np.asarray(g.pose[3:])), np.asarray(g.pose[:3])
-        for sign in (1, -1):
-            for a in (0.5 * FINGER_LENGTH, 0.85 * FINGER_LENGTH):
-                u = np.array([-math.cos(g.opening), sign * math.sin(g.opening), 0.0])
-                out = np.array([math.sin(g.opening), sign * math.cos(g.opening), 0.0])
-                p = np.array([FINGER_LENGTH, sign * PIVOT_HALF, 0.0]) + u * a + out * FINGER_THICKNESS / 2
-                yield rot[:, 1] * sign, (origin + rot @ p) / self.radius
+        self.check = FingerCheck(env.unwrapped.workspace_radius)
 
     def __call__(self, obs):
-        m = obs["mask"] > 0.5
-        if self.i >= self.first and m.sum() >= 10:
-            grasps = fg.detect(obs["points"][m].astype(float) * self.radius, obs["normals"][m].astype(float))
-            for g in grasps[:3]:
-                for k, (side, target) in enumerate(self._finger_pokes(g)):
-                    key = (tuple(np.round(g.pose, 4)), k)
-                    if key in self.checked or np.linalg.norm(target - (target @ side) * side) > 0.8:
-                        continue
-                    self.checked.add(key)
-                    self.i += 1
-                    return _across(side, target)
+        if self.i >= self.first and (a := self.check.poke(obs)) is not None:
+            self.i += 1
+            return a
         return poke_action(self._next_side())
 
 
@@ -127,11 +113,13 @@ def main() -> None:
     spread_g = evaluate("spread", {"grasp": 1.0}, t, n, env_overrides=raw)
     for name, make in [("centroid", Centroid), ("grasp-check", GraspCheck), ("ends", Ends)]:
 
-        def loaded(policy, name=name):  # a fresh policy (seed 0) for each evaluation
+        def loaded(policy, name=name):  # a fresh policy for each evaluation
             return LoadedPolicy(name, policy, policy.reset, bind=getattr(policy, "bind", None))
 
-        rec = paired_difference(evaluate(loaded(make(t)), {"recognition": 1.0}, t, n), spread_r)
-        gr = paired_difference(evaluate(loaded(make(t)), {"grasp": 1.0}, t, n, env_overrides=raw), spread_g)
+        rec = paired_difference(evaluate(loaded(make(t, seed=SEED)), {"recognition": 1.0}, t, n), spread_r)
+        gr = paired_difference(
+            evaluate(loaded(make(t, seed=SEED)), {"grasp": 1.0}, t, n, env_overrides=raw), spread_g
+        )
         print(
             f"{name}: top-1 {100 * rec['difference']['top1']:+.1f} ± {100 * rec['ci95']['top1']:.1f} points, "
             f"grasp success (raw) {100 * gr['difference']['grasp_success']:+.1f} ± "

@@ -80,7 +80,7 @@ def test_bad_actions_are_refused_and_the_episode_goes_on():
         env.step(0)
     env.reset(seed=0)
     for bad in (2, -1, 0.5, np.nan, [0, 1]):
-        with pytest.raises(ValueError, match="0 \\(centre\\) or 1 \\(contacts\\)"):
+        with pytest.raises(ValueError, match="one of 0 \\(centre\\), 1 \\(contacts\\); got"):
             env.step(bad)
     assert env.schedule.i == 0  # a refused action does not advance the schedule
     _, _, _, _, info = env.step(np.int64(1))

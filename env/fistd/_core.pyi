@@ -298,6 +298,11 @@ class TableTrialResult:
     @property
     def trajectory(self) -> F64: ...
 
+def gripper_defaults() -> dict[str, Any]: ...
+
+#: Fewest points grasp detection takes (Alg. 2 on fewer raises).
+GRASP_MIN_POINTS: int
+
 def grasp_detect(points: F64, normals: F64, com: F64 | None = None, **params: Any) -> list[Grasp]: ...
 
 TABLE_DEPTHS: list[float]

@@ -11,7 +11,7 @@ use super::mesh::PyMesh;
 use crate::error::Result;
 use crate::geometry::pose::{from_array, to_array};
 use crate::geometry::sampling::sample_surface;
-use crate::grasp::{detect, DetectParams, Grasp, GraspCloud};
+use crate::grasp::{detect, DetectParams, Grasp, GraspCloud, MIN_POINTS};
 use crate::invalid_arg;
 use crate::pipeline::{detect_above_table, TABLE_DEPTHS};
 use crate::rng::Rng;
@@ -880,6 +880,22 @@ fn _table_trial_result_from_state(
     Ok(PyTableTrialResult { inner })
 }
 
+/// The Taurus gripper's default dimensions (metres; `max_opening` in radians), keyed as the
+/// detection and trial calls take them (`palm_half` a 3-tuple of half-extents).
+#[pyfunction]
+fn gripper_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let g = GripperParams::default();
+    let d = PyDict::new(py);
+    d.set_item("palm_half", (g.palm_half.x, g.palm_half.y, g.palm_half.z))?;
+    d.set_item("finger_length", g.finger_length)?;
+    d.set_item("finger_thickness", g.finger_thickness)?;
+    d.set_item("finger_width", g.finger_width)?;
+    d.set_item("pivot_half_separation", g.pivot_half_separation)?;
+    d.set_item("max_opening", g.max_opening)?;
+    debug_assert_eq!(d.len(), GRIPPER_KEYS.len());
+    Ok(d)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_table_trial_result_from_state, m)?)?;
     m.add_class::<PyTableTrialResult>()?;
@@ -892,8 +908,10 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyGrasp>()?;
     m.add_class::<PyTrialResult>()?;
     m.add_function(wrap_pyfunction!(grasp_detect, m)?)?;
+    m.add_function(wrap_pyfunction!(gripper_defaults, m)?)?;
     m.add_function(wrap_pyfunction!(grasp_detect_above_table, m)?)?;
     m.add("TABLE_DEPTHS", TABLE_DEPTHS.to_vec())?;
+    m.add("GRASP_MIN_POINTS", MIN_POINTS)?;
     m.add_function(wrap_pyfunction!(grasp_trial, m)?)?;
     m.add_function(wrap_pyfunction!(check_trial_params, m)?)?;
     m.add_function(wrap_pyfunction!(grasp_collides, m)?)?;

@@ -7,7 +7,11 @@ by a random rotation and shuffled). The action is ``Discrete(2)``:
 - ``0`` (:data:`CENTRE`): the next scheduled side through the workspace centre — exactly
   ``SpreadPokes``' poke, so an agent that always picks it is a spread episode;
 - ``1`` (:data:`CONTACTS`): the same side, its line through the centroid of the contacts sensed
-  so far (through the centre while there are none).
+  so far (through the centre while there are none);
+- ``2`` (:data:`CHECK`, only with ``n_aims=3``): instead of the side, a poke that checks the grasp
+  planned on the contacts so far, through where one of its open fingers will go
+  (``fistd.agents.grasp_check``); the scheduled side through the centre when there is nothing to
+  check. The poke still uses up its slot of the schedule, so the budget and ``plan`` stay spread's.
 
 Why this choice: grasps planned on raw contacts need 10 of them (``fistd.grasp``), and pokes
 through the centre miss thin objects lying off it (the spoon and the knife lose half their grasps
@@ -19,6 +23,7 @@ spent), as in ``fistd.agents.residual``.
 
     env = SpreadAim(gym.make("fistd/TactileExplore-v0", max_touches=16))
     venv = vec_spread_aim(make_sb3_vec_env(16, seed=0, max_touches=16), seed=0)
+    env = SpreadAim(gym.make("fistd/TactileExplore-v0", max_touches=32), n_aims=3)  # with CHECK
 
 ``vec_spread_aim(..., aim_cost=c)`` takes ``c`` off the reward of every poke aimed at the contacts
 (while there are any: otherwise both aims are the same poke). Aiming elsewhere than spread pokes
@@ -41,24 +46,32 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from fistd.agents.grasp_check import FingerCheck
 from fistd.agents.residual import SideSchedule, _with_plan_space  # the schedule and "plan" of residual envs
 from fistd.policies import poke_action, poke_through, spread_sides
 
-__all__ = ["AIMS", "CENTRE", "CONTACTS", "AimSchedule", "SpreadAim", "aimed_poke", "vec_spread_aim"]
+__all__ = ["AIMS", "CENTRE", "CHECK", "CONTACTS", "AimSchedule", "SpreadAim", "aimed_poke", "vec_spread_aim"]
 
-#: The two aims, by action index.
-CENTRE, CONTACTS = 0, 1
-AIMS = ("centre", "contacts")
+#: The aims, by action index: ``n_aims=2`` (the default) offers the first two, ``n_aims=3`` all.
+CENTRE, CONTACTS, CHECK = 0, 1, 2
+AIMS = ("centre", "contacts", "check")
 #: Largest aim offset (workspace units): the env's aim disc (``fistd.policies.poke_through``).
 MAX_OFFSET = 0.8
 #: Mixed into a reset seed so the schedule's stream differs from the env's own.
 _SCHEDULE_STREAM = 0xA1A1
 
 
-def aimed_poke(side: np.ndarray, obs: dict[str, np.ndarray], aim: int) -> np.ndarray:
-    """The poke action from ``side`` with ``aim`` (:data:`CENTRE` or :data:`CONTACTS`, read from
-    ``obs``'s masked contacts, workspace units); the offset across the side is capped at
-    :data:`MAX_OFFSET`."""
+def aimed_poke(
+    side: np.ndarray, obs: dict[str, np.ndarray], aim: int, check: FingerCheck | None = None
+) -> np.ndarray:
+    """The poke action from ``side`` with ``aim`` (:data:`CENTRE`, :data:`CONTACTS` or, with the
+    episode's ``check``, :data:`CHECK`; read from ``obs``'s masked contacts, workspace units); the
+    offset across the side is capped at :data:`MAX_OFFSET`."""
+    if aim == CHECK:
+        if check is None:
+            raise ValueError("the check aim needs the episode's FingerCheck")
+        checked = check.poke(obs)
+        return poke_action(side) if checked is None else checked
     if aim == CENTRE:
         return poke_action(side)
     m = np.asarray(obs["mask"]) > 0.5
@@ -70,24 +83,42 @@ def aimed_poke(side: np.ndarray, obs: dict[str, np.ndarray], aim: int) -> np.nda
     return poke_through(side, off * (MAX_OFFSET / n) if n > MAX_OFFSET else off)
 
 
-def _aim(action: Any) -> int:
+def _check_n_aims(n_aims: Any) -> int:
+    if n_aims not in (2, 3) or isinstance(n_aims, bool):
+        raise ValueError(f"n_aims is 2 (centre, contacts) or 3 (and check), got {n_aims!r}")
+    return int(n_aims)
+
+
+def _aim(action: Any, n_aims: int = 2) -> int:
     a = np.asarray(action).reshape(-1)
-    if a.size != 1 or not np.isfinite(x := float(a[0])) or x not in (CENTRE, CONTACTS):
-        raise ValueError(f"an aim action is {CENTRE} (centre) or {CONTACTS} (contacts), got {action!r}")
+    if a.size != 1 or not np.isfinite(x := float(a[0])) or x not in range(n_aims):
+        valid = ", ".join(f"{i} ({name})" for i, name in enumerate(AIMS[:n_aims]))
+        raise ValueError(f"an aim action is one of {valid}; got {action!r}")
     return int(x)
 
 
 class AimSchedule(SideSchedule):
-    """One episode's spread schedule and the decoding of aim actions onto it."""
+    """One episode's spread schedule and the decoding of aim actions onto it. With ``check`` (a
+    :class:`~fistd.agents.grasp_check.FingerCheck`) the :data:`CHECK` aim is offered too."""
+
+    def __init__(self, n: int, check: FingerCheck | None = None) -> None:
+        super().__init__(n)
+        self.check = check
+        self.n_aims = 2 if check is None else 3
+
+    def start(self, rng: np.random.Generator) -> None:
+        super().start(rng)
+        if self.check is not None:
+            self.check.reset()
 
     def decode(self, action: Any, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The env action of the next poke with the aim ``action``, given the observation it is
         chosen on; advances the schedule (past the budget the schedule wraps round, as
         ``SpreadPokes`` does)."""
-        aim = _aim(action)
+        aim = _aim(action, self.n_aims)
         side = self.dirs[self.i % self.n]
         self.i += 1
-        return aimed_poke(side, obs, aim)
+        return aimed_poke(side, obs, aim, self.check)
 
 
 def _check_poke_mode(mode: str, who: str) -> None:
@@ -103,14 +134,17 @@ class SpreadAim(gym.Wrapper, gym.utils.RecordConstructorArgs):
     stream, not the env's), so an episode is deterministic per seed, and ``reset()`` without a
     seed continues the stream. With it, every reset draws the next schedule of one stream seeded
     ``schedule_seed``, the sequence ``SpreadPokes(max_touches, seed=schedule_seed)`` draws.
+    ``n_aims=3`` adds the :data:`CHECK` aim (``Discrete(3)``).
     """
 
-    def __init__(self, env: gym.Env, schedule_seed: int | None = None) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, schedule_seed=schedule_seed)
+    def __init__(self, env: gym.Env, schedule_seed: int | None = None, n_aims: int = 2) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, schedule_seed=schedule_seed, n_aims=n_aims)
         gym.Wrapper.__init__(self, env)
         _check_poke_mode(getattr(env.unwrapped, "action_mode", "poke"), "SpreadAim")
-        self.schedule = AimSchedule(int(env.unwrapped.max_touches))
-        self.action_space = spaces.Discrete(2)
+        n_aims = _check_n_aims(n_aims)
+        check = FingerCheck(float(env.unwrapped.workspace_radius)) if n_aims == 3 else None
+        self.schedule = AimSchedule(int(env.unwrapped.max_touches), check)
+        self.action_space = spaces.Discrete(n_aims)
         self.observation_space = _with_plan_space(env.observation_space)
         self._fixed_stream = schedule_seed is not None
         self._rng = np.random.default_rng(schedule_seed if self._fixed_stream else _SCHEDULE_STREAM)
@@ -134,15 +168,17 @@ class SpreadAim(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs | {"plan": self.schedule.plan()}, r, term, trunc, info
 
 
-def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0):
-    """The SB3 ``VecEnv`` ``venv`` (pokes) with aim actions; slot ``i``'s schedules come from the
-    stream ``(seed, i)``, and ``aim_cost`` is taken off the reward of each poke aimed at existing
-    contacts (module doc). Terminal observations in the infos get a zero plan, so the value
-    bootstrap of a truncated episode sees the same keys."""
+def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0, n_aims: int = 2):
+    """The SB3 ``VecEnv`` ``venv`` (pokes) with aim actions (``n_aims=3``: with :data:`CHECK`);
+    slot ``i``'s schedules come from the stream ``(seed, i)``, and ``aim_cost`` is taken off the
+    reward of each poke aimed elsewhere than spread's, while there are contacts (module doc).
+    Terminal observations in the infos get a zero plan, so the value bootstrap of a truncated
+    episode sees the same keys."""
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
     if not (np.isfinite(aim_cost) and aim_cost >= 0.0):
         raise ValueError(f"aim_cost must be a finite number >= 0, got {aim_cost!r}")
+    n_aims = _check_n_aims(n_aims)
 
     class VecSpreadAim(VecEnvWrapper):
         def __init__(self) -> None:
@@ -150,10 +186,13 @@ def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0):
             super().__init__(
                 venv,
                 observation_space=_with_plan_space(venv.observation_space),
-                action_space=spaces.Discrete(2),
+                action_space=spaces.Discrete(n_aims),
             )
             n = int(venv.get_attr("max_touches")[0])
-            self.schedules = [AimSchedule(n) for _ in range(venv.num_envs)]
+            radius = float(venv.get_attr("workspace_radius")[0])
+            self.schedules = [
+                AimSchedule(n, FingerCheck(radius) if n_aims == 3 else None) for _ in range(venv.num_envs)
+            ]
             self.rngs = [np.random.default_rng([seed, i, _SCHEDULE_STREAM]) for i in range(venv.num_envs)]
             self.obs: dict[str, np.ndarray] | None = None
             self.cost = np.zeros(venv.num_envs)
@@ -172,7 +211,7 @@ def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0):
                 raise RuntimeError("call reset() before step()")
             acts = np.asarray(actions).reshape(self.num_envs, -1)
             has_contacts = (np.asarray(self.obs["mask"]) > 0.5).any(axis=1)
-            self.cost = aim_cost * ((acts[:, 0] == CONTACTS) & has_contacts)
+            self.cost = aim_cost * ((acts[:, 0] != CENTRE) & has_contacts)
             self.venv.step_async(
                 np.stack(
                     [
