@@ -26,7 +26,9 @@ use crate::sim::table_trial::{
     approach_collision, closing_below_table, run_table_trial, TableTrialFailure, TableTrialParams,
     TableTrialResult,
 };
-use crate::sim::trial::{convex_decomposition, gripper_collides, run_trial, TrialParams, TrialResult};
+use crate::sim::trial::{
+    convex_decomposition, diverged, gripper_collides, run_trial, TrialParams, TrialResult, DIVERGED,
+};
 use crate::sim::Contact;
 use crate::surface::{Sheet, Ugpis, UgpisParams};
 
@@ -299,10 +301,16 @@ pub fn attempt_grasp(
             attempt.failure = Some("no grasp reachable from above the table".into());
             return Ok(attempt);
         };
-        let result = run_table_trial(object, object_pose, table, &best.pose, best.opening, &p)?;
-        attempt.collides = result.failure == Some(TableTrialFailure::ApproachHitsObject);
-        attempt.failure = result.failure.map(|f| f.reason().to_string());
-        attempt.table_trial = Some(result);
+        match run_table_trial(object, object_pose, table, &best.pose, best.opening, &p) {
+            Ok(result) => {
+                attempt.collides = result.failure == Some(TableTrialFailure::ApproachHitsObject);
+                attempt.failure = result.failure.map(|f| f.reason().to_string());
+                attempt.table_trial = Some(result);
+            }
+            // a physics blow-up fails the grasp, not the episode
+            Err(e) if diverged(&e) => attempt.failure = Some(DIVERGED.into()),
+            Err(e) => return Err(e),
+        }
         attempt.grasp = Some(best);
         return Ok(attempt);
     }
@@ -314,8 +322,14 @@ pub fn attempt_grasp(
     if attempt.collides {
         attempt.failure = Some("the open gripper collides with the object".into());
     } else {
-        attempt.trial = Some(run_trial(object, object_pose, &best.pose, best.opening, &params.trial)?);
-        attempt.failure = None;
+        match run_trial(object, object_pose, &best.pose, best.opening, &params.trial) {
+            Ok(trial) => {
+                attempt.trial = Some(trial);
+                attempt.failure = None;
+            }
+            Err(e) if diverged(&e) => attempt.failure = Some(DIVERGED.into()),
+            Err(e) => return Err(e),
+        }
     }
     attempt.grasp = Some(best);
     Ok(attempt)

@@ -383,17 +383,18 @@ pub fn run_table_trial(
     let mut trajectory = vec![rest_pose];
     let mut tick = 0usize;
     // `rise`: the palm's height above its start at the end of the step
-    let mut step_and_record = |rig: &mut Rig, rise: f64| {
-        rig.world.step();
+    let mut step_and_record = |rig: &mut Rig, rise: f64| -> Result<()> {
+        rig.step_checked()?;
         tick += 1;
         if tick.is_multiple_of(every) {
             trajectory.push(up(&from_parry(rig.world.bodies[rig.object].position()), rise));
         }
+        Ok(())
     };
 
     // (3) close under gravity, the object free on the table
     for _ in 0..steps(p.close_time) {
-        step_and_record(&mut rig, 0.0);
+        step_and_record(&mut rig, 0.0)?;
     }
     let closed_angles = [0, 1].map(|k| finger_angle(&rig, &grasp_pose, g, k, opening));
     rig.hold_fingers(&closed_angles, opening, p)?;
@@ -411,7 +412,7 @@ pub fn run_table_trial(
         rig.world.gravity = vec_to_parry(&(p.gravity - Vector3::z() * accel));
         let sunk = table.height - height_at(t1);
         rig.world.bodies[table_body].set_next_kinematic_translation(PVector::new(0.0, 0.0, sunk as f32));
-        step_and_record(&mut rig, height_at(t1));
+        step_and_record(&mut rig, height_at(t1))?;
     }
     rig.world.gravity = vec_to_parry(&p.gravity);
 
@@ -419,7 +420,7 @@ pub fn run_table_trial(
     let lifted = params.lift_height;
     let start = centre(&rig);
     for _ in 0..steps(p.hold_time) {
-        step_and_record(&mut rig, lifted);
+        step_and_record(&mut rig, lifted)?;
     }
     let displacement = (centre(&rig) - start).norm();
     let rise = centre(&rig).z + lifted - rest_centre.z;

@@ -204,7 +204,36 @@ pub(crate) struct Rig {
     pub(crate) finger_boxes: [GripperBox; 2],
 }
 
+/// Why a trial stopped when its physics blew up: a body's pose or velocity turned non-finite (or
+/// rapier panicked on one). The grasp pipeline counts such a trial as a failed grasp.
+pub const DIVERGED: &str = "the grasp trial's physics simulation diverged";
+
+/// Whether `e` is the error of a trial whose physics diverged ([`DIVERGED`]).
+pub fn diverged(e: &FistdError) -> bool {
+    matches!(e, FistdError::Numerical(m) if m == DIVERGED)
+}
+
 impl Rig {
+    /// One physics step. A blow-up is an error ([`DIVERGED`]), not a crash of the process: rapier
+    /// panics on non-finite joint targets and limits, which a non-finite body state leads to, so
+    /// the state is checked after every step and a panic inside the step is caught as well.
+    pub(crate) fn step_checked(&mut self) -> Result<()> {
+        let world = &mut self.world;
+        let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| world.step())).is_ok();
+        let finite = |v: PVector| v.x.is_finite() && v.y.is_finite() && v.z.is_finite();
+        let sane = stepped
+            && self
+                .world
+                .bodies
+                .iter()
+                .all(|(_, b)| finite(b.translation()) && finite(b.linvel()) && finite(b.angvel()));
+        if sane {
+            Ok(())
+        } else {
+            Err(FistdError::Numerical(DIVERGED.into()))
+        }
+    }
+
     /// Switches the finger joints from the closing velocity motors to position servos holding
     /// `max_torque` of squeeze past the angles where the fingers stopped (`closed_angles`), as a
     /// position-controlled gripper holds (see [`TrialParams::hold_stiffness`]).
@@ -258,14 +287,15 @@ pub fn run_trial(
     let steps = |t: f64| (t / params.dt).round().max(1.0) as usize;
     let every = steps(TRAJECTORY_PERIOD);
     let mut trajectory = vec![*object_pose];
-    let mut step_and_record = |rig: &mut Rig, i: usize| {
-        rig.world.step();
+    let mut step_and_record = |rig: &mut Rig, i: usize| -> Result<()> {
+        rig.step_checked()?;
         if (i + 1).is_multiple_of(every) {
             trajectory.push(from_parry(rig.world.bodies[rig.object].position()));
         }
+        Ok(())
     };
     for i in 0..steps(params.close_time) {
-        step_and_record(&mut rig, i);
+        step_and_record(&mut rig, i)?;
     }
     if params.fix_while_closing {
         rig.world.bodies[rig.object].set_body_type(RigidBodyType::Dynamic, true);
@@ -275,7 +305,7 @@ pub fn run_trial(
     rig.hold_fingers(&closed_angles, opening, params)?;
     rig.world.gravity = vec_to_parry(&params.gravity);
     for i in 0..steps(params.hold_time) {
-        step_and_record(&mut rig, i);
+        step_and_record(&mut rig, i)?;
     }
     let end = centre(&rig);
     let body = &rig.world.bodies[rig.object];
@@ -390,4 +420,37 @@ pub(crate) fn finger_contact(rig: &Rig, k: usize, shape: &SharedShape) -> Option
     let cuboid = Cuboid::new(vec_to_parry(&b));
     let c = query::contact(finger.position(), &cuboid, object.position(), &*shape.0, 1e-3).ok()??;
     Some(point_from_parry(c.point2))
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
+
+    use super::*;
+
+    /// A rig one of whose finger bodies turned non-finite (the state a physics blow-up leaves;
+    /// rapier then panics on the joint constraints it builds from it, as it did in a training
+    /// run): the next step is the [`DIVERGED`] error, not a panic.
+    #[test]
+    fn a_blown_up_rig_is_an_error_not_a_panic() {
+        let obj =
+            ObjectModel::from_mesh("block", TriMesh::cuboid(Vector3::new(0.03, 0.02, 0.015)), 0.2).unwrap();
+        let params = TrialParams::default();
+        let shape = convex_decomposition(&obj.mesh);
+        let (x, y) = (Vector3::z(), Vector3::y());
+        let rot = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, x.cross(&y)]));
+        let grasp =
+            Pose::from_parts(Translation3::new(0.0, 0.0, -0.005), UnitQuaternion::from_rotation_matrix(&rot));
+        let opening = 0.5;
+        let mut rig =
+            build(&obj, &shape, &Pose::identity(), &grasp, opening, &params, RigidBodyType::Dynamic).unwrap();
+        for _ in 0..10 {
+            rig.step_checked().unwrap();
+        }
+        rig.world.bodies[rig.fingers[0].0].set_angvel(PVector::new(f32::NAN, 0.0, 0.0), true);
+        let err = rig.step_checked().unwrap_err();
+        assert!(diverged(&err), "{err}");
+        assert_eq!(err.to_string(), format!("numerical failure: {DIVERGED}"));
+        assert!(!diverged(&FistdError::Numerical("something else".into())));
+    }
 }
