@@ -61,9 +61,9 @@ class GraspCheck(_Spread):
     (``fistd.agents.grasp_check.FingerCheck``), spread pokes again when nothing is left to check."""
 
     def __init__(self, n: int, first: int = 12, seed: int = 0) -> None:
+        self.check: FingerCheck | None = None  # bound to the env's workspace (bind)
         super().__init__(n, seed)
         self.first = first
-        self.check: FingerCheck | None = None
 
     def reset(self) -> None:
         super().reset()
