@@ -25,9 +25,9 @@ spent), as in ``fistd.agents.residual``.
     venv = vec_spread_aim(make_sb3_vec_env(16, seed=0, max_touches=16), seed=0)
     env = SpreadAim(gym.make("fistd/TactileExplore-v0", max_touches=32), n_aims=3)  # with CHECK
 
-``vec_spread_aim(..., aim_cost=c)`` takes ``c`` off the reward of every poke aimed at the contacts
-(while there are any: otherwise both aims are the same poke). Aiming elsewhere than spread pokes
-changes the cloud, and on most objects that change is as likely to lose a grasp as to win one, so
+``vec_spread_aim(..., aim_cost=c)`` takes ``c`` off the reward of every poke aimed elsewhere than
+the centre (while there are contacts: otherwise every aim is spread's poke). Aiming elsewhere than
+spread pokes changes the cloud, and on most objects that change is as likely to lose a grasp as to win one, so
 without a cost a policy has no reason to keep spread's aim there; with it, it leaves the even cover
 only where that pays more than ``c`` — a regulariser towards the scripted default, as in
 KL-regularised RL with a default policy (Galashov et al., ICLR 2019). Training only: the harness
@@ -48,7 +48,7 @@ from gymnasium import spaces
 
 from fistd.agents.grasp_check import FingerCheck
 from fistd.agents.residual import SideSchedule, _with_plan_space  # the schedule and "plan" of residual envs
-from fistd.policies import poke_action, poke_through, spread_sides
+from fistd.policies import AIM_SHARE, poke_action, poke_through, spread_sides
 
 __all__ = ["AIMS", "CENTRE", "CHECK", "CONTACTS", "AimSchedule", "SpreadAim", "aimed_poke", "vec_spread_aim"]
 
@@ -56,7 +56,7 @@ __all__ = ["AIMS", "CENTRE", "CHECK", "CONTACTS", "AimSchedule", "SpreadAim", "a
 CENTRE, CONTACTS, CHECK = 0, 1, 2
 AIMS = ("centre", "contacts", "check")
 #: Largest aim offset (workspace units): the env's aim disc (``fistd.policies.poke_through``).
-MAX_OFFSET = 0.8
+MAX_OFFSET = AIM_SHARE
 #: Mixed into a reset seed so the schedule's stream differs from the env's own.
 _SCHEDULE_STREAM = 0xA1A1
 

@@ -29,16 +29,18 @@ import numpy as np
 
 from fistd import _core
 from fistd import grasp as fg
-from fistd.policies import _quat_matrix, poke_through
+from fistd.policies import AIM_SHARE, _quat_matrix, poke_through
 
 __all__ = ["FingerCheck", "finger_targets"]
 
-#: Largest aim offset across a side (workspace units), the env's aim disc.
-MAX_OFFSET = 0.8
 #: Where along an open finger its path is poked, as shares of the finger's length from the pivot.
 FINGER_SHARES = (0.5, 0.85)
 #: How many of the current plan's best grasps are checked.
 GRASPS_CHECKED = 3
+#: The default gripper's finger length, pivot half-separation and finger thickness (m), read once.
+_FINGER = tuple(
+    _core.gripper_defaults()[k] for k in ("finger_length", "pivot_half_separation", "finger_thickness")
+)
 
 
 def finger_targets(grasp: fg.Grasp) -> Iterator[tuple[np.ndarray, np.ndarray]]:
@@ -46,8 +48,7 @@ def finger_targets(grasp: fg.Grasp) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     each finger (the side a poke comes from) and a point inside that finger, midway through its
     thickness, at each of :data:`FINGER_SHARES` of its length, with the fingers at the grasp's
     opening."""
-    g = _core.gripper_defaults()
-    length, half, thick = g["finger_length"], g["pivot_half_separation"], g["finger_thickness"]
+    length, half, thick = _FINGER
     rot, origin = _quat_matrix(np.asarray(grasp.pose[3:])), np.asarray(grasp.pose[:3])
     c, s = math.cos(grasp.opening), math.sin(grasp.opening)
     for sign in (1.0, -1.0):
@@ -88,7 +89,7 @@ class FingerCheck:
                 t = target / self.radius
                 off = t - (t @ side) * side
                 key = tuple(np.round(np.r_[side, off], 4))  # the poke line, to 0.1 ‰ of the workspace
-                if key in self.checked or np.linalg.norm(off) > MAX_OFFSET:
+                if key in self.checked or np.linalg.norm(off) > AIM_SHARE:  # beyond the aim disc
                     continue
                 self.checked.add(key)
                 return poke_through(side, off)
