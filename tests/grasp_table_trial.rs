@@ -159,7 +159,7 @@ fn a_resting_object_placed_stays_put_and_closing_fingers_are_checked_against_the
     use _core::sim::table_trial::closing_below_table;
     let (pose, table) = on_table();
     let mut scene = TableScene::place(&block(0.2), &pose, &table, SettleParams::default()).unwrap();
-    assert!(scene.settle());
+    assert!(scene.settle().unwrap());
     let moved = (scene.object_pose().translation.vector - pose.translation.vector).norm();
     assert!(moved < 1e-3, "a resting block placed moved {moved} m");
     // from above with the grasp centre 5 mm below the table: open at π/3 the fingertips are 3.5 cm

@@ -266,7 +266,12 @@ impl ExploreEnv {
             offset.z = 0.0;
             let table = Table { height: 0.0, friction: t.friction };
             let mut s = TableScene::drop(&assets.model, &pose, &table, SettleParams::default())?;
-            s.settle();
+            s.settle().map_err(|e| {
+                FistdError::Numerical(format!(
+                    "{e}: {} dropped on the table at reset (seed {seed}); reset with another seed",
+                    assets.model.name
+                ))
+            })?;
             let rest = s.object_pose().translation.vector;
             s.translate(&(CENTRE.coords + offset - rest));
             pose = s.object_pose();
@@ -438,8 +443,16 @@ impl ExploreEnv {
         if let (Some(scene), Some(c), Some(push)) =
             (&mut ep.scene, pushed_at, self.config.table.and_then(|t| t.push))
         {
-            // force and depth were validated with the config: the press cannot fail
-            scene.press(&c.point, &(-c.normal * push.force), push.depth, super::config::MAX_PRESS_TIME)?;
+            // force and depth were validated with the config: only the physics can fail here
+            scene
+                .press(&c.point, &(-c.normal * push.force), push.depth, super::config::MAX_PRESS_TIME)
+                .map_err(|e| {
+                    FistdError::Numerical(format!(
+                        "{e} when touch {} pressed {}; reset the env to go on",
+                        ep.touches + 1,
+                        assets.model.name
+                    ))
+                })?;
             ep.world.set_object_pose(scene.object_pose());
         }
         ep.touches += 1;

@@ -722,7 +722,7 @@ fn grasp_rest_on_table(
     let settle = SettleParams { max_time, rest_time, ..Default::default() };
     let rest = detached(py, || -> Result<_> {
         let mut scene = TableScene::drop(&model, &pose, &table, settle)?;
-        scene.settle();
+        scene.settle()?;
         Ok(scene.object_pose())
     })?;
     Ok(to_array(&rest).to_vec())

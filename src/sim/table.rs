@@ -11,11 +11,11 @@ use parry3d::math::Vector as PVector;
 use rapier3d::prelude::{ColliderBuilder, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle};
 
 use crate::ensure_arg;
-use crate::error::Result;
+use crate::error::{FistdError, Result};
 use crate::geometry::pose::{from_parry, point_to_parry, to_parry, vec_to_parry};
 use crate::geometry::{Pose, TriMesh};
 use crate::objects::ObjectModel;
-use crate::sim::trial::{convex_decomposition, object_mass_properties};
+use crate::sim::trial::{convex_decomposition, object_mass_properties, step_sane};
 
 /// A horizontal support plane (world z up).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -105,6 +105,10 @@ pub(crate) fn table_slab(table: &Table) -> ColliderBuilder {
         .friction(table.friction as f32)
 }
 
+/// Why a table scene stopped: its physics blew up (a non-finite body state, or rapier panicking
+/// on one).
+pub const TABLE_DIVERGED: &str = "the physics simulation of the object on the table diverged";
+
 /// Gap (m) between the table and the object's lowest point when it is dropped.
 const DROP_GAP: f64 = 1e-3;
 
@@ -168,25 +172,35 @@ impl TableScene {
     }
 
     /// Simulates until the object is at rest or [`SettleParams::max_time`] has passed, then holds
-    /// it still; returns whether it came to rest by itself.
-    pub fn settle(&mut self) -> bool {
+    /// it still; returns whether it came to rest by itself. A simulation that blows up (a
+    /// non-finite body state, or rapier panicking on one) is the [`TABLE_DIVERGED`] error.
+    pub fn settle(&mut self) -> Result<bool> {
         let s = self.settle;
         let (max_steps, rest_steps) =
             ((s.max_time / s.dt).round() as usize, (s.rest_time / s.dt).round() as usize);
         let mut slow = 0;
         for _ in 0..max_steps {
-            self.world.step();
+            self.step()?;
             let body = &self.world.bodies[self.object];
             let still =
                 body.linvel().length() < s.rest_speed as f32 && body.angvel().length() < s.rest_spin as f32;
             slow = if still { slow + 1 } else { 0 };
             if slow > rest_steps {
                 self.hold_still();
-                return true;
+                return Ok(true);
             }
         }
         self.hold_still();
-        false
+        Ok(false)
+    }
+
+    /// One physics step, checked ([`step_sane`]).
+    fn step(&mut self) -> Result<()> {
+        if step_sane(&mut self.world) {
+            Ok(())
+        } else {
+            Err(FistdError::Numerical(TABLE_DIVERGED.into()))
+        }
     }
 
     /// Zeroes the object's velocity: at rest it stops the solver's residual jitter from creeping
@@ -201,7 +215,7 @@ impl TableScene {
     /// with the object) with `force` (world, N) until that point has moved `depth` metres along
     /// the force (the probe's travel past first contact; a moving object then leaves it) or
     /// `max_time` seconds have passed; then the object settles. Static friction may hold it still.
-    /// Returns whether it came to rest.
+    /// Returns whether it came to rest; a simulation that blows up is the [`TABLE_DIVERGED`] error.
     pub fn press(
         &mut self,
         point: &Point3<f64>,
@@ -230,11 +244,11 @@ impl TableScene {
             body.reset_forces(true);
             body.reset_torques(true); // add_force_at_point adds a torque too
             body.add_force_at_point(f, point_to_parry(&at), true);
-            self.world.step();
+            self.step()?;
         }
         self.world.bodies[handle].reset_forces(true);
         self.world.bodies[handle].reset_torques(true);
-        Ok(self.settle())
+        self.settle()
     }
 }
 
@@ -255,12 +269,35 @@ mod tests {
         let tilt = UnitQuaternion::from_euler_angles(0.3, -0.2, 0.7);
         let pose = Isometry3::from_parts(Translation3::new(0.01, 0.0, 0.0), tilt);
         let mut scene = TableScene::drop(&cube(0.2), &pose, &table, SettleParams::default()).unwrap();
-        assert!(scene.settle(), "the cube did not come to rest");
+        assert!(scene.settle().unwrap(), "the cube did not come to rest");
         let rest = scene.object_pose();
         // a face down: the centre is half a side above the table, and some cube axis is vertical
         assert!((rest.translation.vector.z - (table.height + 0.03)).abs() < 1e-3, "{rest}");
         let up = (0..3).map(|k| (rest.rotation * Vector3::ith(k, 1.0)).z.abs()).fold(0.0, f64::max);
         assert!(up > 0.999, "no axis vertical: {up}");
+    }
+
+    /// A scene whose object's pose turned non-finite (the state a blow-up leaves): settling and
+    /// pressing are the [`TABLE_DIVERGED`] error, not a panic. (rapier itself zeroes non-finite
+    /// velocities of a free body, so a blow-up shows in the pose.)
+    #[test]
+    fn a_blown_up_table_scene_is_an_error_not_a_panic() {
+        let table = Table { height: 0.0, friction: 0.5 };
+        let diverged = format!("numerical failure: {TABLE_DIVERGED}");
+        for press in [false, true] {
+            let mut scene =
+                TableScene::drop(&cube(0.2), &Isometry3::identity(), &table, SettleParams::default())
+                    .unwrap();
+            assert!(scene.settle().unwrap());
+            let at = Point3::new(-0.03, 0.0, scene.object_pose().translation.vector.z);
+            scene.world.bodies[scene.object].set_translation(PVector::new(f32::NAN, 0.0, 0.0), true);
+            let err = if press {
+                scene.press(&at, &Vector3::new(0.5, 0.0, 0.0), 0.002, 0.2).unwrap_err()
+            } else {
+                scene.settle().unwrap_err()
+            };
+            assert_eq!(err.to_string(), diverged);
+        }
     }
 
     #[test]
@@ -269,7 +306,7 @@ mod tests {
         let table = Table { height: 0.0, friction: mu };
         let pose = Isometry3::identity();
         let mut scene = TableScene::drop(&cube(m), &pose, &table, SettleParams::default()).unwrap();
-        scene.settle();
+        scene.settle().unwrap();
         let start = scene.object_pose().translation.vector;
         // through the centre of mass, so the cube slides without tipping
         let at = Point3::new(-0.03, 0.0, start.z);

@@ -30,14 +30,15 @@ use rapier3d::dynamics::SpringCoefficients;
 use rapier3d::prelude::{CoefficientCombineRule, RigidBodyBuilder, RigidBodyType};
 
 use crate::ensure_arg;
-use crate::error::Result;
+use crate::error::{FistdError, Result};
 use crate::geometry::pose::{from_parry, to_parry, vec_to_parry};
 use crate::geometry::Pose;
 use crate::objects::ObjectModel;
 use crate::sim::gripper::{GripperParams, Side};
 use crate::sim::table::{table_slab, SettleParams, Table, TableScene};
 use crate::sim::trial::{
-    build, centre, convex_decomposition, finger_angle, finger_contact, Rig, TrialParams, TRAJECTORY_PERIOD,
+    build, centre, convex_decomposition, finger_angle, finger_contact, Rig, TrialParams, DIVERGED,
+    TRAJECTORY_PERIOD,
 };
 
 /// Natural frequency (Hz) of the trial's contacts (rapier's default: 30).
@@ -319,7 +320,8 @@ pub fn run_table_trial(
     let rest_pose = if params.settle_time > 0.0 {
         let settle = SettleParams { dt: p.dt, max_time: params.settle_time, ..Default::default() };
         let mut scene = TableScene::place(object, object_pose, table, settle)?;
-        scene.settle();
+        // a blow-up here is the trial's, which the grasp pipeline counts as a failed grasp
+        scene.settle().map_err(|_| FistdError::Numerical(DIVERGED.into()))?;
         scene.object_pose()
     } else {
         *object_pose

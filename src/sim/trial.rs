@@ -213,21 +213,24 @@ pub fn diverged(e: &FistdError) -> bool {
     matches!(e, FistdError::Numerical(m) if m == DIVERGED)
 }
 
+/// Steps `world` once and says whether it is still sane: the step did not panic (caught, so a
+/// blow-up ends no process) and every body's pose and velocity are finite afterwards.
+pub(crate) fn step_sane(world: &mut PhysicsWorld) -> bool {
+    let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| world.step())).is_ok();
+    let finite = |v: PVector| v.x.is_finite() && v.y.is_finite() && v.z.is_finite();
+    stepped
+        && world
+            .bodies
+            .iter()
+            .all(|(_, b)| finite(b.translation()) && finite(b.linvel()) && finite(b.angvel()))
+}
+
 impl Rig {
     /// One physics step. A blow-up is an error ([`DIVERGED`]), not a crash of the process: rapier
     /// panics on non-finite joint targets and limits, which a non-finite body state leads to, so
     /// the state is checked after every step and a panic inside the step is caught as well.
     pub(crate) fn step_checked(&mut self) -> Result<()> {
-        let world = &mut self.world;
-        let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| world.step())).is_ok();
-        let finite = |v: PVector| v.x.is_finite() && v.y.is_finite() && v.z.is_finite();
-        let sane = stepped
-            && self
-                .world
-                .bodies
-                .iter()
-                .all(|(_, b)| finite(b.translation()) && finite(b.linvel()) && finite(b.angvel()));
-        if sane {
+        if step_sane(&mut self.world) {
             Ok(())
         } else {
             Err(FistdError::Numerical(DIVERGED.into()))
