@@ -123,6 +123,21 @@ def add_common_args(
     p.add_argument("--logdir", type=Path, default=Path("agents/runs/tb"), help="tensorboard log folder")
 
 
+def centre_prior(model, p: float) -> None:
+    """Starts ``model``'s categorical aim policy at probability ``p`` on the centre aim (index 0)
+    and the rest evenly on the others: the action head's bias is set to those log-probabilities.
+    SB3 initialises that head's weights with gain 0.01, so the logits are the bias to within a
+    few hundredths at the start."""
+    import math
+
+    import torch
+
+    head = model.policy.action_net
+    k = head.out_features
+    with torch.no_grad():
+        head.bias.copy_(torch.tensor([math.log(p)] + [math.log((1 - p) / (k - 1))] * (k - 1)))
+
+
 def check_args(p: argparse.ArgumentParser, a: argparse.Namespace) -> None:
     if a.timesteps < 1 or a.n_envs < 1 or a.touches < 1 or a.eval_every < 1 or a.eval_episodes < 1:
         p.error("--timesteps, --n-envs, --touches, --eval-every and --eval-episodes must be positive")
@@ -161,6 +176,29 @@ def main() -> int:
         "where its open fingers will go (Discrete(3), fistd.agents.grasp_check)",
     )
     p.add_argument(
+        "--aims",
+        default=None,
+        metavar="NAMES",
+        help="with --aim: the aims offered, comma-separated, 'centre' first, e.g. centre,check "
+        "(default centre,contacts; with --aim-check centre,contacts,check)",
+    )
+    p.add_argument(
+        "--oversample",
+        default=None,
+        metavar="OBJ:K",
+        help="K of the --n-envs env slots train on object OBJ alone, the rest on every object "
+        "(SB3 DummyVecEnv of single envs instead of the native batch): a rare object whose "
+        "episodes carry the signal is then seen often; the evaluations stay on every object",
+    )
+    p.add_argument(
+        "--centre-prior",
+        type=float,
+        default=None,
+        metavar="P",
+        help="with --aim, from scratch: start with probability P on the centre aim (spread's poke), "
+        "the rest split evenly over the other aims (default: uniform)",
+    )
+    p.add_argument(
         "--sides",
         type=int,
         default=None,
@@ -192,6 +230,29 @@ def main() -> int:
         p.error("--aim-cost needs --aim and a value >= 0")
     if a.aim_check and not a.aim:
         p.error("--aim-check adds an aim: it needs --aim")
+    if a.aims is not None:
+        from fistd.agents.aim import resolve_aims
+
+        if not a.aim or a.aim_check:
+            p.error("--aims names the aims of --aim (and replaces --aim-check)")
+        try:
+            resolve_aims(aims=a.aims.split(","))
+        except ValueError as e:
+            p.error(f"--aims: {e}")
+    aim_names = a.aims.split(",") if a.aims else ["centre", "contacts", "check"][: 3 if a.aim_check else 2]
+    if a.centre_prior is not None and (not a.aim or a.resume is not None or not 0 < a.centre_prior < 1):
+        p.error("--centre-prior needs --aim, a fresh run (no --resume) and a probability in (0, 1)")
+    oversample = None
+    if a.oversample is not None:
+        from fistd.recognition.recognizer import SUPPORT_SET
+
+        obj, _, k = a.oversample.partition(":")
+        if a.object is not None or obj not in SUPPORT_SET or not k.isdigit() or not 0 < int(k) < a.n_envs:
+            p.error(
+                f"--oversample OBJ:K needs OBJ a support-set object ({', '.join(SUPPORT_SET)}), "
+                f"0 < K < --n-envs ({a.n_envs}) and no --object; got {a.oversample!r}"
+            )
+        oversample = (obj, int(k))
     if a.maskable and (a.sides is None or a.recurrent):
         p.error("--maskable masks sides: it needs --sides and cannot be combined with --recurrent")
     if a.side_scorer and not a.maskable:
@@ -207,7 +268,19 @@ def main() -> int:
     torch.set_num_threads(2)
     out = a.out or Path(f"agents/runs/{a.task}-s{a.seed}")
     kw = env_kwargs(a.task, a.touches, a.object, a.variance, a.probabilities)
-    venv = make_sb3_vec_env(a.n_envs, seed=a.seed, **kw)
+    if oversample is None:
+        venv = make_sb3_vec_env(a.n_envs, seed=a.seed, **kw)
+    else:
+        import gymnasium as gym
+        from stable_baselines3.common.vec_env import DummyVecEnv
+
+        obj, k = oversample
+
+        def slot(i: int):
+            return lambda: gym.make("fistd/TactileExplore-v0", **(kw | {"objects": [obj]} if i < k else kw))
+
+        venv = DummyVecEnv([slot(i) for i in range(a.n_envs)])
+        venv.seed(a.seed)
     policy_kwargs = dict(
         features_extractor_class=TactileCloudExtractor,
         features_extractor_kwargs=dict(point_width=POINT_WIDTH),
@@ -221,7 +294,7 @@ def main() -> int:
     if a.aim:
         from fistd.agents.aim import vec_spread_aim
 
-        venv = vec_spread_aim(venv, seed=a.seed, aim_cost=a.aim_cost, n_aims=3 if a.aim_check else 2)
+        venv = vec_spread_aim(venv, seed=a.seed, aim_cost=a.aim_cost, aims=aim_names)
     if a.sides is not None:
         from fistd.agents.sides import vec_side_choice
 
@@ -276,6 +349,8 @@ def main() -> int:
         model.num_timesteps = resumed_steps(a.resume, model.num_timesteps)
     else:
         model = cls(policy, venv, **common)
+        if a.centre_prior is not None:
+            centre_prior(model, a.centre_prior)
     meta = {
         "algo": algo,
         "task": a.task,
@@ -283,15 +358,17 @@ def main() -> int:
         "hyperparameters": {k: v for k, v in common.items() if k not in ("policy_kwargs", "tensorboard_log")}
         | {"net_arch": NET_ARCH, "n_envs": a.n_envs, "point_width": POINT_WIDTH},
     }
+    if oversample is not None:
+        meta["oversample"] = {"object": oversample[0], "env_slots": oversample[1], "of": a.n_envs}
     if a.sides is not None:
         meta["sides"] = {"n_sides": a.sides}
     if a.side_scorer:
         meta["hyperparameters"]["net_arch"] = SIDE_SCORER_ARCH
         meta["side_scorer"] = True
     if a.aim:
-        from fistd.agents.aim import AIMS
-
-        meta["aim"] = {"aims": list(AIMS[: 3 if a.aim_check else 2]), "cost": a.aim_cost}
+        meta["aim"] = {"aims": aim_names, "cost": a.aim_cost}
+        if a.centre_prior is not None:
+            meta["aim"]["centre_prior"] = a.centre_prior
     if a.residual:
         meta["residual"] = {"tilt": TILT, "aim": AIM}
         meta["hyperparameters"]["log_std_init"] = LOG_STD_RESIDUAL

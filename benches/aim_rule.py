@@ -10,7 +10,11 @@ Both rules keep ``SpreadPokes``' schedule and choose only each poke's aim:
   contacts' centroid (what the trained aim agents do, docs/agents.md);
 - ``check after K`` (``--check-after``, default three quarters of the budget): the first K pokes
   through the centre, every later one a check of the planned grasp's finger paths (the ``check``
-  aim, ``fistd.agents.grasp_check``).
+  aim, ``fistd.agents.grasp_check``);
+- ``check after K if G`` (``--check-if``, default ``024_bowl``): the same, but a later poke checks
+  only while the classifier's most probable object (the env's ``observe_probabilities``
+  observation) is one of G, and goes through the centre otherwise. The bowl is where the check
+  gains grasps (docs/agents.md), so this is the check where it pays.
 
 Each acts through ``SpreadAim`` with the harness's seed as its schedule stream, so every episode
 has spread's sides and the difference is the aim alone. Prints the paired differences in
@@ -26,6 +30,7 @@ import argparse
 from collections import Counter
 
 import fistd  # noqa: F401
+import numpy as np
 from fistd.agents.aim import CENTRE, CHECK, CONTACTS, SpreadAim
 from fistd.agents.evaluation import LoadedPolicy, evaluate, paired_difference
 
@@ -65,6 +70,24 @@ class AfterRule:
         return self.aim if self.poked > self.k else CENTRE
 
 
+class GatedCheckRule(AfterRule):
+    """:class:`AfterRule` with the check aim, but only while the classifier's top-1 is one of
+    ``objects``; the centre otherwise."""
+
+    def __init__(self, k: int, objects: list[str]) -> None:
+        from fistd.recognition import SUPPORT_SET
+
+        unknown = sorted(set(objects) - set(SUPPORT_SET))
+        if unknown:
+            raise SystemExit(f"--check-if: {unknown} not in the support set; valid: {', '.join(SUPPORT_SET)}")
+        self.classes = {list(SUPPORT_SET).index(o) for o in objects}
+        super().__init__(k, CHECK)
+
+    def __call__(self, obs) -> int:
+        aim = super().__call__(obs)
+        return aim if int(np.argmax(obs["probabilities"])) in self.classes else CENTRE
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--touches", type=int, default=16)
@@ -74,21 +97,26 @@ def main() -> None:
     ap.add_argument(
         "--check-after", type=int, default=None, help="check after K: centre pokes first (3/4 of --touches)"
     )
+    ap.add_argument(
+        "--check-if", default="024_bowl", help="check after K if G: comma-separated objects G (024_bowl)"
+    )
     ap.add_argument("--seed", type=int, default=SEED, help=f"first episode seed ({SEED:,}, the held-out set)")
     a = ap.parse_args()
     k = a.check_after if a.check_after is not None else (3 * a.touches) // 4
+    gate = a.check_if.split(",")
     rules = (
-        (f"rescue (need {a.need:g})", RescueRule(a.touches, a.need), 2),
-        (f"after {a.after}", AfterRule(a.after), 2),
-        (f"check after {k}", AfterRule(k, CHECK), 3),
+        (f"rescue (need {a.need:g})", RescueRule(a.touches, a.need), 2, {}),
+        (f"after {a.after}", AfterRule(a.after), 2, {}),
+        (f"check after {k}", AfterRule(k, CHECK), 3, {}),
+        (f"check after {k} if {a.check_if}", GatedCheckRule(k, gate), 3, {"observe_probabilities": True}),
     )
-    for name, rule, n_aims in rules:
+    for name, rule, n_aims, env_kwargs in rules:
         print(name)
 
         def wrap(env, n_aims=n_aims):
             return SpreadAim(env, schedule_seed=a.seed, n_aims=n_aims)
 
-        compare(LoadedPolicy(name, rule, rule.reset, wrap=wrap), a.touches, a.episodes, a.seed)
+        compare(LoadedPolicy(name, rule, rule.reset, env_kwargs, wrap=wrap), a.touches, a.episodes, a.seed)
 
 
 def compare(policy: LoadedPolicy, t: int, n: int, seed: int = SEED) -> None:

@@ -227,6 +227,7 @@ def test_every_shipped_checkpoint_loads_and_touches_the_object(name):
         "train_sac.py",
         "train_ppo.py --residual --probabilities",
         "train_ppo.py --aim",
+        "train_ppo.py --aim --aims centre,check --centre-prior 0.8",
         "train_ppo.py --sides 8 --maskable",
         "train_ppo.py --sides 8 --maskable --task recognition-posterior",
     ],
@@ -304,15 +305,20 @@ def test_training_scripts_run_end_to_end(tmp_path, script):
     assert stem.with_name("agent-best.zip").is_file()
     if "--aim" in extra:  # the harness aims spread pokes through the same wrapper
         import gymnasium as gym
+        from fistd.agents.aim import AIMS
         from fistd.agents.evaluation import load_trained
 
         aim_meta = json.loads(stem.with_suffix(".json").read_text())["aim"]
-        assert aim_meta == {"aims": ["centre", "contacts"], "cost": 0.0}
+        if "--aims" in extra:  # the named aims, and the prior the policy started from
+            assert aim_meta == {"aims": ["centre", "check"], "cost": 0.0, "centre_prior": 0.8}
+        else:
+            assert aim_meta == {"aims": ["centre", "contacts"], "cost": 0.0}
         pol = load_trained(str(stem.with_name("agent-best.zip")))
         aim_env = pol.wrap(gym.make("fistd/TactileExplore-v0", **pol.env_kwargs))
+        assert aim_env.schedule.aims == tuple(AIMS.index(n) for n in aim_meta["aims"])
         obs, _ = aim_env.reset(seed=3)
         assert pol.act(obs) in (0, 1) and obs["plan"].shape == (3,)
-        # resuming takes this run's step size and entropy bonus, not the checkpoint's
+    if extra == ["--aim"]:  # resuming takes this run's step size and entropy bonus, not the checkpoint's
         resume = ["--resume", str(stem.with_suffix(".zip")), "--ent-coef", "0.05", "--learning-rate", "1e-4"]
         train([*args[:-4], "--timesteps", "64", "--eval-every", "64", *resume])
         from stable_baselines3 import PPO
@@ -418,3 +424,51 @@ def test_a_posterior_run_picks_its_best_by_the_return_plus_the_weighted_verdict(
     assert best["best"]["env_steps"] == 20 and best["best"]["eval_return"] == pytest.approx(1.1)
     assert best["posterior_weight"] == 0.5
     assert [r["eval_return"] for r in run.rows] == pytest.approx([1.0, 1.1, 1.05])
+
+
+def test_centre_prior_starts_the_aim_policy_at_the_stated_probabilities():
+    """``train_ppo.py --centre-prior P``: a fresh PPO over the three aims puts P on the centre and
+    (1 − P) / 2 on each other aim, on a real observation; the uniform default puts 1/3 on each."""
+    import importlib.util
+
+    from fistd.agents.aim import SpreadAim
+    from stable_baselines3 import PPO
+
+    spec = importlib.util.spec_from_file_location("train_ppo", ROOT / "agents" / "train_ppo.py")
+    train_ppo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train_ppo)
+    base = gym.make("fistd/TactileExplore-v0", max_touches=4, n_max=8, observe_variance=False)
+    env = SpreadAim(base, n_aims=3)
+    obs, _ = env.reset(seed=3)
+    obs, *_ = env.step(0)
+
+    def probs(model):
+        t, _ = model.policy.obs_to_tensor(obs)
+        return model.policy.get_distribution(t).distribution.probs.detach().numpy()[0]
+
+    model = PPO("MultiInputPolicy", env, n_steps=8, batch_size=8, seed=0, device="cpu")
+    np.testing.assert_allclose(probs(model), [1 / 3] * 3, atol=0.02)
+    train_ppo.centre_prior(model, 0.8)
+    np.testing.assert_allclose(probs(model), [0.8, 0.1, 0.1], atol=0.02)
+
+
+def test_oversampling_trains_some_slots_on_one_object_and_refuses_bad_specs(tmp_path):
+    """``--oversample OBJ:K``: the run trains (K slots on OBJ alone) and says so in its sidecar;
+    a spec outside the support set or with K not in (0, --n-envs) is refused naming what is valid."""
+    base = [sys.executable, str(ROOT / "agents" / "train_ppo.py"), "--task", "coverage", "--touches", "4"]
+    base += ["--n-envs", "2", "--logdir", str(tmp_path / "tb"), "--eval-episodes", "2"]
+    stem = tmp_path / "over"
+    run = ["--oversample", "024_bowl:1", "--timesteps", "128", "--eval-every", "128", "--out", str(stem)]
+    ok = subprocess.run(
+        [*base, *run],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert ok.returncode == 0, ok.stderr[-3000:]
+    meta = json.loads(stem.with_suffix(".json").read_text())
+    assert meta["oversample"] == {"object": "024_bowl", "env_slots": 1, "of": 2}
+    assert len(meta["objects"]) == 24  # the evaluations stay on every object
+    for bad in ("024_bowl:2", "024_bowl:0", "teapot:1", "024_bowl"):
+        out = subprocess.run([*base, "--oversample", bad], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2 and "needs OBJ a support-set object" in out.stderr, bad

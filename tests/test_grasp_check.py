@@ -145,3 +145,29 @@ def test_the_vec_form_offers_the_check_aim():
     for _ in range(32):
         obs, rewards, dones, infos = venv.step(np.array([CHECK, CENTRE]))
     assert dones.all()
+
+
+def test_naming_the_aims_offers_centre_and_check_alone():
+    """``aims=("centre", "check")``: action 1 is the check, the same poke as action 2 of the
+    three-aim env, on the same episode; bad names are refused with what is valid."""
+    two = SpreadAim(gym.make("fistd/TactileExplore-v0", **KW), schedule_seed=7, aims=("centre", "check"))
+    three = SpreadAim(gym.make("fistd/TactileExplore-v0", **KW), schedule_seed=7, n_aims=3)
+    assert two.action_space == gym.spaces.Discrete(2)
+    a, _ = two.reset(seed=11)
+    b, _ = three.reset(seed=11)
+    for k in range(32):
+        late = k >= 24
+        a, *_ = two.step(1 if late else 0)
+        b, *_ = three.step(CHECK if late else CENTRE)
+        np.testing.assert_array_equal(a["points"], b["points"])
+    with pytest.raises(ValueError, match=r"0 \(centre\), 1 \(check\); got 2"):
+        two.step(2)
+    env = gym.make("fistd/TactileExplore-v0", **KW)
+    for bad in (("check", "centre"), ("centre", "centre"), ("centre", "aim"), ("centre",)):
+        with pytest.raises(ValueError, match="'centre' first"):
+            SpreadAim(env, aims=bad)
+    from fistd.agents.sb3 import make_sb3_vec_env
+
+    venv = vec_spread_aim(make_sb3_vec_env(2, seed=0, **KW), seed=0, aims=["centre", "check"])
+    assert venv.action_space == gym.spaces.Discrete(2)
+    venv.close()

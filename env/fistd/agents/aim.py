@@ -13,6 +13,9 @@ by a random rotation and shuffled). The action is ``Discrete(2)``:
   (``fistd.agents.grasp_check``); the scheduled side through the centre when there is nothing to
   check. The poke still uses up its slot of the schedule, so the budget and ``plan`` stay spread's.
 
+``aims=("centre", "check")`` offers the centre and the check only (``Discrete(2)``): when to
+check is then the whole choice.
+
 Why this choice: grasps planned on raw contacts need 10 of them (``fistd.grasp``), and pokes
 through the centre miss thin objects lying off it (the spoon and the knife lose half their grasps
 that way, docs/agents.md), while for most objects aiming at the contacts moves the cloud away from
@@ -50,7 +53,17 @@ from fistd.agents.grasp_check import FingerCheck
 from fistd.agents.residual import SideSchedule, _with_plan_space  # the schedule and "plan" of residual envs
 from fistd.policies import AIM_SHARE, poke_action, poke_through, spread_sides
 
-__all__ = ["AIMS", "CENTRE", "CHECK", "CONTACTS", "AimSchedule", "SpreadAim", "aimed_poke", "vec_spread_aim"]
+__all__ = [
+    "AIMS",
+    "CENTRE",
+    "CHECK",
+    "CONTACTS",
+    "AimSchedule",
+    "SpreadAim",
+    "aimed_poke",
+    "resolve_aims",
+    "vec_spread_aim",
+]
 
 #: The aims, by action index: ``n_aims=2`` (the default) offers the first two, ``n_aims=3`` all.
 CENTRE, CONTACTS, CHECK = 0, 1, 2
@@ -83,28 +96,48 @@ def aimed_poke(
     return poke_through(side, off * (MAX_OFFSET / n) if n > MAX_OFFSET else off)
 
 
-def _check_n_aims(n_aims: Any) -> int:
-    if n_aims not in (2, 3) or isinstance(n_aims, bool):
-        raise ValueError(f"n_aims is 2 (centre, contacts) or 3 (and check), got {n_aims!r}")
-    return int(n_aims)
+def resolve_aims(n_aims: Any = 2, aims: Any = None) -> tuple[int, ...]:
+    """The aims offered, by action index: the first ``n_aims`` of :data:`AIMS` (2 or 3), or the
+    names ``aims`` (distinct, from :data:`AIMS`, ``"centre"`` first: action 0 is always spread's
+    poke, which ``aim_cost`` and a centre prior rely on), e.g. ``("centre", "check")``."""
+    if aims is None:
+        if n_aims not in (2, 3) or isinstance(n_aims, bool):
+            raise ValueError(f"n_aims is 2 (centre, contacts) or 3 (and check), got {n_aims!r}")
+        return tuple(range(int(n_aims)))
+    names = [aims] if isinstance(aims, str) else list(aims)
+    if (
+        len(names) < 2
+        or len(set(names)) != len(names)
+        or not set(names) <= set(AIMS)
+        or names[0] != AIMS[CENTRE]
+    ):
+        raise ValueError(
+            f"aims are 2 or 3 distinct names of {list(AIMS)}, 'centre' first, e.g. ['centre', 'check']; "
+            f"got {aims!r}"
+        )
+    return tuple(AIMS.index(n) for n in names)
 
 
-def _aim(action: Any, n_aims: int = 2) -> int:
+def _aim(action: Any, aims: tuple[int, ...] = (CENTRE, CONTACTS)) -> int:
     a = np.asarray(action).reshape(-1)
-    if a.size != 1 or not np.isfinite(x := float(a[0])) or x not in range(n_aims):
-        valid = ", ".join(f"{i} ({name})" for i, name in enumerate(AIMS[:n_aims]))
+    if a.size != 1 or not np.isfinite(x := float(a[0])) or x not in range(len(aims)):
+        valid = ", ".join(f"{i} ({AIMS[aim]})" for i, aim in enumerate(aims))
         raise ValueError(f"an aim action is one of {valid}; got {action!r}")
-    return int(x)
+    return aims[int(x)]
 
 
 class AimSchedule(SideSchedule):
-    """One episode's spread schedule and the decoding of aim actions onto it. With ``check`` (a
-    :class:`~fistd.agents.grasp_check.FingerCheck`) the :data:`CHECK` aim is offered too."""
+    """One episode's spread schedule and the decoding of aim actions onto it: action ``i`` is the
+    aim ``aims[i]`` (default :data:`CENTRE`, :data:`CONTACTS`, and :data:`CHECK` with ``check``, a
+    :class:`~fistd.agents.grasp_check.FingerCheck`, which :data:`CHECK` needs)."""
 
-    def __init__(self, n: int, check: FingerCheck | None = None) -> None:
+    def __init__(self, n: int, check: FingerCheck | None = None, aims: tuple[int, ...] | None = None) -> None:
         super().__init__(n)
         self.check = check
-        self.n_aims = 2 if check is None else 3
+        self.aims = aims if aims is not None else resolve_aims(2 if check is None else 3)
+        if CHECK in self.aims and check is None:
+            raise ValueError("the check aim needs the episode's FingerCheck")
+        self.n_aims = len(self.aims)
 
     def start(self, rng: np.random.Generator) -> None:
         super().start(rng)
@@ -115,7 +148,7 @@ class AimSchedule(SideSchedule):
         """The env action of the next poke with the aim ``action``, given the observation it is
         chosen on; advances the schedule (past the budget the schedule wraps round, as
         ``SpreadPokes`` does)."""
-        aim = _aim(action, self.n_aims)
+        aim = _aim(action, self.aims)
         side = self.dirs[self.i % self.n]
         self.i += 1
         return aimed_poke(side, obs, aim, self.check)
@@ -134,17 +167,20 @@ class SpreadAim(gym.Wrapper, gym.utils.RecordConstructorArgs):
     stream, not the env's), so an episode is deterministic per seed, and ``reset()`` without a
     seed continues the stream. With it, every reset draws the next schedule of one stream seeded
     ``schedule_seed``, the sequence ``SpreadPokes(max_touches, seed=schedule_seed)`` draws.
-    ``n_aims=3`` adds the :data:`CHECK` aim (``Discrete(3)``).
+    ``n_aims=3`` adds the :data:`CHECK` aim (``Discrete(3)``); ``aims`` names the aims instead
+    (:func:`resolve_aims`), e.g. ``aims=("centre", "check")``.
     """
 
-    def __init__(self, env: gym.Env, schedule_seed: int | None = None, n_aims: int = 2) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, schedule_seed=schedule_seed, n_aims=n_aims)
+    def __init__(
+        self, env: gym.Env, schedule_seed: int | None = None, n_aims: int = 2, aims: Any = None
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, schedule_seed=schedule_seed, n_aims=n_aims, aims=aims)
         gym.Wrapper.__init__(self, env)
         _check_poke_mode(getattr(env.unwrapped, "action_mode", "poke"), "SpreadAim")
-        n_aims = _check_n_aims(n_aims)
-        check = FingerCheck(float(env.unwrapped.workspace_radius)) if n_aims == 3 else None
-        self.schedule = AimSchedule(int(env.unwrapped.max_touches), check)
-        self.action_space = spaces.Discrete(n_aims)
+        offered = resolve_aims(n_aims, aims)
+        check = FingerCheck(float(env.unwrapped.workspace_radius)) if CHECK in offered else None
+        self.schedule = AimSchedule(int(env.unwrapped.max_touches), check, offered)
+        self.action_space = spaces.Discrete(len(offered))
         self.observation_space = _with_plan_space(env.observation_space)
         self._fixed_stream = schedule_seed is not None
         self._rng = np.random.default_rng(schedule_seed if self._fixed_stream else _SCHEDULE_STREAM)
@@ -168,8 +204,9 @@ class SpreadAim(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs | {"plan": self.schedule.plan()}, r, term, trunc, info
 
 
-def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0, n_aims: int = 2):
-    """The SB3 ``VecEnv`` ``venv`` (pokes) with aim actions (``n_aims=3``: with :data:`CHECK`);
+def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0, n_aims: int = 2, aims: Any = None):
+    """The SB3 ``VecEnv`` ``venv`` (pokes) with aim actions (``n_aims=3``: with :data:`CHECK`;
+    ``aims`` names them instead, :func:`resolve_aims`);
     slot ``i``'s schedules come from the stream ``(seed, i)``, and ``aim_cost`` is taken off the
     reward of each poke aimed elsewhere than spread's, while there are contacts (module doc).
     Terminal observations in the infos get a zero plan, so the value bootstrap of a truncated
@@ -178,7 +215,7 @@ def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0, n_aims: int = 2):
 
     if not (np.isfinite(aim_cost) and aim_cost >= 0.0):
         raise ValueError(f"aim_cost must be a finite number >= 0, got {aim_cost!r}")
-    n_aims = _check_n_aims(n_aims)
+    offered = resolve_aims(n_aims, aims)
 
     class VecSpreadAim(VecEnvWrapper):
         def __init__(self) -> None:
@@ -186,12 +223,13 @@ def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0, n_aims: int = 2):
             super().__init__(
                 venv,
                 observation_space=_with_plan_space(venv.observation_space),
-                action_space=spaces.Discrete(n_aims),
+                action_space=spaces.Discrete(len(offered)),
             )
             n = int(venv.get_attr("max_touches")[0])
             radius = float(venv.get_attr("workspace_radius")[0])
             self.schedules = [
-                AimSchedule(n, FingerCheck(radius) if n_aims == 3 else None) for _ in range(venv.num_envs)
+                AimSchedule(n, FingerCheck(radius) if CHECK in offered else None, offered)
+                for _ in range(venv.num_envs)
             ]
             self.rngs = [np.random.default_rng([seed, i, _SCHEDULE_STREAM]) for i in range(venv.num_envs)]
             self.obs: dict[str, np.ndarray] | None = None
@@ -211,7 +249,7 @@ def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0, n_aims: int = 2):
                 raise RuntimeError("call reset() before step()")
             acts = np.asarray(actions).reshape(self.num_envs, -1)
             has_contacts = (np.asarray(self.obs["mask"]) > 0.5).any(axis=1)
-            self.cost = aim_cost * ((acts[:, 0] != CENTRE) & has_contacts)
+            self.cost = aim_cost * ((acts[:, 0] != 0) & has_contacts)  # action 0 is the centre
             self.venv.step_async(
                 np.stack(
                     [

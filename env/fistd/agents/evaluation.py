@@ -143,10 +143,10 @@ def load_trained(spec: str, deterministic: bool = True, seed: int = 0) -> Loaded
     if "aim" in meta:  # trained with train_ppo.py --aim: aims spread pokes, on spread's own sides
         from fistd.agents.aim import SpreadAim
 
-        n_aims = len(meta["aim"].get("aims", ("centre", "contacts")))
+        aims = tuple(meta["aim"].get("aims", ("centre", "contacts")))
 
         def wrap(env):
-            return SpreadAim(env, schedule_seed=seed, n_aims=n_aims)
+            return SpreadAim(env, schedule_seed=seed, aims=aims)
 
     if "sides" in meta:  # trained with train_ppo.py --sides N: picks one of N sides per poke
         from fistd.agents.sides import SideChoice
