@@ -183,6 +183,12 @@ def main() -> int:
         "(default centre,contacts; with --aim-check centre,contacts,check)",
     )
     p.add_argument(
+        "--latch-check",
+        action="store_true",
+        help="with --aim and the check aim: a check, once chosen, is kept for the rest of the "
+        "episode (the policy decides when to start checking)",
+    )
+    p.add_argument(
         "--oversample",
         default=None,
         metavar="OBJ:K",
@@ -239,6 +245,8 @@ def main() -> int:
             resolve_aims(aims=a.aims.split(","))
         except ValueError as e:
             p.error(f"--aims: {e}")
+    if a.latch_check and not (a.aim_check or (a.aims and "check" in a.aims.split(","))):
+        p.error("--latch-check keeps the check aim: it needs --aim-check or --aims with check")
     aim_names = a.aims.split(",") if a.aims else ["centre", "contacts", "check"][: 3 if a.aim_check else 2]
     if a.centre_prior is not None and (not a.aim or a.resume is not None or not 0 < a.centre_prior < 1):
         p.error("--centre-prior needs --aim, a fresh run (no --resume) and a probability in (0, 1)")
@@ -294,7 +302,7 @@ def main() -> int:
     if a.aim:
         from fistd.agents.aim import vec_spread_aim
 
-        venv = vec_spread_aim(venv, seed=a.seed, aim_cost=a.aim_cost, aims=aim_names)
+        venv = vec_spread_aim(venv, seed=a.seed, aim_cost=a.aim_cost, aims=aim_names, latch=a.latch_check)
     if a.sides is not None:
         from fistd.agents.sides import vec_side_choice
 
@@ -367,6 +375,8 @@ def main() -> int:
         meta["side_scorer"] = True
     if a.aim:
         meta["aim"] = {"aims": aim_names, "cost": a.aim_cost}
+        if a.latch_check:
+            meta["aim"]["latch"] = True
         if a.centre_prior is not None:
             meta["aim"]["centre_prior"] = a.centre_prior
     if a.residual:

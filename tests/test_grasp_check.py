@@ -171,3 +171,27 @@ def test_naming_the_aims_offers_centre_and_check_alone():
     venv = vec_spread_aim(make_sb3_vec_env(2, seed=0, **KW), seed=0, aims=["centre", "check"])
     assert venv.action_space == gym.spaces.Discrete(2)
     venv.close()
+
+
+def test_a_latched_check_is_kept_for_the_rest_of_the_episode():
+    """``latch=True``: one check at poke 24, then centre actions, senses exactly what checking at
+    every poke from 24 on senses; the next episode starts unlatched; without the check aim among
+    the aims a latch is refused."""
+    kw = dict(schedule_seed=7, aims=("centre", "check"))
+    latched = SpreadAim(gym.make("fistd/TactileExplore-v0", **KW), latch=True, **kw)
+    always = SpreadAim(gym.make("fistd/TactileExplore-v0", **KW), **kw)
+    once = SpreadAim(gym.make("fistd/TactileExplore-v0", **KW), **kw)  # the same actions, unlatched
+    a, _ = latched.reset(seed=11)
+    b, _ = always.reset(seed=11)
+    c, _ = once.reset(seed=11)
+    for k in range(32):
+        a, *_ = latched.step(1 if k == 24 else 0)
+        b, *_ = always.step(1 if k >= 24 else 0)
+        c, *_ = once.step(1 if k == 24 else 0)
+        np.testing.assert_array_equal(a["points"], b["points"])
+    assert latched.schedule.latched
+    assert not np.array_equal(c["points"], b["points"])  # so the later checks did sense something
+    latched.reset(seed=12)
+    assert not latched.schedule.latched
+    with pytest.raises(ValueError, match="needs the check among the aims"):
+        SpreadAim(gym.make("fistd/TactileExplore-v0", **KW), latch=True)

@@ -14,7 +14,11 @@ by a random rotation and shuffled). The action is ``Discrete(2)``:
   check. The poke still uses up its slot of the schedule, so the budget and ``plan`` stay spread's.
 
 ``aims=("centre", "check")`` offers the centre and the check only (``Discrete(2)``): when to
-check is then the whole choice.
+check is then the whole choice. With ``latch=True`` a check, once chosen, is kept: every later poke
+of the episode checks, whatever the action. A grasp planned on raw contacts is freed of a
+collision only by checking until its plan stops changing, which one check here and there does not
+do; latched, the policy makes one decision an episode, when to start checking, and its reward
+says whether that paid (options, Sutton, Precup and Singh 1999, in their simplest form).
 
 Why this choice: grasps planned on raw contacts need 10 of them (``fistd.grasp``), and pokes
 through the centre miss thin objects lying off it (the spoon and the knife lose half their grasps
@@ -131,16 +135,27 @@ class AimSchedule(SideSchedule):
     aim ``aims[i]`` (default :data:`CENTRE`, :data:`CONTACTS`, and :data:`CHECK` with ``check``, a
     :class:`~fistd.agents.grasp_check.FingerCheck`, which :data:`CHECK` needs)."""
 
-    def __init__(self, n: int, check: FingerCheck | None = None, aims: tuple[int, ...] | None = None) -> None:
+    def __init__(
+        self,
+        n: int,
+        check: FingerCheck | None = None,
+        aims: tuple[int, ...] | None = None,
+        latch: bool = False,
+    ) -> None:
         super().__init__(n)
         self.check = check
         self.aims = aims if aims is not None else resolve_aims(2 if check is None else 3)
         if CHECK in self.aims and check is None:
             raise ValueError("the check aim needs the episode's FingerCheck")
+        if latch and CHECK not in self.aims:
+            raise ValueError("latch keeps the check aim once chosen: it needs the check among the aims")
         self.n_aims = len(self.aims)
+        self.latch = bool(latch)
+        self.latched = False
 
     def start(self, rng: np.random.Generator) -> None:
         super().start(rng)
+        self.latched = False
         if self.check is not None:
             self.check.reset()
 
@@ -149,6 +164,9 @@ class AimSchedule(SideSchedule):
         chosen on; advances the schedule (past the budget the schedule wraps round, as
         ``SpreadPokes`` does)."""
         aim = _aim(action, self.aims)
+        if self.latch:  # once chosen, every later poke of the episode checks
+            self.latched = self.latched or aim == CHECK
+            aim = CHECK if self.latched else aim
         side = self.dirs[self.i % self.n]
         self.i += 1
         return aimed_poke(side, obs, aim, self.check)
@@ -168,18 +186,26 @@ class SpreadAim(gym.Wrapper, gym.utils.RecordConstructorArgs):
     seed continues the stream. With it, every reset draws the next schedule of one stream seeded
     ``schedule_seed``, the sequence ``SpreadPokes(max_touches, seed=schedule_seed)`` draws.
     ``n_aims=3`` adds the :data:`CHECK` aim (``Discrete(3)``); ``aims`` names the aims instead
-    (:func:`resolve_aims`), e.g. ``aims=("centre", "check")``.
+    (:func:`resolve_aims`), e.g. ``aims=("centre", "check")``. With ``latch`` the check, once
+    chosen, is kept for the rest of the episode (module doc).
     """
 
     def __init__(
-        self, env: gym.Env, schedule_seed: int | None = None, n_aims: int = 2, aims: Any = None
+        self,
+        env: gym.Env,
+        schedule_seed: int | None = None,
+        n_aims: int = 2,
+        aims: Any = None,
+        latch: bool = False,
     ) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, schedule_seed=schedule_seed, n_aims=n_aims, aims=aims)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, schedule_seed=schedule_seed, n_aims=n_aims, aims=aims, latch=latch
+        )
         gym.Wrapper.__init__(self, env)
         _check_poke_mode(getattr(env.unwrapped, "action_mode", "poke"), "SpreadAim")
         offered = resolve_aims(n_aims, aims)
         check = FingerCheck(float(env.unwrapped.workspace_radius)) if CHECK in offered else None
-        self.schedule = AimSchedule(int(env.unwrapped.max_touches), check, offered)
+        self.schedule = AimSchedule(int(env.unwrapped.max_touches), check, offered, latch)
         self.action_space = spaces.Discrete(len(offered))
         self.observation_space = _with_plan_space(env.observation_space)
         self._fixed_stream = schedule_seed is not None
@@ -204,9 +230,11 @@ class SpreadAim(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs | {"plan": self.schedule.plan()}, r, term, trunc, info
 
 
-def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0, n_aims: int = 2, aims: Any = None):
+def vec_spread_aim(
+    venv, seed: int = 0, aim_cost: float = 0.0, n_aims: int = 2, aims: Any = None, latch: bool = False
+):
     """The SB3 ``VecEnv`` ``venv`` (pokes) with aim actions (``n_aims=3``: with :data:`CHECK`;
-    ``aims`` names them instead, :func:`resolve_aims`);
+    ``aims`` names them instead, :func:`resolve_aims`; ``latch`` keeps a chosen check);
     slot ``i``'s schedules come from the stream ``(seed, i)``, and ``aim_cost`` is taken off the
     reward of each poke aimed elsewhere than spread's, while there are contacts (module doc).
     Terminal observations in the infos get a zero plan, so the value bootstrap of a truncated
@@ -228,7 +256,7 @@ def vec_spread_aim(venv, seed: int = 0, aim_cost: float = 0.0, n_aims: int = 2, 
             n = int(venv.get_attr("max_touches")[0])
             radius = float(venv.get_attr("workspace_radius")[0])
             self.schedules = [
-                AimSchedule(n, FingerCheck(radius) if CHECK in offered else None, offered)
+                AimSchedule(n, FingerCheck(radius) if CHECK in offered else None, offered, latch)
                 for _ in range(venv.num_envs)
             ]
             self.rngs = [np.random.default_rng([seed, i, _SCHEDULE_STREAM]) for i in range(venv.num_envs)]

@@ -144,9 +144,10 @@ def load_trained(spec: str, deterministic: bool = True, seed: int = 0) -> Loaded
         from fistd.agents.aim import SpreadAim
 
         aims = tuple(meta["aim"].get("aims", ("centre", "contacts")))
+        latch = bool(meta["aim"].get("latch", False))
 
         def wrap(env):
-            return SpreadAim(env, schedule_seed=seed, aims=aims)
+            return SpreadAim(env, schedule_seed=seed, aims=aims, latch=latch)
 
     if "sides" in meta:  # trained with train_ppo.py --sides N: picks one of N sides per poke
         from fistd.agents.sides import SideChoice
