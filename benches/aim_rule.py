@@ -22,6 +22,7 @@ raw-contact grasp success and in top-1, and the objects whose grasp count change
 
     python benches/aim_rule.py                   # 16 touches, 480 episodes (~2 min on 2 cores)
     python benches/aim_rule.py --touches 32 --episodes 1440
+    python benches/aim_rule.py --touches 32 --rules check-if --seed 2000096
 """
 
 from __future__ import annotations
@@ -100,17 +101,30 @@ def main() -> None:
     ap.add_argument(
         "--check-if", default="024_bowl", help="check after K if G: comma-separated objects G (024_bowl)"
     )
+    ap.add_argument(
+        "--rules",
+        default="rescue,after,check,check-if",
+        help="which rules to run, comma-separated (rescue,after,check,check-if: all)",
+    )
     ap.add_argument("--seed", type=int, default=SEED, help=f"first episode seed ({SEED:,}, the held-out set)")
     a = ap.parse_args()
     k = a.check_after if a.check_after is not None else (3 * a.touches) // 4
     gate = a.check_if.split(",")
-    rules = (
-        (f"rescue (need {a.need:g})", RescueRule(a.touches, a.need), 2, {}),
-        (f"after {a.after}", AfterRule(a.after), 2, {}),
-        (f"check after {k}", AfterRule(k, CHECK), 3, {}),
-        (f"check after {k} if {a.check_if}", GatedCheckRule(k, gate), 3, {"observe_probabilities": True}),
-    )
-    for name, rule, n_aims, env_kwargs in rules:
+    rules = {
+        "rescue": (f"rescue (need {a.need:g})", RescueRule(a.touches, a.need), 2, {}),
+        "after": (f"after {a.after}", AfterRule(a.after), 2, {}),
+        "check": (f"check after {k}", AfterRule(k, CHECK), 3, {}),
+        "check-if": (
+            f"check after {k} if {a.check_if}",
+            GatedCheckRule(k, gate),
+            3,
+            {"observe_probabilities": True},
+        ),
+    }
+    chosen = a.rules.split(",")
+    if not set(chosen) <= set(rules):
+        ap.error(f"--rules: {sorted(set(chosen) - set(rules))} unknown; valid: {', '.join(rules)}")
+    for name, rule, n_aims, env_kwargs in (rules[r] for r in chosen):
         print(name)
 
         def wrap(env, n_aims=n_aims):

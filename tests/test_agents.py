@@ -472,3 +472,55 @@ def test_oversampling_trains_some_slots_on_one_object_and_refuses_bad_specs(tmp_
     for bad in ("024_bowl:2", "024_bowl:0", "teapot:1", "024_bowl"):
         out = subprocess.run([*base, "--oversample", bad], capture_output=True, text=True, timeout=120)
         assert out.returncode == 2 and "needs OBJ a support-set object" in out.stderr, bad
+
+
+def test_imitating_the_gated_check_rule_gives_a_policy_that_follows_it(tmp_path):
+    """``agents/imitate_rule.py``: the rule's choices are a function of the observation (budget
+    and belief), the cloned policy's argmax follows them on the pokes it was fitted on, and the
+    checkpoint loads in the harness with the two aims."""
+    sys.path.insert(0, str(ROOT / "agents"))
+    try:
+        import imitate_rule
+    finally:
+        sys.path.pop(0)
+    probs = np.zeros((3, 24), np.float32)
+    probs[[0, 1, 2], [3, 3, 5]] = 1.0
+    obs = {"budget": np.array([[0.75], [0.5], [0.9]], np.float32), "probabilities": probs}
+    np.testing.assert_array_equal(imitate_rule.rule_actions(obs, 32, 24, [3]), [1, 0, 0])
+    stem = tmp_path / "bc"
+    cmd = [sys.executable, str(ROOT / "agents" / "imitate_rule.py"), "--touches", "8", "--episodes", "2"]
+    out = subprocess.run(
+        [*cmd, "--after", "4", "--n-envs", "4", "--gate-slots", "2", "--epochs", "40", "--out", str(stem)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    meta = json.loads(stem.with_suffix(".json").read_text())
+    assert meta["aim"]["aims"] == ["centre", "check"] and meta["imitated"]["checks"] > 0
+    assert min(meta["imitation_agreement"].values()) > 0.9
+    from fistd.agents.evaluation import load_trained
+
+    pol = load_trained(str(stem.with_suffix(".zip")))
+    env = pol.wrap(gym.make("fistd/TactileExplore-v0", **(pol.env_kwargs | {"max_touches": 8})))
+    assert env.action_space == gym.spaces.Discrete(2)
+
+
+def test_the_shipped_gate_agent_checks_late_on_the_bowl_and_not_on_the_mug():
+    """``trained:grasp-gate32`` keeps the belief-gated check: on a bowl episode it checks, and only
+    in the second half of the budget; on a mug episode it never checks."""
+    from fistd.agents.evaluation import load_trained
+
+    pol = load_trained("trained:grasp-gate32")
+    for obj, expect in (("024_bowl", True), ("025_mug", False)):
+        env = pol.wrap(gym.make("fistd/TactileExplore-v0", **(pol.env_kwargs | {"objects": [obj]})))
+        obs, _ = env.reset(seed=1_000_003)
+        pol.reset()
+        checks = []
+        for k in range(32):
+            a = int(np.asarray(pol.act(obs)).reshape(-1)[0])
+            if a == 1:
+                checks.append(k)
+            obs, *_ = env.step(a)
+        assert bool(checks) == expect, (obj, checks)
+        assert all(k >= 16 for k in checks), checks  # late: the rule it started from checks after 24
