@@ -248,6 +248,17 @@ def main() -> int:
     if a.latch_check and not (a.aim_check or (a.aims and "check" in a.aims.split(","))):
         p.error("--latch-check keeps the check aim: it needs --aim-check or --aims with check")
     aim_names = a.aims.split(",") if a.aims else ["centre", "contacts", "check"][: 3 if a.aim_check else 2]
+    if a.aim and a.resume is not None and a.resume.with_suffix(".json").exists():
+        # the aims and the latch are the action space's meaning: a resumed policy keeps its own
+        import json
+
+        was = json.loads(a.resume.with_suffix(".json").read_text()).get("aim", {})
+        old = (was.get("aims", ["centre", "contacts"]), bool(was.get("latch", False)))
+        if was and old != (aim_names, a.latch_check):
+            p.error(
+                f"{a.resume} was trained with aims {old[0]}{' and --latch-check' if old[1] else ''}; "
+                f"resume it with the same (--aims {','.join(old[0])}{' --latch-check' if old[1] else ''})"
+            )
     if a.centre_prior is not None and (not a.aim or a.resume is not None or not 0 < a.centre_prior < 1):
         p.error("--centre-prior needs --aim, a fresh run (no --resume) and a probability in (0, 1)")
     oversample = None

@@ -524,3 +524,14 @@ def test_the_shipped_gate_agent_checks_late_on_the_bowl_and_not_on_the_mug():
             obs, *_ = env.step(a)
         assert bool(checks) == expect, (obj, checks)
         assert all(k >= 16 for k in checks), checks  # late: the rule it started from checks after 24
+
+
+def test_resuming_an_aim_checkpoint_with_other_aims_is_refused():
+    """The aims (and the latch) give the actions their meaning: resuming ``trained:grasp-gate32``
+    (centre, check) as a centre/contacts run is refused, naming the flags it needs."""
+    cmd = [sys.executable, str(ROOT / "agents" / "train_ppo.py"), "--task", "grasp", "--aim"]
+    ckpt = str(ROOT / "agents" / "checkpoints" / "grasp-gate32.zip")
+    cmd += ["--touches", "32", "--resume", ckpt, "--timesteps", "10"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2, out.stderr[-500:]
+    assert "resume it with the same (--aims centre,check)" in out.stderr, out.stderr[-500:]
