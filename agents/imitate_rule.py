@@ -95,26 +95,12 @@ def main() -> int:
         obs_parts.append(o)
         act_parts.append(y)
         if i == 0:
-            model = PPO(
-                "MultiInputPolicy",
-                venv,
-                n_steps=tp.N_STEPS,
-                batch_size=tp.BATCH_SIZE,
-                n_epochs=tp.N_EPOCHS,
-                learning_rate=tp.LEARNING_RATE,
-                gamma=tp.GAMMA,
-                gae_lambda=tp.GAE_LAMBDA,
-                clip_range=tp.CLIP_RANGE,
-                ent_coef=tp.ENT_COEF,
-                policy_kwargs=dict(
-                    features_extractor_class=TactileCloudExtractor,
-                    features_extractor_kwargs=dict(point_width=tp.POINT_WIDTH),
-                    net_arch=tp.NET_ARCH,
-                ),
-                seed=a.seed,
-                device="cpu",
-                verbose=0,
+            policy_kwargs = dict(
+                features_extractor_class=TactileCloudExtractor,
+                features_extractor_kwargs=dict(point_width=tp.POINT_WIDTH),
+                net_arch=tp.NET_ARCH,
             )
+            model = PPO("MultiInputPolicy", venv, policy_kwargs=policy_kwargs, **tp.ppo_settings(seed=a.seed))
     data = {k: np.concatenate([o[k] for o in obs_parts]) for k in obs_parts[0]}
     y = np.concatenate(act_parts)
     n = len(y)

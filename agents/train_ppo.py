@@ -123,6 +123,25 @@ def add_common_args(
     p.add_argument("--logdir", type=Path, default=Path("agents/runs/tb"), help="tensorboard log folder")
 
 
+def ppo_settings(
+    n_steps: int = N_STEPS, learning_rate: float = LEARNING_RATE, ent_coef: float = ENT_COEF, seed: int = 0
+) -> dict:
+    """PPO's keyword arguments of this script's hyper-parameters (without the policy's)."""
+    return dict(
+        n_steps=n_steps,
+        batch_size=BATCH_SIZE,
+        n_epochs=N_EPOCHS,
+        learning_rate=learning_rate,
+        gamma=GAMMA,
+        gae_lambda=GAE_LAMBDA,
+        clip_range=CLIP_RANGE,
+        ent_coef=ent_coef,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
 def centre_prior(model, p: float) -> None:
     """Starts ``model``'s categorical aim policy at probability ``p`` on the centre aim (index 0)
     and the rest evenly on the others: the action head's bias is set to those log-probabilities.
@@ -324,20 +343,8 @@ def main() -> int:
 
         venv = vec_posterior_reward(venv, posterior_weight)
     venv = VecMonitor(venv)
-    common = dict(
-        n_steps=a.n_steps,
-        batch_size=BATCH_SIZE,
-        n_epochs=N_EPOCHS,
-        learning_rate=a.learning_rate,
-        gamma=GAMMA,
-        gae_lambda=GAE_LAMBDA,
-        clip_range=CLIP_RANGE,
-        ent_coef=a.ent_coef,
-        policy_kwargs=policy_kwargs,
-        seed=a.seed,
-        device="cpu",
-        verbose=0,
-        tensorboard_log=str(a.logdir),
+    common = ppo_settings(a.n_steps, a.learning_rate, a.ent_coef, a.seed) | dict(
+        policy_kwargs=policy_kwargs, tensorboard_log=str(a.logdir)
     )
     if a.recurrent:
         from sb3_contrib import RecurrentPPO

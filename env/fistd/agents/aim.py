@@ -149,7 +149,6 @@ class AimSchedule(SideSchedule):
             raise ValueError("the check aim needs the episode's FingerCheck")
         if latch and CHECK not in self.aims:
             raise ValueError("latch keeps the check aim once chosen: it needs the check among the aims")
-        self.n_aims = len(self.aims)
         self.latch = bool(latch)
         self.latched = False
 
