@@ -435,6 +435,14 @@ class ProbePredictor:
         directions: npt.NDArray[np.float64],
         lengths: npt.NDArray[np.float64],
     ) -> npt.NDArray[np.float64]: ...
+    def contacts(
+        self,
+        models: list[int],
+        transforms: npt.NDArray[np.float64],
+        origins: npt.NDArray[np.float64],
+        directions: npt.NDArray[np.float64],
+        lengths: npt.NDArray[np.float64],
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
 
 def poke_lines(
     actions: npt.NDArray[np.float64], radius: float

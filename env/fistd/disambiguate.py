@@ -54,6 +54,14 @@ def observed_cloud(obs: dict[str, np.ndarray], radius: float) -> tuple[np.ndarra
     return obs["points"][m].astype(np.float64) * radius, obs["normals"][m].astype(np.float64)
 
 
+def recognisable(points: np.ndarray) -> bool:
+    """Whether :meth:`fistd.Recognizer.hypotheses` accepts the cloud: at least 3 distinct points
+    spread over more than 1 mm (a few contacts of one tight spot are not)."""
+    if len(np.unique(np.round(points, 6), axis=0)) < 3:
+        return False
+    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) >= 1e-3
+
+
 #: Standard deviation (m) of a poke's observed travel about a hypothesis' prediction: registration
 #: poses are a few mm off on sparse clouds.
 TRAVEL_SIGMA = 0.005
@@ -189,31 +197,47 @@ class Disambiguate:
         return a
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        if self.workspace_radius is None:
-            raise RuntimeError("call Disambiguate.bind(env) before acting (it needs the workspace radius)")
-        if self._last is not None:  # what the previous poke sensed
-            self.record.add(
-                line_of_action(self._last, self.workspace_radius), obs["probe"] * self.workspace_radius
-            )
-        if len(self.log) < self.spread_first:
+        belief = self._belief(obs)
+        if belief is None:
             return self._scheduled("spread")
-        pts, normals = observed_cloud(obs, self.workspace_radius)
-        if len(np.unique(np.round(pts, 6), axis=0)) < 3:
-            return self._scheduled("spread")
-        rec, predictor = _support(self.weights, self.probe_radius)
-        hyp = weigh_outcomes(rec.hypotheses(pts, normals, top_k=self.top_k), self.record, predictor)
+        hyp, pts, normals = belief
         actions = self._candidate_actions()
-        starts, dirs, lengths = poke_lines(actions, self.workspace_radius)
-        travel = predictor.travel(hyp.indices, hyp.transforms, starts, dirs, lengths)
-        travel = np.minimum(travel, lengths[None, :])  # a miss senses the whole line as free
-        w = hyp.weights
-        mean = w @ travel
-        score = w @ (travel - mean) ** 2
+        score = self._scores(hyp, actions, pts, normals)
         j = int(np.argmax(score))
         if score[j] < self.min_spread**2:
             return self._scheduled("settled")
         self.log.append("chosen")
         return self._act(actions[j])
+
+    def _belief(self, obs: dict[str, np.ndarray]):
+        """Records what the previous poke sensed; then, once past the spread pokes and with a
+        recognisable cloud, ``(hypotheses weighted by the cloud and the poke outcomes, points,
+        normals)``; else None (the schedule's next side is poked)."""
+        if self.workspace_radius is None:
+            name = type(self).__name__
+            raise RuntimeError(f"call {name}.bind(env) before acting (it needs the workspace radius)")
+        if self._last is not None:  # what the previous poke sensed
+            self.record.add(
+                line_of_action(self._last, self.workspace_radius), obs["probe"] * self.workspace_radius
+            )
+        if len(self.log) < self.spread_first:
+            return None
+        pts, normals = observed_cloud(obs, self.workspace_radius)
+        if not recognisable(pts):
+            return None
+        rec, predictor = _support(self.weights, self.probe_radius)
+        hyp = weigh_outcomes(rec.hypotheses(pts, normals, top_k=self.top_k), self.record, predictor)
+        return hyp, pts, normals
+
+    def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """``(M,)``: the weighted variance of the predicted probe travel of each candidate."""
+        _, predictor = _support(self.weights, self.probe_radius)
+        starts, dirs, lengths = poke_lines(actions, self.workspace_radius)
+        travel = predictor.travel(hyp.indices, hyp.transforms, starts, dirs, lengths)
+        travel = np.minimum(travel, lengths[None, :])  # a miss senses the whole line as free
+        w = hyp.weights
+        mean = w @ travel
+        return w @ (travel - mean) ** 2
 
     def _candidate_actions(self) -> np.ndarray:
         """``(candidates, 4)`` poke actions from evenly spread sides under a fresh rotation."""

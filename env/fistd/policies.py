@@ -420,13 +420,14 @@ POLICIES = (
     "rim",
     "press",
     "disambiguate",
+    "lookahead",
 )
 
 
 def make_policy(name: str, touches: int, seed: int | None = None):
     """A scripted policy by its name in :data:`POLICIES` (``strokes`` needs ``action_mode="move"``,
-    ``press`` :func:`step_policy`, ``max-variance`` the variance observation, ``disambiguate`` a
-    ``bind(env)`` before acting)."""
+    ``press`` :func:`step_policy`, ``max-variance`` the variance observation, ``disambiguate`` and
+    ``lookahead`` a ``bind(env)`` before acting)."""
     if name == "spread":
         return SpreadPokes(touches, seed=seed)
     if name == "random":
@@ -449,6 +450,10 @@ def make_policy(name: str, touches: int, seed: int | None = None):
         from fistd.disambiguate import Disambiguate
 
         return Disambiguate(touches, seed=seed)
+    if name == "lookahead":
+        from fistd.lookahead import Lookahead
+
+        return Lookahead(touches, seed=seed)
     raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICIES)}")
 
 

@@ -4,8 +4,10 @@
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use numpy::ndarray::{Array2, Array3};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+};
 use pyo3::prelude::*;
 
 use super::arrays::{points_from, rows_f64, vectors_from};
@@ -13,7 +15,7 @@ use super::detached;
 use super::mesh::PyMesh;
 use crate::env::action;
 use crate::recognition::registration::Similarity;
-use crate::recognition::touch_prediction::{predicted_travel, Hypothesis, PokeLine};
+use crate::recognition::touch_prediction::{predicted_contacts, predicted_travel, Hypothesis, PokeLine};
 use crate::sim::world::ObjectShape;
 use crate::{ensure_arg, Result};
 
@@ -80,51 +82,94 @@ impl PyProbePredictor {
         directions: PyReadonlyArray2<'py, f64>,
         lengths: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let tr = transforms.as_array();
-        ensure_arg!(
-            tr.ndim() == 3 && tr.shape()[0] == models.len() && tr.shape()[1..] == [4, 4],
-            "transforms must have shape ({}, 4, 4), one per model, got {:?}",
-            models.len(),
-            tr.shape()
-        );
-        let hyps = models
-            .iter()
-            .enumerate()
-            .map(|(k, &model)| {
-                Ok(Hypothesis {
-                    model,
-                    to_model: similarity_from(&tr.index_axis(numpy::ndarray::Axis(0), k), k)?,
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let o = points_from("origins", &origins)?;
-        let d = vectors_from("directions", &directions)?;
-        let len = lengths.as_array();
-        ensure_arg!(
-            o.len() == d.len() && o.len() == len.len(),
-            "origins, directions and lengths must have the same length, got {}, {} and {}",
-            o.len(),
-            d.len(),
-            len.len()
-        );
-        let lines = o
-            .iter()
-            .zip(&d)
-            .zip(len.iter())
-            .enumerate()
-            .map(|(j, ((o, d), &l))| {
-                let u: Vector3<f64> = d.try_normalize(1e-12).ok_or_else(|| {
-                    crate::error::FistdError::InvalidArgument(format!("directions[{j}] must not be zero"))
-                })?;
-                Ok(PokeLine { start: *o, direction: u, length: l })
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let (hyps, lines) = hypotheses_and_lines(&models, &transforms, &origins, &directions, &lengths)?;
         let shapes = Arc::clone(&self.shapes);
         let r = self.probe_radius;
         let out = detached(py, || predicted_travel(&shapes, &hyps, &lines, r))?;
         let a = Array2::from_shape_vec((hyps.len(), lines.len()), out).expect("K × M travels");
         Ok(a.into_pyarray(py))
     }
+
+    /// What the env would record if it poked along each line and the object were each
+    /// hypothesis (same arguments as :meth:`travel`): `(travel (K, M), points (K, M, 3), normals
+    /// (K, M, 3))`, float64, world frame; the contact is the hypothesised surface's point nearest
+    /// the probe centre where it stops and the smooth normal there facing the probe, as the env's
+    /// sensor computes it. Where the probe would not touch: travel inf, point and normal NaN.
+    #[allow(clippy::type_complexity)]
+    fn contacts<'py>(
+        &self,
+        py: Python<'py>,
+        models: Vec<usize>,
+        transforms: PyReadonlyArray3<'py, f64>,
+        origins: PyReadonlyArray2<'py, f64>,
+        directions: PyReadonlyArray2<'py, f64>,
+        lengths: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray3<f64>>, Bound<'py, PyArray3<f64>>)> {
+        let (hyps, lines) = hypotheses_and_lines(&models, &transforms, &origins, &directions, &lengths)?;
+        let shapes = Arc::clone(&self.shapes);
+        let r = self.probe_radius;
+        let out = detached(py, || predicted_contacts(&shapes, &hyps, &lines, r))?;
+        let (k, m) = (hyps.len(), lines.len());
+        let nan = [f64::NAN; 3];
+        let travel = out.iter().map(|c| c.map_or(f64::INFINITY, |c| c.travel)).collect();
+        let points = out.iter().flat_map(|c| c.map_or(nan, |c| c.point.coords.into())).collect();
+        let normals = out.iter().flat_map(|c| c.map_or(nan, |c| c.normal.into())).collect();
+        Ok((
+            Array2::from_shape_vec((k, m), travel).expect("K × M travels").into_pyarray(py),
+            Array3::from_shape_vec((k, m, 3), points).expect("K × M × 3 points").into_pyarray(py),
+            Array3::from_shape_vec((k, m, 3), normals).expect("K × M × 3 normals").into_pyarray(py),
+        ))
+    }
+}
+
+/// The hypotheses and poke lines of a `ProbePredictor` call, checked.
+fn hypotheses_and_lines(
+    models: &[usize],
+    transforms: &PyReadonlyArray3<'_, f64>,
+    origins: &PyReadonlyArray2<'_, f64>,
+    directions: &PyReadonlyArray2<'_, f64>,
+    lengths: &PyReadonlyArray1<'_, f64>,
+) -> Result<(Vec<Hypothesis>, Vec<PokeLine>)> {
+    let tr = transforms.as_array();
+    ensure_arg!(
+        tr.ndim() == 3 && tr.shape()[0] == models.len() && tr.shape()[1..] == [4, 4],
+        "transforms must have shape ({}, 4, 4), one per model, got {:?}",
+        models.len(),
+        tr.shape()
+    );
+    let hyps = models
+        .iter()
+        .enumerate()
+        .map(|(k, &model)| {
+            Ok(Hypothesis {
+                model,
+                to_model: similarity_from(&tr.index_axis(numpy::ndarray::Axis(0), k), k)?,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let o = points_from("origins", origins)?;
+    let d = vectors_from("directions", directions)?;
+    let len = lengths.as_array();
+    ensure_arg!(
+        o.len() == d.len() && o.len() == len.len(),
+        "origins, directions and lengths must have the same length, got {}, {} and {}",
+        o.len(),
+        d.len(),
+        len.len()
+    );
+    let lines = o
+        .iter()
+        .zip(&d)
+        .zip(len.iter())
+        .enumerate()
+        .map(|(j, ((o, d), &l))| {
+            let u: Vector3<f64> = d.try_normalize(1e-12).ok_or_else(|| {
+                crate::error::FistdError::InvalidArgument(format!("directions[{j}] must not be zero"))
+            })?;
+            Ok(PokeLine { start: *o, direction: u, length: l })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok((hyps, lines))
 }
 
 /// `(starts, directions, lengths)` of [`poke_lines`].

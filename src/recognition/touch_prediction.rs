@@ -41,6 +41,70 @@ pub fn predicted_travel(
     lines: &[PokeLine],
     probe_radius: f64,
 ) -> Result<Vec<f64>> {
+    check(shapes, hypotheses, lines, probe_radius)?;
+    let n = hypotheses.len() * lines.len();
+    Ok(parallel::install(|| {
+        use rayon::prelude::*;
+        (0..n)
+            .into_par_iter()
+            .map(|k| travel(shapes, &hypotheses[k / lines.len()], &lines[k % lines.len()], probe_radius))
+            .collect()
+    }))
+}
+
+/// What the env's sensor would record at a predicted touch (`src/sim/probe.rs`): the point of the
+/// hypothesised surface nearest the probe centre where it stops, and the smooth surface normal
+/// there, facing the probe; both in the world (tactile) frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PredictedContact {
+    /// How far the probe travelled along its line before the touch, metres.
+    pub travel: f64,
+    pub point: Point3<f64>,
+    pub normal: Vector3<f64>,
+}
+
+/// The contact each line would record on each hypothesised object, row-major
+/// `hypotheses.len() × lines.len()`, `None` where the probe would pass without a touch: the travel
+/// of [`predicted_travel`], then the env's own contact (closest point and smooth normal) computed
+/// in the model frame and mapped back by the inverse similarity.
+pub fn predicted_contacts(
+    shapes: &[ObjectShape],
+    hypotheses: &[Hypothesis],
+    lines: &[PokeLine],
+    probe_radius: f64,
+) -> Result<Vec<Option<PredictedContact>>> {
+    check(shapes, hypotheses, lines, probe_radius)?;
+    let identity = Pose::identity();
+    let contact = |k: usize| {
+        let h = &hypotheses[k / lines.len()];
+        let l = &lines[k % lines.len()];
+        let t = travel(shapes, h, l, probe_radius);
+        if !t.is_finite() {
+            return None;
+        }
+        let centre = h.to_model.apply(&(l.start + l.direction * t));
+        let s = shapes[h.model].closest_point(&identity, &centre);
+        let towards_probe = centre - s.point;
+        let normal = if s.normal.dot(&towards_probe) >= 0.0 { s.normal } else { -s.normal };
+        // model → world: x ↦ R⁻¹(x - t)/s; normals by R⁻¹ alone.
+        let inv = h.to_model.isometry.inverse();
+        let point = Point3::from((inv * s.point).coords / h.to_model.scale);
+        Some(PredictedContact { travel: t, point, normal: inv.rotation * normal })
+    };
+    let n = hypotheses.len() * lines.len();
+    Ok(parallel::install(|| {
+        use rayon::prelude::*;
+        (0..n).into_par_iter().map(contact).collect()
+    }))
+}
+
+/// Refuses hypotheses, lines or radii the casts cannot use, naming what is valid.
+fn check(
+    shapes: &[ObjectShape],
+    hypotheses: &[Hypothesis],
+    lines: &[PokeLine],
+    probe_radius: f64,
+) -> Result<()> {
     ensure_arg!(probe_radius > 0.0 && probe_radius.is_finite(), "probe_radius must be positive");
     for h in hypotheses {
         ensure_arg!(h.model < shapes.len(), "model index {} must be below {}", h.model, shapes.len());
@@ -56,22 +120,18 @@ pub fn predicted_travel(
             "poke lines need a unit direction and a finite length >= 0"
         );
     }
-    let identity = Pose::identity();
-    let cast = |k: usize| {
-        let h = &hypotheses[k / lines.len()];
-        let l = &lines[k % lines.len()];
-        let s = h.to_model.scale;
-        let start = h.to_model.apply(&l.start);
-        let dir = h.to_model.isometry.rotation * l.direction;
-        shapes[h.model]
-            .cast_ball(&identity, probe_radius * s, &start, &dir, l.length * s)
-            .map_or(f64::INFINITY, |t| t / s)
-    };
-    let n = hypotheses.len() * lines.len();
-    Ok(parallel::install(|| {
-        use rayon::prelude::*;
-        (0..n).into_par_iter().map(cast).collect()
-    }))
+    Ok(())
+}
+
+/// One line's travel against one hypothesis: the line and the probe radius go into the model
+/// frame (lengths times `s`), the travel comes back divided by `s`; inf on a miss.
+fn travel(shapes: &[ObjectShape], h: &Hypothesis, l: &PokeLine, probe_radius: f64) -> f64 {
+    let s = h.to_model.scale;
+    let start = h.to_model.apply(&l.start);
+    let dir = h.to_model.isometry.rotation * l.direction;
+    shapes[h.model]
+        .cast_ball(&Pose::identity(), probe_radius * s, &start, &dir, l.length * s)
+        .map_or(f64::INFINITY, |t| t / s)
 }
 
 #[cfg(test)]
@@ -144,6 +204,59 @@ mod tests {
             let slack = rho / s * (1.0 - (std::f64::consts::PI / 48.0).cos()) + 1e-6;
             assert!(got[0] >= want - 1e-6 && got[0] <= want + slack, "s = {s}: {} vs {want}", got[0]);
         }
+    }
+
+    #[test]
+    fn a_predicted_contact_is_what_the_env_senses_at_the_true_pose() {
+        // Scaled and rotated: the world object is the box scaled by 1/s at pose P, the
+        // hypothesis maps world → model by x ↦ s·P⁻¹x. The contact the world's probe records
+        // (closest point and smooth normal at its stop) must equal the prediction.
+        let mesh = TriMesh::cuboid(Vector3::new(0.03, 0.05, 0.02));
+        let s = 1.25;
+        let world_mesh = TriMesh::cuboid(Vector3::new(0.03, 0.05, 0.02) / s);
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.01, -0.02, 0.005),
+            UnitQuaternion::from_euler_angles(0.3, -0.5, 1.1),
+        );
+        let inv = pose.inverse();
+        let to_model = Similarity {
+            isometry: Isometry3::from_parts(Translation3::from(inv.translation.vector * s), inv.rotation),
+            scale: s,
+        };
+        let world = TactileWorld::new(
+            ObjectShape::new(&world_mesh).unwrap(),
+            pose,
+            0.005,
+            Point3::new(0.0, 0.0, 0.3),
+        );
+        let lines = [
+            line([0.2, 0.01, 0.0], [-1.0, 0.0, 0.0], 0.4),
+            line([0.0, 0.2, 0.05], [0.0, -1.0, -0.2], 0.4),
+            line([0.2, 0.2, 0.2], [1.0, 1.0, 1.0], 0.4), // a miss
+        ];
+        let h = Hypothesis { model: 0, to_model };
+        let got = predicted_contacts(&[ObjectShape::new(&mesh).unwrap()], &[h], &lines, 0.005).unwrap();
+        for (l, g) in lines.iter().zip(&got) {
+            match (world.cast_probe(&l.start, &l.direction, l.length), g) {
+                (Some(t), Some(g)) => {
+                    let centre = l.start + l.direction * t;
+                    let want = world.closest_point(&centre);
+                    let n = if want.normal.dot(&(centre - want.point)) >= 0.0 {
+                        want.normal
+                    } else {
+                        -want.normal
+                    };
+                    assert!((g.travel - t).abs() < 1e-6, "{} vs {t}", g.travel);
+                    assert!((g.point - want.point).norm() < 1e-6, "{:?} vs {:?}", g.point, want.point);
+                    // A box's smooth normals turn by ~1 rad over a face: a point equal to 1e-6 m
+                    // gives a normal equal to a few 1e-5.
+                    assert!((g.normal - n).norm() < 1e-4, "{:?} vs {n:?}", g.normal);
+                }
+                (None, None) => {}
+                (w, g) => panic!("the world says {w:?}, the prediction {g:?}"),
+            }
+        }
+        assert!(got[0].is_some() && got[1].is_some() && got[2].is_none());
     }
 
     #[test]

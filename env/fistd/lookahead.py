@@ -1,0 +1,83 @@
+"""``Lookahead``: pokes where the classifier is expected to name the object most surely next.
+
+:class:`fistd.disambiguate.Disambiguate` pokes where the registered candidates' predicted probe
+travel disagrees most: it separates the hypotheses, but the env's verdict (``info["correct"]``)
+is the classifier's, and a touch that separates two poses of one model, or two models the
+classifier already tells apart, does nothing for it. ``Lookahead`` scores each candidate poke by
+the verdict itself, one touch ahead: for every registered hypothesis it predicts the contact the
+env's sensor would record (``fistd._core.ProbePredictor.contacts``: the env's probe cast, closest
+point and smooth normal on the hypothesised model), adds it to the cloud, classifies, and takes the
+classifier's probability of that hypothesis' class; the score is its expectation under the
+hypotheses' posterior weights (a miss adds no contact, so it scores the cloud as it is). It is
+one-step expected-utility touch selection (the classifier's probability of the truth as the
+utility; cf. Hsiao, Kaelbling and Lozano-Pérez, RSS 2010, for the planning view, and Denzler and
+Brown, PAMI 2002, for active recognition).
+
+It reads only the observation (contacts, normals, the probe) and the support set, never the true
+object or pose. The classifier it looks ahead with is the env's network on the whole cloud with
+its own triplet draws (``classifier_seeds`` of them, averaged), not the env's incremental state.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from fistd.disambiguate import Disambiguate, _support, poke_lines
+
+
+class Lookahead(Disambiguate):
+    """Spread pokes first, then the poke after which the classifier's expected probability of the
+    true object is highest.
+
+    ``spread_first`` pokes follow the schedule :class:`fistd.policies.SpreadPokes` would use for
+    ``touches`` pokes; every later poke is the best of ``candidates`` lines through the centre from
+    evenly spread sides (a fresh rotation each poke), scored over the ``top_k`` registered
+    hypotheses whose weight is at least ``min_weight`` (the rest add the same to every candidate).
+    Call :meth:`bind` with the env once (the evaluation harness does).
+    """
+
+    def __init__(
+        self,
+        touches: int = 16,
+        seed: int | None = None,
+        spread_first: int = 8,
+        candidates: int = 96,
+        top_k: int = 5,
+        classifier_seeds: int = 1,
+        min_weight: float = 1e-4,
+        weights: str | Path | None = None,
+    ) -> None:
+        if classifier_seeds < 1 or not 0 <= min_weight < 1:
+            raise ValueError(
+                "classifier_seeds must be >= 1 and min_weight in [0, 1), got "
+                f"{classifier_seeds} and {min_weight}"
+            )
+        super().__init__(
+            touches, seed, spread_first=spread_first, candidates=candidates, top_k=top_k, weights=weights
+        )
+        self.classifier_seeds, self.min_weight = int(classifier_seeds), float(min_weight)
+        self.min_spread = 0.0  # an expected probability is never below 0: every later poke is chosen
+
+    def _probability(self, net, pts: np.ndarray, normals: np.ndarray, cls: int) -> float:
+        return float(np.mean([net.classify(pts, normals, s)[cls] for s in range(self.classifier_seeds)]))
+
+    def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """``(M,)``: the expected classifier probability of the truth after each candidate poke."""
+        rec, predictor = _support(self.weights, self.probe_radius)
+        starts, dirs, lengths = poke_lines(actions, self.workspace_radius)
+        _, points, contact_normals = predictor.contacts(hyp.indices, hyp.transforms, starts, dirs, lengths)
+        score = np.zeros(len(actions))
+        for k, (cls, w) in enumerate(zip(hyp.indices, hyp.weights, strict=True)):
+            if w < self.min_weight:
+                continue
+            now = self._probability(rec.net, pts, normals, cls)
+            for m in range(len(actions)):
+                if np.isnan(points[k, m, 0]):  # a miss: the cloud stays as it is
+                    score[m] += w * now
+                    continue
+                p = np.vstack([pts, points[k, m]])
+                n = np.vstack([normals, contact_normals[k, m]])
+                score[m] += w * self._probability(rec.net, p, n, cls)
+        return score

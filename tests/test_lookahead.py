@@ -1,0 +1,152 @@
+"""One-touch lookahead on the classifier's verdict: the predicted contacts, the policy's scores
+against what the env then senses and classifies, and its refusals."""
+
+import fistd  # noqa: F401
+import gymnasium as gym
+import numpy as np
+import pytest
+from fistd import _core
+from fistd import objects as library
+from fistd.disambiguate import Disambiguate, _support, poke_lines, recognisable
+from fistd.lookahead import Lookahead
+from fistd.policies import SpreadPokes, fibonacci_directions, poke_action
+from fistd.recognition import DEFAULT_WEIGHTS, Hypotheses
+from fistd.recognition.recognizer import SUPPORT_SET
+from test_disambiguate import world_to_model
+
+
+def make_env(touches):
+    return gym.make(
+        "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=touches
+    )
+
+
+def test_predicted_contacts_are_what_the_env_records_at_the_true_pose():
+    # The true model at its true pose as the hypothesis: each predicted contact must be the point
+    # and normal the env's sensor records for that poke (an independent path: the env's rapier
+    # world and its contact buffer), and a predicted miss a poke that records nothing.
+    env = make_env(40)
+    _, info = env.reset(seed=3, options={"object_id": "025_mug"})
+    u = env.unwrapped
+    pred = _core.ProbePredictor([library.load("025_mug")], u.probe_radius)
+    rng = np.random.default_rng(0)
+    actions = np.stack(
+        [poke_action(s, tuple(rng.normal(scale=0.3, size=2))) for s in fibonacci_directions(30)]
+    )
+    starts, dirs, lengths = poke_lines(actions, u.workspace_radius)
+    truth = world_to_model(info["object_pose"])[None]
+    travel, points, normals = pred.contacts([0], truth, starts, dirs, lengths)
+    np.testing.assert_array_equal(travel, pred.travel([0], truth, starts, dirs, lengths))
+    hits = 0
+    for m, a in enumerate(actions):
+        before = len(u.tactile_cloud()["points"])
+        env.step(a)
+        cloud = u.tactile_cloud()
+        if np.isinf(travel[0, m]):
+            assert np.isnan(points[0, m]).all() and np.isnan(normals[0, m]).all()
+            assert len(cloud["points"]) == before
+            continue
+        hits += 1
+        assert len(cloud["points"]) == before + 1
+        np.testing.assert_allclose(points[0, m], cloud["points"][-1], atol=1e-6)
+        np.testing.assert_allclose(normals[0, m], cloud["normals"][-1], atol=1e-6)
+    assert 8 <= hits < len(actions)  # both kinds are tested
+    with pytest.raises(ValueError, match="below 1"):
+        pred.contacts([1], np.eye(4)[None], starts[:1], dirs[:1], lengths[:1])
+    env.close()
+
+
+def spread_then(env, seed, object_id, first, extra=None):
+    """``first`` spread pokes of a 16-touch schedule (and one more action), from a fresh reset."""
+    obs, info = env.reset(seed=seed, options={"object_id": object_id})
+    p = SpreadPokes(16, seed=seed)
+    for _ in range(first):
+        obs, *_ = env.step(p())
+    if extra is not None:
+        obs, *_ = env.step(extra)
+    return obs, info
+
+
+def test_a_score_is_the_classifier_after_the_poke_when_the_hypothesis_is_the_truth():
+    # One hypothesis, the truth: the score of a candidate must be what the classifier (seed 0)
+    # says of the true class on the cloud the env has after really poking it — replayed from the
+    # same reset — or on today's cloud when the poke misses.
+    env = make_env(16)
+    pol = Lookahead(16, seed=0).bind(env)
+    obs, info = spread_then(env, 21, "037_scissors", 8)
+    u = env.unwrapped
+    rec, _ = _support(str(DEFAULT_WEIGHTS), u.probe_radius)
+    cls = rec.classes.index("037_scissors")
+    cloud = u.tactile_cloud()
+    hyp = Hypotheses(
+        indices=[cls],
+        object_ids=["037_scissors"],
+        weights=np.array([1.0]),
+        classifier=np.array([1.0]),
+        transforms=world_to_model(info["object_pose"])[None],
+        scales=np.ones(1),
+        losses=np.zeros(1),
+    )
+    rng = np.random.default_rng(4)
+    sides = fibonacci_directions(8)
+    actions = np.stack([poke_action(s, tuple(rng.normal(scale=0.2, size=2))) for s in sides])
+    scores = pol._scores(hyp, actions, cloud["points"], cloud["normals"])
+    misses = 0
+    for a, score in zip(actions, scores, strict=True):
+        spread_then(env, 21, "037_scissors", 8, extra=a)
+        after = u.tactile_cloud()
+        misses += len(after["points"]) == len(cloud["points"])
+        want = rec.net.classify(after["points"], after["normals"], 0)[cls]
+        assert score == pytest.approx(float(want), abs=1e-4)
+    assert 0 < misses < len(actions)  # both kinds are tested
+    env.close()
+
+
+def test_lookahead_starts_as_spread_pokes_then_chooses_every_poke():
+    env = make_env(12)
+    pol = Lookahead(12, seed=4, spread_first=6, candidates=24)
+    with pytest.raises(RuntimeError, match="Lookahead.bind"):
+        pol({})
+    pol.bind(env)
+    spread = SpreadPokes(12, seed=4)
+    obs, _ = env.reset(seed=11, options={"object_id": "037_scissors"})
+    for t in range(12):
+        a = pol(obs)
+        if t < 6:
+            np.testing.assert_array_equal(a, spread())
+        assert env.action_space.contains(a)
+        obs, *_ = env.step(a)
+    assert pol.log == ["spread"] * 6 + ["chosen"] * 6
+    env.close()
+
+
+def test_lookahead_refuses_bad_settings_and_names_them():
+    with pytest.raises(ValueError, match="classifier_seeds"):
+        Lookahead(16, classifier_seeds=0)
+    with pytest.raises(ValueError, match="min_weight"):
+        Lookahead(16, min_weight=1.0)
+    with pytest.raises(ValueError, match="top_k"):
+        Lookahead(16, top_k=0)
+
+
+def test_a_tight_cloud_is_poked_by_the_schedule_not_recognised():
+    # A few contacts within 1 mm cannot be registered: the policies go on with the schedule
+    # instead of failing (with no spread pokes first, the second poke can meet such a cloud).
+    assert not recognisable(np.array([[0.0, 0.0, 0.0], [1e-4, 0.0, 0.0], [0.0, 2e-4, 0.0]]))
+    assert recognisable(np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.0]]))
+    assert not recognisable(np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]]))
+    env = make_env(4)
+    for pol in (Disambiguate(4, seed=0, spread_first=0), Lookahead(4, seed=0, spread_first=0, candidates=8)):
+        pol.bind(env)
+        obs, _ = env.reset(seed=1, options={"object_id": "025_mug"})
+        for _ in range(4):
+            obs, *_ = env.step(pol(obs))
+        assert pol.log[0] == "spread"
+    env.close()
+
+
+def test_the_harness_runs_it():
+    from fistd.agents.evaluation import evaluate
+
+    r = evaluate("lookahead", touches=10, episodes=2, objects=("025_mug", "011_banana"), posterior=True)
+    assert r["mean"]["touches_used"] == 10 and r["mean"]["top1"] is not None
