@@ -68,9 +68,9 @@ def spread_then(env, seed, object_id, first, extra=None):
 
 
 def test_a_score_is_the_classifier_after_the_poke_when_the_hypothesis_is_the_truth():
-    # One hypothesis, the truth: the score of a candidate must be what the classifier (seed 0)
-    # says of the true class on the cloud the env has after really poking it — replayed from the
-    # same reset — or on today's cloud when the poke misses.
+    # One hypothesis, the truth: the score of a candidate must be what the classifier (seed 0,
+    # today's cloud, then what the poke added) says of the true class after really poking it —
+    # replayed from the same reset — or of today's cloud when the poke misses.
     env = make_env(16)
     pol = Lookahead(16, seed=0).bind(env)
     obs, info = spread_then(env, 21, "037_scissors", 8)
@@ -96,7 +96,10 @@ def test_a_score_is_the_classifier_after_the_poke_when_the_hypothesis_is_the_tru
         spread_then(env, 21, "037_scissors", 8, extra=a)
         after = u.tactile_cloud()
         misses += len(after["points"]) == len(cloud["points"])
-        want = rec.net.classify(after["points"], after["normals"], 0)[cls]
+        state = _core.IncrementalClassifier(rec.net, 0)
+        state.add(cloud["points"], cloud["normals"])
+        state.add(after["points"][len(cloud["points"]) :], after["normals"][len(cloud["points"]) :])
+        want = state.probabilities()[cls]
         assert score == pytest.approx(float(want), abs=1e-4)
     assert 0 < misses < len(actions)  # both kinds are tested
     env.close()
@@ -150,3 +153,30 @@ def test_the_harness_runs_it():
 
     r = evaluate("lookahead", touches=10, episodes=2, objects=("025_mug", "011_banana"), posterior=True)
     assert r["mean"]["touches_used"] == 10 and r["mean"]["top1"] is not None
+
+
+def test_probabilities_if_added_are_each_contact_added_alone_and_leave_the_state():
+    from fistd.recognition import Recognizer
+
+    net = Recognizer().net
+    rng = np.random.default_rng(3)
+    pts, nrm = rng.normal(scale=0.04, size=(12, 3)), rng.normal(size=(12, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    extra, extra_n = rng.normal(scale=0.04, size=(5, 3)), np.tile([[0.0, 0.0, 1.0]], (5, 1))
+    state = _core.IncrementalClassifier(net, 7)
+    state.add(pts, nrm)
+    before = state.probabilities()
+    rows = state.probabilities_if_added(extra, extra_n)
+    assert rows.shape == (5, len(net.classes)) and rows.dtype == np.float32
+    for j in range(5):
+        fresh = _core.IncrementalClassifier(net, 7)
+        fresh.add(pts, nrm)
+        fresh.add(extra[j : j + 1], extra_n[j : j + 1])
+        np.testing.assert_allclose(rows[j], fresh.probabilities(), atol=1e-6)
+    assert not np.allclose(rows[0], rows[1])  # the candidates do differ
+    np.testing.assert_array_equal(state.probabilities(), before)
+    assert len(state) == 12
+    with pytest.raises(ValueError, match="finite"):
+        state.probabilities_if_added(np.full((1, 3), np.nan), extra_n[:1])
+    with pytest.raises(ValueError, match="same length"):
+        state.probabilities_if_added(extra, extra_n[:2])

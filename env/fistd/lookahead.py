@@ -14,8 +14,10 @@ utility; cf. Hsiao, Kaelbling and Lozano-Pérez, RSS 2010, for the planning view
 Brown, PAMI 2002, for active recognition).
 
 It reads only the observation (contacts, normals, the probe) and the support set, never the true
-object or pose. The classifier it looks ahead with is the env's network on the whole cloud with
-its own triplet draws (``classifier_seeds`` of them, averaged), not the env's incremental state.
+object or pose. The classifier it looks ahead with is the env's network, as the env runs it
+(``fistd._core.IncrementalClassifier``: the cloud's triplets, then the new contact's), with its own
+triplet draws (``classifier_seeds`` of them, averaged; every candidate is scored on the same
+draws), not the env's.
 """
 
 from __future__ import annotations
@@ -60,24 +62,25 @@ class Lookahead(Disambiguate):
         self.classifier_seeds, self.min_weight = int(classifier_seeds), float(min_weight)
         self.min_spread = 0.0  # an expected probability is never below 0: every later poke is chosen
 
-    def _probability(self, net, pts: np.ndarray, normals: np.ndarray, cls: int) -> float:
-        return float(np.mean([net.classify(pts, normals, s)[cls] for s in range(self.classifier_seeds)]))
-
     def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """``(M,)``: the expected classifier probability of the truth after each candidate poke."""
+        from fistd import _core
+
         rec, predictor = _support(self.weights, self.probe_radius)
         starts, dirs, lengths = poke_lines(actions, self.workspace_radius)
         _, points, contact_normals = predictor.contacts(hyp.indices, hyp.transforms, starts, dirs, lengths)
+        hit = ~np.isnan(points[..., 0])  # (K, M); a miss leaves the cloud as it is
         score = np.zeros(len(actions))
-        for k, (cls, w) in enumerate(zip(hyp.indices, hyp.weights, strict=True)):
-            if w < self.min_weight:
-                continue
-            now = self._probability(rec.net, pts, normals, cls)
-            for m in range(len(actions)):
-                if np.isnan(points[k, m, 0]):  # a miss: the cloud stays as it is
-                    score[m] += w * now
+        for s in range(self.classifier_seeds):
+            state = _core.IncrementalClassifier(rec.net, s)
+            state.add(pts, normals)
+            now = state.probabilities()
+            for k, (cls, w) in enumerate(zip(hyp.indices, hyp.weights, strict=True)):
+                if w < self.min_weight:
                     continue
-                p = np.vstack([pts, points[k, m]])
-                n = np.vstack([normals, contact_normals[k, m]])
-                score[m] += w * self._probability(rec.net, p, n, cls)
+                p = np.full(len(actions), now[cls], np.float64)
+                h = hit[k]
+                if h.any():
+                    p[h] = state.probabilities_if_added(points[k, h], contact_normals[k, h])[:, cls]
+                score += w * p / self.classifier_seeds
         return score

@@ -280,6 +280,23 @@ impl PyIncremental {
         PyArray1::from_vec(py, self.inner.probabilities())
     }
 
+    /// `(M, classes)` float32: the probabilities after adding each candidate contact
+    /// (`points (M, 3)`, `normals (M, 3)`, one contact per row) alone, the state unchanged; all
+    /// rows draw from the same RNG state (common random numbers), threaded over the rows.
+    fn probabilities_if_added<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'_, f64>,
+        normals: PyReadonlyArray2<'_, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (p, n) = cloud(&points, &normals)?;
+        let k = self.inner.net().classes().len();
+        let candidates: Vec<_> = p.into_iter().zip(n).collect();
+        let rows = detached(py, || self.inner.probabilities_if_added(&candidates))?;
+        let m = rows.len();
+        Ok(Array2::from_shape_vec((m, k), rows.concat()).expect("M × classes").into_pyarray(py))
+    }
+
     /// Forgets every point (a new episode) and reseeds the triplet draws.
     #[pyo3(signature = (seed=0))]
     fn reset(&mut self, seed: u64) {

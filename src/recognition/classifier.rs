@@ -20,7 +20,7 @@ use safetensors::{Dtype, SafeTensors};
 
 use super::descriptor::{descriptors, sample_triplets, DESCRIPTOR_LEN};
 use crate::rng::Rng;
-use crate::{ensure_arg, FistdError, Result};
+use crate::{ensure_arg, parallel, FistdError, Result};
 
 /// One folded linear layer, `y = W x + b`, `W` row-major `(out, in)`.
 #[derive(Clone, Debug)]
@@ -292,6 +292,32 @@ impl IncrementalClassifier {
             self.described = n;
         }
         Ok(())
+    }
+
+    /// The class probabilities after adding each one candidate contact `(point, normal)` in
+    /// turn, the state itself unchanged: row `j` is what [`probabilities`](Self::probabilities)
+    /// would give after `add(&[p_j], &[n_j])`. Every row draws its triplets from this state's
+    /// RNG as it is now, so candidates are compared on the same draws (common random numbers);
+    /// rows are computed in parallel.
+    pub fn probabilities_if_added(
+        &self,
+        candidates: &[(Point3<f64>, Vector3<f64>)],
+    ) -> Result<Vec<Vec<f32>>> {
+        ensure_arg!(
+            candidates.iter().all(|(p, n)| p.coords.iter().chain(n.iter()).all(|x| x.is_finite())),
+            "candidate points and normals must be finite"
+        );
+        parallel::install(|| {
+            use rayon::prelude::*;
+            candidates
+                .par_iter()
+                .map(|(p, n)| {
+                    let mut next = self.clone();
+                    next.add(std::slice::from_ref(p), std::slice::from_ref(n))?;
+                    Ok(next.probabilities())
+                })
+                .collect()
+        })
     }
 
     /// Number of points added so far.
