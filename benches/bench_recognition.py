@@ -8,12 +8,17 @@
 3. ``registration``: every observation of the shipped tactile test set is classified and its top-5
    candidates registered (the Recognizer's path): time per top-5 call, how often the lowest loss is
    the true object, and the loss-threshold calibration (docs/recognition.md);
-4. ``open3d``: Open3D's point-to-point ICP with scaling (open3d.pipelines.registration) on the same
+4. ``lookahead``: what ``fistd.lookahead.Lookahead`` asks per chosen poke, the verdict after each of
+   960 candidate contacts (5 hypotheses × 192 lines) on a 12-contact cloud:
+   ``IncrementalClassifier.probabilities_if_added`` (both threads) vs classifying each candidate
+   cloud from scratch with the same Rust network, one call each (the first prototype's path);
+5. ``open3d``: Open3D's point-to-point ICP with scaling (open3d.pipelines.registration) on the same
    (cloud, candidate) pairs from the same starts, on the same model points, best start by the same
    Eq. 1 loss; time ratio and accuracy.
 
-Run: nice -n 10 python benches/bench_recognition.py [--only inference incremental registration open3d]
-     [--params '{"coarse_iterations": 4}'] [--set-seeds 1 2 3] [--calibration-seeds 1 2 3] [--o3d-obs 10]
+Run: nice -n 10 python benches/bench_recognition.py
+     [--only inference incremental lookahead registration open3d] [--params '{"coarse_iterations": 4}']
+     [--set-seeds 1 2 3] [--calibration-seeds 1 2 3] [--o3d-obs 10]
 """
 
 from __future__ import annotations
@@ -127,6 +132,33 @@ def _check_incremental(net, pts: np.ndarray, nrm: np.ndarray) -> None:
     print(
         f"incremental ({len(pts)} points in touches of 7) vs from scratch on the same triplets: "
         f"max |diff| {np.abs(inc.probabilities() - e / e.sum()).max():.1e}",
+        flush=True,
+    )
+
+
+def bench_lookahead() -> None:
+    """Per chosen poke of the lookahead policy: 960 candidate verdicts on a 12-contact cloud."""
+    from fistd import _core
+    from fistd.recognition import DEFAULT_WEIGHTS
+
+    net = _core.TriangleNet(str(DEFAULT_WEIGHTS))
+    o = _load_test_set()[0]
+    pts, nrm = o["points"][:12].astype(np.float64), o["normals"][:12].astype(np.float64)
+    rng = np.random.default_rng(0)
+    cand = pts[rng.integers(len(pts), size=960)] + rng.normal(scale=0.01, size=(960, 3))
+    cand_n = nrm[rng.integers(len(pts), size=960)]
+    state = _core.IncrementalClassifier(net, 0)
+    state.add(pts, nrm)
+    batched = timeit(lambda: state.probabilities_if_added(cand, cand_n), 20)
+
+    def scratch():
+        for p, n in zip(cand, cand_n, strict=True):
+            net.classify(np.vstack([pts, p]), np.vstack([nrm, n]), 0)
+
+    loop = timeit(scratch, 3)
+    print(
+        f"lookahead, 960 candidate contacts on {len(pts)}: probabilities_if_added {1000 * batched:.1f} ms; "
+        f"classify from scratch per candidate {1000 * loop:.1f} ms; ratio {loop / batched:.1f}",
         flush=True,
     )
 
@@ -296,7 +328,9 @@ def bench_registration(
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--only", nargs="+", default=["inference", "incremental", "registration", "open3d"])
+    ap.add_argument(
+        "--only", nargs="+", default=["inference", "incremental", "lookahead", "registration", "open3d"]
+    )
     ap.add_argument("--o3d-obs", type=int, default=1000, help="observations for the Open3D comparison")
     ap.add_argument("--o3d-iters", type=int, default=30)
     ap.add_argument("--params", type=json.loads, default={}, help="registration parameters (JSON)")
@@ -314,6 +348,8 @@ def main() -> None:
         bench_inference(a.threads)
     if "incremental" in a.only:
         bench_incremental()
+    if "lookahead" in a.only:
+        bench_lookahead()
     if "registration" in a.only or "open3d" in a.only:
         bench_registration(
             a.o3d_obs if "open3d" in a.only else 0, a.o3d_iters, a.calibration_seeds, a.params, a.set_seeds
