@@ -141,8 +141,18 @@ def main(argv: list[str] | None = None) -> int:
         metavar="Q",
         help="also evaluate policy Q on the same episodes and report the paired difference",
     )
+    ap.add_argument(
+        "--against-touches",
+        type=int,
+        default=None,
+        metavar="T",
+        help="evaluate --against Q with T touches instead of --touches (the recognition goal: an "
+        "agent at 16 against spread at 32)",
+    )
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
+    if a.against_touches is not None and a.against is None:
+        ap.error("--against-touches needs --against Q")
     if a.against is not None and a.curve:
         ap.error("--against compares at one budget (--touches); it cannot be combined with --curve")
 
@@ -164,8 +174,10 @@ def main(argv: list[str] | None = None) -> int:
         results = [run(a.policy, t) for t in a.curve or [a.touches]]
         paired = None
         if a.against is not None:  # the same episodes, so the difference can be taken per episode
-            baseline = run(a.against, a.touches)
+            baseline = run(a.against, a.against_touches or a.touches)
             paired = paired_difference(results[-1], baseline)
+            if baseline["touches"] != results[-1]["touches"]:
+                paired["against"] = f"{baseline['policy']} at {baseline['touches']} touches"
     except KeyError as e:  # str(KeyError) quotes its message
         print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
         return 2

@@ -170,6 +170,22 @@ def test_the_paired_difference_is_the_mean_of_per_episode_differences(tmp_path):
     res = json.loads(out.stdout.strip().splitlines()[-1])
     assert res["paired"]["difference"]["confidence"] == pytest.approx(d["difference"]["confidence"])
     assert "paired, minus spread: top1" in out.stdout
+    # Against another budget (the recognition goal's form): spread at 6 touches against spread at 3.
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", "spread", "--against", "spread"]
+        + ["--against-touches", "3", "--reward", "recognition", "--touches", "6", "--episodes", "6"]
+        + ["--json", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    three = evaluate("spread", "recognition", 3, 6, 1_000_000)
+    six = evaluate("spread", "recognition", 6, 6, 1_000_000)
+    want = six["mean"]["contacts"] - three["mean"]["contacts"]
+    assert res["paired"]["against"] == "spread at 3 touches"
+    assert res["paired"]["difference"]["contacts"] == pytest.approx(want) and want > 0
 
 
 def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):

@@ -280,7 +280,8 @@ def evaluate(
 
 def paired_difference(result: Mapping[str, Any], baseline: Mapping[str, Any]) -> dict[str, Any]:
     """``result`` minus ``baseline``, episode by episode: two evaluations of the same episodes
-    (same seed, objects, touches and reward). Returns ``{"against", "difference": {metric},
+    (same seed, objects and reward; the budgets may differ, e.g. a policy at 16 touches against
+    spread pokes at 32). Returns ``{"against", "difference": {metric},
     "ci95": {metric}}``, the mean per-episode difference and its normal 95 % half-width
     (``None`` where a metric does not apply to both). Pairing removes the episodes' own spread,
     so the interval is much narrower than the two evaluations' separate ones."""
