@@ -67,20 +67,20 @@ class Lookahead(Disambiguate):
         from fistd import _core
 
         rec, predictor = _support(self.weights, self.probe_radius)
+        keep = [k for k, w in enumerate(hyp.weights) if w >= self.min_weight]  # the rest add a constant
+        classes = [hyp.indices[k] for k in keep]
         starts, dirs, lengths = poke_lines(actions, self.workspace_radius)
-        _, points, contact_normals = predictor.contacts(hyp.indices, hyp.transforms, starts, dirs, lengths)
+        _, points, contact_normals = predictor.contacts(classes, hyp.transforms[keep], starts, dirs, lengths)
         hit = ~np.isnan(points[..., 0])  # (K, M); a miss leaves the cloud as it is
         score = np.zeros(len(actions))
         for s in range(self.classifier_seeds):
             state = _core.IncrementalClassifier(rec.net, s)
             state.add(pts, normals)
             now = state.probabilities()
-            for k, (cls, w) in enumerate(zip(hyp.indices, hyp.weights, strict=True)):
-                if w < self.min_weight:
-                    continue
+            for i, (cls, k) in enumerate(zip(classes, keep, strict=True)):
                 p = np.full(len(actions), now[cls], np.float64)
-                h = hit[k]
+                h = hit[i]
                 if h.any():
-                    p[h] = state.probabilities_if_added(points[k, h], contact_normals[k, h])[:, cls]
-                score += w * p / self.classifier_seeds
+                    p[h] = state.probabilities_if_added(points[i, h], contact_normals[i, h])[:, cls]
+                score += hyp.weights[k] * p / self.classifier_seeds
         return score
