@@ -45,9 +45,9 @@ class Lookahead(Disambiguate):
         touches: int = 16,
         seed: int | None = None,
         spread_first: int = 8,
-        candidates: int = 96,
+        candidates: int = 192,
         top_k: int = 5,
-        classifier_seeds: int = 1,
+        classifier_seeds: int = 2,
         min_weight: float = 1e-4,
         weights: str | Path | None = None,
     ) -> None:
