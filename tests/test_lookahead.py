@@ -68,11 +68,11 @@ def spread_then(env, seed, object_id, first, extra=None):
 
 
 def test_a_score_is_the_classifier_after_the_poke_when_the_hypothesis_is_the_truth():
-    # One hypothesis, the truth: the score of a candidate must be what the classifier (seed 0,
+    # One hypothesis, the truth: the score of a candidate must be what the classifier (draw 0,
     # today's cloud, then what the poke added) says of the true class after really poking it —
     # replayed from the same reset — or of today's cloud when the poke misses.
     env = make_env(16)
-    pol = Lookahead(16, seed=0).bind(env)
+    pol = Lookahead(16, seed=0, classifier_seeds=1).bind(env)
     obs, info = spread_then(env, 21, "037_scissors", 8)
     u = env.unwrapped
     rec, _ = _support(str(DEFAULT_WEIGHTS), u.probe_radius)
@@ -91,16 +91,22 @@ def test_a_score_is_the_classifier_after_the_poke_when_the_hypothesis_is_the_tru
     sides = fibonacci_directions(8)
     actions = np.stack([poke_action(s, tuple(rng.normal(scale=0.2, size=2))) for s in sides])
     scores = pol._scores(hyp, actions, cloud["points"], cloud["normals"])
+    # With two draws (the default), the mean of the draws' verdicts.
+    scores2 = Lookahead(16, seed=0).bind(env)._scores(hyp, actions, cloud["points"], cloud["normals"])
+    n = len(cloud["points"])
     misses = 0
-    for a, score in zip(actions, scores, strict=True):
+    for a, score, score2 in zip(actions, scores, scores2, strict=True):
         spread_then(env, 21, "037_scissors", 8, extra=a)
         after = u.tactile_cloud()
-        misses += len(after["points"]) == len(cloud["points"])
-        state = _core.IncrementalClassifier(rec.net, 0)
-        state.add(cloud["points"], cloud["normals"])
-        state.add(after["points"][len(cloud["points"]) :], after["normals"][len(cloud["points"]) :])
-        want = state.probabilities()[cls]
-        assert score == pytest.approx(float(want), abs=1e-4)
+        misses += len(after["points"]) == n
+        want = []
+        for draw in (0, 1):
+            state = _core.IncrementalClassifier(rec.net, draw)
+            state.add(cloud["points"], cloud["normals"])
+            state.add(after["points"][n:], after["normals"][n:])
+            want.append(float(state.probabilities()[cls]))
+        assert score == pytest.approx(want[0], abs=1e-4)
+        assert score2 == pytest.approx(np.mean(want), abs=1e-4)
     assert 0 < misses < len(actions)  # both kinds are tested
     env.close()
 
