@@ -140,6 +140,19 @@ def test_hypotheses_weigh_the_classifier_by_the_registration_fit(recognizer):
         recognizer.hypotheses(pts, nrm, top_k=0)
 
 
+def play_checking_the_spread_pokes(env, pol, touches, spread_first, schedule_seed=4):
+    """Plays a scissors episode of ``touches`` with ``pol`` (seeded ``schedule_seed``): its first
+    ``spread_first`` actions must be ``SpreadPokes``' of the same seed, and every action valid."""
+    spread = SpreadPokes(touches, seed=schedule_seed)
+    obs, _ = env.reset(seed=11, options={"object_id": "037_scissors"})
+    for t in range(touches):
+        a = pol(obs)
+        if t < spread_first:
+            np.testing.assert_array_equal(a, spread())
+        assert env.action_space.contains(a)
+        obs, *_ = env.step(a)
+
+
 def test_disambiguate_starts_as_spread_pokes_then_chooses():
     env = gym.make(
         "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=12
@@ -147,15 +160,7 @@ def test_disambiguate_starts_as_spread_pokes_then_chooses():
     pol = Disambiguate(12, seed=4, spread_first=6)
     with pytest.raises(RuntimeError, match="bind"):
         pol({})
-    pol.bind(env)
-    spread = SpreadPokes(12, seed=4)
-    obs, _ = env.reset(seed=11, options={"object_id": "037_scissors"})
-    for t in range(12):
-        a = pol(obs)
-        if t < 6:
-            np.testing.assert_array_equal(a, spread())
-        assert env.action_space.contains(a)
-        obs, *_ = env.step(a)
+    play_checking_the_spread_pokes(env, pol.bind(env), 12, 6)
     assert pol.log[:6] == ["spread"] * 6 and "chosen" in pol.log[6:]
     pol.reset()
     assert pol.log == []

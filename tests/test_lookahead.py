@@ -12,7 +12,7 @@ from fistd.lookahead import Lookahead
 from fistd.policies import SpreadPokes, fibonacci_directions, poke_action
 from fistd.recognition import DEFAULT_WEIGHTS, Hypotheses
 from fistd.recognition.recognizer import SUPPORT_SET
-from test_disambiguate import world_to_model
+from test_disambiguate import play_checking_the_spread_pokes, world_to_model
 
 
 def make_env(touches):
@@ -116,15 +116,7 @@ def test_lookahead_starts_as_spread_pokes_then_chooses_every_poke():
     pol = Lookahead(12, seed=4, spread_first=6, candidates=24)
     with pytest.raises(RuntimeError, match="Lookahead.bind"):
         pol({})
-    pol.bind(env)
-    spread = SpreadPokes(12, seed=4)
-    obs, _ = env.reset(seed=11, options={"object_id": "037_scissors"})
-    for t in range(12):
-        a = pol(obs)
-        if t < 6:
-            np.testing.assert_array_equal(a, spread())
-        assert env.action_space.contains(a)
-        obs, *_ = env.step(a)
+    play_checking_the_spread_pokes(env, pol.bind(env), 12, 6)
     assert pol.log == ["spread"] * 6 + ["chosen"] * 6
     env.close()
 

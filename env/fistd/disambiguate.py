@@ -204,7 +204,7 @@ class Disambiguate:
         actions = self._candidate_actions()
         score = self._scores(hyp, actions, pts, normals)
         j = int(np.argmax(score))
-        if score[j] < self.min_spread**2:
+        if self._settled(score[j]):
             return self._scheduled("settled")
         self.log.append("chosen")
         return self._act(actions[j])
@@ -228,6 +228,11 @@ class Disambiguate:
         rec, predictor = _support(self.weights, self.probe_radius)
         hyp = weigh_outcomes(rec.hypotheses(pts, normals, top_k=self.top_k), self.record, predictor)
         return hyp, pts, normals
+
+    def _settled(self, best: float) -> bool:
+        """Whether even the best candidate's score separates nothing: its predictions spread by
+        less than ``min_spread``."""
+        return best < self.min_spread**2
 
     def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """``(M,)``: the weighted variance of the predicted probe travel of each candidate."""

@@ -60,7 +60,11 @@ class Lookahead(Disambiguate):
             touches, seed, spread_first=spread_first, candidates=candidates, top_k=top_k, weights=weights
         )
         self.classifier_seeds, self.min_weight = int(classifier_seeds), float(min_weight)
-        self.min_spread = 0.0  # an expected probability is never below 0: every later poke is chosen
+
+    def _settled(self, best: float) -> bool:
+        """Never: a poke that cannot raise the expected probability is as good as the schedule's,
+        so every poke after the spread ones is chosen."""
+        return False
 
     def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """``(M,)``: the expected classifier probability of the truth after each candidate poke."""

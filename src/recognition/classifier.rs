@@ -298,15 +298,12 @@ impl IncrementalClassifier {
     /// turn, the state itself unchanged: row `j` is what [`probabilities`](Self::probabilities)
     /// would give after `add(&[p_j], &[n_j])`. Every row draws its triplets from this state's
     /// RNG as it is now, so candidates are compared on the same draws (common random numbers);
-    /// rows are computed in parallel.
+    /// rows are computed in parallel. A non-finite candidate is refused, as by
+    /// [`add`](Self::add).
     pub fn probabilities_if_added(
         &self,
         candidates: &[(Point3<f64>, Vector3<f64>)],
     ) -> Result<Vec<Vec<f32>>> {
-        ensure_arg!(
-            candidates.iter().all(|(p, n)| p.coords.iter().chain(n.iter()).all(|x| x.is_finite())),
-            "candidate points and normals must be finite"
-        );
         parallel::install(|| {
             use rayon::prelude::*;
             candidates

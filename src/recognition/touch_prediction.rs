@@ -84,12 +84,10 @@ pub fn predicted_contacts(
         }
         let centre = h.to_model.apply(&(l.start + l.direction * t));
         let s = shapes[h.model].closest_point(&identity, &centre);
-        let towards_probe = centre - s.point;
-        let normal = if s.normal.dot(&towards_probe) >= 0.0 { s.normal } else { -s.normal };
         // model → world: x ↦ R⁻¹(x - t)/s; normals by R⁻¹ alone.
         let inv = h.to_model.isometry.inverse();
         let point = Point3::from((inv * s.point).coords / h.to_model.scale);
-        Some(PredictedContact { travel: t, point, normal: inv.rotation * normal })
+        Some(PredictedContact { travel: t, point, normal: inv.rotation * s.normal_towards(&centre) })
     };
     let n = hypotheses.len() * lines.len();
     Ok(parallel::install(|| {

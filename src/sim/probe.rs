@@ -66,9 +66,7 @@ impl Probe {
         if s.distance > world.probe_radius() + self.skin || s.distance < 1e-12 {
             return None;
         }
-        let towards_probe = centre - s.point;
-        let normal = if s.normal.dot(&towards_probe) >= 0.0 { s.normal } else { -s.normal };
-        Some(Contact { point: s.point, normal })
+        Some(Contact { point: s.point, normal: s.normal_towards(centre) })
     }
 
     /// Pokes from `start` along `dir` for at most `max_dist` metres: the probe stops at the first

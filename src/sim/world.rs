@@ -120,6 +120,17 @@ pub struct SurfacePoint {
     pub normal: Vector3<f64>,
 }
 
+impl SurfacePoint {
+    /// The normal on the side of `from` (a probe centre): the side a sensor touches from.
+    pub fn normal_towards(&self, from: &Point3<f64>) -> Vector3<f64> {
+        if self.normal.dot(&(from - self.point)) >= 0.0 {
+            self.normal
+        } else {
+            -self.normal
+        }
+    }
+}
+
 /// The world the probe explores: rapier body and collider sets with the fixed object and the
 /// kinematic probe, plus the exact queries the probe needs.
 pub struct TactileWorld {
