@@ -522,6 +522,60 @@ def test_imitating_the_gated_check_rule_gives_a_policy_that_follows_it(tmp_path)
     assert env.action_space == gym.spaces.Discrete(2)
 
 
+def test_lookahead_distillation_targets_are_the_teachers_scores_as_distributions():
+    """``agents/imitate_lookahead.py``'s targets: a chosen state's softmax of the scores over the
+    unused sides at the temperature (closed form), a spread state's best sides shared."""
+    sys.path.insert(0, str(ROOT / "agents"))
+    try:
+        import imitate_lookahead as il
+    finally:
+        sys.path.pop(0)
+    inf = np.inf
+    scores = np.array([[0.5, 0.52, -inf, 0.49], [-0.2, -0.5, -0.2, -inf]])
+    t = il.teacher_targets(scores, np.array(["chosen", "spread"]), tau=0.01)
+    e = np.exp((np.array([0.5, 0.52, 0.49]) - 0.52) / 0.01)
+    np.testing.assert_allclose(t[0], [e[0] / e.sum(), e[1] / e.sum(), 0.0, e[2] / e.sum()])
+    np.testing.assert_allclose(t[1], [0.5, 0.0, 0.5, 0.0])
+
+
+def test_distilling_the_lookahead_gives_a_side_choice_checkpoint_the_harness_loads(tmp_path):
+    """Two DAgger rounds (the teacher's, then the student's episodes labelled by the teacher) in a
+    spawned worker: every state is kept, the sidecar records both rounds, and the checkpoint acts
+    in the side-choice env through the harness."""
+    stem = tmp_path / "dagger"
+    cmd = [sys.executable, str(ROOT / "agents" / "imitate_lookahead.py"), "--rounds", "2", "--episodes", "2"]
+    out = subprocess.run(
+        [
+            *cmd,
+            "--touches",
+            "10",
+            "--epochs",
+            "2",
+            "--eval-episodes",
+            "1",
+            "--workers",
+            "1",
+            "--out",
+            str(stem),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    meta = json.loads(stem.with_suffix(".json").read_text())
+    rounds = meta["imitated"]["rounds"]
+    assert [r["acting"] for r in rounds] == ["teacher", "student"]
+    assert [r["states"] for r in rounds] == [20, 40]  # 2 episodes of 10 touches per round
+    assert meta["sides"] == {"n_sides": 32} and meta["algo"] == "MaskablePPO"
+    from fistd.agents.evaluation import evaluate
+
+    r = evaluate(str(stem.with_suffix(".zip")), touches=10, episodes=1, objects=("025_mug",))
+    assert r["mean"]["touches_used"] == 10
+    bad = subprocess.run([*cmd, "--tau", "0"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--tau > 0" in bad.stderr
+
+
 def test_the_shipped_gate_agent_checks_late_on_the_bowl_and_not_on_the_mug():
     """``trained:grasp-gate32`` keeps the belief-gated check: on a bowl episode it checks, and only
     in the second half of the budget; on a mug episode it never checks."""

@@ -178,3 +178,77 @@ def test_probabilities_if_added_are_each_contact_added_alone_and_leave_the_state
         state.probabilities_if_added(np.full((1, 3), np.nan), extra_n[:1])
     with pytest.raises(ValueError, match="same length"):
         state.probabilities_if_added(extra, extra_n[:2])
+
+
+def greedy_farthest(dirs, k):
+    """The first ``k`` sides of a greedy farthest-point walk from side 0 (an independent loop)."""
+    chosen = [0]
+    while len(chosen) < k:
+        best, pick = np.inf, None
+        for j in range(len(dirs)):
+            if j in chosen:
+                continue
+            near = max(float(dirs[j] @ dirs[c]) for c in chosen)
+            if near < best - 1e-12:
+                best, pick = near, j
+        chosen.append(pick)
+    return chosen
+
+
+def test_side_lookahead_spreads_over_the_lattice_then_picks_the_best_unused_side():
+    from fistd.agents.sides import SideChoice
+    from fistd.lookahead import SideLookahead
+
+    base = make_env(12)
+    pol = SideLookahead(12, n_sides=32, spread_first=6).bind(base)
+    env = SideChoice(base, 32)
+    obs, _ = env.reset(seed=5, options={"object_id": "011_banana"})
+    sides = []
+    for _ in range(12):
+        scores, kind = pol.side_scores(obs)
+        assert np.isneginf(scores[obs["sides_used"] > 0.5]).all()
+        assert np.isfinite(scores[obs["sides_used"] < 0.5]).all()
+        side = int(np.argmax(scores))
+        if kind == "chosen":  # the expected probability of the truth
+            assert 0.0 <= scores[side] <= 1.0
+        pol.took(side, kind)
+        sides.append(side)
+        obs, *_ = env.step(side)
+    assert sides[:6] == greedy_farthest(fibonacci_directions(32), 6)
+    assert len(set(sides)) == 12
+    assert pol.log == ["spread"] * 6 + ["chosen"] * 6
+    # what it recorded is the lines the env poked
+    starts, dirs, _ = poke_lines(pol.table[sides], base.unwrapped.workspace_radius)
+    np.testing.assert_allclose(np.array(pol.record.starts), starts[:-1])
+    np.testing.assert_allclose(np.array(pol.record.directions), dirs[:-1])
+    env.close()
+
+
+def test_side_lookahead_labels_the_states_another_policy_reached():
+    # DAgger's use: the sides poked are another policy's, not the teacher's argmax; the teacher
+    # records them, scores only the sides left, and acting by its own argmax gives its own episode.
+    from fistd.agents.sides import SideChoice
+    from fistd.lookahead import SideLookahead
+
+    base = make_env(10)
+    pol = SideLookahead(10, spread_first=4).bind(base)
+    env = SideChoice(base, 32)
+    obs, _ = env.reset(seed=6, options={"object_id": "025_mug"})
+    other = [31, 0, 16, 8, 24, 4, 12, 20, 28, 2]
+    for side in other:
+        scores, kind = pol.side_scores(obs)
+        assert np.isneginf(scores[other[: other.index(side)]]).all()
+        pol.took(side, kind)
+        obs, *_ = env.step(side)
+    assert pol.log == ["spread"] * 4 + ["chosen"] * 6
+    assert np.flatnonzero(pol.used).tolist() == sorted(other)
+    with pytest.raises(ValueError, match="n_sides"):
+        SideLookahead(16, n_sides=1)
+    env.close()
+
+
+def test_the_harness_runs_the_side_lookahead_through_the_side_choice_wrapper():
+    from fistd.agents.evaluation import evaluate
+
+    r = evaluate("lookahead-sides", touches=10, episodes=2, objects=("025_mug", "011_banana"))
+    assert r["mean"]["touches_used"] == 10 and r["mean"]["top1"] is not None

@@ -88,3 +88,82 @@ class Lookahead(Disambiguate):
                     p[h] = state.probabilities_if_added(points[i, h], contact_normals[i, h])[:, cls]
                 score += hyp.weights[k] * p / self.classifier_seeds
         return score
+
+
+class SideLookahead(Lookahead):
+    """:class:`Lookahead` in the side-choice action space (``fistd.agents.sides``): each poke is one
+    of the ``n_sides`` sides of the fixed lattice, its action the side's index, not yet poked.
+
+    The first ``spread_first`` pokes spread over the lattice (each the side farthest from those
+    poked, the first side first); every later one is the unused side of highest expected
+    classifier probability of the truth (:class:`Lookahead`'s score). It is the teacher
+    ``agents/imitate_lookahead.py`` distils into a side-scoring network: :meth:`side_scores` gives
+    every side's score at an observation, and :meth:`took` records the side actually poked, so the
+    teacher can label states another policy reached (DAgger). Use it through
+    ``SideChoice(env, n_sides)`` after :meth:`bind` with the env.
+    """
+
+    def __init__(
+        self,
+        touches: int = 16,
+        n_sides: int = 32,
+        seed: int | None = None,
+        spread_first: int = 8,
+        top_k: int = 5,
+        classifier_seeds: int = 2,
+        min_weight: float = 1e-4,
+        weights: str | Path | None = None,
+    ) -> None:
+        from fistd.policies import fibonacci_directions, side_actions
+
+        self.table = side_actions(n_sides)  # validates n_sides
+        self.n_sides = int(n_sides)
+        self.dirs = fibonacci_directions(self.n_sides)
+        super().__init__(
+            touches,
+            seed,
+            spread_first=spread_first,
+            candidates=self.n_sides,
+            top_k=top_k,
+            classifier_seeds=classifier_seeds,
+            min_weight=min_weight,
+            weights=weights,
+        )
+
+    def reset(self) -> None:
+        super().reset()
+        self.used = np.zeros(self.n_sides, bool)
+
+    def side_scores(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, str]:
+        """``(scores (n_sides,), kind)`` at ``obs``, the observation after the pokes :meth:`took`
+        recorded; used sides score ``-inf``. ``kind`` is "spread" (the score is minus the largest
+        cosine to a poked side; all 0 before the first poke) or "chosen" (the expected
+        probability of the truth). Call once per observation: it records the last poke's
+        outcome."""
+        belief = self._belief(obs)
+        if self.used.all():
+            self.used[:] = False  # a budget above n_sides: the lattice starts over
+        if belief is None:
+            kind = "spread"
+            cos = self.dirs @ self.dirs[self.used].T
+            score = -cos.max(axis=1) if self.used.any() else np.zeros(self.n_sides)
+        else:
+            kind = "chosen"
+            hyp, pts, normals = belief
+            score = np.full(self.n_sides, -np.inf)
+            free = np.flatnonzero(~self.used)
+            score[free] = self._scores(hyp, self.table[free], pts, normals)
+        score[self.used] = -np.inf
+        return score, kind
+
+    def took(self, side: int, kind: str) -> None:
+        """Records that side ``side`` was poked (its outcome is read from the next observation)."""
+        self.used[int(side)] = True
+        self.log.append(kind)
+        self._act(self.table[int(side)])
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> int:
+        score, kind = self.side_scores(obs)
+        side = int(np.argmax(score))
+        self.took(side, kind)
+        return side

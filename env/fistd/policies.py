@@ -421,6 +421,7 @@ POLICIES = (
     "press",
     "disambiguate",
     "lookahead",
+    "lookahead-sides",
 )
 
 
@@ -454,6 +455,10 @@ def make_policy(name: str, touches: int, seed: int | None = None):
         from fistd.lookahead import Lookahead
 
         return Lookahead(touches, seed=seed)
+    if name == "lookahead-sides":
+        from fistd.lookahead import SideLookahead
+
+        return SideLookahead(touches, seed=seed)
     raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICIES)}")
 
 

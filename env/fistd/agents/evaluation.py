@@ -172,7 +172,14 @@ def load_policy(spec: str, touches: int, seed: int, deterministic: bool = True) 
             kwargs["action_mode"] = "move"
         if spec == "max-variance":
             kwargs["observe_variance"] = True
-        return LoadedPolicy(spec, p, p.reset, kwargs, bind=getattr(p, "bind", None))
+        wrap = None
+        if spec == "lookahead-sides":  # acts by side index, through the side-choice wrapper
+            from fistd.agents.sides import SideChoice
+
+            def wrap(env):
+                return SideChoice(env, p.n_sides)
+
+        return LoadedPolicy(spec, p, p.reset, kwargs, wrap=wrap, bind=getattr(p, "bind", None))
     if spec.startswith("trained:") or spec.endswith(".zip"):
         return load_trained(spec, deterministic, seed)
     if spec.startswith("rllib:"):
