@@ -24,7 +24,7 @@ extension's thread pool does not survive ``fork``), on seeds 10,000,000 on, whic
 uses. After each round the student is evaluated on the training evaluation seeds (2,000,000 on,
 as ``train_ppo.py`` does), and the checkpoint loads like any ``train_ppo.py`` one
 (``agents/evaluate.py --policy <out>.zip``; ``train_ppo.py --resume <out>.zip`` fine-tunes it
-with PPO).
+with PPO). The states and the teacher's scores so far are kept in ``<out>.data.npz``.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ def teacher_targets(scores: np.ndarray, kinds: np.ndarray, tau: float) -> np.nda
 
 def _rollouts(job: dict) -> dict:
     """One worker's episodes: the observations the acting policy reached, the teacher's scores
-    there, and each episode's verdict."""
+    there and each state's episode seed, and each episode's verdict."""
     import fistd  # noqa: F401
     import gymnasium as gym
     import torch
@@ -76,7 +76,7 @@ def _rollouts(job: dict) -> dict:
 
         student = MaskablePPO.load(job["student"], device="cpu")
     keep: dict[str, list] = {}
-    scores, kinds, correct = [], [], []
+    scores, kinds, correct, episode = [], [], [], []
     objects = job["objects"]
     for seed in job["seeds"]:
         obs, _ = env.reset(seed=seed, options={"object_id": objects[seed % len(objects)]})
@@ -88,6 +88,7 @@ def _rollouts(job: dict) -> dict:
                 keep.setdefault(k, []).append(np.array(v))
             scores.append(s)
             kinds.append(kind)
+            episode.append(seed)
             if student is None:
                 side = int(np.argmax(s))
             else:
@@ -104,6 +105,7 @@ def _rollouts(job: dict) -> dict:
         "scores": np.stack(scores),
         "kinds": np.array(kinds),
         "correct": np.array(correct),
+        "episode": np.array(episode),
     }
 
 
@@ -116,6 +118,7 @@ def collect(pool, episodes: int, first_seed: int, workers: int, **job) -> dict:
         "scores": np.concatenate([p["scores"] for p in parts]),
         "kinds": np.concatenate([p["kinds"] for p in parts]),
         "correct": np.concatenate([p["correct"] for p in parts]),
+        "episode": np.concatenate([p["episode"] for p in parts]),
     }
 
 
@@ -144,21 +147,83 @@ def fit(policy, obs: dict, targets: np.ndarray, epochs: int, lr: float, rng) -> 
     return loss_sum / n
 
 
-def agreement(policy, obs: dict, scores: np.ndarray, kinds: np.ndarray) -> float:
-    """The share of "chosen" states where the student's masked argmax is the teacher's."""
+def soft_cross_entropy(policy, obs: dict, targets: np.ndarray) -> np.ndarray:
+    """``(S,)``: each state's cross-entropy of the student's masked side distribution against
+    its target (the loss :func:`fit` minimises), without training."""
+    import torch
+    from fistd.agents.sides import unused_sides
+
+    out = []
+    with torch.no_grad():
+        for idx in np.array_split(np.arange(len(targets)), max(1, len(targets) // 1024)):
+            obs_t, _ = policy.obs_to_tensor({k: v[idx] for k, v in obs.items()})
+            dist = policy.get_distribution(obs_t, action_masks=unused_sides(obs["sides_used"][idx]))
+            logp = torch.log_softmax(dist.distribution.logits, dim=1).numpy()
+            t = targets[idx]
+            out.append(-np.where(t > 0, t * logp, 0.0).sum(axis=1))
+    return np.concatenate(out)
+
+
+def entropy(targets: np.ndarray) -> np.ndarray:
+    """``(S,)``: the entropy of each target, the least cross-entropy any student can reach."""
+    t = np.where(targets > 0, targets, 1.0)
+    return -(targets * np.log(t)).sum(axis=1)
+
+
+def agreement(policy, obs: dict, scores: np.ndarray, kinds: np.ndarray) -> dict[str, float]:
+    """On the "chosen" states: the share where the student's masked argmax is the teacher's
+    (``agreement``), and what the student's pick and a uniformly random unused side are worth
+    below the teacher's best, in the teacher's score (``regret``, ``regret_uniform``)."""
     import torch
     from fistd.agents.sides import unused_sides
 
     sel = np.flatnonzero(kinds == "chosen")
     if len(sel) == 0:
-        return float("nan")
+        return {}
     picks = []
     with torch.no_grad():
         for idx in np.array_split(sel, max(1, len(sel) // 1024)):
             obs_t, _ = policy.obs_to_tensor({k: v[idx] for k, v in obs.items()})
             dist = policy.get_distribution(obs_t, action_masks=unused_sides(obs["sides_used"][idx]))
             picks.append(dist.distribution.probs.argmax(dim=1).numpy())
-    return float((np.concatenate(picks) == scores[sel].argmax(axis=1)).mean())
+    pick, s = np.concatenate(picks), scores[sel]
+    best = s.max(axis=1)
+    free = np.isfinite(s)
+    mean_free = np.where(free, s, 0.0).sum(axis=1) / free.sum(axis=1)
+    return {
+        "agreement": float((pick == s.argmax(axis=1)).mean()),
+        "regret": float((best - s[np.arange(len(sel)), pick]).mean()),
+        "regret_uniform": float((best - mean_free).mean()),
+    }
+
+
+def merge(a: dict | None, b: dict) -> dict:
+    """Two datasets of :func:`collect` as one."""
+    if a is None:
+        return b
+    return {
+        "obs": {k: np.concatenate([a["obs"][k], b["obs"][k]]) for k in a["obs"]},
+        **{k: np.concatenate([a[k], b[k]]) for k in ("scores", "kinds", "correct", "episode")},
+    }
+
+
+def save_data(path: Path, data: dict) -> None:
+    np.savez_compressed(
+        path,
+        scores=data["scores"],
+        kinds=data["kinds"],
+        correct=data["correct"],
+        episode=data["episode"],
+        **{f"obs_{k}": v for k, v in data["obs"].items()},
+    )
+
+
+def load_data(path: Path) -> dict:
+    z = np.load(path)
+    return {
+        "obs": {k[4:]: z[k] for k in z.files if k.startswith("obs_")},
+        **{k: z[k] for k in ("scores", "kinds", "correct", "episode")},
+    }
 
 
 def main() -> int:
@@ -170,13 +235,19 @@ def main() -> int:
     p.add_argument("--tau", type=float, default=0.01, help="temperature of the teacher's scores (0.01)")
     p.add_argument("--epochs", type=int, default=8, help="passes over the data after each round (8)")
     p.add_argument("--learning-rate", type=float, default=3e-4)
+    p.add_argument("--hidden", type=int, default=64, help="width of the side scorer's layers (64)")
+    p.add_argument(
+        "--data", type=Path, default=None, help="a saved <out>.data.npz as round 0, instead of the teacher's"
+    )
     p.add_argument("--eval-episodes", type=int, default=96)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("agents/runs/lookahead-dagger"))
     a = p.parse_args()
-    if a.rounds < 1 or a.episodes < 1 or a.epochs < 1 or a.workers < 1 or not a.tau > 0:
-        p.error("--rounds, --episodes, --epochs and --workers must be >= 1 and --tau > 0")
+    if a.rounds < 1 or a.episodes < 1 or a.epochs < 1 or a.workers < 1 or a.hidden < 1 or not a.tau > 0:
+        p.error("--rounds, --episodes, --epochs, --hidden and --workers must be >= 1 and --tau > 0")
+    if a.data is not None and not a.data.is_file():
+        p.error(f"--data: no file {a.data}")
 
     import torch
     from fistd.agents.evaluation import evaluate
@@ -194,6 +265,7 @@ def main() -> int:
         features_extractor_class=SideFeatureExtractor,
         features_extractor_kwargs=dict(point_width=tp.POINT_WIDTH),
         net_arch=tp.SIDE_SCORER_ARCH,
+        scorer_hidden=a.hidden,
     )
     settings = tp.ppo_settings(seed=a.seed) | dict(ent_coef=0.01)
     model = MaskablePPO(SideScoringPolicy, venv, policy_kwargs=policy_kwargs, **settings)
@@ -210,40 +282,55 @@ def main() -> int:
         "env_kwargs": {k: v for k, v in kw.items() if k != "objects"},
         "objects": list(kw["objects"]),
         "timesteps": 0,
-        "imitated": {"teacher": "SideLookahead", "tau": a.tau, "epochs": a.epochs, "rounds": []},
+        "imitated": {
+            "teacher": "SideLookahead",
+            **{"tau": a.tau, "epochs": a.epochs, "hidden": a.hidden, "rounds": []},
+        },
     }
     job = dict(env_kwargs=kw, touches=a.touches, n_sides=a.sides, objects=list(kw["objects"]))
     data: dict | None = None
     rng = np.random.default_rng(a.seed)
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(a.workers) as pool:
+    acting = "saved data" if a.data is not None else "teacher"
+    with mp.get_context("spawn").Pool(a.workers) as pool:
         for r in range(a.rounds):
-            student = None if r == 0 else str(out)
-            new = collect(pool, a.episodes, DATA_SEED + 100_000 * r, a.workers, student=student, **job)
-            if data is None:
-                data = new
+            if r == 0 and a.data is not None:
+                new = load_data(a.data)
             else:
-                data = {
-                    "obs": {k: np.concatenate([data["obs"][k], new["obs"][k]]) for k in data["obs"]},
-                    **{k: np.concatenate([data[k], new[k]]) for k in ("scores", "kinds", "correct")},
-                }
-            before = agreement(model.policy, new["obs"], new["scores"], new["kinds"])
+                student = None if r == 0 else str(out)
+                first = DATA_SEED + 100_000 * r
+                new = collect(pool, a.episodes, first, a.workers, student=student, **job)
+            data = merge(data, new)
+            # every tenth episode is kept out of the fit, to tell learning from memorising
+            val = data["episode"] % 10 == 9
+            fit_obs = {k: v[~val] for k, v in data["obs"].items()}
+            val_obs = {k: v[val] for k, v in data["obs"].items()}
             targets = teacher_targets(data["scores"], data["kinds"], a.tau)
-            loss = fit(model.policy, data["obs"], targets, a.epochs, a.learning_rate, rng)
-            after = agreement(model.policy, new["obs"], new["scores"], new["kinds"])
+            loss = fit(model.policy, fit_obs, targets[~val], a.epochs, a.learning_rate, rng)
+            chosen = data["kinds"][val] == "chosen"
+            val_scores, val_kinds = data["scores"][val], data["kinds"][val]
+            held: dict = {}
+            if chosen.any():  # on the chosen states of the held-out tenth
+                val_ce = soft_cross_entropy(model.policy, val_obs, targets[val])[chosen]
+                unused = (val_obs["sides_used"][chosen] < 0.5).sum(axis=1)
+                held = {
+                    "val_cross_entropy": float(val_ce.mean()),  # the student's
+                    "val_target_entropy": float(entropy(targets[val][chosen]).mean()),  # the least possible
+                    "val_uniform": float(np.log(unused).mean()),  # a uniform choice's
+                }
+                picks = agreement(model.policy, val_obs, val_scores, val_kinds)
+                held |= {f"val_{k}": v for k, v in picks.items()}
             model.save(str(out))
+            save_data(out.with_suffix(".data.npz"), data)
             meta["wall_seconds"] = round(time.perf_counter() - t0, 1)
             out.with_suffix(".json").write_text(json.dumps(meta, indent=2))
             ev = evaluate(str(out), kw["reward"], a.touches, a.eval_episodes, 2_000_000)
             row = {
                 "round": r,
-                "acting": "teacher" if r == 0 else "student",
-                "episodes": a.episodes,
+                "acting": acting if r == 0 else "student",
                 "states": int(len(data["kinds"])),
                 "acting_top1": float(new["correct"].mean()),
-                "agreement_before": before,
-                "agreement_after": after,
-                "loss": loss,
+                "fit_loss": loss,
+                **held,
                 "eval_top1": ev["mean"]["top1"],
                 "eval_return": ev["mean"]["return"],
                 "wall_seconds": round(time.perf_counter() - t0, 1),

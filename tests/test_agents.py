@@ -540,10 +540,11 @@ def test_lookahead_distillation_targets_are_the_teachers_scores_as_distributions
 
 def test_distilling_the_lookahead_gives_a_side_choice_checkpoint_the_harness_loads(tmp_path):
     """Two DAgger rounds (the teacher's, then the student's episodes labelled by the teacher) in a
-    spawned worker: every state is kept, the sidecar records both rounds, and the checkpoint acts
-    in the side-choice env through the harness."""
+    spawned worker: every state is kept, the sidecar records both rounds (with the loss on the
+    tenth of the episodes kept out of the fit), and the checkpoint acts in the side-choice env
+    through the harness."""
     stem = tmp_path / "dagger"
-    cmd = [sys.executable, str(ROOT / "agents" / "imitate_lookahead.py"), "--rounds", "2", "--episodes", "2"]
+    cmd = [sys.executable, str(ROOT / "agents" / "imitate_lookahead.py"), "--rounds", "2", "--episodes", "10"]
     out = subprocess.run(
         [
             *cmd,
@@ -566,7 +567,12 @@ def test_distilling_the_lookahead_gives_a_side_choice_checkpoint_the_harness_loa
     meta = json.loads(stem.with_suffix(".json").read_text())
     rounds = meta["imitated"]["rounds"]
     assert [r["acting"] for r in rounds] == ["teacher", "student"]
-    assert [r["states"] for r in rounds] == [20, 40]  # 2 episodes of 10 touches per round
+    assert [r["states"] for r in rounds] == [100, 200]  # 10 episodes of 10 touches per round
+    for r in rounds:  # the held-out states' loss is bounded below by the targets' entropy
+        assert r["val_cross_entropy"] >= r["val_target_entropy"] - 1e-6
+        assert 0.0 <= r["val_agreement"] <= 1.0 and r["val_regret"] >= 0.0 and r["val_regret_uniform"] >= 0.0
+    data = np.load(stem.with_suffix(".data.npz"))
+    assert len(data["kinds"]) == 200 and sorted(set(data["episode"] // 100_000)) == [100, 101]
     assert meta["sides"] == {"n_sides": 32} and meta["algo"] == "MaskablePPO"
     from fistd.agents.evaluation import evaluate
 

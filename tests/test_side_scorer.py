@@ -81,9 +81,10 @@ def test_a_side_scorer_agent_trains_saves_and_evaluates(tmp_path):
         n_epochs=1,
         seed=0,
         device="cpu",
-        policy_kwargs=dict(features_extractor_kwargs=dict(point_width=16)),
+        policy_kwargs=dict(features_extractor_kwargs=dict(point_width=16), scorer_hidden=24),
     )
     assert isinstance(model.policy.action_net, _SideScorer)
+    assert model.policy.action_net.context.out_features == 24
     # the optimizer trains the scorer that replaced SB3's linear head
     owned = {id(p) for group in model.policy.optimizer.param_groups for p in group["params"]}
     assert all(id(p) in owned for p in model.policy.action_net.parameters())
@@ -96,6 +97,7 @@ def test_a_side_scorer_agent_trains_saves_and_evaluates(tmp_path):
     (tmp_path / "scorer.json").write_text(
         '{"algo": "MaskablePPO", "sides": {"n_sides": 8}, "env_kwargs": {}}'
     )
+    assert MaskablePPO.load(path).policy.action_net.context.out_features == 24  # the width is kept
     policy = load_trained(str(path))
     r = evaluate(policy, "recognition", touches=4, episodes=2)
     assert r["mean"]["touches_used"] == 4.0

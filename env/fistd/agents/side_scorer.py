@@ -120,18 +120,25 @@ class _SideScorer(nn.Module):
 class SideScoringPolicy(MaskableMultiInputActorCriticPolicy):
     """sb3-contrib's masked multi-input policy whose action head is the shared side scorer; the
     value head is SB3's MLP over the same features. Its ``net_arch`` must have ``pi=[]`` (the
-    scorer reads the extractor's features as they are)."""
+    scorer reads the extractor's features as they are); ``scorer_hidden`` is the width of the
+    scorer's hidden layers."""
 
-    def __init__(self, observation_space, action_space, lr_schedule, **kwargs) -> None:
+    def __init__(
+        self, observation_space, action_space, lr_schedule, scorer_hidden: int = 64, **kwargs
+    ) -> None:
+        self.scorer_hidden = int(scorer_hidden)
         kwargs.setdefault("features_extractor_class", SideFeatureExtractor)
         arch = kwargs.get("net_arch")
         vf = list(arch.get("vf", [128, 128])) if isinstance(arch, dict) else [128, 128]
         kwargs["net_arch"] = dict(pi=[], vf=vf)
         super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
+    def _get_constructor_parameters(self) -> dict:
+        return super()._get_constructor_parameters() | {"scorer_hidden": self.scorer_hidden}
+
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)
         fx = self.features_extractor if self.share_features_extractor else self.pi_features_extractor
-        self.action_net = _SideScorer(fx.context_dim, int(self.action_space.n))
+        self.action_net = _SideScorer(fx.context_dim, int(self.action_space.n), self.scorer_hidden)
         # _build made the optimizer over the linear head it replaced
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
