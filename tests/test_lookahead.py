@@ -244,6 +244,10 @@ def test_side_lookahead_labels_the_states_another_policy_reached():
     assert np.flatnonzero(pol.used).tolist() == sorted(other)
     with pytest.raises(ValueError, match="n_sides"):
         SideLookahead(16, n_sides=1)
+    with pytest.raises(ValueError, match=r"0\.\.31"):
+        pol.took(32, "chosen")
+    with pytest.raises(ValueError, match="'spread' or 'chosen'"):
+        pol.took(3, "settled")
     env.close()
 
 

@@ -157,7 +157,12 @@ class SideLookahead(Lookahead):
         return score, kind
 
     def took(self, side: int, kind: str) -> None:
-        """Records that side ``side`` was poked (its outcome is read from the next observation)."""
+        """Records that side ``side`` was poked (its outcome is read from the next observation);
+        ``kind`` is what :meth:`side_scores` said of the state it was poked from."""
+        if not (isinstance(side, (int, np.integer)) and 0 <= side < self.n_sides):
+            raise ValueError(f"side must be an integer in 0..{self.n_sides - 1}, got {side!r}")
+        if kind not in ("spread", "chosen"):
+            raise ValueError(f"kind must be 'spread' or 'chosen', got {kind!r}")
         self.used[int(side)] = True
         self.log.append(kind)
         self._act(self.table[int(side)])

@@ -427,8 +427,9 @@ POLICIES = (
 
 def make_policy(name: str, touches: int, seed: int | None = None):
     """A scripted policy by its name in :data:`POLICIES` (``strokes`` needs ``action_mode="move"``,
-    ``press`` :func:`step_policy`, ``max-variance`` the variance observation, ``disambiguate`` and
-    ``lookahead`` a ``bind(env)`` before acting)."""
+    ``press`` :func:`step_policy`, ``max-variance`` the variance observation, ``disambiguate``,
+    ``lookahead`` and ``lookahead-sides`` a ``bind(env)`` before acting, and ``lookahead-sides``,
+    which answers with a side index, ``fistd.agents.sides.SideChoice`` around the env)."""
     if name == "spread":
         return SpreadPokes(touches, seed=seed)
     if name == "random":
