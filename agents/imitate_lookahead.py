@@ -30,6 +30,7 @@ with PPO). The states and the teacher's scores so far are kept in ``<out>.data.n
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import multiprocessing as mp
 import time
@@ -63,13 +64,13 @@ def _rollouts(job: dict) -> dict:
     import fistd  # noqa: F401
     import gymnasium as gym
     import torch
-    from fistd.agents.sides import SideChoice, unused_sides
+    from fistd.agents.sides import unused_sides
     from fistd.lookahead import SideLookahead
 
     torch.set_num_threads(1)
     env = gym.make("fistd/TactileExplore-v0", **job["env_kwargs"])
     teacher = SideLookahead(job["touches"], n_sides=job["n_sides"]).bind(env)
-    env = SideChoice(env, job["n_sides"])
+    env = teacher.wrap(env)
     student = None
     if job["student"] is not None:
         from sb3_contrib import MaskablePPO
@@ -113,31 +114,36 @@ def collect(pool, episodes: int, first_seed: int, workers: int, **job) -> dict:
     """``episodes`` episodes from seed ``first_seed`` on, split over the pool's workers."""
     chunks = np.array_split(np.arange(first_seed, first_seed + episodes), workers)
     parts = pool.map(_rollouts, [job | {"seeds": [int(s) for s in c]} for c in chunks if len(c)])
-    return {
-        "obs": {k: np.concatenate([p["obs"][k] for p in parts]) for k in parts[0]["obs"]},
-        "scores": np.concatenate([p["scores"] for p in parts]),
-        "kinds": np.concatenate([p["kinds"] for p in parts]),
-        "correct": np.concatenate([p["correct"] for p in parts]),
-        "episode": np.concatenate([p["episode"] for p in parts]),
-    }
+    return functools.reduce(merge, parts, None)
+
+
+def _side_log_probs(policy, obs: dict, idx: np.ndarray):
+    """The student's masked log-probabilities of the sides, ``(len(idx), n)`` (a torch tensor),
+    at the states ``idx`` of ``obs``; used sides are masked as the harness masks them."""
+    import torch
+    from fistd.agents.sides import unused_sides
+
+    obs_t, _ = policy.obs_to_tensor({k: v[idx] for k, v in obs.items()})
+    dist = policy.get_distribution(obs_t, action_masks=unused_sides(obs["sides_used"][idx]))
+    return torch.log_softmax(dist.distribution.logits, dim=1)
+
+
+def _batches(idx: np.ndarray, size: int) -> list[np.ndarray]:
+    return np.array_split(idx, max(1, len(idx) // size))
 
 
 def fit(policy, obs: dict, targets: np.ndarray, epochs: int, lr: float, rng) -> float:
     """Trains ``policy``'s side distribution towards ``targets`` (soft cross-entropy over the
     unused sides); returns the last epoch's mean loss."""
     import torch
-    from fistd.agents.sides import unused_sides
 
     opt = torch.optim.Adam(policy.parameters(), lr=lr)
     n = len(targets)
-    masks = unused_sides(obs["sides_used"])
     loss_sum = 0.0
     for _ in range(epochs):
         loss_sum = 0.0
-        for idx in np.array_split(rng.permutation(n), max(1, n // tp.BATCH_SIZE)):
-            obs_t, _ = policy.obs_to_tensor({k: v[idx] for k, v in obs.items()})
-            dist = policy.get_distribution(obs_t, action_masks=masks[idx])
-            logp = torch.log_softmax(dist.distribution.logits, dim=1)
+        for idx in _batches(rng.permutation(n), tp.BATCH_SIZE):
+            logp = _side_log_probs(policy, obs, idx)
             t = torch.as_tensor(targets[idx], dtype=torch.float32)
             loss = -(t * torch.where(t > 0, logp, torch.zeros_like(logp))).sum(dim=1).mean()
             opt.zero_grad()
@@ -151,15 +157,11 @@ def soft_cross_entropy(policy, obs: dict, targets: np.ndarray) -> np.ndarray:
     """``(S,)``: each state's cross-entropy of the student's masked side distribution against
     its target (the loss :func:`fit` minimises), without training."""
     import torch
-    from fistd.agents.sides import unused_sides
 
     out = []
     with torch.no_grad():
-        for idx in np.array_split(np.arange(len(targets)), max(1, len(targets) // 1024)):
-            obs_t, _ = policy.obs_to_tensor({k: v[idx] for k, v in obs.items()})
-            dist = policy.get_distribution(obs_t, action_masks=unused_sides(obs["sides_used"][idx]))
-            logp = torch.log_softmax(dist.distribution.logits, dim=1).numpy()
-            t = targets[idx]
+        for idx in _batches(np.arange(len(targets)), 1024):
+            logp, t = _side_log_probs(policy, obs, idx).numpy(), targets[idx]
             out.append(-np.where(t > 0, t * logp, 0.0).sum(axis=1))
     return np.concatenate(out)
 
@@ -175,18 +177,15 @@ def agreement(policy, obs: dict, scores: np.ndarray, kinds: np.ndarray) -> dict[
     (``agreement``), and what the student's pick and a uniformly random unused side are worth
     below the teacher's best, in the teacher's score (``regret``, ``regret_uniform``)."""
     import torch
-    from fistd.agents.sides import unused_sides
 
     sel = np.flatnonzero(kinds == "chosen")
     if len(sel) == 0:
         return {}
-    picks = []
     with torch.no_grad():
-        for idx in np.array_split(sel, max(1, len(sel) // 1024)):
-            obs_t, _ = policy.obs_to_tensor({k: v[idx] for k, v in obs.items()})
-            dist = policy.get_distribution(obs_t, action_masks=unused_sides(obs["sides_used"][idx]))
-            picks.append(dist.distribution.probs.argmax(dim=1).numpy())
-    pick, s = np.concatenate(picks), scores[sel]
+        pick = np.concatenate(
+            [_side_log_probs(policy, obs, i).argmax(dim=1).numpy() for i in _batches(sel, 1024)]
+        )
+    s = scores[sel]
     best = s.max(axis=1)
     free = np.isfinite(s)
     mean_free = np.where(free, s, 0.0).sum(axis=1) / free.sum(axis=1)
@@ -275,7 +274,7 @@ def main() -> int:
         "algo": "MaskablePPO",
         "task": "recognition",
         "seed": a.seed,
-        "hyperparameters": {k: v for k, v in settings.items()}
+        "hyperparameters": dict(settings)
         | {"net_arch": tp.SIDE_SCORER_ARCH, "n_envs": tp.N_ENVS, "point_width": tp.POINT_WIDTH},
         "sides": {"n_sides": a.sides},
         "side_scorer": True,

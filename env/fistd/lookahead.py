@@ -99,36 +99,25 @@ class SideLookahead(Lookahead):
     classifier probability of the truth (:class:`Lookahead`'s score). It is the teacher
     ``agents/imitate_lookahead.py`` distils into a side-scoring network: :meth:`side_scores` gives
     every side's score at an observation, and :meth:`took` records the side actually poked, so the
-    teacher can label states another policy reached (DAgger). Use it through
-    ``SideChoice(env, n_sides)`` after :meth:`bind` with the env.
+    teacher can label states another policy reached (DAgger). Use it through :meth:`wrap` of the
+    env, after :meth:`bind` with it.
     """
 
-    def __init__(
-        self,
-        touches: int = 16,
-        n_sides: int = 32,
-        seed: int | None = None,
-        spread_first: int = 8,
-        top_k: int = 5,
-        classifier_seeds: int = 2,
-        min_weight: float = 1e-4,
-        weights: str | Path | None = None,
-    ) -> None:
+    def __init__(self, touches: int = 16, n_sides: int = 32, seed: int | None = None, **settings) -> None:
+        """``settings``: :class:`Lookahead`'s (``spread_first``, ``top_k``, ``classifier_seeds``,
+        ``min_weight``, ``weights``); its candidates are the lattice's sides."""
         from fistd.policies import fibonacci_directions, side_actions
 
         self.table = side_actions(n_sides)  # validates n_sides
         self.n_sides = int(n_sides)
         self.dirs = fibonacci_directions(self.n_sides)
-        super().__init__(
-            touches,
-            seed,
-            spread_first=spread_first,
-            candidates=self.n_sides,
-            top_k=top_k,
-            classifier_seeds=classifier_seeds,
-            min_weight=min_weight,
-            weights=weights,
-        )
+        super().__init__(touches, seed, candidates=self.n_sides, **settings)
+
+    def wrap(self, env):
+        """``env`` with side actions (``fistd.agents.sides.SideChoice``), what this policy acts in."""
+        from fistd.agents.sides import SideChoice
+
+        return SideChoice(env, self.n_sides)
 
     def reset(self) -> None:
         super().reset()

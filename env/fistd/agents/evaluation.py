@@ -172,14 +172,10 @@ def load_policy(spec: str, touches: int, seed: int, deterministic: bool = True) 
             kwargs["action_mode"] = "move"
         if spec == "max-variance":
             kwargs["observe_variance"] = True
-        wrap = None
-        if spec == "lookahead-sides":  # acts by side index, through the side-choice wrapper
-            from fistd.agents.sides import SideChoice
-
-            def wrap(env):
-                return SideChoice(env, p.n_sides)
-
-        return LoadedPolicy(spec, p, p.reset, kwargs, wrap=wrap, bind=getattr(p, "bind", None))
+        # a policy may need its radii from the env (bind) and act through a wrapper (wrap)
+        return LoadedPolicy(
+            spec, p, p.reset, kwargs, wrap=getattr(p, "wrap", None), bind=getattr(p, "bind", None)
+        )
     if spec.startswith("trained:") or spec.endswith(".zip"):
         return load_trained(spec, deterministic, seed)
     if spec.startswith("rllib:"):
