@@ -122,6 +122,9 @@ class SideLookahead(Lookahead):
     def reset(self) -> None:
         super().reset()
         self.used = np.zeros(self.n_sides, bool)
+        #: What the last :meth:`side_scores` scored with: ``(hypotheses, points (m), normals)`` at a
+        #: "chosen" state, None at a "spread" one.
+        self.belief = None
 
     def side_scores(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, str]:
         """``(scores (n_sides,), kind)`` at ``obs``, the observation after the pokes :meth:`took`
@@ -130,6 +133,7 @@ class SideLookahead(Lookahead):
         probability of the truth). Call once per observation: it records the last poke's
         outcome."""
         belief = self._belief(obs)
+        self.belief = belief
         if self.used.all():
             self.used[:] = False  # a budget above n_sides: the lattice starts over
         if belief is None:

@@ -1,0 +1,308 @@
+"""How much of the lookahead planner's choice a network can predict, and from what.
+
+    python agents/probe_lookahead.py --out agents/runs/probe-lookahead
+    python agents/probe_lookahead.py --data agents/runs/probe-lookahead.npz --epochs 30
+
+``agents/imitate_lookahead.py`` found that the side scorer, reading the observation, does not
+predict ``SideLookahead``'s choices (docs/agents.md). This script asks whether it would if it
+also saw what the planner works from: the support set's registered hypotheses, and the contact
+each would give on each side (``fistd._core.ProbePredictor.contacts``, as the planner predicts
+it) — everything but the classifier's response to that contact, the part the planner adds.
+
+It rolls the teacher out (``--episodes`` episodes of 16 touches on the 32-side lattice, seeds
+10,000,000 on, in spawned workers) and keeps every "chosen" state: the teacher's score of each
+side, the observation, the top 5 hypotheses (weights, classes, registrations) and the predicted
+contacts. Then, for each feature set, one MLP shared by the sides (a logit per side from that
+side's features, masked to the unused sides) is fitted to the teacher's scores as a distribution,
+``softmax(score / tau)``, every tenth episode held out, and scored there: the cross-entropy
+against a uniform choice's and the least possible (the targets' entropy), how often its argmax is
+the teacher's (and a random side's rate), and its pick's regret in the teacher's score against a
+random unused side's (``recovered``: the share of that regret the fit removes; the teacher's own
+pick has none). The feature sets, per side:
+
+- ``observation``: the side scorer's own features (``fistd.agents.side_scorer.side_features``:
+  direction, used, nearest used, the contacts near the side's line and facing it);
+- ``hypotheses``: those, plus for the 3 heaviest hypotheses the weight, the classifier's
+  probability, whether its class is the heaviest's, and the predicted contact: hit, travel, its
+  distance to the nearest contact sensed so far, its point and normal (world frame), the normal's
+  alignment with the side; and the weighted variance of the predicted travel (``disambiguate``'s
+  score);
+- ``model-frame``: the side scorer's features, plus the heaviest hypothesis' class (one-hot) and
+  its predicted contact point, normal and the side's direction in that model's frame (where a
+  location means the same part of the object in every episode), hit, distance to the sensed
+  contacts, weight and classifier probability;
+- ``all``: both of the last two.
+
+The states, hypotheses and predictions are saved to ``<out>.npz`` (``--data`` refits them), the
+figures to ``<out>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+import numpy as np
+from imitate_lookahead import DATA_SEED, entropy, teacher_targets
+
+#: Hypotheses kept per state (the planner's ``top_k``), heaviest first; fewer are zero-padded.
+K = 5
+FEATURE_SETS = ("observation", "hypotheses", "model-frame", "all")
+
+
+def _pad(a: np.ndarray, fill: float = 0.0) -> np.ndarray:
+    if len(a) >= K:
+        return a[:K]
+    return np.concatenate([a, np.full((K - len(a),) + a.shape[1:], fill)])
+
+
+def _rollouts(job: dict) -> dict:
+    """One worker's teacher episodes: every chosen state's scores, observation, hypotheses and
+    predicted contacts."""
+    import fistd  # noqa: F401
+    import gymnasium as gym
+    import torch
+    import train_ppo as tp
+    from fistd.disambiguate import _support, poke_lines
+    from fistd.lookahead import SideLookahead
+
+    torch.set_num_threads(1)
+    kw = tp.env_kwargs("recognition", job["touches"], None, False, True)
+    objects = list(kw["objects"])
+    env = gym.make("fistd/TactileExplore-v0", **kw)
+    teacher = SideLookahead(job["touches"], n_sides=job["n_sides"]).bind(env)
+    env = teacher.wrap(env)
+    starts, dirs, lengths = poke_lines(teacher.table, teacher.workspace_radius)
+    rec, predictor = _support(teacher.weights, teacher.probe_radius)
+    rows: dict[str, list] = {}
+
+    def keep(**kv):
+        for k, v in kv.items():
+            rows.setdefault(k, []).append(np.asarray(v))
+
+    for seed in job["seeds"]:
+        truth = objects[seed % len(objects)]
+        obs, _ = env.reset(seed=seed, options={"object_id": truth})
+        teacher.reset()
+        done = False
+        while not done:
+            scores, kind = teacher.side_scores(obs)
+            if kind == "chosen":
+                hyp = teacher.belief[0]
+                order = np.argsort(-np.asarray(hyp.weights))
+                cls = [hyp.indices[i] for i in order]
+                tf = np.asarray(hyp.transforms)[order]
+                travel, points, normals = predictor.contacts(cls, tf, starts, dirs, lengths)
+                keep(
+                    scores=scores,
+                    episode=seed,
+                    truth=rec.classes.index(truth),
+                    used=teacher.used.copy(),
+                    obs_points=obs["points"],
+                    obs_normals=obs["normals"],
+                    obs_mask=obs["mask"],
+                    weights=_pad(np.asarray(hyp.weights)[order]),
+                    classes=_pad(np.asarray(cls, np.float64), -1.0),
+                    classifier=_pad(np.asarray(hyp.classifier)[order]),
+                    transforms=_pad(tf),
+                    hit=_pad((~np.isnan(points[..., 0])).astype(np.float64)),
+                    travel=_pad(np.minimum(travel, lengths[None]) / lengths[None]),
+                    points=_pad(np.nan_to_num(points) / teacher.workspace_radius),
+                    normals=_pad(np.nan_to_num(normals)),
+                )
+            side = int(np.argmax(scores))
+            teacher.took(side, kind)
+            obs, _, term, trunc, _ = env.step(side)
+            done = term or trunc
+    env.close()
+    out = {k: np.stack(v) for k, v in rows.items()}
+    out["workspace_radius"] = np.array([teacher.workspace_radius] * len(out.get("scores", [])))
+    return out
+
+
+def collect(episodes: int, workers: int, touches: int, n_sides: int) -> dict:
+    seeds = np.arange(DATA_SEED, DATA_SEED + episodes)
+    jobs = [
+        {"seeds": [int(s) for s in c], "touches": touches, "n_sides": n_sides}
+        for c in np.array_split(seeds, workers)
+        if len(c)
+    ]
+    with mp.get_context("spawn").Pool(workers) as pool:
+        parts = [p for p in pool.map(_rollouts, jobs) if "scores" in p]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _observation_features(d: dict) -> np.ndarray:
+    """``(S, n, 9)``: the side scorer's per-side features of the saved observations."""
+    import torch
+    from fistd.agents.side_scorer import side_features
+    from fistd.policies import fibonacci_directions
+
+    n = d["used"].shape[1]
+    t = {
+        k: torch.as_tensor(d[k], dtype=torch.float32)
+        for k in ("obs_points", "obs_normals", "obs_mask", "used")
+    }
+    dirs = torch.as_tensor(fibonacci_directions(n), dtype=torch.float32)
+    with torch.no_grad():
+        return side_features(t["obs_points"], t["obs_normals"], t["obs_mask"], t["used"], dirs).numpy()
+
+
+def _novelty(d: dict, j: int) -> np.ndarray:
+    """``(S, n)``: distance (workspace units) of hypothesis ``j``'s predicted contact on each side
+    to the nearest contact sensed so far; 2 on a predicted miss or with no contact."""
+    gap = np.linalg.norm(d["points"][:, j, :, None, :] - d["obs_points"][:, None, :, :], axis=-1)
+    gap = np.where(d["obs_mask"][:, None, :] > 0.5, gap, np.inf).min(axis=-1)
+    return np.where((d["hit"][:, j] > 0) & np.isfinite(gap), gap, 2.0)
+
+
+def features(d: dict, which: str) -> np.ndarray:
+    """``(S, n, F)`` per-side features of feature set ``which`` (module doc), standardised."""
+    from fistd.policies import fibonacci_directions
+
+    s, n = d["used"].shape
+    dirs = fibonacci_directions(n)
+    per_state = lambda v: np.repeat(np.asarray(v, np.float64)[:, None, None], n, axis=1)  # noqa: E731
+    parts = [_observation_features(d)]
+    if which in ("hypotheses", "all"):
+        same = d["classes"] == d["classes"][:, :1]
+        for j in range(3):
+            parts += [
+                per_state(d["weights"][:, j]),
+                per_state(d["classifier"][:, j]),
+                per_state(same[:, j]),
+                d["hit"][:, j, :, None],
+                d["travel"][:, j, :, None],
+                _novelty(d, j)[..., None],
+                np.einsum("skc,kc->sk", d["normals"][:, j], dirs)[..., None],
+                d["points"][:, j],
+                d["normals"][:, j],
+            ]
+        w = d["weights"][:, :, None]
+        mean = (w * d["travel"]).sum(axis=1, keepdims=True)
+        parts.append(((w * (d["travel"] - mean) ** 2).sum(axis=1))[..., None])
+    if which in ("model-frame", "all"):
+        a, t = d["transforms"][:, 0, :3, :3], d["transforms"][:, 0, :3, 3]
+        rot = a / np.cbrt(np.abs(np.linalg.det(a)))[:, None, None]  # the similarity's rotation
+        metres = d["points"][:, 0] * d["workspace_radius"][:, None, None]
+        local = np.einsum("sab,skb->ska", a, metres) + t[:, None]
+        hit = d["hit"][:, 0, :, None]
+        onehot = np.zeros((s, 24))
+        onehot[np.arange(s), d["classes"][:, 0].astype(int)] = 1.0
+        parts += [
+            np.repeat(onehot[:, None], n, axis=1),
+            np.where(hit > 0, local * 10.0, 0.0),  # decimetres
+            np.einsum("sab,skb->ska", rot, d["normals"][:, 0]),
+            np.einsum("sab,kb->ska", rot, dirs),
+            hit,
+            _novelty(d, 0)[..., None],
+            per_state(d["weights"][:, 0]),
+            per_state(d["classifier"][:, 0]),
+        ]
+    x = np.concatenate(parts, axis=-1)
+    flat = x.reshape(-1, x.shape[-1])
+    return ((x - flat.mean(axis=0)) / (flat.std(axis=0) + 1e-6)).astype(np.float32)
+
+
+def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, seed: int) -> dict:
+    """Fits the shared per-side MLP to the teacher's targets on nine tenths of the episodes and
+    scores it on the held-out tenth (module doc)."""
+    import torch
+    from torch import nn
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    scores = d["scores"]
+    free = np.isfinite(scores)
+    targets = teacher_targets(scores, np.full(len(scores), "chosen"), tau)
+    held = d["episode"] % 10 == 9
+    xt, tt, mt = torch.as_tensor(x), torch.as_tensor(targets, dtype=torch.float32), torch.as_tensor(free)
+    net = nn.Sequential(
+        nn.Linear(x.shape[-1], hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1)
+    )
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+
+    def log_probs(idx):
+        return torch.log_softmax(net(xt[idx]).squeeze(-1).masked_fill(~mt[idx], -1e9), dim=1)
+
+    def cross_entropy(idx):
+        lp = log_probs(idx)
+        return -(tt[idx] * torch.where(tt[idx] > 0, lp, torch.zeros_like(lp))).sum(dim=1).mean()
+
+    fit_idx, val_idx = np.flatnonzero(~held), np.flatnonzero(held)
+    for _ in range(epochs):
+        for b in np.array_split(rng.permutation(fit_idx), max(1, len(fit_idx) // 256)):
+            loss = cross_entropy(b)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    with torch.no_grad():
+        fit_ce, val_ce = cross_entropy(fit_idx).item(), cross_entropy(val_idx).item()
+        pick = log_probs(val_idx).argmax(dim=1).numpy()
+    s, f = scores[val_idx], free[val_idx]
+    best = s.max(axis=1)
+    regret = float((best - s[np.arange(len(s)), pick]).mean())
+    regret_uniform = float((best - np.where(f, s, 0.0).sum(axis=1) / f.sum(axis=1)).mean())
+    return {
+        "width": int(x.shape[-1]),
+        "fit_cross_entropy": fit_ce,
+        "val_cross_entropy": val_ce,
+        "val_uniform": float(np.log(f.sum(axis=1)).mean()),
+        "val_target_entropy": float(entropy(targets[val_idx]).mean()),
+        "val_agreement": float((pick == s.argmax(axis=1)).mean()),
+        "val_agreement_random": float((1.0 / f.sum(axis=1)).mean()),
+        "val_regret": regret,
+        "val_regret_uniform": regret_uniform,
+        "recovered": 1.0 - regret / regret_uniform,
+    }
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=int, default=2400, help="teacher episodes (2400)")
+    p.add_argument("--touches", type=int, default=16)
+    p.add_argument("--sides", type=int, default=32)
+    p.add_argument("--features", nargs="+", choices=FEATURE_SETS, default=list(FEATURE_SETS))
+    p.add_argument("--tau", type=float, default=0.01, help="temperature of the teacher's scores (0.01)")
+    p.add_argument("--epochs", type=int, default=20, help="passes over the fitted states (20)")
+    p.add_argument("--hidden", type=int, default=256, help="width of the MLP's two layers (256)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--data", type=Path, default=None, help="a saved <out>.npz, instead of new rollouts")
+    p.add_argument("--out", type=Path, default=Path("agents/runs/probe-lookahead"))
+    a = p.parse_args()
+    if min(a.episodes, a.touches, a.sides, a.epochs, a.hidden, a.workers) < 1 or not a.tau > 0:
+        p.error("--episodes, --touches, --sides, --epochs, --hidden and --workers must be >= 1, --tau > 0")
+    if a.data is not None and not a.data.is_file():
+        p.error(f"--data: no file {a.data}")
+    t0 = time.perf_counter()
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    if a.data is not None:
+        d = dict(np.load(a.data))
+    else:
+        d = collect(a.episodes, a.workers, a.touches, a.sides)
+        np.savez_compressed(a.out.with_suffix(".npz"), **d)
+    heaviest_true = float((d["classes"][:, 0] == d["truth"]).mean())
+    report = {
+        "states": len(d["scores"]),
+        "episodes": len(np.unique(d["episode"])),
+        "heaviest_hypothesis_true": heaviest_true,
+        "collect_seconds": round(time.perf_counter() - t0, 1),
+        "fits": {},
+    }
+    print(json.dumps({k: v for k, v in report.items() if k != "fits"}), flush=True)
+    for which in a.features:
+        t = time.perf_counter()
+        row = fit_and_score(features(d, which), d, a.tau, a.epochs, a.hidden, a.seed)
+        row["seconds"] = round(time.perf_counter() - t, 1)
+        report["fits"][which] = row
+        print(json.dumps({"features": which} | row), flush=True)
+    a.out.with_suffix(".json").write_text(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

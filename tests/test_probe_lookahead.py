@@ -1,0 +1,83 @@
+"""``agents/probe_lookahead.py``: what a network can predict of the lookahead planner's choices."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _probe():
+    sys.path.insert(0, str(ROOT / "agents"))
+    try:
+        import probe_lookahead
+    finally:
+        sys.path.pop(0)
+    return probe_lookahead
+
+
+def _synthetic(states: int = 4000, sides: int = 12, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    scores = rng.normal(0.5, 0.05, (states, sides))
+    used = rng.random((states, sides)) < 0.3
+    used[:, 0] = False  # every state keeps a side
+    scores[used] = -np.inf
+    return {"scores": scores, "episode": np.arange(states) // 4}
+
+
+def test_the_fit_recovers_the_teachers_choice_from_its_score_and_nothing_from_noise():
+    """With the teacher's score among a side's features the fitted pick is nearly the teacher's
+    (its regret a small share of a random side's); with noise alone it is a random side's."""
+    probe = _probe()
+    d = _synthetic()
+    rng = np.random.default_rng(1)
+    noise = rng.normal(size=d["scores"].shape + (3,)).astype(np.float32)
+    informed = noise.copy()
+    informed[..., 0] = np.where(np.isfinite(d["scores"]), (d["scores"] - 0.5) / 0.05, 0.0)
+    good = probe.fit_and_score(informed, d, tau=0.01, epochs=15, hidden=32, seed=0)
+    blind = probe.fit_and_score(noise, d, tau=0.01, epochs=15, hidden=32, seed=0)
+    assert good["recovered"] > 0.8 and good["val_agreement"] > 0.5
+    assert abs(blind["recovered"]) < 0.25 and blind["val_agreement"] < 2 * blind["val_agreement_random"]
+    for r in (good, blind):  # a cross-entropy is never below the targets' entropy
+        assert r["val_cross_entropy"] >= r["val_target_entropy"] - 1e-4
+        assert r["val_uniform"] == pytest.approx(
+            np.log(np.isfinite(d["scores"][d["episode"] % 10 == 9]).sum(1)).mean()
+        )
+
+
+def test_the_script_keeps_the_planners_states_and_their_model_frame_contacts_lie_on_the_model(tmp_path):
+    """A short run: every kept state is one the teacher chose from (after its 8 spread pokes), and
+    the heaviest hypothesis' predicted contacts, mapped by its registration into the model's frame
+    (as the model-frame features map them), lie on that CAD model's surface (trimesh)."""
+    trimesh = pytest.importorskip("trimesh")
+    from fistd import objects
+    from fistd.recognition import SUPPORT_SET
+
+    stem = tmp_path / "probe"
+    cmd = [sys.executable, str(ROOT / "agents" / "probe_lookahead.py"), "--episodes", "3", "--touches", "10"]
+    out = subprocess.run(
+        [*cmd, "--workers", "1", "--epochs", "1", "--hidden", "8", "--out", str(stem)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    report = json.loads(stem.with_suffix(".json").read_text())
+    assert report["episodes"] == 3 and report["states"] == 3 * 2  # 10 touches, 8 spread first
+    assert set(report["fits"]) == {"observation", "hypotheses", "model-frame", "all"}
+    d = dict(np.load(stem.with_suffix(".npz")))
+    assert (d["used"].sum(axis=1) >= 8).all() and np.isinf(d["scores"][d["used"]]).all()
+    for i in range(len(d["scores"])):
+        mesh = objects.load(SUPPORT_SET[int(d["classes"][i, 0])])
+        hit = d["hit"][i, 0] > 0
+        a, t = d["transforms"][i, 0, :3, :3], d["transforms"][i, 0, :3, 3]
+        local = (d["points"][i, 0][hit] * d["workspace_radius"][i]) @ a.T + t
+        _, dist, _ = trimesh.proximity.closest_point(trimesh.Trimesh(mesh.vertices, mesh.faces), local)
+        assert hit.any() and dist.max() < 1e-6
+    bad = subprocess.run([*cmd, "--tau", "0"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--tau > 0" in bad.stderr
