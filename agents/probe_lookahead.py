@@ -1,7 +1,8 @@
 """How much of the lookahead planner's choice a network can predict, and from what.
 
     python agents/probe_lookahead.py --out agents/runs/probe-lookahead
-    python agents/probe_lookahead.py --data agents/runs/probe-lookahead.npz --epochs 30
+    python agents/probe_lookahead.py --data agents/runs/probe-lookahead.npz --features model-frame \
+        --rollout 480
 
 ``agents/imitate_lookahead.py`` found that the side scorer, reading the observation, does not
 predict ``SideLookahead``'s choices (docs/agents.md). This script asks whether it would if it
@@ -33,7 +34,10 @@ pick has none). The feature sets, per side:
   contacts, weight and classifier probability;
 - ``all``: both of the last two.
 
-The states, hypotheses and predictions are saved to ``<out>.npz`` (``--data`` refits them), the
+With ``--rollout N`` each fitted student also acts (:class:`FittedStudent`: the teacher's spread
+pokes, then its own argmax over the unused sides, the features computed online) on ``N`` of the
+evaluation harness's held-out episodes, so the offline figures can be checked against top-1. The
+states, hypotheses and predictions are saved to ``<out>.npz`` (``--data`` refits them), the
 figures to ``<out>.json``.
 """
 
@@ -59,30 +63,65 @@ def _pad(a: np.ndarray, fill: float = 0.0) -> np.ndarray:
     return np.concatenate([a, np.full((K - len(a),) + a.shape[1:], fill)])
 
 
-def _rollouts(job: dict) -> dict:
-    """One worker's teacher episodes: every chosen state's scores, observation, hypotheses and
-    predicted contacts."""
+def _setup(touches: int, n_sides: int):
+    """The teacher's env (side choice, 16 touches' recognition task of ``train_ppo.py``), the
+    teacher bound to it, its objects, the lattice's poke lines and the support set."""
     import fistd  # noqa: F401
     import gymnasium as gym
-    import torch
     import train_ppo as tp
     from fistd.disambiguate import _support, poke_lines
     from fistd.lookahead import SideLookahead
 
-    torch.set_num_threads(1)
-    kw = tp.env_kwargs("recognition", job["touches"], None, False, True)
-    objects = list(kw["objects"])
+    kw = tp.env_kwargs("recognition", touches, None, False, True)
     env = gym.make("fistd/TactileExplore-v0", **kw)
-    teacher = SideLookahead(job["touches"], n_sides=job["n_sides"]).bind(env)
-    env = teacher.wrap(env)
-    starts, dirs, lengths = poke_lines(teacher.table, teacher.workspace_radius)
-    rec, predictor = _support(teacher.weights, teacher.probe_radius)
+    teacher = SideLookahead(touches, n_sides=n_sides).bind(env)
+    lines = poke_lines(teacher.table, teacher.workspace_radius)
+    return (
+        teacher.wrap(env),
+        teacher,
+        list(kw["objects"]),
+        lines,
+        _support(teacher.weights, teacher.probe_radius),
+    )
+
+
+def state_record(teacher, obs: dict, lines, support) -> dict:
+    """One chosen state as the saved data holds it (without the teacher's scores): the sides
+    used, the observation, the top hypotheses of ``teacher.belief``, heaviest first, and the
+    contact each predicts on every side."""
+    starts, dirs, lengths = lines
+    rec, predictor = support
+    hyp = teacher.belief[0]
+    order = np.argsort(-np.asarray(hyp.weights))
+    cls = [hyp.indices[i] for i in order]
+    tf = np.asarray(hyp.transforms)[order]
+    travel, points, normals = predictor.contacts(cls, tf, starts, dirs, lengths)
+    return {
+        "used": teacher.used.astype(np.float64),
+        "obs_points": obs["points"],
+        "obs_normals": obs["normals"],
+        "obs_mask": obs["mask"],
+        "weights": _pad(np.asarray(hyp.weights)[order]),
+        "classes": _pad(np.asarray(cls, np.float64), -1.0),
+        "classifier": _pad(np.asarray(hyp.classifier)[order]),
+        "transforms": _pad(tf),
+        "hit": _pad((~np.isnan(points[..., 0])).astype(np.float64)),
+        "travel": _pad(np.minimum(travel, lengths[None]) / lengths[None]),
+        "points": _pad(np.nan_to_num(points) / teacher.workspace_radius),
+        "normals": _pad(np.nan_to_num(normals)),
+        "workspace_radius": teacher.workspace_radius,
+    }
+
+
+def _rollouts(job: dict) -> dict:
+    """One worker's teacher episodes: every chosen state's scores, observation, hypotheses and
+    predicted contacts."""
+    import torch
+
+    torch.set_num_threads(1)
+    env, teacher, objects, lines, support = _setup(job["touches"], job["n_sides"])
+    rec = support[0]
     rows: dict[str, list] = {}
-
-    def keep(**kv):
-        for k, v in kv.items():
-            rows.setdefault(k, []).append(np.asarray(v))
-
     for seed in job["seeds"]:
         truth = objects[seed % len(objects)]
         obs, _ = env.reset(seed=seed, options={"object_id": truth})
@@ -91,36 +130,16 @@ def _rollouts(job: dict) -> dict:
         while not done:
             scores, kind = teacher.side_scores(obs)
             if kind == "chosen":
-                hyp = teacher.belief[0]
-                order = np.argsort(-np.asarray(hyp.weights))
-                cls = [hyp.indices[i] for i in order]
-                tf = np.asarray(hyp.transforms)[order]
-                travel, points, normals = predictor.contacts(cls, tf, starts, dirs, lengths)
-                keep(
-                    scores=scores,
-                    episode=seed,
-                    truth=rec.classes.index(truth),
-                    used=teacher.used.copy(),
-                    obs_points=obs["points"],
-                    obs_normals=obs["normals"],
-                    obs_mask=obs["mask"],
-                    weights=_pad(np.asarray(hyp.weights)[order]),
-                    classes=_pad(np.asarray(cls, np.float64), -1.0),
-                    classifier=_pad(np.asarray(hyp.classifier)[order]),
-                    transforms=_pad(tf),
-                    hit=_pad((~np.isnan(points[..., 0])).astype(np.float64)),
-                    travel=_pad(np.minimum(travel, lengths[None]) / lengths[None]),
-                    points=_pad(np.nan_to_num(points) / teacher.workspace_radius),
-                    normals=_pad(np.nan_to_num(normals)),
-                )
+                row = state_record(teacher, obs, lines, support)
+                row |= {"scores": scores, "episode": seed, "truth": rec.classes.index(truth)}
+                for k, v in row.items():
+                    rows.setdefault(k, []).append(np.asarray(v))
             side = int(np.argmax(scores))
             teacher.took(side, kind)
             obs, _, term, trunc, _ = env.step(side)
             done = term or trunc
     env.close()
-    out = {k: np.stack(v) for k, v in rows.items()}
-    out["workspace_radius"] = np.array([teacher.workspace_radius] * len(out.get("scores", [])))
-    return out
+    return {k: np.stack(v) for k, v in rows.items()}
 
 
 def collect(episodes: int, workers: int, touches: int, n_sides: int) -> dict:
@@ -159,8 +178,9 @@ def _novelty(d: dict, j: int) -> np.ndarray:
     return np.where((d["hit"][:, j] > 0) & np.isfinite(gap), gap, 2.0)
 
 
-def features(d: dict, which: str) -> np.ndarray:
-    """``(S, n, F)`` per-side features of feature set ``which`` (module doc), standardised."""
+def features(d: dict, which: str, stats: tuple | None = None) -> tuple[np.ndarray, tuple]:
+    """``(S, n, F)`` per-side features of feature set ``which`` (module doc), standardised by
+    ``stats`` (``(mean, std)`` per feature; by default the batch's own), and the stats used."""
     from fistd.policies import fibonacci_directions
 
     s, n = d["used"].shape
@@ -203,13 +223,15 @@ def features(d: dict, which: str) -> np.ndarray:
             per_state(d["classifier"][:, 0]),
         ]
     x = np.concatenate(parts, axis=-1)
-    flat = x.reshape(-1, x.shape[-1])
-    return ((x - flat.mean(axis=0)) / (flat.std(axis=0) + 1e-6)).astype(np.float32)
+    if stats is None:
+        flat = x.reshape(-1, x.shape[-1])
+        stats = (flat.mean(axis=0), flat.std(axis=0) + 1e-6)
+    return ((x - stats[0]) / stats[1]).astype(np.float32), stats
 
 
-def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, seed: int) -> dict:
+def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, seed: int):
     """Fits the shared per-side MLP to the teacher's targets on nine tenths of the episodes and
-    scores it on the held-out tenth (module doc)."""
+    scores it on the held-out tenth (module doc); returns ``(figures, the fitted MLP)``."""
     import torch
     from torch import nn
 
@@ -246,7 +268,7 @@ def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, 
     best = s.max(axis=1)
     regret = float((best - s[np.arange(len(s)), pick]).mean())
     regret_uniform = float((best - np.where(f, s, 0.0).sum(axis=1) / f.sum(axis=1)).mean())
-    return {
+    row = {
         "width": int(x.shape[-1]),
         "fit_cross_entropy": fit_ce,
         "val_cross_entropy": val_ce,
@@ -258,6 +280,61 @@ def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, 
         "val_regret_uniform": regret_uniform,
         "recovered": 1.0 - regret / regret_uniform,
     }
+    return row, net
+
+
+class FittedStudent:
+    """A fitted MLP acting in the env: the teacher's spread pokes, then at every chosen state the
+    unused side of highest logit from the feature set's features, computed online from the
+    registered hypotheses as the saved states hold them (:func:`state_record`). It never scores a
+    side by the classifier; only :meth:`SideLookahead.observe` (the belief) and
+    :meth:`SideLookahead.spread_scores` of its teacher are used."""
+
+    def __init__(self, net, which: str, stats: tuple, touches: int, n_sides: int) -> None:
+        from fistd.disambiguate import _support, poke_lines
+        from fistd.lookahead import SideLookahead
+
+        self.net, self.which, self.stats = net.eval(), which, stats
+        self.teacher = SideLookahead(touches, n_sides=n_sides)
+        self._poke_lines, self._support = poke_lines, _support
+
+    def bind(self, env) -> None:
+        self.teacher.bind(env)
+        self.lines = self._poke_lines(self.teacher.table, self.teacher.workspace_radius)
+        self.support = self._support(self.teacher.weights, self.teacher.probe_radius)
+
+    def wrap(self, env):
+        return self.teacher.wrap(env)
+
+    def reset(self) -> None:
+        self.teacher.reset()
+
+    def __call__(self, obs: dict) -> int:
+        import torch
+
+        if self.teacher.observe(obs) is None:
+            score, kind = self.teacher.spread_scores(), "spread"
+        else:
+            row = state_record(self.teacher, obs, self.lines, self.support)
+            x, _ = features({k: np.asarray(v)[None] for k, v in row.items()}, self.which, self.stats)
+            with torch.no_grad():
+                score = self.net(torch.as_tensor(x)).squeeze(-1)[0].numpy().astype(np.float64)
+            score[self.teacher.used] = -np.inf
+            kind = "chosen"
+        side = int(np.argmax(score))
+        self.teacher.took(side, kind)
+        return side
+
+
+def rollout(student: FittedStudent, touches: int, episodes: int) -> dict:
+    """The student on the harness's held-out episodes (seeds 1,000,000 on, the support set),
+    under the recognition task's reward; the harness's result."""
+    from fistd.agents.evaluation import LoadedPolicy, evaluate
+
+    pol = LoadedPolicy(
+        f"probe:{student.which}", student, student.reset, {}, wrap=student.wrap, bind=student.bind
+    )
+    return evaluate(pol, {"recognition": 1.0, "correct": 1.0}, touches, episodes, 1_000_000)
 
 
 def main() -> int:
@@ -272,10 +349,18 @@ def main() -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--data", type=Path, default=None, help="a saved <out>.npz, instead of new rollouts")
+    p.add_argument(
+        "--rollout",
+        type=int,
+        default=0,
+        help="also run each fitted student on this many held-out episodes (seeds 1,000,000 on; 0)",
+    )
     p.add_argument("--out", type=Path, default=Path("agents/runs/probe-lookahead"))
     a = p.parse_args()
     if min(a.episodes, a.touches, a.sides, a.epochs, a.hidden, a.workers) < 1 or not a.tau > 0:
         p.error("--episodes, --touches, --sides, --epochs, --hidden and --workers must be >= 1, --tau > 0")
+    if a.rollout < 0:
+        p.error("--rollout must be >= 0")
     if a.data is not None and not a.data.is_file():
         p.error(f"--data: no file {a.data}")
     t0 = time.perf_counter()
@@ -296,8 +381,17 @@ def main() -> int:
     print(json.dumps({k: v for k, v in report.items() if k != "fits"}), flush=True)
     for which in a.features:
         t = time.perf_counter()
-        row = fit_and_score(features(d, which), d, a.tau, a.epochs, a.hidden, a.seed)
+        x, stats = features(d, which)
+        row, net = fit_and_score(x, d, a.tau, a.epochs, a.hidden, a.seed)
         row["seconds"] = round(time.perf_counter() - t, 1)
+        if a.rollout:
+            t = time.perf_counter()
+            ev = rollout(FittedStudent(net, which, stats, a.touches, a.sides), a.touches, a.rollout)
+            row |= {"rollout_episodes": a.rollout, "rollout_top1": ev["mean"]["top1"]}
+            row |= {
+                "rollout_top1_ci95": ev["ci95"]["top1"],
+                "rollout_seconds": round(time.perf_counter() - t, 1),
+            }
         report["fits"][which] = row
         print(json.dumps({"features": which} | row), flush=True)
     a.out.with_suffix(".json").write_text(json.dumps(report, indent=2))

@@ -39,8 +39,8 @@ def test_the_fit_recovers_the_teachers_choice_from_its_score_and_nothing_from_no
     noise = rng.normal(size=d["scores"].shape + (3,)).astype(np.float32)
     informed = noise.copy()
     informed[..., 0] = np.where(np.isfinite(d["scores"]), (d["scores"] - 0.5) / 0.05, 0.0)
-    good = probe.fit_and_score(informed, d, tau=0.01, epochs=15, hidden=32, seed=0)
-    blind = probe.fit_and_score(noise, d, tau=0.01, epochs=15, hidden=32, seed=0)
+    good, _ = probe.fit_and_score(informed, d, tau=0.01, epochs=15, hidden=32, seed=0)
+    blind, _ = probe.fit_and_score(noise, d, tau=0.01, epochs=15, hidden=32, seed=0)
     assert good["recovered"] > 0.8 and good["val_agreement"] > 0.5
     assert abs(blind["recovered"]) < 0.25 and blind["val_agreement"] < 2 * blind["val_agreement_random"]
     for r in (good, blind):  # a cross-entropy is never below the targets' entropy
@@ -61,7 +61,7 @@ def test_the_script_keeps_the_planners_states_and_their_model_frame_contacts_lie
     stem = tmp_path / "probe"
     cmd = [sys.executable, str(ROOT / "agents" / "probe_lookahead.py"), "--episodes", "3", "--touches", "10"]
     out = subprocess.run(
-        [*cmd, "--workers", "1", "--epochs", "1", "--hidden", "8", "--out", str(stem)],
+        [*cmd, "--workers", "1", "--epochs", "1", "--hidden", "8", "--rollout", "1", "--out", str(stem)],
         capture_output=True,
         text=True,
         timeout=600,
@@ -70,8 +70,10 @@ def test_the_script_keeps_the_planners_states_and_their_model_frame_contacts_lie
     report = json.loads(stem.with_suffix(".json").read_text())
     assert report["episodes"] == 3 and report["states"] == 3 * 2  # 10 touches, 8 spread first
     assert set(report["fits"]) == {"observation", "hypotheses", "model-frame", "all"}
+    for fit in report["fits"].values():  # each fitted student acted on a held-out episode
+        assert fit["rollout_episodes"] == 1 and fit["rollout_top1"] in (0.0, 1.0)
     d = dict(np.load(stem.with_suffix(".npz")))
-    assert (d["used"].sum(axis=1) >= 8).all() and np.isinf(d["scores"][d["used"]]).all()
+    assert (d["used"].sum(axis=1) >= 8).all() and np.isinf(d["scores"][d["used"] > 0.5]).all()
     for i in range(len(d["scores"])):
         mesh = objects.load(SUPPORT_SET[int(d["classes"][i, 0])])
         hit = d["hit"][i, 0] > 0

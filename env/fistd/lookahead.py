@@ -122,32 +122,41 @@ class SideLookahead(Lookahead):
     def reset(self) -> None:
         super().reset()
         self.used = np.zeros(self.n_sides, bool)
-        #: What the last :meth:`side_scores` scored with: ``(hypotheses, points (m), normals)`` at a
+        #: What the last :meth:`observe` returned: ``(hypotheses, points (m), normals)`` at a
         #: "chosen" state, None at a "spread" one.
         self.belief = None
 
-    def side_scores(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, str]:
-        """``(scores (n_sides,), kind)`` at ``obs``, the observation after the pokes :meth:`took`
-        recorded; used sides score ``-inf``. ``kind`` is "spread" (the score is minus the largest
-        cosine to a poked side; all 0 before the first poke) or "chosen" (the expected
-        probability of the truth). Call once per observation: it records the last poke's
-        outcome."""
-        belief = self._belief(obs)
-        self.belief = belief
+    def observe(self, obs: dict[str, np.ndarray]):
+        """Records the last poke's outcome from ``obs``, the observation after the pokes
+        :meth:`took` recorded, and returns (and keeps as :attr:`belief`) what the next poke is
+        chosen from: ``(hypotheses, points (m), normals)``, or None while the spread pokes last
+        (or the cloud is not recognisable). Call once per observation."""
+        self.belief = self._belief(obs)
         if self.used.all():
             self.used[:] = False  # a budget above n_sides: the lattice starts over
-        if belief is None:
-            kind = "spread"
-            cos = self.dirs @ self.dirs[self.used].T
-            score = -cos.max(axis=1) if self.used.any() else np.zeros(self.n_sides)
-        else:
-            kind = "chosen"
-            hyp, pts, normals = belief
-            score = np.full(self.n_sides, -np.inf)
-            free = np.flatnonzero(~self.used)
-            score[free] = self._scores(hyp, self.table[free], pts, normals)
+        return self.belief
+
+    def spread_scores(self) -> np.ndarray:
+        """``(n_sides,)``: minus each side's largest cosine to a side already poked (all 0 before
+        the first poke); used sides ``-inf``. Its argmax is the spread pokes' next side."""
+        cos = self.dirs @ self.dirs[self.used].T
+        score = -cos.max(axis=1) if self.used.any() else np.zeros(self.n_sides)
         score[self.used] = -np.inf
-        return score, kind
+        return score
+
+    def side_scores(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, str]:
+        """``(scores (n_sides,), kind)`` at ``obs`` (see :meth:`observe`); used sides score
+        ``-inf``. ``kind`` is "spread" (:meth:`spread_scores`) or "chosen" (the expected
+        probability of the truth). Call once per observation: it records the last poke's
+        outcome."""
+        belief = self.observe(obs)
+        if belief is None:
+            return self.spread_scores(), "spread"
+        hyp, pts, normals = belief
+        score = np.full(self.n_sides, -np.inf)
+        free = np.flatnonzero(~self.used)
+        score[free] = self._scores(hyp, self.table[free], pts, normals)
+        return score, "chosen"
 
     def took(self, side: int, kind: str) -> None:
         """Records that side ``side`` was poked (its outcome is read from the next observation);
