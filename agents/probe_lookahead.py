@@ -32,7 +32,12 @@ pick has none). The feature sets, per side:
   its predicted contact point, normal and the side's direction in that model's frame (where a
   location means the same part of the object in every episode), hit, distance to the sensed
   contacts, weight and classifier probability;
-- ``all``: both of the last two.
+- ``all``: both of the last two;
+- ``answer``, a diagnostic and not a student: the side scorer's features, plus the classifier's
+  probability of the heaviest hypothesis' class once its predicted contact on the side is added
+  (one triplet draw; a predicted miss keeps the cloud), less the probability now. That is the
+  planner's score with one hypothesis and one draw: how much of the choice it explains says how
+  much the classifier's answer is what the other sets lack.
 
 With ``--rollout N`` each fitted student also acts (:class:`FittedStudent`: the teacher's spread
 pokes, then its own argmax over the unused sides, the features computed online) on ``N`` of the
@@ -54,7 +59,7 @@ from imitate_lookahead import DATA_SEED, entropy, teacher_targets
 
 #: Hypotheses kept per state (the planner's ``top_k``), heaviest first; fewer are zero-padded.
 K = 5
-FEATURE_SETS = ("observation", "hypotheses", "model-frame", "all")
+FEATURE_SETS = ("observation", "hypotheses", "model-frame", "all", "answer")
 
 
 def _pad(a: np.ndarray, fill: float = 0.0) -> np.ndarray:
@@ -85,7 +90,7 @@ def _setup(touches: int, n_sides: int):
     )
 
 
-def state_record(teacher, obs: dict, lines, support) -> dict:
+def state_record(teacher, obs: dict, lines, support, used: np.ndarray | None = None) -> dict:
     """One chosen state as the saved data holds it (without the teacher's scores): the sides
     used, the observation, the top hypotheses of ``teacher.belief``, heaviest first, and the
     contact each predicts on every side."""
@@ -97,7 +102,7 @@ def state_record(teacher, obs: dict, lines, support) -> dict:
     tf = np.asarray(hyp.transforms)[order]
     travel, points, normals = predictor.contacts(cls, tf, starts, dirs, lengths)
     return {
-        "used": teacher.used.astype(np.float64),
+        "used": (teacher.used if used is None else used).astype(np.float64),
         "obs_points": obs["points"],
         "obs_normals": obs["normals"],
         "obs_mask": obs["mask"],
@@ -142,8 +147,8 @@ def _rollouts(job: dict) -> dict:
     return {k: np.stack(v) for k, v in rows.items()}
 
 
-def collect(episodes: int, workers: int, touches: int, n_sides: int) -> dict:
-    seeds = np.arange(DATA_SEED, DATA_SEED + episodes)
+def collect(episodes: int, first_seed: int, workers: int, touches: int, n_sides: int) -> dict:
+    seeds = np.arange(first_seed, first_seed + episodes)
     jobs = [
         {"seeds": [int(s) for s in c], "touches": touches, "n_sides": n_sides}
         for c in np.array_split(seeds, workers)
@@ -154,20 +159,30 @@ def collect(episodes: int, workers: int, touches: int, n_sides: int) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def _observation_features(d: dict) -> np.ndarray:
-    """``(S, n, 9)``: the side scorer's per-side features of the saved observations."""
+def _observation_features(d: dict, dirs: np.ndarray | None, poked: np.ndarray | None) -> np.ndarray:
+    """``(S, n, 9)``: the side scorer's per-side features of the saved observations, on the
+    lattice (``dirs`` None: its sides, ``d["used"]`` the sides poked) or, for one state, on the
+    candidate directions ``dirs`` (M, 3) after pokes from the directions ``poked`` (P, 3)."""
     import torch
     from fistd.agents.side_scorer import side_features
     from fistd.policies import fibonacci_directions
 
-    n = d["used"].shape[1]
-    t = {
-        k: torch.as_tensor(d[k], dtype=torch.float32)
-        for k in ("obs_points", "obs_normals", "obs_mask", "used")
-    }
-    dirs = torch.as_tensor(fibonacci_directions(n), dtype=torch.float32)
+    used = d["used"]
+    if dirs is None:
+        dirs = fibonacci_directions(used.shape[1])
+    elif poked is not None and len(poked):  # the poked directions as used sides after the candidates
+        dirs = np.concatenate([dirs, poked])
+        used = np.concatenate([np.zeros((1, len(dirs) - len(poked))), np.ones((1, len(poked)))], axis=1)
+    t = {k: torch.as_tensor(d[k], dtype=torch.float32) for k in ("obs_points", "obs_normals", "obs_mask")}
     with torch.no_grad():
-        return side_features(t["obs_points"], t["obs_normals"], t["obs_mask"], t["used"], dirs).numpy()
+        x = side_features(
+            t["obs_points"],
+            t["obs_normals"],
+            t["obs_mask"],
+            torch.as_tensor(used, dtype=torch.float32),
+            torch.as_tensor(dirs, dtype=torch.float32),
+        ).numpy()
+    return x[:, : d["used"].shape[1]]
 
 
 def _novelty(d: dict, j: int) -> np.ndarray:
@@ -178,15 +193,43 @@ def _novelty(d: dict, j: int) -> np.ndarray:
     return np.where((d["hit"][:, j] > 0) & np.isfinite(gap), gap, 2.0)
 
 
-def features(d: dict, which: str, stats: tuple | None = None) -> tuple[np.ndarray, tuple]:
+def _classifier_answer(d: dict) -> np.ndarray:
+    """``(S, n)``: the env's classifier's probability of the heaviest hypothesis' class after
+    adding its predicted contact on each side (a miss adds none), less the probability now; one
+    triplet draw (seed 0), incremental as the env and the planner classify."""
+    from fistd import _core
+    from fistd.recognition import DEFAULT_WEIGHTS
+
+    net = _core.TriangleNet(str(DEFAULT_WEIGHTS))
+    out = np.zeros(d["used"].shape)
+    for i in range(len(out)):
+        r, cls, hit = d["workspace_radius"][i], int(d["classes"][i, 0]), d["hit"][i, 0] > 0
+        m = d["obs_mask"][i] > 0.5
+        state = _core.IncrementalClassifier(net, 0)
+        state.add(d["obs_points"][i][m].astype(np.float64) * r, d["obs_normals"][i][m].astype(np.float64))
+        now = float(state.probabilities()[cls])
+        if hit.any():
+            pts, nrm = d["points"][i, 0][hit] * r, d["normals"][i, 0][hit]
+            out[i, hit] = state.probabilities_if_added(pts, nrm)[:, cls] - now
+    return out
+
+
+def features(
+    d: dict,
+    which: str,
+    stats: tuple | None = None,
+    dirs: np.ndarray | None = None,
+    poked: np.ndarray | None = None,
+) -> tuple[np.ndarray, tuple]:
     """``(S, n, F)`` per-side features of feature set ``which`` (module doc), standardised by
-    ``stats`` (``(mean, std)`` per feature; by default the batch's own), and the stats used."""
+    ``stats`` (``(mean, std)`` per feature; by default the batch's own), and the stats used. The
+    sides are the lattice's, or ``dirs`` (see :func:`_observation_features`)."""
     from fistd.policies import fibonacci_directions
 
     s, n = d["used"].shape
-    dirs = fibonacci_directions(n)
+    parts = [_observation_features(d, dirs, poked)]
+    dirs = fibonacci_directions(n) if dirs is None else dirs
     per_state = lambda v: np.repeat(np.asarray(v, np.float64)[:, None, None], n, axis=1)  # noqa: E731
-    parts = [_observation_features(d)]
     if which in ("hypotheses", "all"):
         same = d["classes"] == d["classes"][:, :1]
         for j in range(3):
@@ -222,6 +265,8 @@ def features(d: dict, which: str, stats: tuple | None = None) -> tuple[np.ndarra
             per_state(d["weights"][:, 0]),
             per_state(d["classifier"][:, 0]),
         ]
+    if which == "answer":
+        parts.append(_classifier_answer(d)[..., None])
     x = np.concatenate(parts, axis=-1)
     if stats is None:
         flat = x.reshape(-1, x.shape[-1])
@@ -326,15 +371,67 @@ class FittedStudent:
         return side
 
 
-def rollout(student: FittedStudent, touches: int, episodes: int) -> dict:
-    """The student on the harness's held-out episodes (seeds 1,000,000 on, the support set),
-    under the recognition task's reward; the harness's result."""
-    from fistd.agents.evaluation import LoadedPolicy, evaluate
+class FreeLineStudent(FittedStudent):
+    """:class:`FittedStudent` whose chosen pokes are the best of ``lines`` lines through the
+    centre from evenly spread sides under a fresh rotation (as ``lookahead``'s candidates), not
+    the lattice's unused sides; it acts in the env itself. Its spread pokes are the lattice's."""
+
+    def __init__(self, net, which: str, stats: tuple, touches: int, n_sides: int, lines: int, seed: int = 0):
+        super().__init__(net, which, stats, touches, n_sides)
+        self.n_lines, self.rng = int(lines), np.random.default_rng(seed)
+
+    def wrap(self, env):
+        return env
+
+    def reset(self) -> None:
+        super().reset()
+        self.poked: list[np.ndarray] = []
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        import torch
+        from fistd.policies import _quat_matrix, fibonacci_directions, poke_action
+
+        t = self.teacher
+        if t.observe(obs) is None:
+            side = int(np.argmax(t.spread_scores()))
+            t.took(side, "spread")
+            self.poked.append(t.dirs[side])
+            return t.table[side]
+        q = self.rng.normal(size=4)
+        dirs = fibonacci_directions(self.n_lines) @ _quat_matrix(q / np.linalg.norm(q)).T
+        actions = np.stack([poke_action(u) for u in dirs])
+        lines = self._poke_lines(actions, t.workspace_radius)
+        row = state_record(t, obs, lines, self.support, used=np.zeros(self.n_lines))
+        batch = {k: np.asarray(v)[None] for k, v in row.items()}
+        x, _ = features(batch, self.which, self.stats, dirs=dirs, poked=np.array(self.poked))
+        with torch.no_grad():
+            j = int(self.net(torch.as_tensor(x)).squeeze(-1)[0].argmax())
+        t.log.append("chosen")
+        t._act(actions[j])  # the record of poke outcomes reads this line at the next observe
+        self.poked.append(dirs[j])
+        return actions[j]
+
+
+REWARD = {"recognition": 1.0, "correct": 1.0}
+
+
+def rollout(student: FittedStudent, touches: int, episodes: int, baselines: dict) -> dict:
+    """The student's top-1 on the harness's held-out episodes (seeds 1,000,000 on, the support
+    set), under the recognition task's reward, and paired against each of ``baselines`` (harness
+    results on the same episodes, by name)."""
+    from fistd.agents.evaluation import LoadedPolicy, evaluate, paired_difference
 
     pol = LoadedPolicy(
         f"probe:{student.which}", student, student.reset, {}, wrap=student.wrap, bind=student.bind
     )
-    return evaluate(pol, {"recognition": 1.0, "correct": 1.0}, touches, episodes, 1_000_000)
+    ev = evaluate(pol, REWARD, touches, episodes, 1_000_000)
+    row = {"rollout_episodes": episodes, "rollout_top1": ev["mean"]["top1"]}
+    row["rollout_top1_ci95"] = ev["ci95"]["top1"]
+    for name, base in baselines.items():
+        diff = paired_difference(ev, base)
+        row[f"rollout_top1_minus_{name}"] = diff["difference"]["top1"]
+        row[f"rollout_top1_minus_{name}_ci95"] = diff["ci95"]["top1"]
+    return row
 
 
 def main() -> int:
@@ -348,27 +445,40 @@ def main() -> int:
     p.add_argument("--hidden", type=int, default=256, help="width of the MLP's two layers (256)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--data", type=Path, default=None, help="a saved <out>.npz, instead of new rollouts")
+    p.add_argument(
+        "--data", type=Path, nargs="+", default=None, help="saved <out>.npz files, instead of new rollouts"
+    )
+    p.add_argument(
+        "--first-seed", type=int, default=DATA_SEED, help=f"the teacher's first episode seed ({DATA_SEED:,})"
+    )
     p.add_argument(
         "--rollout",
         type=int,
         default=0,
         help="also run each fitted student on this many held-out episodes (seeds 1,000,000 on; 0)",
     )
+    p.add_argument(
+        "--rollout-lines",
+        type=int,
+        default=0,
+        help="with --rollout: choose among this many fresh lines per poke (lookahead's 192), not the lattice",
+    )
     p.add_argument("--out", type=Path, default=Path("agents/runs/probe-lookahead"))
     a = p.parse_args()
     if min(a.episodes, a.touches, a.sides, a.epochs, a.hidden, a.workers) < 1 or not a.tau > 0:
         p.error("--episodes, --touches, --sides, --epochs, --hidden and --workers must be >= 1, --tau > 0")
-    if a.rollout < 0:
-        p.error("--rollout must be >= 0")
-    if a.data is not None and not a.data.is_file():
-        p.error(f"--data: no file {a.data}")
+    if a.rollout < 0 or a.rollout_lines < 0:
+        p.error("--rollout and --rollout-lines must be >= 0")
+    for path in a.data or []:
+        if not path.is_file():
+            p.error(f"--data: no file {path}")
     t0 = time.perf_counter()
     a.out.parent.mkdir(parents=True, exist_ok=True)
     if a.data is not None:
-        d = dict(np.load(a.data))
+        parts = [dict(np.load(path)) for path in a.data]
+        d = {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
     else:
-        d = collect(a.episodes, a.workers, a.touches, a.sides)
+        d = collect(a.episodes, a.first_seed, a.workers, a.touches, a.sides)
         np.savez_compressed(a.out.with_suffix(".npz"), **d)
     heaviest_true = float((d["classes"][:, 0] == d["truth"]).mean())
     report = {
@@ -379,6 +489,13 @@ def main() -> int:
         "fits": {},
     }
     print(json.dumps({k: v for k, v in report.items() if k != "fits"}), flush=True)
+    baselines = {}
+    if a.rollout:  # spread pokes on the same episodes, at the budget and at twice it
+        from fistd.agents.evaluation import evaluate
+
+        for t in (a.touches, 2 * a.touches):
+            baselines[f"spread{t}"] = evaluate("spread", REWARD, t, a.rollout, 1_000_000)
+            report[f"spread{t}_top1"] = baselines[f"spread{t}"]["mean"]["top1"]
     for which in a.features:
         t = time.perf_counter()
         x, stats = features(d, which)
@@ -386,12 +503,11 @@ def main() -> int:
         row["seconds"] = round(time.perf_counter() - t, 1)
         if a.rollout:
             t = time.perf_counter()
-            ev = rollout(FittedStudent(net, which, stats, a.touches, a.sides), a.touches, a.rollout)
-            row |= {"rollout_episodes": a.rollout, "rollout_top1": ev["mean"]["top1"]}
-            row |= {
-                "rollout_top1_ci95": ev["ci95"]["top1"],
-                "rollout_seconds": round(time.perf_counter() - t, 1),
-            }
+            student = FittedStudent(net, which, stats, a.touches, a.sides)
+            if a.rollout_lines:
+                student = FreeLineStudent(net, which, stats, a.touches, a.sides, a.rollout_lines, a.seed)
+            row |= rollout(student, a.touches, a.rollout, baselines)
+            row["rollout_seconds"] = round(time.perf_counter() - t, 1)
         report["fits"][which] = row
         print(json.dumps({"features": which} | row), flush=True)
     a.out.with_suffix(".json").write_text(json.dumps(report, indent=2))

@@ -69,7 +69,7 @@ def test_the_script_keeps_the_planners_states_and_their_model_frame_contacts_lie
     assert out.returncode == 0, out.stderr[-3000:]
     report = json.loads(stem.with_suffix(".json").read_text())
     assert report["episodes"] == 3 and report["states"] == 3 * 2  # 10 touches, 8 spread first
-    assert set(report["fits"]) == {"observation", "hypotheses", "model-frame", "all"}
+    assert set(report["fits"]) == {"observation", "hypotheses", "model-frame", "all", "answer"}
     for fit in report["fits"].values():  # each fitted student acted on a held-out episode
         assert fit["rollout_episodes"] == 1 and fit["rollout_top1"] in (0.0, 1.0)
     d = dict(np.load(stem.with_suffix(".npz")))
@@ -81,5 +81,20 @@ def test_the_script_keeps_the_planners_states_and_their_model_frame_contacts_lie
         local = (d["points"][i, 0][hit] * d["workspace_radius"][i]) @ a.T + t
         _, dist, _ = trimesh.proximity.closest_point(trimesh.Trimesh(mesh.vertices, mesh.faces), local)
         assert hit.any() and dist.max() < 1e-6
+    # the free-line student's features of candidate directions are the lattice's: scored as
+    # candidates after the poked sides, the unused sides get the rows the fit saw
+    from fistd.policies import fibonacci_directions
+
+    probe = _probe()
+    lattice, stats = probe.features(d, "all")
+    dirs = fibonacci_directions(d["used"].shape[1])
+    for i in range(len(d["scores"])):
+        free = d["used"][i] < 0.5
+        one = {k: v[i : i + 1] for k, v in d.items()}
+        for k in ("hit", "travel", "points", "normals"):
+            one[k] = one[k][:, :, free]
+        one["used"] = np.zeros((1, int(free.sum())))
+        cand, _ = probe.features(one, "all", stats, dirs=dirs[free], poked=dirs[~free])
+        np.testing.assert_allclose(cand[0], lattice[i, free], atol=1e-5)
     bad = subprocess.run([*cmd, "--tau", "0"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--tau > 0" in bad.stderr
