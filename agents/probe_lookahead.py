@@ -1,8 +1,11 @@
 """How much of the lookahead planner's choice a network can predict, and from what.
 
     python agents/probe_lookahead.py --out agents/runs/probe-lookahead
-    python agents/probe_lookahead.py --data agents/runs/probe-lookahead.npz --features model-frame \
-        --rollout 480
+    python agents/probe_lookahead.py --data agents/runs/probe-lookahead.npz \
+        --features model-frame observation answer --rollout 480 --out agents/runs/probe-lookahead-lattice
+    python agents/probe_lookahead.py --data agents/runs/probe-lookahead.npz \
+        --features model-frame observation --rollout 480 --rollout-lines 192 \
+        --out agents/runs/probe-lookahead-free
 
 ``agents/imitate_lookahead.py`` found that the side scorer, reading the observation, does not
 predict ``SideLookahead``'s choices (docs/agents.md). This script asks whether it would if it
@@ -41,9 +44,12 @@ pick has none). The feature sets, per side:
 
 With ``--rollout N`` each fitted student also acts (:class:`FittedStudent`: the teacher's spread
 pokes, then its own argmax over the unused sides, the features computed online) on ``N`` of the
-evaluation harness's held-out episodes, so the offline figures can be checked against top-1. The
-states, hypotheses and predictions are saved to ``<out>.npz`` (``--data`` refits them), the
-figures to ``<out>.json``.
+evaluation harness's held-out episodes, paired against spread pokes at the budget and at twice
+it, beside two untrained controls on the lattice (:class:`LatticeControl`), so the offline
+figures can be checked against top-1; with ``--rollout-lines M`` the students choose among ``M``
+fresh lines per poke instead of the lattice's sides (:class:`FreeLineStudent`). The states,
+hypotheses and predictions are saved to ``<out>.npz`` (``--data`` refits them), the figures to
+``<out>.json``.
 """
 
 from __future__ import annotations
@@ -412,6 +418,30 @@ class FreeLineStudent(FittedStudent):
         return actions[j]
 
 
+class LatticeControl:
+    """An untrained control on the lattice: the teacher's 8 spread pokes, then the farthest
+    unused side again (``"farthest"``: spread over the lattice for the whole budget) or a uniformly
+    random unused one (``"random"``)."""
+
+    def __init__(self, mode: str, touches: int, n_sides: int, seed: int = 0) -> None:
+        from fistd.lookahead import SideLookahead
+
+        self.mode, self.rng = mode, np.random.default_rng(seed)
+        self.teacher = SideLookahead(touches, n_sides=n_sides)
+        self.bind, self.wrap, self.reset = self.teacher.bind, self.teacher.wrap, self.teacher.reset
+
+    def __call__(self, obs: dict) -> int:
+        t = self.teacher
+        if len(t.log) < t.spread_first or self.mode == "farthest":
+            score = t.spread_scores()
+        else:
+            score = np.where(t.used, -np.inf, self.rng.random(t.n_sides))
+        side = int(np.argmax(score))
+        t.used[side] = True  # no belief is needed, so the poke's outcome is not recorded
+        t.log.append("spread")
+        return side
+
+
 REWARD = {"recognition": 1.0, "correct": 1.0}
 
 
@@ -491,11 +521,19 @@ def main() -> int:
     print(json.dumps({k: v for k, v in report.items() if k != "fits"}), flush=True)
     baselines = {}
     if a.rollout:  # spread pokes on the same episodes, at the budget and at twice it
-        from fistd.agents.evaluation import evaluate
+        from fistd.agents.evaluation import LoadedPolicy, evaluate, paired_difference
 
         for t in (a.touches, 2 * a.touches):
             baselines[f"spread{t}"] = evaluate("spread", REWARD, t, a.rollout, 1_000_000)
             report[f"spread{t}_top1"] = baselines[f"spread{t}"]["mean"]["top1"]
+        for mode in ("farthest", "random"):  # the lattice without learning
+            control = LatticeControl(mode, a.touches, a.sides, a.seed)
+            pol = LoadedPolicy(f"lattice-{mode}", control, control.reset, {}, control.wrap, control.bind)
+            ev = evaluate(pol, REWARD, a.touches, a.rollout, 1_000_000)
+            diff = paired_difference(ev, baselines[f"spread{a.touches}"])
+            report[f"lattice_{mode}_top1"] = ev["mean"]["top1"]
+            report[f"lattice_{mode}_top1_minus_spread{a.touches}"] = diff["difference"]["top1"]
+            report[f"lattice_{mode}_top1_minus_spread{a.touches}_ci95"] = diff["ci95"]["top1"]
     for which in a.features:
         t = time.perf_counter()
         x, stats = features(d, which)

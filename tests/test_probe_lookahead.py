@@ -70,6 +70,7 @@ def test_the_script_keeps_the_planners_states_and_their_model_frame_contacts_lie
     report = json.loads(stem.with_suffix(".json").read_text())
     assert report["episodes"] == 3 and report["states"] == 3 * 2  # 10 touches, 8 spread first
     assert set(report["fits"]) == {"observation", "hypotheses", "model-frame", "all", "answer"}
+    assert report["lattice_farthest_top1"] in (0.0, 1.0) and report["lattice_random_top1"] in (0.0, 1.0)
     for fit in report["fits"].values():  # each fitted student acted on a held-out episode
         assert fit["rollout_episodes"] == 1 and fit["rollout_top1"] in (0.0, 1.0)
     d = dict(np.load(stem.with_suffix(".npz")))
