@@ -186,14 +186,22 @@ def agreement(policy, obs: dict, scores: np.ndarray, kinds: np.ndarray) -> dict[
             [_side_log_probs(policy, obs, i).argmax(dim=1).numpy() for i in _batches(sel, 1024)]
         )
     s = scores[sel]
-    best = s.max(axis=1)
-    free = np.isfinite(s)
-    mean_free = np.where(free, s, 0.0).sum(axis=1) / free.sum(axis=1)
+    regret, regret_uniform = pick_regret(s, pick)
     return {
         "agreement": float((pick == s.argmax(axis=1)).mean()),
-        "regret": float((best - s[np.arange(len(sel)), pick]).mean()),
-        "regret_uniform": float((best - mean_free).mean()),
+        "regret": regret,
+        "regret_uniform": regret_uniform,
     }
+
+
+def pick_regret(scores: np.ndarray, pick: np.ndarray) -> tuple[float, float]:
+    """What the picked sides ``pick`` ``(S,)`` and a uniformly random unused side are worth below
+    the best, in the teacher's scores ``(S, n)`` (``-inf`` on used sides), averaged over states."""
+    best = scores.max(axis=1)
+    free = np.isfinite(scores)
+    mean_free = np.where(free, scores, 0.0).sum(axis=1) / free.sum(axis=1)
+    regret = float((best - scores[np.arange(len(scores)), pick]).mean())
+    return regret, float((best - mean_free).mean())
 
 
 def merge(a: dict | None, b: dict) -> dict:

@@ -61,7 +61,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from imitate_lookahead import DATA_SEED, entropy, teacher_targets
+from imitate_lookahead import DATA_SEED, entropy, pick_regret, teacher_targets
 
 #: Hypotheses kept per state (the planner's ``top_k``), heaviest first; fewer are zero-padded.
 K = 5
@@ -75,7 +75,7 @@ def _pad(a: np.ndarray, fill: float = 0.0) -> np.ndarray:
 
 
 def _setup(touches: int, n_sides: int):
-    """The teacher's env (side choice, 16 touches' recognition task of ``train_ppo.py``), the
+    """The teacher's env (side choice, ``train_ppo.py``'s recognition task of ``touches``), the
     teacher bound to it, its objects, the lattice's poke lines and the support set."""
     import fistd  # noqa: F401
     import gymnasium as gym
@@ -316,9 +316,7 @@ def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, 
         fit_ce, val_ce = cross_entropy(fit_idx).item(), cross_entropy(val_idx).item()
         pick = log_probs(val_idx).argmax(dim=1).numpy()
     s, f = scores[val_idx], free[val_idx]
-    best = s.max(axis=1)
-    regret = float((best - s[np.arange(len(s)), pick]).mean())
-    regret_uniform = float((best - np.where(f, s, 0.0).sum(axis=1) / f.sum(axis=1)).mean())
+    regret, regret_uniform = pick_regret(s, pick)
     row = {
         "width": int(x.shape[-1]),
         "fit_cross_entropy": fit_ce,
@@ -437,8 +435,7 @@ class LatticeControl:
         else:
             score = np.where(t.used, -np.inf, self.rng.random(t.n_sides))
         side = int(np.argmax(score))
-        t.used[side] = True  # no belief is needed, so the poke's outcome is not recorded
-        t.log.append("spread")
+        t.took(side, "spread")
         return side
 
 
