@@ -61,6 +61,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from fistd.lookahead import Lookahead
 from imitate_lookahead import DATA_SEED, entropy, pick_regret, teacher_targets
 
 #: Hypotheses kept per state (the planner's ``top_k``), heaviest first; fewer are zero-padded.
@@ -96,19 +97,19 @@ def _setup(touches: int, n_sides: int):
     )
 
 
-def state_record(teacher, obs: dict, lines, support, used: np.ndarray | None = None) -> dict:
+def state_record(hyp, obs: dict, lines, support, used: np.ndarray, radius: float) -> dict:
     """One chosen state as the saved data holds it (without the teacher's scores): the sides
-    used, the observation, the top hypotheses of ``teacher.belief``, heaviest first, and the
-    contact each predicts on every side."""
+    used, the observation, the top hypotheses ``hyp`` (a belief's), heaviest first, and the
+    contact each predicts on every side's line (``lines``, :func:`fistd.disambiguate.poke_lines`),
+    in a workspace of ``radius`` (m)."""
     starts, dirs, lengths = lines
     rec, predictor = support
-    hyp = teacher.belief[0]
     order = np.argsort(-np.asarray(hyp.weights))
     cls = [hyp.indices[i] for i in order]
     tf = np.asarray(hyp.transforms)[order]
     travel, points, normals = predictor.contacts(cls, tf, starts, dirs, lengths)
     return {
-        "used": (teacher.used if used is None else used).astype(np.float64),
+        "used": np.asarray(used, np.float64),
         "obs_points": obs["points"],
         "obs_normals": obs["normals"],
         "obs_mask": obs["mask"],
@@ -118,20 +119,23 @@ def state_record(teacher, obs: dict, lines, support, used: np.ndarray | None = N
         "transforms": _pad(tf),
         "hit": _pad((~np.isnan(points[..., 0])).astype(np.float64)),
         "travel": _pad(np.minimum(travel, lengths[None]) / lengths[None]),
-        "points": _pad(np.nan_to_num(points) / teacher.workspace_radius),
+        "points": _pad(np.nan_to_num(points) / radius),
         "normals": _pad(np.nan_to_num(normals)),
-        "workspace_radius": teacher.workspace_radius,
+        "workspace_radius": radius,
     }
 
 
 def _rollouts(job: dict) -> dict:
     """One worker's teacher episodes: every chosen state's scores, observation, hypotheses and
-    predicted contacts."""
+    predicted contacts (and, with the line teacher, its candidates and pokes so far)."""
     import torch
 
     torch.set_num_threads(1)
     env, teacher, objects, lines, support = _setup(job["touches"], job["n_sides"])
     rec = support[0]
+    if job["teacher"] == "lines":  # lookahead itself, in the env's own poke actions
+        env = env.unwrapped
+        teacher = LineTeacher(job["touches"], seed=job["seeds"][0]).bind(env)
     rows: dict[str, list] = {}
     for seed in job["seeds"]:
         truth = objects[seed % len(objects)]
@@ -139,24 +143,32 @@ def _rollouts(job: dict) -> dict:
         teacher.reset()
         done = False
         while not done:
-            scores, kind = teacher.side_scores(obs)
-            if kind == "chosen":
-                row = state_record(teacher, obs, lines, support)
-                row |= {"scores": scores, "episode": seed, "truth": rec.classes.index(truth)}
+            if job["teacher"] == "lines":
+                action, row = teacher(obs), teacher.chosen
+            else:
+                scores, kind = teacher.side_scores(obs)
+                row = None
+                if kind == "chosen":
+                    t = teacher
+                    row = state_record(t.belief[0], obs, lines, support, t.used, t.workspace_radius)
+                    row["scores"] = scores
+                action = int(np.argmax(scores))
+                teacher.took(action, kind)
+            if row is not None:
+                row |= {"episode": seed, "truth": rec.classes.index(truth)}
                 for k, v in row.items():
-                    rows.setdefault(k, []).append(np.asarray(v))
-            side = int(np.argmax(scores))
-            teacher.took(side, kind)
-            obs, _, term, trunc, _ = env.step(side)
+                    v = np.asarray(v)
+                    rows.setdefault(k, []).append(v.astype(np.float32) if v.ndim >= 2 else v)
+            obs, _, term, trunc, _ = env.step(action)
             done = term or trunc
     env.close()
     return {k: np.stack(v) for k, v in rows.items()}
 
 
-def collect(episodes: int, first_seed: int, workers: int, touches: int, n_sides: int) -> dict:
+def collect(episodes: int, first_seed: int, workers: int, touches: int, n_sides: int, teacher: str) -> dict:
     seeds = np.arange(first_seed, first_seed + episodes)
     jobs = [
-        {"seeds": [int(s) for s in c], "touches": touches, "n_sides": n_sides}
+        {"seeds": [int(s) for s in c], "touches": touches, "n_sides": n_sides, "teacher": teacher}
         for c in np.array_split(seeds, workers)
         if len(c)
     ]
@@ -165,30 +177,48 @@ def collect(episodes: int, first_seed: int, workers: int, touches: int, n_sides:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def _observation_features(d: dict, dirs: np.ndarray | None, poked: np.ndarray | None) -> np.ndarray:
+def _side_dirs(d: dict) -> np.ndarray:
+    """``(S, n, 3)``: each state's candidate side directions: its own (``d["dirs"]``, the line
+    teacher's candidates) or the lattice's."""
+    from fistd.policies import fibonacci_directions
+
+    s, n = d["used"].shape
+    if "dirs" in d:
+        return np.asarray(d["dirs"], np.float64)
+    return np.broadcast_to(fibonacci_directions(n), (s, n, 3))
+
+
+def _observation_features(d: dict) -> np.ndarray:
     """``(S, n, 9)``: the side scorer's per-side features of the saved observations, on the
-    lattice (``dirs`` None: its sides, ``d["used"]`` the sides poked) or, for one state, on the
-    candidate directions ``dirs`` (M, 3) after pokes from the directions ``poked`` (P, 3)."""
+    lattice (``d["used"]`` the sides poked) or, where the states carry their own candidates
+    (``d["dirs"]``, unused), on those, after pokes from the directions ``d["poked"]`` (``(S, P,
+    3)``, NaN-padded), which count as used sides after the candidates."""
     import torch
     from fistd.agents.side_scorer import side_features
     from fistd.policies import fibonacci_directions
 
+    def run(d, used, dirs):
+        t = {k: torch.as_tensor(d[k], dtype=torch.float32) for k in ("obs_points", "obs_normals", "obs_mask")}
+        with torch.no_grad():
+            return side_features(
+                t["obs_points"],
+                t["obs_normals"],
+                t["obs_mask"],
+                torch.as_tensor(used, dtype=torch.float32),
+                torch.as_tensor(dirs, dtype=torch.float32),
+            ).numpy()
+
     used = d["used"]
-    if dirs is None:
-        dirs = fibonacci_directions(used.shape[1])
-    elif poked is not None and len(poked):  # the poked directions as used sides after the candidates
-        dirs = np.concatenate([dirs, poked])
-        used = np.concatenate([np.zeros((1, len(dirs) - len(poked))), np.ones((1, len(poked)))], axis=1)
-    t = {k: torch.as_tensor(d[k], dtype=torch.float32) for k in ("obs_points", "obs_normals", "obs_mask")}
-    with torch.no_grad():
-        x = side_features(
-            t["obs_points"],
-            t["obs_normals"],
-            t["obs_mask"],
-            torch.as_tensor(used, dtype=torch.float32),
-            torch.as_tensor(dirs, dtype=torch.float32),
-        ).numpy()
-    return x[:, : d["used"].shape[1]]
+    if "dirs" not in d:
+        return run(d, used, fibonacci_directions(used.shape[1]))
+    out = []
+    for i in range(len(used)):  # each state its own candidates and pokes
+        poked = d["poked"][i][~np.isnan(d["poked"][i][:, 0])]
+        dirs = np.concatenate([d["dirs"][i], poked])
+        flags = np.concatenate([used[i], np.ones(len(poked))])[None]
+        one = {k: d[k][i : i + 1] for k in ("obs_points", "obs_normals", "obs_mask")}
+        out.append(run(one, flags, dirs)[0, : used.shape[1]])
+    return np.stack(out)
 
 
 def _novelty(d: dict, j: int) -> np.ndarray:
@@ -215,26 +245,19 @@ def _classifier_answer(d: dict) -> np.ndarray:
         state.add(d["obs_points"][i][m].astype(np.float64) * r, d["obs_normals"][i][m].astype(np.float64))
         now = float(state.probabilities()[cls])
         if hit.any():
-            pts, nrm = d["points"][i, 0][hit] * r, d["normals"][i, 0][hit]
+            pts = (d["points"][i, 0][hit] * r).astype(np.float64)  # saved as float32
+            nrm = d["normals"][i, 0][hit].astype(np.float64)
             out[i, hit] = state.probabilities_if_added(pts, nrm)[:, cls] - now
     return out
 
 
-def features(
-    d: dict,
-    which: str,
-    stats: tuple | None = None,
-    dirs: np.ndarray | None = None,
-    poked: np.ndarray | None = None,
-) -> tuple[np.ndarray, tuple]:
+def features(d: dict, which: str, stats: tuple | None = None) -> tuple[np.ndarray, tuple]:
     """``(S, n, F)`` per-side features of feature set ``which`` (module doc), standardised by
     ``stats`` (``(mean, std)`` per feature; by default the batch's own), and the stats used. The
-    sides are the lattice's, or ``dirs`` (see :func:`_observation_features`)."""
-    from fistd.policies import fibonacci_directions
-
+    sides are the lattice's, or each state's own candidates (see :func:`_observation_features`)."""
     s, n = d["used"].shape
-    parts = [_observation_features(d, dirs, poked)]
-    dirs = fibonacci_directions(n) if dirs is None else dirs
+    parts = [_observation_features(d)]
+    dirs = _side_dirs(d)
     per_state = lambda v: np.repeat(np.asarray(v, np.float64)[:, None, None], n, axis=1)  # noqa: E731
     if which in ("hypotheses", "all"):
         same = d["classes"] == d["classes"][:, :1]
@@ -246,7 +269,7 @@ def features(
                 d["hit"][:, j, :, None],
                 d["travel"][:, j, :, None],
                 _novelty(d, j)[..., None],
-                np.einsum("skc,kc->sk", d["normals"][:, j], dirs)[..., None],
+                np.einsum("skc,skc->sk", d["normals"][:, j], dirs)[..., None],
                 d["points"][:, j],
                 d["normals"][:, j],
             ]
@@ -265,7 +288,7 @@ def features(
             np.repeat(onehot[:, None], n, axis=1),
             np.where(hit > 0, local * 10.0, 0.0),  # decimetres
             np.einsum("sab,skb->ska", rot, d["normals"][:, 0]),
-            np.einsum("sab,kb->ska", rot, dirs),
+            np.einsum("sab,skb->ska", rot, dirs),
             hit,
             _novelty(d, 0)[..., None],
             per_state(d["weights"][:, 0]),
@@ -364,7 +387,8 @@ class FittedStudent:
         if self.teacher.observe(obs) is None:
             score, kind = self.teacher.spread_scores(), "spread"
         else:
-            row = state_record(self.teacher, obs, self.lines, self.support)
+            t = self.teacher
+            row = state_record(t.belief[0], obs, self.lines, self.support, t.used, t.workspace_radius)
             x, _ = features({k: np.asarray(v)[None] for k, v in row.items()}, self.which, self.stats)
             with torch.no_grad():
                 score = self.net(torch.as_tensor(x)).squeeze(-1)[0].numpy().astype(np.float64)
@@ -405,15 +429,71 @@ class FreeLineStudent(FittedStudent):
         dirs = fibonacci_directions(self.n_lines) @ _quat_matrix(q / np.linalg.norm(q)).T
         actions = np.stack([poke_action(u) for u in dirs])
         lines = self._poke_lines(actions, t.workspace_radius)
-        row = state_record(t, obs, lines, self.support, used=np.zeros(self.n_lines))
-        batch = {k: np.asarray(v)[None] for k, v in row.items()}
-        x, _ = features(batch, self.which, self.stats, dirs=dirs, poked=np.array(self.poked))
+        row = state_record(t.belief[0], obs, lines, self.support, np.zeros(self.n_lines), t.workspace_radius)
+        row |= {"dirs": dirs, "poked": np.array(self.poked).reshape(-1, 3)}
+        x, _ = features({k: np.asarray(v)[None] for k, v in row.items()}, self.which, self.stats)
         with torch.no_grad():
             j = int(self.net(torch.as_tensor(x)).squeeze(-1)[0].argmax())
         t.log.append("chosen")
         t._act(actions[j])  # the record of poke outcomes reads this line at the next observe
         self.poked.append(dirs[j])
         return actions[j]
+
+
+class LineTeacher(Lookahead):
+    """``lookahead`` itself (:class:`fistd.lookahead.Lookahead`: its spread pokes, then the best
+    of 192 fresh lines per poke), keeping at each chosen state (:attr:`chosen`, else None) the
+    record the saved data holds, with its candidates' side directions (``dirs``), the directions
+    poked so far (``poked``, NaN-padded to the budget) and its candidates' ``scores``."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.poked: list[np.ndarray] = []
+        self.chosen: dict | None = None
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        self.obs, self.chosen = obs, None
+        return super().__call__(obs)
+
+    def _act(self, a: np.ndarray) -> np.ndarray:
+        from fistd.disambiguate import poke_lines
+
+        self.poked.append(-poke_lines(a, self.workspace_radius)[1][0])  # the side it comes from
+        return super()._act(a)
+
+    def state(self, hyp, actions: np.ndarray) -> dict:
+        """The saved record of the state now, ``actions`` its candidates."""
+        from fistd.disambiguate import _support, poke_lines
+
+        lines = poke_lines(actions, self.workspace_radius)
+        support = _support(self.weights, self.probe_radius)
+        row = state_record(hyp, self.obs, lines, support, np.zeros(len(actions)), self.workspace_radius)
+        poked = np.full((self.touches, 3), np.nan)
+        poked[: len(self.poked)] = self.poked
+        return row | {"dirs": -lines[1], "poked": poked}
+
+    def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        score = super()._scores(hyp, actions, pts, normals)
+        self.chosen = self.state(hyp, actions) | {"scores": score}
+        return score
+
+
+class LineStudent(LineTeacher):
+    """A network fitted to :class:`LineTeacher`'s choices acting as it does — the same spread
+    pokes, the same 192 fresh candidates per poke — but scoring the candidates by its logits on
+    the feature set's features instead of by the classifier."""
+
+    def __init__(self, net, which: str, stats: tuple, touches: int, seed: int | None = 0) -> None:
+        super().__init__(touches, seed)
+        self.net, self.which, self.stats = net.eval(), which, stats
+
+    def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        import torch
+
+        row = self.state(hyp, actions)
+        x, _ = features({k: np.asarray(v)[None] for k, v in row.items()}, self.which, self.stats)
+        with torch.no_grad():
+            return self.net(torch.as_tensor(x)).squeeze(-1)[0].numpy().astype(np.float64)
 
 
 class LatticeControl:
@@ -442,15 +522,14 @@ class LatticeControl:
 REWARD = {"recognition": 1.0, "correct": 1.0}
 
 
-def rollout(student: FittedStudent, touches: int, episodes: int, baselines: dict) -> dict:
+def rollout(student: FittedStudent | LineStudent, touches: int, episodes: int, baselines: dict) -> dict:
     """The student's top-1 on the harness's held-out episodes (seeds 1,000,000 on, the support
     set), under the recognition task's reward, and paired against each of ``baselines`` (harness
     results on the same episodes, by name)."""
     from fistd.agents.evaluation import LoadedPolicy, evaluate, paired_difference
 
-    pol = LoadedPolicy(
-        f"probe:{student.which}", student, student.reset, {}, wrap=student.wrap, bind=student.bind
-    )
+    wrap = getattr(student, "wrap", None)  # a line student acts in the env's own pokes
+    pol = LoadedPolicy(f"probe:{student.which}", student, student.reset, {}, wrap=wrap, bind=student.bind)
     ev = evaluate(pol, REWARD, touches, episodes, 1_000_000)
     row = {"rollout_episodes": episodes, "rollout_top1": ev["mean"]["top1"]}
     row["rollout_top1_ci95"] = ev["ci95"]["top1"]
@@ -490,6 +569,12 @@ def main() -> int:
         default=0,
         help="with --rollout: choose among this many fresh lines per poke (lookahead's 192), not the lattice",
     )
+    p.add_argument(
+        "--teacher",
+        choices=("sides", "lines"),
+        default="sides",
+        help="sides: lookahead-sides on the lattice (default); lines: lookahead among 192 fresh lines",
+    )
     p.add_argument("--out", type=Path, default=Path("agents/runs/probe-lookahead"))
     a = p.parse_args()
     if min(a.episodes, a.touches, a.sides, a.epochs, a.hidden, a.workers) < 1 or not a.tau > 0:
@@ -505,8 +590,11 @@ def main() -> int:
         parts = [dict(np.load(path)) for path in a.data]
         d = {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
     else:
-        d = collect(a.episodes, a.first_seed, a.workers, a.touches, a.sides)
+        d = collect(a.episodes, a.first_seed, a.workers, a.touches, a.sides, a.teacher)
         np.savez_compressed(a.out.with_suffix(".npz"), **d)
+    lines_data = "dirs" in d  # the line teacher's states: its students act as it does
+    if lines_data and a.rollout_lines:
+        p.error("--rollout-lines is for the lattice teacher's data; line students choose among their lines")
     heaviest_true = float((d["classes"][:, 0] == d["truth"]).mean())
     report = {
         "states": len(d["scores"]),
@@ -523,7 +611,7 @@ def main() -> int:
         for t in (a.touches, 2 * a.touches):
             baselines[f"spread{t}"] = evaluate("spread", REWARD, t, a.rollout, 1_000_000)
             report[f"spread{t}_top1"] = baselines[f"spread{t}"]["mean"]["top1"]
-        for mode in ("farthest", "random"):  # the lattice without learning
+        for mode in () if lines_data else ("farthest", "random"):  # the lattice without learning
             control = LatticeControl(mode, a.touches, a.sides, a.seed)
             pol = LoadedPolicy(f"lattice-{mode}", control, control.reset, {}, control.wrap, control.bind)
             ev = evaluate(pol, REWARD, a.touches, a.rollout, 1_000_000)
@@ -539,7 +627,9 @@ def main() -> int:
         if a.rollout:
             t = time.perf_counter()
             student = FittedStudent(net, which, stats, a.touches, a.sides)
-            if a.rollout_lines:
+            if lines_data:
+                student = LineStudent(net, which, stats, a.touches, a.seed)
+            elif a.rollout_lines:
                 student = FreeLineStudent(net, which, stats, a.touches, a.sides, a.rollout_lines, a.seed)
             row |= rollout(student, a.touches, a.rollout, baselines)
             row["rollout_seconds"] = round(time.perf_counter() - t, 1)

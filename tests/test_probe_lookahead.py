@@ -95,7 +95,68 @@ def test_the_script_keeps_the_planners_states_and_their_model_frame_contacts_lie
         for k in ("hit", "travel", "points", "normals"):
             one[k] = one[k][:, :, free]
         one["used"] = np.zeros((1, int(free.sum())))
-        cand, _ = probe.features(one, "all", stats, dirs=dirs[free], poked=dirs[~free])
+        one["dirs"], one["poked"] = dirs[free][None], dirs[~free][None]
+        cand, _ = probe.features(one, "all", stats)
         np.testing.assert_allclose(cand[0], lattice[i, free], atol=1e-5)
     bad = subprocess.run([*cmd, "--tau", "0"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--tau > 0" in bad.stderr
+
+
+def test_the_line_teacher_is_lookahead_and_its_records_are_its_candidates_and_its_pokes():
+    """``LineTeacher`` acts exactly as ``lookahead`` with the same seed (it only keeps records);
+    each record's candidates are 192 evenly spread unit sides (a rotated Fibonacci lattice, so the
+    same pairwise cosines), its pokes so far the ones it made, and the side it poked next is its
+    best-scored candidate. A ``LineStudent`` whose network returns the teacher's own scores acts
+    as the teacher."""
+    import gymnasium as gym
+    import torch
+    from fistd.lookahead import Lookahead
+    from fistd.policies import fibonacci_directions
+    from fistd.recognition.recognizer import SUPPORT_SET
+
+    probe = _probe()
+    touches = 10
+    env = gym.make(
+        "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=touches
+    )
+    teacher, plain = probe.LineTeacher(touches, seed=3).bind(env), Lookahead(touches, seed=3).bind(env)
+    records, actions = [], []
+    obs, _ = env.reset(seed=5)
+    teacher.reset()
+    plain.reset()
+    for _ in range(touches):
+        a = teacher(obs)
+        np.testing.assert_array_equal(a, plain(obs))
+        if teacher.chosen is not None:
+            records.append(teacher.chosen)
+        actions.append(a)
+        obs, *_ = env.step(a)
+    assert len(records) == touches - 8 and teacher.log == plain.log
+    lattice = fibonacci_directions(192)
+    gram = np.sort((lattice @ lattice.T).ravel())
+    for i, r in enumerate(records):
+        np.testing.assert_allclose(np.linalg.norm(r["dirs"], axis=1), 1.0, atol=1e-6)
+        np.testing.assert_allclose(np.sort((r["dirs"] @ r["dirs"].T).ravel()), gram, atol=1e-5)
+        done = ~np.isnan(r["poked"][:, 0])
+        assert done.sum() == 8 + i and r["scores"].shape == (192,) and r["hit"].shape == (5, 192)
+        if i + 1 < len(records):  # the next record's last poke is this one's best candidate
+            best = r["dirs"][np.argmax(r["scores"])]
+            np.testing.assert_allclose(records[i + 1]["poked"][8 + i], best, atol=1e-6)
+
+    class TeachersScores(torch.nn.Module):  # a "network" that reads the planner's scores back
+        def __init__(self):
+            super().__init__()
+            self.i = 0
+
+        def forward(self, x):
+            out = torch.as_tensor(records[self.i]["scores"], dtype=torch.float32)[None, :, None]
+            self.i += 1
+            return out
+
+    student = probe.LineStudent(TeachersScores(), "observation", None, touches, seed=3).bind(env)
+    obs, _ = env.reset(seed=5)
+    student.reset()
+    for a in actions:
+        np.testing.assert_allclose(student(obs), a, atol=1e-6)
+        obs, *_ = env.step(a)
+    env.close()
