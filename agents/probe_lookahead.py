@@ -136,6 +136,11 @@ def _rollouts(job: dict) -> dict:
     if job["teacher"] == "lines":  # lookahead itself, in the env's own poke actions
         env = env.unwrapped
         teacher = LineTeacher(job["touches"], seed=job["seeds"][0]).bind(env)
+    elif job["teacher"] == "student":  # DAgger: a fitted student acts, lookahead labels its states
+        env, (which, stats, state_dict) = env.unwrapped, job["student"]
+        net = mlp(state_dict["0.weight"].shape[1], state_dict["0.weight"].shape[0])
+        net.load_state_dict(state_dict)
+        teacher = LineStudent(net, which, stats, job["touches"], seed=job["seeds"][0], label=True).bind(env)
     rows: dict[str, list] = {}
     for seed in job["seeds"]:
         truth = objects[seed % len(objects)]
@@ -143,7 +148,7 @@ def _rollouts(job: dict) -> dict:
         teacher.reset()
         done = False
         while not done:
-            if job["teacher"] == "lines":
+            if job["teacher"] in ("lines", "student"):
                 action, row = teacher(obs), teacher.chosen
             else:
                 scores, kind = teacher.side_scores(obs)
@@ -165,10 +170,22 @@ def _rollouts(job: dict) -> dict:
     return {k: np.stack(v) for k, v in rows.items()}
 
 
-def collect(episodes: int, first_seed: int, workers: int, touches: int, n_sides: int, teacher: str) -> dict:
+def collect(
+    episodes: int, first_seed: int, workers: int, touches: int, n_sides: int, teacher: str, student=None
+) -> dict:
+    """The chosen states of ``episodes`` episodes from seed ``first_seed`` on, in ``workers``
+    spawned workers: of the lattice teacher (``teacher`` "sides"), of ``lookahead`` ("lines"), or
+    of a fitted line student labelled by ``lookahead`` ("student"; ``student`` is ``(feature set,
+    stats, the MLP's state dict)``)."""
     seeds = np.arange(first_seed, first_seed + episodes)
     jobs = [
-        {"seeds": [int(s) for s in c], "touches": touches, "n_sides": n_sides, "teacher": teacher}
+        {
+            "seeds": [int(s) for s in c],
+            "touches": touches,
+            "n_sides": n_sides,
+            "teacher": teacher,
+            "student": student,
+        }
         for c in np.array_split(seeds, workers)
         if len(c)
     ]
@@ -303,11 +320,19 @@ def features(d: dict, which: str, stats: tuple | None = None) -> tuple[np.ndarra
     return ((x - stats[0]) / stats[1]).astype(np.float32), stats
 
 
+def mlp(width: int, hidden: int):
+    """The student: one logit per side from that side's ``width`` features, two hidden layers."""
+    from torch import nn
+
+    return nn.Sequential(
+        nn.Linear(width, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1)
+    )
+
+
 def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, seed: int):
     """Fits the shared per-side MLP to the teacher's targets on nine tenths of the episodes and
     scores it on the held-out tenth (module doc); returns ``(figures, the fitted MLP)``."""
     import torch
-    from torch import nn
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -316,9 +341,7 @@ def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, 
     targets = teacher_targets(scores, np.full(len(scores), "chosen"), tau)
     held = d["episode"] % 10 == 9
     xt, tt, mt = torch.as_tensor(x), torch.as_tensor(targets, dtype=torch.float32), torch.as_tensor(free)
-    net = nn.Sequential(
-        nn.Linear(x.shape[-1], hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1)
-    )
+    net = mlp(x.shape[-1], hidden)
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
 
     def log_probs(idx):
@@ -483,15 +506,21 @@ class LineStudent(LineTeacher):
     pokes, the same 192 fresh candidates per poke — but scoring the candidates by its logits on
     the feature set's features instead of by the classifier."""
 
-    def __init__(self, net, which: str, stats: tuple, touches: int, seed: int | None = 0) -> None:
+    def __init__(
+        self, net, which: str, stats: tuple, touches: int, seed: int | None = 0, label: bool = False
+    ) -> None:
+        """``label``: also score each chosen state's candidates as ``lookahead`` does and keep
+        them in :attr:`chosen` (DAgger's labels; the student still acts by its own scores)."""
         super().__init__(touches, seed)
-        self.net, self.which, self.stats = net.eval(), which, stats
+        self.net, self.which, self.stats, self.label = net.eval(), which, stats, label
 
     def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
         import torch
 
         row = self.state(hyp, actions)
         x, _ = features({k: np.asarray(v)[None] for k, v in row.items()}, self.which, self.stats)
+        if self.label:
+            self.chosen = row | {"scores": Lookahead._scores(self, hyp, actions, pts, normals)}
         with torch.no_grad():
             return self.net(torch.as_tensor(x)).squeeze(-1)[0].numpy().astype(np.float64)
 
@@ -575,6 +604,14 @@ def main() -> int:
         default="sides",
         help="sides: lookahead-sides on the lattice (default); lines: lookahead among 192 fresh lines",
     )
+    p.add_argument(
+        "--dagger",
+        type=int,
+        default=0,
+        help="with a line teacher and one feature set: DAgger rounds after the fit, each rolling the "
+        "student out and refitting on every state so far, labelled by lookahead (0)",
+    )
+    p.add_argument("--dagger-episodes", type=int, default=800, help="student episodes per DAgger round (800)")
     p.add_argument("--out", type=Path, default=Path("agents/runs/probe-lookahead"))
     a = p.parse_args()
     if min(a.episodes, a.touches, a.sides, a.epochs, a.hidden, a.workers) < 1 or not a.tau > 0:
@@ -593,6 +630,8 @@ def main() -> int:
         d = collect(a.episodes, a.first_seed, a.workers, a.touches, a.sides, a.teacher)
         np.savez_compressed(a.out.with_suffix(".npz"), **d)
     lines_data = "dirs" in d  # the line teacher's states: its students act as it does
+    if a.dagger and not (lines_data and len(a.features) == 1 and a.dagger_episodes >= 1):
+        p.error("--dagger needs a line teacher's data, one feature set and --dagger-episodes >= 1")
     if lines_data and a.rollout_lines:
         p.error("--rollout-lines is for the lattice teacher's data; line students choose among their lines")
     heaviest_true = float((d["classes"][:, 0] == d["truth"]).mean())
@@ -624,6 +663,23 @@ def main() -> int:
         x, stats = features(d, which)
         row, net = fit_and_score(x, d, a.tau, a.epochs, a.hidden, a.seed)
         row["seconds"] = round(time.perf_counter() - t, 1)
+        next_seed = int(d["episode"].max()) + 1
+        for r in range(a.dagger):  # the student's own states, labelled by lookahead, then a refit
+            t = time.perf_counter()
+            state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            new = collect(
+                a.dagger_episodes, next_seed, a.workers, a.touches, a.sides, "student", (which, stats, state)
+            )
+            next_seed += a.dagger_episodes
+            d = {k: np.concatenate([d[k], new[k].astype(d[k].dtype)]) for k in d}
+            x, stats = features(d, which)
+            fit, net = fit_and_score(x, d, a.tau, a.epochs, a.hidden, a.seed)
+            row.setdefault("dagger", []).append(
+                fit | {"states": len(d["scores"]), "seconds": round(time.perf_counter() - t, 1)}
+            )
+            print(json.dumps({"features": which, "dagger_round": r + 1} | row["dagger"][-1]), flush=True)
+        if a.dagger:
+            np.savez_compressed(a.out.with_name(a.out.name + "-dagger.npz"), **d)
         if a.rollout:
             t = time.perf_counter()
             student = FittedStudent(net, which, stats, a.touches, a.sides)
