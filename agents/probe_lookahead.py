@@ -22,25 +22,8 @@ side's features, masked to the unused sides) is fitted to the teacher's scores a
 against a uniform choice's and the least possible (the targets' entropy), how often its argmax is
 the teacher's (and a random side's rate), and its pick's regret in the teacher's score against a
 random unused side's (``recovered``: the share of that regret the fit removes; the teacher's own
-pick has none). The feature sets, per side:
-
-- ``observation``: the side scorer's own features (``fistd.agents.side_scorer.side_features``:
-  direction, used, nearest used, the contacts near the side's line and facing it);
-- ``hypotheses``: those, plus for the 3 heaviest hypotheses the weight, the classifier's
-  probability, whether its class is the heaviest's, and the predicted contact: hit, travel, its
-  distance to the nearest contact sensed so far, its point and normal (world frame), the normal's
-  alignment with the side; and the weighted variance of the predicted travel (``disambiguate``'s
-  score);
-- ``model-frame``: the side scorer's features, plus the heaviest hypothesis' class (one-hot) and
-  its predicted contact point, normal and the side's direction in that model's frame (where a
-  location means the same part of the object in every episode), hit, distance to the sensed
-  contacts, weight and classifier probability;
-- ``all``: both of the last two;
-- ``answer``, a diagnostic and not a student: the side scorer's features, plus the classifier's
-  probability of the heaviest hypothesis' class once its predicted contact on the side is added
-  (one triplet draw; a predicted miss keeps the cloud), less the probability now. That is the
-  planner's score with one hypothesis and one draw: how much of the choice it explains says how
-  much the classifier's answer is what the other sets lack.
+pick has none). The feature sets, per side, are ``fistd.agents.planner_student``'s (its module
+doc): ``observation``, ``hypotheses``, ``model-frame``, ``all``, and ``answer``, a diagnostic.
 
 With ``--rollout N`` each fitted student also acts (:class:`FittedStudent`: the teacher's spread
 pokes, then its own argmax over the unused sides, the features computed online) on ``N`` of the
@@ -50,6 +33,16 @@ figures can be checked against top-1; with ``--rollout-lines M`` the students ch
 fresh lines per poke instead of the lattice's sides (:class:`FreeLineStudent`). The states,
 hypotheses and predictions are saved to ``<out>.npz`` (``--data`` refits them), the figures to
 ``<out>.json``.
+
+With ``--teacher lines`` the teacher is ``lookahead`` itself (:class:`LineTeacher`: its spread
+pokes, then the best of 192 fresh lines per poke), each state keeps its candidates, and the
+students act as it does (:class:`LineStudent`); ``--dagger R`` then rolls the student out ``R``
+times (``--dagger-episodes`` each), labels its states by ``lookahead`` and refits on all of them
+(DAgger), and ``--save PATH`` writes the last student as a checkpoint that ``agents/evaluate.py
+--policy trained:<name>`` (or ``PATH.pt``) loads:
+
+    python agents/probe_lookahead.py --teacher lines --episodes 1600 --first-seed 11000000 \
+        --features model-frame observation --rollout 480 --out agents/runs/probe-lookahead-lines
 """
 
 from __future__ import annotations
@@ -61,18 +54,16 @@ import time
 from pathlib import Path
 
 import numpy as np
-from fistd.lookahead import Lookahead
+from fistd.agents.planner_student import (
+    FEATURE_SETS,
+    LineStudent,
+    LineTeacher,
+    features,
+    mlp,
+    save_student,
+    state_record,
+)
 from imitate_lookahead import DATA_SEED, entropy, pick_regret, teacher_targets
-
-#: Hypotheses kept per state (the planner's ``top_k``), heaviest first; fewer are zero-padded.
-K = 5
-FEATURE_SETS = ("observation", "hypotheses", "model-frame", "all", "answer")
-
-
-def _pad(a: np.ndarray, fill: float = 0.0) -> np.ndarray:
-    if len(a) >= K:
-        return a[:K]
-    return np.concatenate([a, np.full((K - len(a),) + a.shape[1:], fill)])
 
 
 def _setup(touches: int, n_sides: int):
@@ -95,34 +86,6 @@ def _setup(touches: int, n_sides: int):
         lines,
         _support(teacher.weights, teacher.probe_radius),
     )
-
-
-def state_record(hyp, obs: dict, lines, support, used: np.ndarray, radius: float) -> dict:
-    """One chosen state as the saved data holds it (without the teacher's scores): the sides
-    used, the observation, the top hypotheses ``hyp`` (a belief's), heaviest first, and the
-    contact each predicts on every side's line (``lines``, :func:`fistd.disambiguate.poke_lines`),
-    in a workspace of ``radius`` (m)."""
-    starts, dirs, lengths = lines
-    rec, predictor = support
-    order = np.argsort(-np.asarray(hyp.weights))
-    cls = [hyp.indices[i] for i in order]
-    tf = np.asarray(hyp.transforms)[order]
-    travel, points, normals = predictor.contacts(cls, tf, starts, dirs, lengths)
-    return {
-        "used": np.asarray(used, np.float64),
-        "obs_points": obs["points"],
-        "obs_normals": obs["normals"],
-        "obs_mask": obs["mask"],
-        "weights": _pad(np.asarray(hyp.weights)[order]),
-        "classes": _pad(np.asarray(cls, np.float64), -1.0),
-        "classifier": _pad(np.asarray(hyp.classifier)[order]),
-        "transforms": _pad(tf),
-        "hit": _pad((~np.isnan(points[..., 0])).astype(np.float64)),
-        "travel": _pad(np.minimum(travel, lengths[None]) / lengths[None]),
-        "points": _pad(np.nan_to_num(points) / radius),
-        "normals": _pad(np.nan_to_num(normals)),
-        "workspace_radius": radius,
-    }
 
 
 def _rollouts(job: dict) -> dict:
@@ -192,141 +155,6 @@ def collect(
     with mp.get_context("spawn").Pool(workers) as pool:
         parts = [p for p in pool.map(_rollouts, jobs) if "scores" in p]
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-
-
-def _side_dirs(d: dict) -> np.ndarray:
-    """``(S, n, 3)``: each state's candidate side directions: its own (``d["dirs"]``, the line
-    teacher's candidates) or the lattice's."""
-    from fistd.policies import fibonacci_directions
-
-    s, n = d["used"].shape
-    if "dirs" in d:
-        return np.asarray(d["dirs"], np.float64)
-    return np.broadcast_to(fibonacci_directions(n), (s, n, 3))
-
-
-def _observation_features(d: dict) -> np.ndarray:
-    """``(S, n, 9)``: the side scorer's per-side features of the saved observations, on the
-    lattice (``d["used"]`` the sides poked) or, where the states carry their own candidates
-    (``d["dirs"]``, unused), on those, after pokes from the directions ``d["poked"]`` (``(S, P,
-    3)``, NaN-padded), which count as used sides after the candidates."""
-    import torch
-    from fistd.agents.side_scorer import side_features
-    from fistd.policies import fibonacci_directions
-
-    def run(d, used, dirs):
-        t = {k: torch.as_tensor(d[k], dtype=torch.float32) for k in ("obs_points", "obs_normals", "obs_mask")}
-        with torch.no_grad():
-            return side_features(
-                t["obs_points"],
-                t["obs_normals"],
-                t["obs_mask"],
-                torch.as_tensor(used, dtype=torch.float32),
-                torch.as_tensor(dirs, dtype=torch.float32),
-            ).numpy()
-
-    used = d["used"]
-    if "dirs" not in d:
-        return run(d, used, fibonacci_directions(used.shape[1]))
-    out = []
-    for i in range(len(used)):  # each state its own candidates and pokes
-        poked = d["poked"][i][~np.isnan(d["poked"][i][:, 0])]
-        dirs = np.concatenate([d["dirs"][i], poked])
-        flags = np.concatenate([used[i], np.ones(len(poked))])[None]
-        one = {k: d[k][i : i + 1] for k in ("obs_points", "obs_normals", "obs_mask")}
-        out.append(run(one, flags, dirs)[0, : used.shape[1]])
-    return np.stack(out)
-
-
-def _novelty(d: dict, j: int) -> np.ndarray:
-    """``(S, n)``: distance (workspace units) of hypothesis ``j``'s predicted contact on each side
-    to the nearest contact sensed so far; 2 on a predicted miss or with no contact."""
-    gap = np.linalg.norm(d["points"][:, j, :, None, :] - d["obs_points"][:, None, :, :], axis=-1)
-    gap = np.where(d["obs_mask"][:, None, :] > 0.5, gap, np.inf).min(axis=-1)
-    return np.where((d["hit"][:, j] > 0) & np.isfinite(gap), gap, 2.0)
-
-
-def _classifier_answer(d: dict) -> np.ndarray:
-    """``(S, n)``: the env's classifier's probability of the heaviest hypothesis' class after
-    adding its predicted contact on each side (a miss adds none), less the probability now; one
-    triplet draw (seed 0), incremental as the env and the planner classify."""
-    from fistd import _core
-    from fistd.recognition import DEFAULT_WEIGHTS
-
-    net = _core.TriangleNet(str(DEFAULT_WEIGHTS))
-    out = np.zeros(d["used"].shape)
-    for i in range(len(out)):
-        r, cls, hit = d["workspace_radius"][i], int(d["classes"][i, 0]), d["hit"][i, 0] > 0
-        m = d["obs_mask"][i] > 0.5
-        state = _core.IncrementalClassifier(net, 0)
-        state.add(d["obs_points"][i][m].astype(np.float64) * r, d["obs_normals"][i][m].astype(np.float64))
-        now = float(state.probabilities()[cls])
-        if hit.any():
-            pts = (d["points"][i, 0][hit] * r).astype(np.float64)  # saved as float32
-            nrm = d["normals"][i, 0][hit].astype(np.float64)
-            out[i, hit] = state.probabilities_if_added(pts, nrm)[:, cls] - now
-    return out
-
-
-def features(d: dict, which: str, stats: tuple | None = None) -> tuple[np.ndarray, tuple]:
-    """``(S, n, F)`` per-side features of feature set ``which`` (module doc), standardised by
-    ``stats`` (``(mean, std)`` per feature; by default the batch's own), and the stats used. The
-    sides are the lattice's, or each state's own candidates (see :func:`_observation_features`)."""
-    s, n = d["used"].shape
-    parts = [_observation_features(d)]
-    dirs = _side_dirs(d)
-    per_state = lambda v: np.repeat(np.asarray(v, np.float64)[:, None, None], n, axis=1)  # noqa: E731
-    if which in ("hypotheses", "all"):
-        same = d["classes"] == d["classes"][:, :1]
-        for j in range(3):
-            parts += [
-                per_state(d["weights"][:, j]),
-                per_state(d["classifier"][:, j]),
-                per_state(same[:, j]),
-                d["hit"][:, j, :, None],
-                d["travel"][:, j, :, None],
-                _novelty(d, j)[..., None],
-                np.einsum("skc,skc->sk", d["normals"][:, j], dirs)[..., None],
-                d["points"][:, j],
-                d["normals"][:, j],
-            ]
-        w = d["weights"][:, :, None]
-        mean = (w * d["travel"]).sum(axis=1, keepdims=True)
-        parts.append(((w * (d["travel"] - mean) ** 2).sum(axis=1))[..., None])
-    if which in ("model-frame", "all"):
-        a, t = d["transforms"][:, 0, :3, :3], d["transforms"][:, 0, :3, 3]
-        rot = a / np.cbrt(np.abs(np.linalg.det(a)))[:, None, None]  # the similarity's rotation
-        metres = d["points"][:, 0] * d["workspace_radius"][:, None, None]
-        local = np.einsum("sab,skb->ska", a, metres) + t[:, None]
-        hit = d["hit"][:, 0, :, None]
-        onehot = np.zeros((s, 24))
-        onehot[np.arange(s), d["classes"][:, 0].astype(int)] = 1.0
-        parts += [
-            np.repeat(onehot[:, None], n, axis=1),
-            np.where(hit > 0, local * 10.0, 0.0),  # decimetres
-            np.einsum("sab,skb->ska", rot, d["normals"][:, 0]),
-            np.einsum("sab,skb->ska", rot, dirs),
-            hit,
-            _novelty(d, 0)[..., None],
-            per_state(d["weights"][:, 0]),
-            per_state(d["classifier"][:, 0]),
-        ]
-    if which == "answer":
-        parts.append(_classifier_answer(d)[..., None])
-    x = np.concatenate(parts, axis=-1)
-    if stats is None:
-        flat = x.reshape(-1, x.shape[-1])
-        stats = (flat.mean(axis=0), flat.std(axis=0) + 1e-6)
-    return ((x - stats[0]) / stats[1]).astype(np.float32), stats
-
-
-def mlp(width: int, hidden: int):
-    """The student: one logit per side from that side's ``width`` features, two hidden layers."""
-    from torch import nn
-
-    return nn.Sequential(
-        nn.Linear(width, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1)
-    )
 
 
 def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, seed: int):
@@ -463,68 +291,6 @@ class FreeLineStudent(FittedStudent):
         return actions[j]
 
 
-class LineTeacher(Lookahead):
-    """``lookahead`` itself (:class:`fistd.lookahead.Lookahead`: its spread pokes, then the best
-    of 192 fresh lines per poke), keeping at each chosen state (:attr:`chosen`, else None) the
-    record the saved data holds, with its candidates' side directions (``dirs``), the directions
-    poked so far (``poked``, NaN-padded to the budget) and its candidates' ``scores``."""
-
-    def reset(self) -> None:
-        super().reset()
-        self.poked: list[np.ndarray] = []
-        self.chosen: dict | None = None
-
-    def __call__(self, obs: dict) -> np.ndarray:
-        self.obs, self.chosen = obs, None
-        return super().__call__(obs)
-
-    def _act(self, a: np.ndarray) -> np.ndarray:
-        from fistd.disambiguate import poke_lines
-
-        self.poked.append(-poke_lines(a, self.workspace_radius)[1][0])  # the side it comes from
-        return super()._act(a)
-
-    def state(self, hyp, actions: np.ndarray) -> dict:
-        """The saved record of the state now, ``actions`` its candidates."""
-        from fistd.disambiguate import _support, poke_lines
-
-        lines = poke_lines(actions, self.workspace_radius)
-        support = _support(self.weights, self.probe_radius)
-        row = state_record(hyp, self.obs, lines, support, np.zeros(len(actions)), self.workspace_radius)
-        poked = np.full((self.touches, 3), np.nan)
-        poked[: len(self.poked)] = self.poked
-        return row | {"dirs": -lines[1], "poked": poked}
-
-    def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        score = super()._scores(hyp, actions, pts, normals)
-        self.chosen = self.state(hyp, actions) | {"scores": score}
-        return score
-
-
-class LineStudent(LineTeacher):
-    """A network fitted to :class:`LineTeacher`'s choices acting as it does — the same spread
-    pokes, the same 192 fresh candidates per poke — but scoring the candidates by its logits on
-    the feature set's features instead of by the classifier."""
-
-    def __init__(
-        self, net, which: str, stats: tuple, touches: int, seed: int | None = 0, label: bool = False
-    ) -> None:
-        """``label``: also score each chosen state's candidates as ``lookahead`` does and keep
-        them in :attr:`chosen` (DAgger's labels; the student still acts by its own scores)."""
-        super().__init__(touches, seed)
-        self.net, self.which, self.stats, self.label = net.eval(), which, stats, label
-
-    def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        import torch
-
-        row = self.state(hyp, actions)
-        x, _ = features({k: np.asarray(v)[None] for k, v in row.items()}, self.which, self.stats)
-        if self.label:
-            self.chosen = row | {"scores": Lookahead._scores(self, hyp, actions, pts, normals)}
-        with torch.no_grad():
-            return self.net(torch.as_tensor(x)).squeeze(-1)[0].numpy().astype(np.float64)
-
-
 class LatticeControl:
     """An untrained control on the lattice: the teacher's 8 spread pokes, then the farthest
     unused side again (``"farthest"``: spread over the lattice for the whole budget) or a uniformly
@@ -612,12 +378,22 @@ def main() -> int:
         "student out and refitting on every state so far, labelled by lookahead (0)",
     )
     p.add_argument("--dagger-episodes", type=int, default=800, help="student episodes per DAgger round (800)")
+    p.add_argument(
+        "--save",
+        type=Path,
+        default=None,
+        help="with a line teacher and one feature set: write the student here (.pt)",
+    )
     p.add_argument("--out", type=Path, default=Path("agents/runs/probe-lookahead"))
     a = p.parse_args()
     if min(a.episodes, a.touches, a.sides, a.epochs, a.hidden, a.workers) < 1 or not a.tau > 0:
         p.error("--episodes, --touches, --sides, --epochs, --hidden and --workers must be >= 1, --tau > 0")
     if a.rollout < 0 or a.rollout_lines < 0:
         p.error("--rollout and --rollout-lines must be >= 0")
+    if (a.dagger or a.save) and len(a.features) != 1:
+        p.error("--dagger and --save take one feature set (--features)")
+    if a.dagger < 0 or a.dagger_episodes < 1:
+        p.error("--dagger must be >= 0 and --dagger-episodes >= 1")
     for path in a.data or []:
         if not path.is_file():
             p.error(f"--data: no file {path}")
@@ -630,8 +406,8 @@ def main() -> int:
         d = collect(a.episodes, a.first_seed, a.workers, a.touches, a.sides, a.teacher)
         np.savez_compressed(a.out.with_suffix(".npz"), **d)
     lines_data = "dirs" in d  # the line teacher's states: its students act as it does
-    if a.dagger and not (lines_data and len(a.features) == 1 and a.dagger_episodes >= 1):
-        p.error("--dagger needs a line teacher's data, one feature set and --dagger-episodes >= 1")
+    if (a.dagger or a.save) and not lines_data:
+        p.error("--dagger and --save need a line teacher's data (--teacher lines)")
     if lines_data and a.rollout_lines:
         p.error("--rollout-lines is for the lattice teacher's data; line students choose among their lines")
     heaviest_true = float((d["classes"][:, 0] == d["truth"]).mean())
@@ -690,6 +466,14 @@ def main() -> int:
             row |= rollout(student, a.touches, a.rollout, baselines)
             row["rollout_seconds"] = round(time.perf_counter() - t, 1)
         report["fits"][which] = row
+        if a.save:
+            meta = {
+                "states": len(d["scores"]),
+                "episodes": len(np.unique(d["episode"])),
+                "dagger_rounds": a.dagger,
+            }
+            meta |= {k: v for k, v in row.items() if k.startswith("rollout") or k.startswith("val_")}
+            print(f"saved {save_student(a.save, net, which, stats, a.touches, meta)}", flush=True)
         print(json.dumps({"features": which} | row), flush=True)
     a.out.with_suffix(".json").write_text(json.dumps(report, indent=2))
     return 0

@@ -110,16 +110,16 @@ def test_the_line_teacher_is_lookahead_and_its_records_are_its_candidates_and_it
     as the teacher."""
     import gymnasium as gym
     import torch
+    from fistd.agents.planner_student import LineStudent, LineTeacher
     from fistd.lookahead import Lookahead
     from fistd.policies import fibonacci_directions
     from fistd.recognition.recognizer import SUPPORT_SET
 
-    probe = _probe()
     touches = 10
     env = gym.make(
         "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=touches
     )
-    teacher, plain = probe.LineTeacher(touches, seed=3).bind(env), Lookahead(touches, seed=3).bind(env)
+    teacher, plain = LineTeacher(touches, seed=3).bind(env), Lookahead(touches, seed=3).bind(env)
     records, actions = [], []
     obs, _ = env.reset(seed=5)
     teacher.reset()
@@ -153,10 +153,74 @@ def test_the_line_teacher_is_lookahead_and_its_records_are_its_candidates_and_it
             self.i += 1
             return out
 
-    student = probe.LineStudent(TeachersScores(), "observation", None, touches, seed=3).bind(env)
+    student = LineStudent(TeachersScores(), "observation", None, touches, seed=3).bind(env)
     obs, _ = env.reset(seed=5)
     student.reset()
     for a in actions:
         np.testing.assert_allclose(student(obs), a, atol=1e-6)
         obs, *_ = env.step(a)
     env.close()
+
+
+def test_a_line_student_is_fitted_with_dagger_saved_and_loaded_by_the_harness(tmp_path):
+    """The script's line-teacher path end to end, tiny: lookahead's states, one DAgger round of
+    the student's own states labelled by lookahead, the last student saved; the harness loads the
+    ``.pt`` (by path and as ``trained:<name>``) into a student whose network is the saved one, and
+    evaluates it."""
+    import os
+
+    import torch
+    from fistd.agents.evaluation import load_policy
+
+    stem, ckpt = tmp_path / "lines", tmp_path / "checkpoints"
+    ckpt.mkdir()
+    cmd = [
+        sys.executable,
+        str(ROOT / "agents" / "probe_lookahead.py"),
+        "--teacher",
+        "lines",
+        "--touches",
+        "10",
+    ]
+    cmd += [
+        "--episodes",
+        "2",
+        "--workers",
+        "1",
+        "--epochs",
+        "1",
+        "--hidden",
+        "8",
+        "--features",
+        "model-frame",
+    ]
+    cmd += ["--dagger", "1", "--dagger-episodes", "1", "--save", str(ckpt / "stu"), "--out", str(stem)]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    data = np.load(stem.with_name("lines-dagger.npz"))
+    assert len(np.unique(data["episode"])) == 3 and data["dirs"].shape[1:] == (192, 3)
+    meta = json.loads((ckpt / "stu.json").read_text())
+    assert meta["algo"] == "LineStudent" and meta["features"] == "model-frame" and meta["dagger_rounds"] == 1
+    env = dict(os.environ, FISTD_CHECKPOINTS=str(ckpt))
+    run = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", "trained:stu", "--touches", "10"]
+        + ["--episodes", "1", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert json.loads(run.stdout.strip().splitlines()[-1])["mean"]["touches_used"] == 10
+    pol = load_policy(str(ckpt / "stu.pt"), 10, 0)
+    saved = torch.load(ckpt / "stu.pt", weights_only=True)
+    for k, v in pol.act.net.state_dict().items():
+        torch.testing.assert_close(v, saved["state_dict"][k])
+    assert pol.act.which == "model-frame" and pol.act.touches == 10
+    bad = subprocess.run(
+        [*cmd[:-4], "--dagger", "1", "--features", "observation", "model-frame"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and "one feature set" in bad.stderr

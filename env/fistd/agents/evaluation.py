@@ -89,15 +89,29 @@ class LoadedPolicy:
     bind: Any = None  # env -> None, once the env exists (a policy that needs its radii)
 
 
-def load_trained(spec: str, deterministic: bool = True, seed: int = 0) -> LoadedPolicy:
-    """``trained:<name>`` (a shipped checkpoint) or a path to an SB3 ``.zip``; its ``.json``
-    sidecar (written by the training scripts) names the algorithm and the env arguments. With
-    ``deterministic=False`` actions are sampled from the policy's distribution (seeded)."""
+def load_trained(
+    spec: str, deterministic: bool = True, seed: int = 0, touches: int | None = None
+) -> LoadedPolicy:
+    """``trained:<name>`` (a shipped checkpoint), a path to an SB3 ``.zip`` or to a line student's
+    ``.pt`` (``fistd.agents.planner_student``, deterministic; ``touches`` sets its spread
+    schedule's budget, by default the one it was fitted at); its ``.json`` sidecar (written by the
+    training scripts) names the algorithm and the env arguments. With ``deterministic=False`` an
+    SB3 policy's actions are sampled from its distribution (seeded)."""
     ckpt = checkpoints_dir()
-    path = ckpt / f"{spec.split(':', 1)[1]}.zip" if spec.startswith("trained:") else Path(spec)
+    path = Path(spec)
+    if spec.startswith("trained:"):
+        name = spec.split(":", 1)[1]
+        path = next(
+            (ckpt / f"{name}{e}" for e in (".pt", ".zip") if (ckpt / f"{name}{e}").is_file()), ckpt / name
+        )
     if not path.is_file():
-        known = sorted(p.stem for p in ckpt.glob("*.zip")) if ckpt.is_dir() else []
+        known = sorted(p.stem for e in ("*.zip", "*.pt") for p in ckpt.glob(e)) if ckpt.is_dir() else []
         raise FileNotFoundError(f"no checkpoint at {path}; shipped: {', '.join(known) or 'none'}")
+    if path.suffix == ".pt":
+        from fistd.agents.planner_student import load_student
+
+        student = load_student(path, touches, seed)
+        return LoadedPolicy(str(spec), student, student.reset, {}, bind=student.bind)
     meta_path = path.with_suffix(".json")
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     algo = meta.get("algo", "PPO")
@@ -176,14 +190,14 @@ def load_policy(spec: str, touches: int, seed: int, deterministic: bool = True) 
         return LoadedPolicy(
             spec, p, p.reset, kwargs, wrap=getattr(p, "wrap", None), bind=getattr(p, "bind", None)
         )
-    if spec.startswith("trained:") or spec.endswith(".zip"):
-        return load_trained(spec, deterministic, seed)
+    if spec.startswith("trained:") or spec.endswith((".zip", ".pt")):
+        return load_trained(spec, deterministic, seed, touches)
     if spec.startswith("rllib:"):
         from fistd.agents.rllib import load_rllib
 
         return load_rllib(spec.split(":", 1)[1], deterministic, seed)
     raise ValueError(
-        f"unknown policy {spec!r}; valid: {', '.join(SCRIPTED)}, trained:<name>, <path.zip>, "
+        f"unknown policy {spec!r}; valid: {', '.join(SCRIPTED)}, trained:<name>, <path.zip>, <path.pt>, "
         "rllib:<checkpoint dir>"
     )
 
