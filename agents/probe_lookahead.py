@@ -25,7 +25,7 @@ random unused side's (``recovered``: the share of that regret the fit removes; t
 pick has none). The feature sets, per side, are ``fistd.agents.planner_student``'s (its module
 doc): ``observation``, ``hypotheses``, ``model-frame``, ``all``, and ``answer``, a diagnostic.
 
-With ``--rollout N`` each fitted student also acts (:class:`FittedStudent`: the teacher's spread
+With ``--rollout N`` each fitted student also acts (:class:`SideStudent`: the teacher's spread
 pokes, then its own argmax over the unused sides, the features computed online) on ``N`` of the
 evaluation harness's held-out episodes, paired against spread pokes at the budget and at twice
 it, beside two untrained controls on the lattice (:class:`LatticeControl`), so the offline
@@ -39,7 +39,7 @@ pokes, then the best of 192 fresh lines per poke), each state keeps its candidat
 students act as it does (:class:`LineStudent`); ``--dagger R`` then rolls the student out ``R``
 times (``--dagger-episodes`` each), labels its states by ``lookahead`` and refits on all of them
 (DAgger), and ``--save PATH`` writes the last student as a checkpoint that ``agents/evaluate.py
---policy trained:<name>`` (or ``PATH.pt``) loads:
+--policy trained:<name>`` (or ``PATH.pt``) loads (a lattice student too, without ``--rollout-lines``):
 
     python agents/probe_lookahead.py --teacher lines --episodes 1600 --first-seed 11000000 \
         --features model-frame observation --rollout 480 --out agents/runs/probe-lookahead-lines
@@ -58,6 +58,7 @@ from fistd.agents.planner_student import (
     FEATURE_SETS,
     LineStudent,
     LineTeacher,
+    SideStudent,
     features,
     mlp,
     save_student,
@@ -206,52 +207,8 @@ def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, 
     return row, net
 
 
-class FittedStudent:
-    """A fitted MLP acting in the env: the teacher's spread pokes, then at every chosen state the
-    unused side of highest logit from the feature set's features, computed online from the
-    registered hypotheses as the saved states hold them (:func:`state_record`). It never scores a
-    side by the classifier; only :meth:`SideLookahead.observe` (the belief) and
-    :meth:`SideLookahead.spread_scores` of its teacher are used."""
-
-    def __init__(self, net, which: str, stats: tuple, touches: int, n_sides: int) -> None:
-        from fistd.disambiguate import _support, poke_lines
-        from fistd.lookahead import SideLookahead
-
-        self.net, self.which, self.stats = net.eval(), which, stats
-        self.teacher = SideLookahead(touches, n_sides=n_sides)
-        self._poke_lines, self._support = poke_lines, _support
-
-    def bind(self, env) -> None:
-        self.teacher.bind(env)
-        self.lines = self._poke_lines(self.teacher.table, self.teacher.workspace_radius)
-        self.support = self._support(self.teacher.weights, self.teacher.probe_radius)
-
-    def wrap(self, env):
-        return self.teacher.wrap(env)
-
-    def reset(self) -> None:
-        self.teacher.reset()
-
-    def __call__(self, obs: dict) -> int:
-        import torch
-
-        if self.teacher.observe(obs) is None:
-            score, kind = self.teacher.spread_scores(), "spread"
-        else:
-            t = self.teacher
-            row = state_record(t.belief[0], obs, self.lines, self.support, t.used, t.workspace_radius)
-            x, _ = features({k: np.asarray(v)[None] for k, v in row.items()}, self.which, self.stats)
-            with torch.no_grad():
-                score = self.net(torch.as_tensor(x)).squeeze(-1)[0].numpy().astype(np.float64)
-            score[self.teacher.used] = -np.inf
-            kind = "chosen"
-        side = int(np.argmax(score))
-        self.teacher.took(side, kind)
-        return side
-
-
-class FreeLineStudent(FittedStudent):
-    """:class:`FittedStudent` whose chosen pokes are the best of ``lines`` lines through the
+class FreeLineStudent(SideStudent):
+    """:class:`SideStudent` whose chosen pokes are the best of ``lines`` lines through the
     centre from evenly spread sides under a fresh rotation (as ``lookahead``'s candidates), not
     the lattice's unused sides; it acts in the env itself. Its spread pokes are the lattice's."""
 
@@ -317,7 +274,7 @@ class LatticeControl:
 REWARD = {"recognition": 1.0, "correct": 1.0}
 
 
-def rollout(student: FittedStudent | LineStudent, touches: int, episodes: int, baselines: dict) -> dict:
+def rollout(student: SideStudent | LineStudent, touches: int, episodes: int, baselines: dict) -> dict:
     """The student's top-1 on the harness's held-out episodes (seeds 1,000,000 on, the support
     set), under the recognition task's reward, and paired against each of ``baselines`` (harness
     results on the same episodes, by name)."""
@@ -382,7 +339,7 @@ def main() -> int:
         "--save",
         type=Path,
         default=None,
-        help="with a line teacher and one feature set: write the student here (.pt)",
+        help="with one feature set: write the fitted student here (.pt)",
     )
     p.add_argument("--out", type=Path, default=Path("agents/runs/probe-lookahead"))
     a = p.parse_args()
@@ -406,8 +363,10 @@ def main() -> int:
         d = collect(a.episodes, a.first_seed, a.workers, a.touches, a.sides, a.teacher)
         np.savez_compressed(a.out.with_suffix(".npz"), **d)
     lines_data = "dirs" in d  # the line teacher's states: its students act as it does
-    if (a.dagger or a.save) and not lines_data:
-        p.error("--dagger and --save need a line teacher's data (--teacher lines)")
+    if a.dagger and not lines_data:
+        p.error("--dagger needs a line teacher's data (--teacher lines)")
+    if a.save and a.rollout_lines:
+        p.error("--save writes a lattice or line student, not a free-line one (--rollout-lines)")
     if lines_data and a.rollout_lines:
         p.error("--rollout-lines is for the lattice teacher's data; line students choose among their lines")
     heaviest_true = float((d["classes"][:, 0] == d["truth"]).mean())
@@ -458,7 +417,7 @@ def main() -> int:
             np.savez_compressed(a.out.with_name(a.out.name + "-dagger.npz"), **d)
         if a.rollout:
             t = time.perf_counter()
-            student = FittedStudent(net, which, stats, a.touches, a.sides)
+            student = SideStudent(net, which, stats, a.touches, a.sides)
             if lines_data:
                 student = LineStudent(net, which, stats, a.touches, a.seed)
             elif a.rollout_lines:
@@ -473,7 +432,8 @@ def main() -> int:
                 "dagger_rounds": a.dagger,
             }
             meta |= {k: v for k, v in row.items() if k.startswith("rollout") or k.startswith("val_")}
-            print(f"saved {save_student(a.save, net, which, stats, a.touches, meta)}", flush=True)
+            sides = None if lines_data else a.sides
+            print(f"saved {save_student(a.save, net, which, stats, a.touches, meta, sides)}", flush=True)
         print(json.dumps({"features": which} | row), flush=True)
     a.out.with_suffix(".json").write_text(json.dumps(report, indent=2))
     return 0

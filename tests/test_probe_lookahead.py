@@ -224,3 +224,28 @@ def test_a_line_student_is_fitted_with_dagger_saved_and_loaded_by_the_harness(tm
         timeout=120,
     )
     assert bad.returncode == 2 and "one feature set" in bad.stderr
+
+
+def test_a_saved_side_student_loads_as_one_and_acts_on_the_lattice_through_the_harness(tmp_path):
+    """``save_student`` with ``n_sides`` writes a lattice student; the harness loads it with its
+    network and statistics unchanged, wraps the env in side actions, and runs an episode whose
+    pokes are distinct sides of the lattice."""
+    import torch
+    from fistd.agents.evaluation import evaluate, load_policy
+    from fistd.agents.planner_student import SideStudent, mlp, save_student
+
+    torch.manual_seed(0)
+    net = mlp(46, 8)
+    stats = (np.linspace(0, 1, 46), np.linspace(1, 2, 46))
+    path = save_student(tmp_path / "side", net, "model-frame", stats, 10, {"note": "test"}, n_sides=32)
+    pol = load_policy(str(path), 10, 0)
+    assert isinstance(pol.act, SideStudent) and pol.act.teacher.n_sides == 32
+    np.testing.assert_allclose(pol.act.stats[0], stats[0])
+    np.testing.assert_allclose(pol.act.stats[1], stats[1])
+    x = torch.randn(3, 46)
+    torch.testing.assert_close(pol.act.net(x), net(x))
+    ev = evaluate(pol, {"recognition": 1.0, "correct": 1.0}, 10, 1, 1_000_000)
+    assert ev["mean"]["touches_used"] == 10 and pol.act.teacher.used.sum() == 10
+    (tmp_path / "side.json").write_text(json.dumps({"algo": "PPO"}))
+    with pytest.raises(ValueError, match="not a student checkpoint.*LineStudent or SideStudent"):
+        load_policy(str(path), 10, 0)

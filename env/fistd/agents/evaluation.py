@@ -92,8 +92,8 @@ class LoadedPolicy:
 def load_trained(
     spec: str, deterministic: bool = True, seed: int = 0, touches: int | None = None
 ) -> LoadedPolicy:
-    """``trained:<name>`` (a shipped checkpoint), a path to an SB3 ``.zip`` or to a line student's
-    ``.pt`` (``fistd.agents.planner_student``, deterministic; ``touches`` sets its spread
+    """``trained:<name>`` (a shipped checkpoint), a path to an SB3 ``.zip`` or to a planner
+    student's ``.pt`` (``fistd.agents.planner_student``, deterministic; ``touches`` sets its spread
     schedule's budget, by default the one it was fitted at); its ``.json`` sidecar (written by the
     training scripts) names the algorithm and the env arguments. With ``deterministic=False`` an
     SB3 policy's actions are sampled from its distribution (seeded)."""
@@ -111,7 +111,8 @@ def load_trained(
         from fistd.agents.planner_student import load_student
 
         student = load_student(path, touches, seed)
-        return LoadedPolicy(str(spec), student, student.reset, {}, bind=student.bind)
+        wrap = getattr(student, "wrap", None)  # a side student acts through side actions
+        return LoadedPolicy(str(spec), student, student.reset, {}, wrap=wrap, bind=student.bind)
     meta_path = path.with_suffix(".json")
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     algo = meta.get("algo", "PPO")

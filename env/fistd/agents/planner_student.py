@@ -275,12 +275,65 @@ class LineStudent(LineTeacher):
             return self.net(torch.as_tensor(x)).squeeze(-1)[0].numpy().astype(np.float64)
 
 
+class SideStudent:
+    """A network fitted to ``lookahead-sides``' choices (:class:`fistd.lookahead.SideLookahead`,
+    on the side lattice), acting as it does: its spread pokes over the lattice, then at every
+    chosen state the unused side of highest logit from the feature set's features, computed
+    online from the registered hypotheses as the saved states hold them (:func:`state_record`).
+    It never scores a side by the classifier; only :meth:`SideLookahead.observe` (the belief) and
+    :meth:`SideLookahead.spread_scores` of its teacher are used. It acts through :meth:`wrap`
+    (side actions)."""
+
+    def __init__(self, net, which: str, stats: tuple, touches: int, n_sides: int = 32) -> None:
+        from fistd.disambiguate import _support, poke_lines
+        from fistd.lookahead import SideLookahead
+
+        self.net, self.which, self.stats = net.eval(), which, stats
+        self.teacher = SideLookahead(touches, n_sides=n_sides)
+        self._poke_lines, self._support = poke_lines, _support
+
+    def bind(self, env) -> None:
+        self.teacher.bind(env)
+        self.lines = self._poke_lines(self.teacher.table, self.teacher.workspace_radius)
+        self.support = self._support(self.teacher.weights, self.teacher.probe_radius)
+
+    def wrap(self, env):
+        return self.teacher.wrap(env)
+
+    def reset(self) -> None:
+        self.teacher.reset()
+
+    def __call__(self, obs: dict) -> int:
+        import torch
+
+        if self.teacher.observe(obs) is None:
+            score, kind = self.teacher.spread_scores(), "spread"
+        else:
+            t = self.teacher
+            row = state_record(t.belief[0], obs, self.lines, self.support, t.used, t.workspace_radius)
+            x, _ = features({k: np.asarray(v)[None] for k, v in row.items()}, self.which, self.stats)
+            with torch.no_grad():
+                score = self.net(torch.as_tensor(x)).squeeze(-1)[0].numpy().astype(np.float64)
+            score[self.teacher.used] = -np.inf
+            kind = "chosen"
+        side = int(np.argmax(score))
+        self.teacher.took(side, kind)
+        return side
+
+
 def save_student(
-    path: str | Path, net, which: str, stats: tuple, touches: int, meta: dict | None = None
+    path: str | Path,
+    net,
+    which: str,
+    stats: tuple,
+    touches: int,
+    meta: dict | None = None,
+    n_sides: int | None = None,
 ) -> Path:
-    """Writes a fitted line student to ``path`` (``.pt``: the MLP's weights and the features'
-    standardisation) and its ``.json`` sidecar (the feature set, the budget, the network's shape
-    and ``meta``, e.g. how it was trained and what it reached)."""
+    """Writes a fitted student to ``path`` (``.pt``: the MLP's weights and the features'
+    standardisation) and its ``.json`` sidecar (the kind — a :class:`LineStudent`, or with
+    ``n_sides`` a :class:`SideStudent` on that lattice — the feature set, the budget, the
+    network's shape and ``meta``, e.g. how it was trained and what it reached)."""
     import torch
 
     path = Path(path).with_suffix(".pt")
@@ -293,23 +346,39 @@ def save_student(
         },
         path,
     )
-    sidecar = {"algo": "LineStudent", "features": which, "touches": int(touches)}
+    sidecar = {
+        "algo": "SideStudent" if n_sides else "LineStudent",
+        "features": which,
+        "touches": int(touches),
+    }
+    if n_sides:
+        sidecar["n_sides"] = int(n_sides)
     sidecar |= {"width": int(first.shape[1]), "hidden": int(first.shape[0])} | dict(meta or {})
     path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2) + "\n")
     return path
 
 
-def load_student(path: str | Path, touches: int | None = None, seed: int | None = 0) -> LineStudent:
-    """The line student saved at ``path`` (see :func:`save_student`), for ``touches`` pokes (by
-    default the budget it was fitted at); call its ``bind(env)`` before acting."""
+def load_student(
+    path: str | Path, touches: int | None = None, seed: int | None = 0
+) -> LineStudent | SideStudent:
+    """The student saved at ``path`` (see :func:`save_student`), for ``touches`` pokes (by
+    default the budget it was fitted at); call its ``bind(env)`` before acting (and act through
+    a side student's ``wrap(env)``)."""
     import torch
 
     path = Path(path)
     meta = json.loads(path.with_suffix(".json").read_text())
-    if meta.get("algo") != "LineStudent" or meta.get("features") not in FEATURE_SETS:
-        raise ValueError(f"{path} is not a line student checkpoint (its sidecar says {meta.get('algo')!r})")
+    algo = meta.get("algo")
+    if algo not in ("LineStudent", "SideStudent") or meta.get("features") not in FEATURE_SETS:
+        raise ValueError(
+            f"{path} is not a student checkpoint: its sidecar says algo {algo!r}, features "
+            f"{meta.get('features')!r}; valid: LineStudent or SideStudent, one of {', '.join(FEATURE_SETS)}"
+        )
     saved = torch.load(path, map_location="cpu", weights_only=True)
     net = mlp(int(meta["width"]), int(meta["hidden"]))
     net.load_state_dict(saved["state_dict"])
     stats = (saved["mean"].numpy(), saved["std"].numpy())
-    return LineStudent(net, meta["features"], stats, int(touches or meta["touches"]), seed)
+    budget = int(touches or meta["touches"])
+    if algo == "SideStudent":
+        return SideStudent(net, meta["features"], stats, budget, int(meta["n_sides"]))
+    return LineStudent(net, meta["features"], stats, budget, seed)
