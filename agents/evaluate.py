@@ -100,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--policy",
         required=True,
-        help=f"{', '.join(SCRIPTED)}, trained:<name>, a .zip (SB3) or rllib:<checkpoint dir>",
+        help=f"{', '.join(SCRIPTED)}, trained:<name>, a .zip (SB3), a .pt (a planner student) "
+        "or rllib:<checkpoint dir>",
     )
     ap.add_argument(
         "--reward", default="recognition", help='a reward name, or weighted: "recognition=1,correct=1"'
