@@ -224,12 +224,16 @@ def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):
     assert 0.0 <= res["mean"]["coverage"] <= 1.0
 
 
-@pytest.mark.parametrize("name", sorted(p.stem for p in (ROOT / "agents" / "checkpoints").glob("*.zip")))
+SHIPPED = sorted(p.stem for e in ("*.zip", "*.pt") for p in (ROOT / "agents" / "checkpoints").glob(e))
+
+
+@pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_checkpoint_loads_and_touches_the_object(name):
+    """SB3 agents (``.zip``) and planner students (``.pt``) alike."""
     from fistd.agents.evaluation import evaluate
 
     meta = json.loads((ROOT / "agents" / "checkpoints" / f"{name}.json").read_text())
-    touches = meta["env_kwargs"]["max_touches"]
+    touches = meta["env_kwargs"]["max_touches"] if "env_kwargs" in meta else meta["touches"]
     res = evaluate(f"trained:{name}", "coverage", touches, 2, 1_000_000, ["025_mug", "011_banana"])
     assert res["policy"] == f"trained:{name}" and res["mean"]["touches_used"] == touches
     # a trained agent touches what it cannot see (the failure this project started from: none)
