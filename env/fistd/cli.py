@@ -149,16 +149,16 @@ POLICY_ENV_KWARGS = (
 
 
 def _is_trained(policy: str) -> bool:
-    return policy.startswith("trained:") or policy.endswith(".zip")
+    return policy.startswith("trained:") or policy.endswith((".zip", ".pt"))
 
 
 def _demo_policy(text: str) -> str:
-    """An argparse type: a scripted policy's name, ``trained:<name>`` or a checkpoint ``.zip``."""
+    """An argparse type: a scripted policy's name, ``trained:<name>`` or a checkpoint ``.zip`` / ``.pt``."""
     if text in POLICIES or _is_trained(text):
         return text
     raise argparse.ArgumentTypeError(
         f"unknown policy {text!r}; valid: {', '.join(POLICIES)}, trained:<name> (a shipped "
-        "checkpoint, agents/checkpoints) or a checkpoint's .zip path"
+        "checkpoint, agents/checkpoints) or a checkpoint's .zip (SB3) or .pt (a planner student) path"
     )
 
 
@@ -249,8 +249,8 @@ def main(argv: list[str] | None = None) -> int:
         type=_demo_policy,
         default="spread",
         help="a scripted policy of fistd.policies (" + ", ".join(POLICIES) + "), or a trained agent: "
-        "trained:<name> (the shipped agents/checkpoints: recognition-sides, recognition, grasp) or "
-        "a checkpoint .zip (needs fistd[train])",
+        "trained:<name> (the shipped agents/checkpoints: recognition-sides, recognition, grasp, "
+        "lookahead-student-sides, ...) or a checkpoint .zip or .pt (needs fistd[train])",
     )
     p.add_argument(
         "--seed", type=_int_at_least("--seed", 0), default=0, help="seed of the pose and the poke order"
