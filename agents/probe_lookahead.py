@@ -59,7 +59,9 @@ from fistd.agents.planner_student import (
     LineStudent,
     LineTeacher,
     SideStudent,
+    ensemble,
     features,
+    from_state_dict,
     mlp,
     save_student,
     state_record,
@@ -102,8 +104,7 @@ def _rollouts(job: dict) -> dict:
         teacher = LineTeacher(job["touches"], seed=job["seeds"][0]).bind(env)
     elif job["teacher"] == "student":  # DAgger: a fitted student acts, lookahead labels its states
         env, (which, stats, state_dict) = env.unwrapped, job["student"]
-        net = mlp(state_dict["0.weight"].shape[1], state_dict["0.weight"].shape[0])
-        net.load_state_dict(state_dict)
+        net = from_state_dict(state_dict)
         teacher = LineStudent(net, which, stats, job["touches"], seed=job["seeds"][0], label=True).bind(env)
     rows: dict[str, list] = {}
     for seed in job["seeds"]:
@@ -158,42 +159,51 @@ def collect(
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def fit_and_score(x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, seed: int):
+def fit_and_score(
+    x: np.ndarray, d: dict, tau: float, epochs: int, hidden: int, seed: int, n_members: int = 1
+):
     """Fits the shared per-side MLP to the teacher's targets on nine tenths of the episodes and
-    scores it on the held-out tenth (module doc); returns ``(figures, the fitted MLP)``."""
+    scores it on the held-out tenth (module doc); returns ``(figures, the fitted MLP)``. With
+    ``n_members`` > 1 that many MLPs are fitted, from seeds ``seed``, ``seed + 1``, …, and the
+    student is their :func:`ensemble` (the mean logit), scored as one."""
     import torch
 
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
     scores = d["scores"]
     free = np.isfinite(scores)
     targets = teacher_targets(scores, np.full(len(scores), "chosen"), tau)
     held = d["episode"] % 10 == 9
     xt, tt, mt = torch.as_tensor(x), torch.as_tensor(targets, dtype=torch.float32), torch.as_tensor(free)
-    net = mlp(x.shape[-1], hidden)
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
 
-    def log_probs(idx):
+    def log_probs(net, idx):
         return torch.log_softmax(net(xt[idx]).squeeze(-1).masked_fill(~mt[idx], -1e9), dim=1)
 
-    def cross_entropy(idx):
-        lp = log_probs(idx)
+    def cross_entropy(net, idx):
+        lp = log_probs(net, idx)
         return -(tt[idx] * torch.where(tt[idx] > 0, lp, torch.zeros_like(lp))).sum(dim=1).mean()
 
     fit_idx, val_idx = np.flatnonzero(~held), np.flatnonzero(held)
-    for _ in range(epochs):
-        for b in np.array_split(rng.permutation(fit_idx), max(1, len(fit_idx) // 256)):
-            loss = cross_entropy(b)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
+    nets = []
+    for s in range(seed, seed + n_members):
+        torch.manual_seed(s)
+        rng = np.random.default_rng(s)
+        net = mlp(x.shape[-1], hidden)
+        opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+        for _ in range(epochs):
+            for b in np.array_split(rng.permutation(fit_idx), max(1, len(fit_idx) // 256)):
+                loss = cross_entropy(net, b)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+        nets.append(net)
+    net = ensemble(nets)
     with torch.no_grad():
-        fit_ce, val_ce = cross_entropy(fit_idx).item(), cross_entropy(val_idx).item()
-        pick = log_probs(val_idx).argmax(dim=1).numpy()
+        fit_ce, val_ce = cross_entropy(net, fit_idx).item(), cross_entropy(net, val_idx).item()
+        pick = log_probs(net, val_idx).argmax(dim=1).numpy()
     s, f = scores[val_idx], free[val_idx]
     regret, regret_uniform = pick_regret(s, pick)
     row = {
         "width": int(x.shape[-1]),
+        "members": n_members,
         "fit_cross_entropy": fit_ce,
         "val_cross_entropy": val_ce,
         "val_uniform": float(np.log(f.sum(axis=1)).mean()),
@@ -304,6 +314,12 @@ def main() -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
+        "--members",
+        type=int,
+        default=1,
+        help="fit this many MLPs from seeds --seed, --seed + 1, ... and act on their mean logit (1)",
+    )
+    p.add_argument(
         "--data", type=Path, nargs="+", default=None, help="saved <out>.npz files, instead of new rollouts"
     )
     p.add_argument(
@@ -343,8 +359,11 @@ def main() -> int:
     )
     p.add_argument("--out", type=Path, default=Path("agents/runs/probe-lookahead"))
     a = p.parse_args()
-    if min(a.episodes, a.touches, a.sides, a.epochs, a.hidden, a.workers) < 1 or not a.tau > 0:
-        p.error("--episodes, --touches, --sides, --epochs, --hidden and --workers must be >= 1, --tau > 0")
+    if min(a.episodes, a.touches, a.sides, a.epochs, a.hidden, a.workers, a.members) < 1 or not a.tau > 0:
+        p.error(
+            "--episodes, --touches, --sides, --epochs, --hidden, --workers and --members must be >= 1, "
+            "--tau > 0"
+        )
     if a.rollout < 0 or a.rollout_lines < 0:
         p.error("--rollout and --rollout-lines must be >= 0")
     if (a.dagger or a.save) and len(a.features) != 1:
@@ -396,7 +415,7 @@ def main() -> int:
     for which in a.features:
         t = time.perf_counter()
         x, stats = features(d, which)
-        row, net = fit_and_score(x, d, a.tau, a.epochs, a.hidden, a.seed)
+        row, net = fit_and_score(x, d, a.tau, a.epochs, a.hidden, a.seed, a.members)
         row["seconds"] = round(time.perf_counter() - t, 1)
         next_seed = int(d["episode"].max()) + 1
         for r in range(a.dagger):  # the student's own states, labelled by lookahead, then a refit
@@ -408,7 +427,7 @@ def main() -> int:
             next_seed += a.dagger_episodes
             d = {k: np.concatenate([d[k], new[k].astype(d[k].dtype)]) for k in d}
             x, stats = features(d, which)
-            fit, net = fit_and_score(x, d, a.tau, a.epochs, a.hidden, a.seed)
+            fit, net = fit_and_score(x, d, a.tau, a.epochs, a.hidden, a.seed, a.members)
             row.setdefault("dagger", []).append(
                 fit | {"states": len(d["scores"]), "seconds": round(time.perf_counter() - t, 1)}
             )

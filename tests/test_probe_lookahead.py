@@ -249,3 +249,33 @@ def test_a_saved_side_student_loads_as_one_and_acts_on_the_lattice_through_the_h
     (tmp_path / "side.json").write_text(json.dumps({"algo": "PPO"}))
     with pytest.raises(ValueError, match="not a student checkpoint.*LineStudent or SideStudent"):
         load_policy(str(path), 10, 0)
+
+
+def test_an_ensemble_of_students_is_the_mean_of_their_logits_and_round_trips_through_the_harness(tmp_path):
+    """``ensemble`` averages its members' logits (checked against each member's own output), a fit
+    with ``n_members`` still recovers the teacher's choice from its score, and a saved ensemble
+    loads through the harness with every member's weights and says how many it holds."""
+    import torch
+    from fistd.agents.evaluation import load_policy
+    from fistd.agents.planner_student import ensemble, members, mlp, save_student
+
+    torch.manual_seed(0)
+    nets = [mlp(46, 8) for _ in range(3)]
+    net = ensemble(nets)
+    x = torch.randn(5, 46)
+    torch.testing.assert_close(net(x), (nets[0](x) + nets[1](x) + nets[2](x)) / 3)
+    assert ensemble(nets[:1]) is nets[0] and members(nets[0]) == [nets[0]]
+
+    probe = _probe()
+    d = _synthetic()
+    informed = np.random.default_rng(1).normal(size=d["scores"].shape + (3,)).astype(np.float32)
+    informed[..., 0] = np.where(np.isfinite(d["scores"]), (d["scores"] - 0.5) / 0.05, 0.0)
+    fit, fitted = probe.fit_and_score(informed, d, tau=0.01, epochs=15, hidden=32, seed=0, n_members=2)
+    assert len(members(fitted)) == 2 and fit["members"] == 2 and fit["recovered"] > 0.8
+
+    stats = (np.zeros(46), np.ones(46))
+    path = save_student(tmp_path / "three", net, "model-frame", stats, 10, n_sides=32)
+    assert json.loads(path.with_suffix(".json").read_text())["members"] == 3
+    loaded = load_policy(str(path), 10, 0).act.net
+    assert len(members(loaded)) == 3
+    torch.testing.assert_close(loaded(x), net(x))

@@ -213,6 +213,41 @@ def mlp(width: int, hidden: int):
     )
 
 
+def ensemble(nets: list):
+    """Several students fitted to the same states from different seeds, as one network whose
+    logit is the mean of theirs (one net is returned as it is). Averaging cancels the part of
+    each fit's choice that comes from its initialisation and batch order, not from the data."""
+    if len(nets) == 1:
+        return nets[0]
+    import torch
+    from torch import nn
+
+    class MeanLogit(nn.Module):
+        def __init__(self, members) -> None:
+            super().__init__()
+            self.members = nn.ModuleList(members)
+
+        def forward(self, x):
+            return torch.stack([m(x) for m in self.members]).mean(dim=0)
+
+    return MeanLogit(nets)
+
+
+def members(net) -> list:
+    """The MLPs in ``net``: an :func:`ensemble`'s members, or ``[net]``."""
+    return list(getattr(net, "members", [net]))
+
+
+def from_state_dict(state: dict):
+    """The student network whose weights are ``state`` (an :func:`mlp`'s or an
+    :func:`ensemble`'s ``state_dict()``), with those weights."""
+    n = 1 + max((int(k.split(".")[1]) for k in state if k.startswith("members.")), default=-1)
+    first = state["members.0.0.weight" if n else "0.weight"]
+    net = ensemble([mlp(first.shape[1], first.shape[0]) for _ in range(max(n, 1))])
+    net.load_state_dict(state)
+    return net
+
+
 class LineTeacher(Lookahead):
     """``lookahead`` itself (:class:`fistd.lookahead.Lookahead`: its spread pokes, then the best
     of 192 fresh lines per poke), keeping at each chosen state (:attr:`chosen`, else None) the
@@ -330,14 +365,15 @@ def save_student(
     meta: dict | None = None,
     n_sides: int | None = None,
 ) -> Path:
-    """Writes a fitted student to ``path`` (``.pt``: the MLP's weights and the features'
-    standardisation) and its ``.json`` sidecar (the kind — a :class:`LineStudent`, or with
-    ``n_sides`` a :class:`SideStudent` on that lattice — the feature set, the budget, the
-    network's shape and ``meta``, e.g. how it was trained and what it reached)."""
+    """Writes a fitted student to ``path`` (``.pt``: the weights of its MLP, or of an
+    :func:`ensemble`'s members, and the features' standardisation) and its ``.json`` sidecar (the
+    kind — a :class:`LineStudent`, or with ``n_sides`` a :class:`SideStudent` on that lattice — the
+    feature set, the budget, the network's shape and member count, and ``meta``, e.g. how it was
+    trained and what it reached)."""
     import torch
 
     path = Path(path).with_suffix(".pt")
-    first = net[0].weight
+    first = members(net)[0][0].weight
     torch.save(
         {
             "state_dict": net.state_dict(),
@@ -353,7 +389,8 @@ def save_student(
     }
     if n_sides:
         sidecar["n_sides"] = int(n_sides)
-    sidecar |= {"width": int(first.shape[1]), "hidden": int(first.shape[0])} | dict(meta or {})
+    sidecar |= {"width": int(first.shape[1]), "hidden": int(first.shape[0]), "members": len(members(net))}
+    sidecar |= dict(meta or {})
     path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2) + "\n")
     return path
 
@@ -375,8 +412,7 @@ def load_student(
             f"{meta.get('features')!r}; valid: LineStudent or SideStudent, one of {', '.join(FEATURE_SETS)}"
         )
     saved = torch.load(path, map_location="cpu", weights_only=True)
-    net = mlp(int(meta["width"]), int(meta["hidden"]))
-    net.load_state_dict(saved["state_dict"])
+    net = from_state_dict(saved["state_dict"])
     stats = (saved["mean"].numpy(), saved["std"].numpy())
     budget = int(touches or meta["touches"])
     if algo == "SideStudent":
