@@ -241,9 +241,9 @@ def members(net) -> list:
 def from_state_dict(state: dict):
     """The student network whose weights are ``state`` (an :func:`mlp`'s or an
     :func:`ensemble`'s ``state_dict()``), with those weights."""
-    n = 1 + max((int(k.split(".")[1]) for k in state if k.startswith("members.")), default=-1)
+    n = len({k.split(".")[1] for k in state if k.startswith("members.")})  # 0: a single MLP
     first = state["members.0.0.weight" if n else "0.weight"]
-    net = ensemble([mlp(first.shape[1], first.shape[0]) for _ in range(max(n, 1))])
+    net = ensemble([mlp(first.shape[1], first.shape[0]) for _ in range(n or 1)])
     net.load_state_dict(state)
     return net
 
