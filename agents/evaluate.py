@@ -150,6 +150,14 @@ def main(argv: list[str] | None = None) -> int:
         help="evaluate --against Q with T touches instead of --touches (the recognition goal: an "
         "agent at 16 against spread at 32)",
     )
+    ap.add_argument(
+        "--sides",
+        type=int,
+        default=None,
+        metavar="N",
+        help="the side lattice of lookahead-sides or of a planner side student (default: 32, or the "
+        "student's own); not applied to --against",
+    )
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if a.against_touches is not None and a.against is None:
@@ -157,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.against is not None and a.curve:
         ap.error("--against compares at one budget (--touches); it cannot be combined with --curve")
 
-    def run(policy: str, touches: int) -> dict:
+    def run(policy: str, touches: int, sides: int | None = None) -> dict:
         return evaluate(
             policy,
             a.reward,
@@ -169,10 +177,11 @@ def main(argv: list[str] | None = None) -> int:
             deterministic=not a.stochastic,
             posterior=a.posterior,
             env_overrides={"grasp_source": a.grasp_source} if a.grasp_source else None,
+            sides=sides,
         )
 
     try:
-        results = [run(a.policy, t) for t in a.curve or [a.touches]]
+        results = [run(a.policy, t, a.sides) for t in a.curve or [a.touches]]
         paired = None
         if a.against is not None:  # the same episodes, so the difference can be taken per episode
             baseline = run(a.against, a.against_touches or a.touches)

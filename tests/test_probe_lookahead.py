@@ -279,3 +279,33 @@ def test_an_ensemble_of_students_is_the_mean_of_their_logits_and_round_trips_thr
     loaded = load_policy(str(path), 10, 0).act.net
     assert len(members(loaded)) == 3
     torch.testing.assert_close(loaded(x), net(x))
+
+
+def test_a_side_student_acts_on_another_lattice_when_asked_and_other_policies_refuse_one(tmp_path):
+    """``sides`` puts a saved side student (and ``lookahead-sides``) on a lattice other than its
+    sidecar's: the same network scores each of the new lattice's sides, its pokes are distinct
+    sides of that lattice, and the name says so. A policy that has no lattice refuses ``sides``
+    with an error naming what takes it, and so does a line student."""
+    import torch
+    from fistd.agents.evaluation import evaluate, load_policy
+    from fistd.agents.planner_student import mlp, save_student
+
+    torch.manual_seed(0)
+    net = mlp(46, 8)
+    stats = (np.zeros(46), np.ones(46))
+    path = save_student(tmp_path / "side", net, "model-frame", stats, 10, n_sides=32)
+    pol = load_policy(str(path), 10, 0, sides=64)
+    assert pol.act.teacher.n_sides == 64 and pol.act.net is not None and pol.name.endswith("on 64 sides")
+    ev = evaluate(pol, {"recognition": 1.0, "correct": 1.0}, 10, 1, 1_000_000)
+    used = pol.act.teacher.used
+    assert ev["mean"]["touches_used"] == 10 and used.shape == (64,) and used.sum() == 10
+    assert load_policy(str(path), 10, 0).act.teacher.n_sides == 32  # the sidecar's, by default
+    look = evaluate("lookahead-sides", "recognition", 4, 1, 1_000_000, sides=16)
+    assert look["policy"] == "lookahead-sides on 16 sides"
+    with pytest.raises(ValueError, match="lookahead-sides and to planner side students"):
+        load_policy("spread", 10, 0, sides=64)
+    line = save_student(tmp_path / "line", net, "model-frame", stats, 10)
+    with pytest.raises(ValueError, match="n_sides applies to a side student"):
+        load_policy(str(line), 10, 0, sides=64)
+    with pytest.raises(ValueError, match=r"n_sides must be an integer in \[2, 4096\]"):
+        load_policy(str(path), 10, 0, sides=1)

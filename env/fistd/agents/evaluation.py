@@ -90,13 +90,18 @@ class LoadedPolicy:
 
 
 def load_trained(
-    spec: str, deterministic: bool = True, seed: int = 0, touches: int | None = None
+    spec: str,
+    deterministic: bool = True,
+    seed: int = 0,
+    touches: int | None = None,
+    sides: int | None = None,
 ) -> LoadedPolicy:
     """``trained:<name>`` (a shipped checkpoint), a path to an SB3 ``.zip`` or to a planner
     student's ``.pt`` (``fistd.agents.planner_student``, deterministic; ``touches`` sets its spread
-    schedule's budget, by default the one it was fitted at); its ``.json`` sidecar (written by the
-    training scripts) names the algorithm and the env arguments. With ``deterministic=False`` an
-    SB3 policy's actions are sampled from its distribution (seeded)."""
+    schedule's budget, by default the one it was fitted at, and ``sides`` a side student's lattice,
+    by default its sidecar's); its ``.json`` sidecar (written by the training scripts) names the
+    algorithm and the env arguments. With ``deterministic=False`` an SB3 policy's actions are
+    sampled from its distribution (seeded)."""
     ckpt = checkpoints_dir()
     path = Path(spec)
     if spec.startswith("trained:"):
@@ -110,9 +115,12 @@ def load_trained(
     if path.suffix == ".pt":
         from fistd.agents.planner_student import load_student
 
-        student = load_student(path, touches, seed)
+        student = load_student(path, touches, seed, n_sides=sides)
         wrap = getattr(student, "wrap", None)  # a side student acts through side actions
-        return LoadedPolicy(str(spec), student, student.reset, {}, wrap=wrap, bind=student.bind)
+        name = str(spec) if sides is None else f"{spec} on {sides} sides"
+        return LoadedPolicy(name, student, student.reset, {}, wrap=wrap, bind=student.bind)
+    if sides is not None:  # an SB3 side agent's lattice is its action space, fixed by training
+        raise ValueError(f"sides applies to a planner student (.pt) or lookahead-sides, not to {spec}")
     meta_path = path.with_suffix(".json")
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     algo = meta.get("algo", "PPO")
@@ -175,24 +183,38 @@ def load_trained(
     return LoadedPolicy(name, act, reset, dict(meta.get("env_kwargs", {})), wrap)
 
 
-def load_policy(spec: str, touches: int, seed: int, deterministic: bool = True) -> LoadedPolicy:
+def load_policy(
+    spec: str, touches: int, seed: int, deterministic: bool = True, sides: int | None = None
+) -> LoadedPolicy:
     """A scripted policy by name (see :data:`SCRIPTED`), a trained SB3 one (``trained:<name>``, a
-    ``.zip``) or an RLlib checkpoint directory (``rllib:<dir>``, see ``fistd.agents.rllib``)."""
+    ``.zip``) or an RLlib checkpoint directory (``rllib:<dir>``, see ``fistd.agents.rllib``).
+    ``sides``: the side lattice of ``lookahead-sides`` or of a planner side student (default 32,
+    or the student's sidecar's)."""
+    if sides is not None and not (
+        spec == "lookahead-sides" or spec.startswith("trained:") or spec.endswith(".pt")
+    ):
+        raise ValueError(f"sides applies to lookahead-sides and to planner side students, not to {spec!r}")
     if spec in SCRIPTED:
         from fistd.policies import make_policy
 
-        p = make_policy(spec, touches, seed=seed)
+        if spec == "lookahead-sides" and sides is not None:
+            from fistd.lookahead import SideLookahead
+
+            p = SideLookahead(touches, n_sides=sides, seed=seed)
+        else:
+            p = make_policy(spec, touches, seed=seed)
         kwargs: dict[str, Any] = {}
         if spec == "strokes":
             kwargs["action_mode"] = "move"
         if spec == "max-variance":
             kwargs["observe_variance"] = True
         # a policy may need its radii from the env (bind) and act through a wrapper (wrap)
+        name = spec if sides is None else f"{spec} on {sides} sides"
         return LoadedPolicy(
-            spec, p, p.reset, kwargs, wrap=getattr(p, "wrap", None), bind=getattr(p, "bind", None)
+            name, p, p.reset, kwargs, wrap=getattr(p, "wrap", None), bind=getattr(p, "bind", None)
         )
     if spec.startswith("trained:") or spec.endswith((".zip", ".pt")):
-        return load_trained(spec, deterministic, seed, touches)
+        return load_trained(spec, deterministic, seed, touches, sides)
     if spec.startswith("rllib:"):
         from fistd.agents.rllib import load_rllib
 
@@ -214,6 +236,7 @@ def evaluate(
     env_overrides: Mapping[str, Any] | None = None,
     deterministic: bool = True,
     posterior: bool = False,
+    sides: int | None = None,
 ) -> dict[str, Any]:
     """Runs the evaluation (with ``posterior``, also the ``top1_posterior`` verdict); returns
     ``{"policy", "reward", "touches", "episodes", "mean": {...}, "ci95": {...}, "per_episode":
@@ -227,7 +250,12 @@ def evaluate(
 
     if touches < 1 or episodes < 1:
         raise ValueError(f"touches and episodes must be >= 1, got {touches} and {episodes}")
-    pol = policy if isinstance(policy, LoadedPolicy) else load_policy(policy, touches, seed, deterministic)
+    if isinstance(policy, LoadedPolicy):
+        if sides is not None:
+            raise ValueError("sides applies to a policy given by name, not to a LoadedPolicy")
+        pol = policy
+    else:
+        pol = load_policy(policy, touches, seed, deterministic, sides)
     reward = parse_reward(reward)
     terms = reward_terms(reward)
     env_terms = dict(terms)

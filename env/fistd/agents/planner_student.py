@@ -396,11 +396,13 @@ def save_student(
 
 
 def load_student(
-    path: str | Path, touches: int | None = None, seed: int | None = 0
+    path: str | Path, touches: int | None = None, seed: int | None = 0, n_sides: int | None = None
 ) -> LineStudent | SideStudent:
     """The student saved at ``path`` (see :func:`save_student`), for ``touches`` pokes (by
     default the budget it was fitted at); call its ``bind(env)`` before acting (and act through
-    a side student's ``wrap(env)``)."""
+    a side student's ``wrap(env)``). ``n_sides`` puts a side student on another lattice than its
+    sidecar's: the network scores each side from that side's own features, so it scores any
+    number of them."""
     import torch
 
     path = Path(path)
@@ -411,10 +413,12 @@ def load_student(
             f"{path} is not a student checkpoint: its sidecar says algo {algo!r}, features "
             f"{meta.get('features')!r}; valid: LineStudent or SideStudent, one of {', '.join(FEATURE_SETS)}"
         )
+    if n_sides is not None and algo != "SideStudent":
+        raise ValueError(f"n_sides applies to a side student; {path} holds a {algo}")
     saved = torch.load(path, map_location="cpu", weights_only=True)
     net = from_state_dict(saved["state_dict"])
     stats = (saved["mean"].numpy(), saved["std"].numpy())
     budget = int(touches or meta["touches"])
     if algo == "SideStudent":
-        return SideStudent(net, meta["features"], stats, budget, int(meta["n_sides"]))
+        return SideStudent(net, meta["features"], stats, budget, int(n_sides or meta["n_sides"]))
     return LineStudent(net, meta["features"], stats, budget, seed)
