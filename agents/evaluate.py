@@ -30,7 +30,15 @@ from pathlib import Path
 
 os.environ.setdefault("FISTD_CHECKPOINTS", str(Path(__file__).resolve().parent / "checkpoints"))
 
-from fistd.agents.evaluation import METRICS, SCRIPTED, evaluate, paired_difference, summary_line  # noqa: E402
+from fistd.agents.evaluation import (  # noqa: E402
+    METRICS,
+    OBJECT_METRICS,
+    SCRIPTED,
+    by_object,
+    evaluate,
+    paired_difference,
+    summary_line,
+)
 from fistd.recognition.recognizer import SUPPORT_SET  # noqa: E402
 
 
@@ -93,6 +101,47 @@ def paired_line(paired: dict) -> str:
         scale, unit = (100.0, " points") if share else (1.0, "")
         parts.append(f"{k} {scale * d:+.2f} ± {scale * (ci or 0.0):.2f}{unit}")
     return f"paired, minus {paired['against']}: " + ", ".join(parts)
+
+
+def object_table(result: dict, baseline: dict | None = None) -> str:
+    """Per object, the policy's shares (in %) and, against a baseline, its and the difference;
+    sorted by the top-1 difference (largest loss first), else by the policy's top-1."""
+    mine = by_object(result)
+    theirs = by_object(baseline) if baseline is not None else None
+    keys = [k for k in OBJECT_METRICS if any(v[k] is not None for v in mine.values())]
+    head = ["object", "episodes"] + [f"{k}" for k in keys]
+    if theirs is not None:
+        head += [f"{k} ({baseline['policy']})" for k in keys] + [f"{k} difference" for k in keys]
+
+    def pct(v):
+        return "n/a" if v is None else f"{100 * v:.1f}"
+
+    def diff(obj, k):
+        a, b = mine[obj][k], theirs[obj][k]
+        return None if a is None or b is None else a - b
+
+    order = sorted(
+        mine, key=lambda o: (diff(o, "top1") or 0.0) if theirs is not None else (mine[o]["top1"] or 0.0)
+    )
+
+    def confused(table, obj):
+        c = table[obj]
+        return "-" if c["confused_with"] is None else f"{c['confused_with']} {100 * c['confused_share']:.0f}"
+
+    head.append("named instead (%)")
+    if theirs is not None:
+        head.append(f"named instead ({baseline['policy']})")
+    lines = ["\t".join(head)]
+    for obj in order:
+        row = [obj, str(mine[obj]["episodes"])] + [pct(mine[obj][k]) for k in keys]
+        if theirs is not None:
+            row += [pct(theirs[obj][k]) for k in keys]
+            row += ["n/a" if diff(obj, k) is None else f"{100 * diff(obj, k):+.1f}" for k in keys]
+        row.append(confused(mine, obj))
+        if theirs is not None:
+            row.append(confused(theirs, obj))
+        lines.append("\t".join(row))
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -158,6 +207,11 @@ def main(argv: list[str] | None = None) -> int:
         help="the side lattice of lookahead-sides or of a planner side student (default: 32, or the "
         "student's own); not applied to --against",
     )
+    ap.add_argument(
+        "--per-object",
+        action="store_true",
+        help="also print the shares per object (tab-separated; with --against, its and the difference)",
+    )
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if a.against_touches is not None and a.against is None:
@@ -199,6 +253,8 @@ def main(argv: list[str] | None = None) -> int:
     if paired is not None:
         print(summary_line(baseline))
         print(paired_line(paired))
+    if a.per_object:
+        print(object_table(results[-1], baseline if paired is not None else None))
     if a.curve:
         write_curve(results, a.out)
         print(f"wrote {a.out.with_suffix('.csv')} and {a.out.with_suffix('.png')}")
@@ -207,6 +263,8 @@ def main(argv: list[str] | None = None) -> int:
         out = {k: r[k] for k in ("policy", "reward", "touches", "episodes", "mean", "ci95")}
         if paired is not None:
             out["paired"] = paired
+        if a.per_object:
+            out["per_object"] = by_object(r)
         print(json.dumps(out))
     return 0
 

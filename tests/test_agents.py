@@ -95,6 +95,45 @@ def test_evaluation_uses_the_same_episodes_for_every_policy():
     assert r["return"] == pytest.approx(r["confidence"] - 1 / 24, abs=1e-6)
 
 
+def test_the_per_object_breakdown_counts_each_objects_episodes_and_what_the_classifier_named():
+    """``by_object`` over a real evaluation agrees with counting its rows by hand: each object's
+    top-1 share, and the object named in its place (the row's ``named``, the env's top-1 id,
+    which is the true object exactly when the episode is counted correct)."""
+    from fistd.agents.evaluation import by_object, evaluate
+
+    r = evaluate(
+        "spread",
+        "recognition",
+        touches=3,
+        episodes=8,
+        seed=11,
+        objects=["043_phillips_screwdriver", "044_flat_screwdriver"],
+    )
+    rows = r["per_episode"]
+    assert all((e["named"] == e["object_id"]) == (e["top1"] == 1.0) for e in rows)
+    table = by_object(r)
+    assert list(table) == ["043_phillips_screwdriver", "044_flat_screwdriver"]
+    for obj, got in table.items():
+        mine = [e for e in rows if e["object_id"] == obj]
+        assert got["episodes"] == len(mine) == 4
+        assert got["top1"] == pytest.approx(sum(e["top1"] for e in mine) / 4)
+        assert got["grasp_success"] is None and got["top1_posterior"] is None
+        wrong = [e["named"] for e in mine if e["named"] != obj]
+        if wrong:
+            assert wrong.count(got["confused_with"]) == max(wrong.count(w) for w in wrong)
+            assert got["confused_share"] == pytest.approx(wrong.count(got["confused_with"]) / 4)
+        else:
+            assert got["confused_with"] is None and got["confused_share"] is None
+    fake = {
+        "per_episode": [
+            dict(rows[0], object_id="a", named="b", top1=0.0),
+            dict(rows[0], object_id="a", named="a", top1=1.0),
+        ]
+    }
+    assert by_object(fake)["a"]["confused_with"] == "b" and by_object(fake)["a"]["confused_share"] == 0.5
+    assert by_object(fake)["a"]["top1"] == 0.5
+
+
 def test_novel_objects_are_evaluated_without_the_classifiers_metrics():
     from fistd.agents.evaluation import evaluate
 
@@ -135,6 +174,20 @@ def test_evaluate_cli_prints_json_last(tmp_path):
     assert res["policy"] == "rim" and res["touches"] == 6 and res["episodes"] == 3
     assert res["mean"]["grasp_success"] is None and res["ci95"]["grasp_success"] is None
     assert (tmp_path / "c.csv").read_text().count("\n") == 3 and (tmp_path / "c.png").stat().st_size > 1000
+    per = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", "random", "--touches", "2"]
+        + ["--episodes", "2", "--against", "spread", "--per-object", "--json", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert per.returncode == 0, per.stderr[-2000:]
+    lines = per.stdout.strip().splitlines()
+    res = json.loads(lines[-1])
+    assert set(res["per_object"]) == {"025_mug", "037_scissors"}  # the support set's first two
+    table = [ln.split("\t") for ln in lines if "\t" in ln]
+    assert table[0][:3] == ["object", "episodes", "top1"] and "top1 difference" in table[0]
+    assert sorted(row[0] for row in table[1:]) == sorted(res["per_object"])
     bad = subprocess.run(
         [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", "nope"],
         capture_output=True,

@@ -295,6 +295,7 @@ def evaluate(
                 "object_id": info["object_id"],
                 "seed": seed + i,
                 "top1": float(info["correct"]) if "correct" in info else None,
+                "named": info["top5"][0][0] if info.get("top5") else None,  # the classifier's top-1
                 "top5": float(info["in_top5"]) if "in_top5" in info else None,
                 "confidence": float(info["confidence"]) if "confidence" in info else None,
                 "grasp_success": float(held) if has_grasp else None,
@@ -339,6 +340,34 @@ def paired_difference(result: Mapping[str, Any], baseline: Mapping[str, Any]) ->
         applies = all(r[k] is not None for r in a + b)
         diff[k], ci[k] = _mean_ci([x[k] - y[k] for x, y in zip(a, b, strict=True)] if applies else [])
     return {"against": baseline["policy"], "difference": diff, "ci95": ci}
+
+
+#: The shares :func:`by_object` breaks down.
+OBJECT_METRICS = ("top1", "top5", "top1_posterior", "grasp_success")
+
+
+def by_object(result: Mapping[str, Any]) -> dict[str, dict[str, float | None]]:
+    """An evaluation's shares per object, in the order the objects first appear: ``{object_id:
+    {"episodes": n, "top1": mean, ..., "confused_with", "confused_share"}}`` over
+    :data:`OBJECT_METRICS` (``None`` where a metric does not apply), with the object the
+    classifier names most often in its place and the share of episodes it does. Where an agent
+    loses against a baseline is often a few objects, e.g. two models the classifier cannot tell
+    apart."""
+    rows: dict[str, list] = {}
+    for r in result["per_episode"]:
+        rows.setdefault(r["object_id"], []).append(r)
+    out = {}
+    for obj, rs in rows.items():
+        out[obj] = {"episodes": len(rs)}
+        for k in OBJECT_METRICS:
+            vals = [r[k] for r in rs if r.get(k) is not None]
+            out[obj][k] = float(np.mean(vals)) if vals else None
+        wrong = [r["named"] for r in rs if r.get("named") not in (None, obj)]
+        # the object the classifier names most often instead, and in what share of the episodes
+        top = max(set(wrong), key=lambda w: (wrong.count(w), w)) if wrong else None
+        out[obj]["confused_with"] = top
+        out[obj]["confused_share"] = wrong.count(top) / len(rs) if wrong else None
+    return out
 
 
 def _mean_ci(values: Sequence[float]) -> tuple[float | None, float | None]:
