@@ -52,6 +52,24 @@ def test_demo_runs_a_shipped_trained_agent_as_the_harness_does(capsys):
     assert "4 touches of the trained" in capsys.readouterr().out
 
 
+def test_demo_runs_a_planner_student_on_its_own_budget(capsys):
+    """A shipped planner student runs its fitted budget (16) unless ``--pokes`` says otherwise,
+    and its spread schedule is laid out for that budget: every poke is a distinct side."""
+    pytest.importorskip("torch")
+    from fistd.agents.evaluation import load_policy
+
+    assert (
+        main(["demo", "--quiet", "--policy", "trained:lookahead-student-sides", "--object", "025_mug"]) == 0
+    )
+    assert "16 touches of the trained:lookahead-student-sides policy" in capsys.readouterr().out
+    pol = load_policy("trained:lookahead-student-sides", None, 0)
+    assert pol.env_kwargs == {"max_touches": 16} and pol.act.teacher.touches == 16
+    assert main(["demo", "--quiet", "--policy", "trained:lookahead-student-sides", "--pokes", "10"]) == 0
+    assert "10 touches of the trained" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="needs a touch budget"):
+        load_policy("spread", None, 0)
+
+
 def test_demo_runs_a_move_mode_checkpoint_in_move_mode(tmp_path, capsys, monkeypatch):
     # the sidecar's action_mode decides the demo env's mode (a stroke agent's zip)
     pytest.importorskip("stable_baselines3")

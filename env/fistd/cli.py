@@ -47,7 +47,12 @@ def _demo(args: argparse.Namespace) -> int:
 
     # The harness's loader: a scripted policy, or a checkpoint with the env arguments it was
     # trained with and the wrapper it acts through.
-    loaded = load_policy(args.policy, getattr(args, "pokes", None) or DEMO_POKES, args.seed)
+    # without --pokes a trained policy keeps its own budget (a planner student's spread schedule
+    # is laid out for it); a scripted one gets the demo's
+    scripted = args.policy in POLICIES
+    loaded = load_policy(
+        args.policy, getattr(args, "pokes", None) or (DEMO_POKES if scripted else None), args.seed
+    )
     loaded.reset()
     pokes = getattr(args, "pokes", None) or int(loaded.env_kwargs.get("max_touches", DEMO_POKES))
     policy_kwargs = {k: v for k, v in loaded.env_kwargs.items() if k in POLICY_ENV_KWARGS}

@@ -118,7 +118,10 @@ def load_trained(
         student = load_student(path, touches, seed, n_sides=sides)
         wrap = getattr(student, "wrap", None)  # a side student acts through side actions
         name = str(spec) if sides is None else f"{spec} on {sides} sides"
-        return LoadedPolicy(name, student, student.reset, {}, wrap=wrap, bind=student.bind)
+        budget = student.teacher.touches if hasattr(student, "teacher") else student.touches
+        # its budget, as an SB3 sidecar's env arguments carry theirs (the demo's default)
+        kwargs = {"max_touches": int(budget)}
+        return LoadedPolicy(name, student, student.reset, kwargs, wrap=wrap, bind=student.bind)
     if sides is not None:  # an SB3 side agent's lattice is its action space, fixed by training
         raise ValueError(f"sides applies to a planner student (.pt) or lookahead-sides, not to {spec}")
     meta_path = path.with_suffix(".json")
@@ -184,12 +187,15 @@ def load_trained(
 
 
 def load_policy(
-    spec: str, touches: int, seed: int, deterministic: bool = True, sides: int | None = None
+    spec: str, touches: int | None, seed: int, deterministic: bool = True, sides: int | None = None
 ) -> LoadedPolicy:
     """A scripted policy by name (see :data:`SCRIPTED`), a trained SB3 one (``trained:<name>``, a
     ``.zip``) or an RLlib checkpoint directory (``rllib:<dir>``, see ``fistd.agents.rllib``).
     ``sides``: the side lattice of ``lookahead-sides`` or of a planner side student (default 32,
-    or the student's sidecar's)."""
+    or the student's sidecar's). ``touches`` is the budget; a scripted policy needs one, a trained
+    one may take None (its own)."""
+    if touches is None and spec in SCRIPTED:
+        raise ValueError(f"the scripted policy {spec!r} needs a touch budget (touches >= 1)")
     if sides is not None and not (
         spec == "lookahead-sides" or spec.startswith("trained:") or spec.endswith(".pt")
     ):
