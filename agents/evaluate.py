@@ -109,7 +109,7 @@ def object_table(result: dict, baseline: dict | None = None) -> str:
     mine = by_object(result)
     theirs = by_object(baseline) if baseline is not None else None
     keys = [k for k in OBJECT_METRICS if any(v[k] is not None for v in mine.values())]
-    head = ["object", "episodes"] + [f"{k}" for k in keys]
+    head = ["object", "episodes", *keys]
     if theirs is not None:
         head += [f"{k} ({baseline['policy']})" for k in keys] + [f"{k} difference" for k in keys]
 

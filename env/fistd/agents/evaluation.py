@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -118,9 +119,8 @@ def load_trained(
         student = load_student(path, touches, seed, n_sides=sides)
         wrap = getattr(student, "wrap", None)  # a side student acts through side actions
         name = str(spec) if sides is None else f"{spec} on {sides} sides"
-        budget = student.teacher.touches if hasattr(student, "teacher") else student.touches
         # its budget, as an SB3 sidecar's env arguments carry theirs (the demo's default)
-        kwargs = {"max_touches": int(budget)}
+        kwargs = {"max_touches": int(student.touches)}
         return LoadedPolicy(name, student, student.reset, kwargs, wrap=wrap, bind=student.bind)
     if sides is not None:  # an SB3 side agent's lattice is its action space, fixed by training
         raise ValueError(f"sides applies to a planner student (.pt) or lookahead-sides, not to {spec}")
@@ -368,11 +368,10 @@ def by_object(result: Mapping[str, Any]) -> dict[str, dict[str, float | None]]:
         for k in OBJECT_METRICS:
             vals = [r[k] for r in rs if r.get(k) is not None]
             out[obj][k] = float(np.mean(vals)) if vals else None
-        wrong = [r["named"] for r in rs if r.get("named") not in (None, obj)]
         # the object the classifier names most often instead, and in what share of the episodes
-        top = max(set(wrong), key=lambda w: (wrong.count(w), w)) if wrong else None
-        out[obj]["confused_with"] = top
-        out[obj]["confused_share"] = wrong.count(top) / len(rs) if wrong else None
+        wrong = Counter(r["named"] for r in rs if r.get("named") not in (None, obj)).most_common(1)
+        out[obj]["confused_with"] = wrong[0][0] if wrong else None
+        out[obj]["confused_share"] = wrong[0][1] / len(rs) if wrong else None
     return out
 
 

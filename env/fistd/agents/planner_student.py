@@ -327,6 +327,11 @@ class SideStudent:
         self.teacher = SideLookahead(touches, n_sides=n_sides)
         self._poke_lines, self._support = poke_lines, _support
 
+    @property
+    def touches(self) -> int:
+        """The budget its spread schedule is laid out for (a :class:`LineStudent`'s attribute too)."""
+        return self.teacher.touches
+
     def bind(self, env) -> None:
         self.teacher.bind(env)
         self.lines = self._poke_lines(self.teacher.table, self.teacher.workspace_radius)
