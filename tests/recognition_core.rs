@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use _core::recognition::augment::{AugmentParams, Augmenter};
 use _core::recognition::descriptor::{descriptors, sample_triplets, triplet_descriptor};
-use _core::recognition::registration::{register, ModelCloud, RegistrationParams};
+use _core::recognition::registration::{register, register_candidates, ModelCloud, RegistrationParams};
 use _core::rng::Rng;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
@@ -134,6 +134,31 @@ fn registration_recovers_a_known_transform_and_scale() {
     }
     // Measured 6 of 8 with the default parameters (docs/recognition.md); a regression fails here.
     assert!(ok >= 4, "{ok} of {trials} recovered");
+}
+
+#[test]
+fn registration_candidates_are_the_refined_poses_best_first() {
+    // A sparse cloud (12 points) fits several poses: every refined candidate comes back, its
+    // loss the Eq. 1 loss of its own transform, sorted, and the first is `register`'s answer.
+    let lib = common::ycb();
+    let m = lib.load("051_large_clamp").unwrap();
+    let target = ModelCloud::from_mesh(&m.mesh, 4000).unwrap();
+    let aug = Augmenter::new(&m.mesh).unwrap();
+    let mut rng = Rng::new(5);
+    let c = aug.sample(&AugmentParams { n_points: 12, ..AugmentParams::default() }, &mut rng).unwrap();
+    let params = RegistrationParams { refine: 4, ..RegistrationParams::default() };
+    let all = register_candidates(&c.points, &target, &params).unwrap();
+    assert_eq!(all.len(), 4);
+    for w in all.windows(2) {
+        assert!(w[0].loss <= w[1].loss, "not sorted: {} > {}", w[0].loss, w[1].loss);
+    }
+    for r in &all {
+        assert!((target.loss(&c.points, &r.transform) - r.loss).abs() <= 1e-15);
+    }
+    let best = register(&c.points, &target, &params).unwrap();
+    assert_eq!(best.loss, all[0].loss);
+    assert_eq!(best.transform.matrix(), all[0].transform.matrix());
+    assert!(register_candidates(&c.points[..2], &target, &params).is_err());
 }
 
 #[test]

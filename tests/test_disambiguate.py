@@ -140,6 +140,44 @@ def test_hypotheses_weigh_the_classifier_by_the_registration_fit(recognizer):
         recognizer.hypotheses(pts, nrm, top_k=0)
 
 
+def test_hypotheses_with_several_poses_per_candidate(recognizer):
+    # Ten contacts on the large clamp fit several poses: each candidate brings its registration's
+    # refined poses, lowest loss first, the first the one-pose hypothesis' own; each pose's loss
+    # is the Eq. 1 loss of its transform (recomputed here with scipy's k-d tree on the model's
+    # registration points), and the weights are the closed form with the classifier's prior
+    # split over the class's poses.
+    from scipy.spatial import cKDTree
+
+    pts, nrm = spread_cloud("051_large_clamp", 10, 8000176)
+    one = recognizer.hypotheses(pts, nrm)
+    h = recognizer.hypotheses(pts, nrm, poses=3)
+    assert h.indices == [i for i in one.indices for _ in range(3)]
+    np.testing.assert_array_equal(h.transforms[::3], one.transforms)
+    np.testing.assert_array_equal(h.losses[::3], one.losses)
+    assert (np.diff(h.losses.reshape(5, 3), axis=1) >= 0).all()
+    logw = np.log(h.classifier / 3) - len(pts) * h.losses / (2 * 0.003**2)
+    np.testing.assert_allclose(
+        h.weights, np.exp(logw - logw.max()) / np.exp(logw - logw.max()).sum(), rtol=1e-9
+    )
+    k = h.object_ids.index("051_large_clamp")
+    tree = cKDTree(recognizer._support().points(h.indices[k]))
+    angles = []
+    for j in range(k, k + 3):
+        m = h.transforms[j]
+        moved = pts @ m[:3, :3].T + m[:3, 3]  # tactile → model frame, with scale
+        scale = h.scales[j]
+        d, _ = tree.query(moved)
+        assert float(np.mean(d**2)) / scale**2 == pytest.approx(h.losses[j], rel=1e-9)
+        angles.append(m[:3, :3] / scale)
+    # the poses are not one pose thrice: the best and another differ by a large rotation
+    turn = max(np.degrees(np.arccos(np.clip((np.trace(angles[0] @ a.T) - 1) / 2, -1, 1))) for a in angles[1:])
+    assert turn > 20
+    with pytest.raises(ValueError, match="poses"):
+        recognizer.hypotheses(pts, nrm, poses=0)
+    with pytest.raises(ValueError, match="refine"):
+        recognizer.hypotheses(pts, nrm, poses=4)
+
+
 def play_checking_the_spread_pokes(env, pol, touches, spread_first, schedule_seed=4):
     """Plays a scissors episode of ``touches`` with ``pol`` (seeded ``schedule_seed``): its first
     ``spread_first`` actions must be ``SpreadPokes``' of the same seed, and every action valid."""

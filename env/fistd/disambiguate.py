@@ -128,8 +128,9 @@ class Disambiguate:
     deviation, which miss more often and did worse on calibration seeds) scored by the weighted
     variance of the predicted probe travel over the ``top_k`` hypotheses (a miss counts as the
     whole line); below ``min_spread`` (m, standard deviation) no line separates them and the
-    schedule's next side is poked. The policy reads the workspace and probe radii from the env:
-    call :meth:`bind` with it once (the evaluation harness does).
+    schedule's next side is poked. With ``poses`` > 1 each candidate brings up to that many of its
+    registration's poses (:meth:`fistd.Recognizer.hypotheses`). The policy reads the workspace and
+    probe radii from the env: call :meth:`bind` with it once (the evaluation harness does).
     """
 
     def __init__(
@@ -142,6 +143,7 @@ class Disambiguate:
         aim_sigma: float = 0.0,
         min_spread: float = 0.001,
         weights: str | Path | None = None,
+        poses: int = 1,
     ) -> None:
         from fistd.recognition import DEFAULT_WEIGHTS
 
@@ -152,6 +154,9 @@ class Disambiguate:
             )
         if not (aim_sigma >= 0 and min_spread >= 0):
             raise ValueError(f"aim_sigma and min_spread must be >= 0, got {aim_sigma} and {min_spread}")
+        if not 1 <= poses <= 3:
+            raise ValueError(f"poses must be in 1..3 (the registration's refined candidates), got {poses}")
+        self.poses = int(poses)
         self.touches, self.spread_first, self.candidates, self.top_k = (
             touches,
             spread_first,
@@ -226,7 +231,8 @@ class Disambiguate:
         if not recognisable(pts):
             return None
         rec, predictor = _support(self.weights, self.probe_radius)
-        hyp = weigh_outcomes(rec.hypotheses(pts, normals, top_k=self.top_k), self.record, predictor)
+        hyp = rec.hypotheses(pts, normals, top_k=self.top_k, poses=self.poses)
+        hyp = weigh_outcomes(hyp, self.record, predictor)
         return hyp, pts, normals
 
     def _settled(self, best: float) -> bool:

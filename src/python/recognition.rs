@@ -16,7 +16,8 @@ use crate::recognition::augment::{AugmentParams, Augmenter};
 use crate::recognition::classifier::{IncrementalClassifier, TriangleNet};
 use crate::recognition::descriptor::{cloud_descriptors, descriptors, sample_triplets, DESCRIPTOR_LEN};
 use crate::recognition::registration::{
-    initial_starts, register as register_scaled, ModelCloud, Registration, RegistrationParams,
+    initial_starts, register as register_scaled, register_candidates, ModelCloud, Registration,
+    RegistrationParams,
 };
 use crate::rng::Rng;
 use crate::{ensure_arg, Result};
@@ -530,6 +531,37 @@ impl PyTargets {
                 .collect::<Result<Vec<_>>>()
         })?;
         Ok(regs.iter().map(|r| reg_tuple(py, r)).collect())
+    }
+
+    /// Like `register`, but up to `poses` registrations per target (its `refine` refined
+    /// candidates, lowest loss first; the first is `register`'s): a list per index of
+    /// `(4×4 matrix, scale, loss)`. `poses` must be in 1..=refine.
+    fn register_poses<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        indices: Vec<usize>,
+        poses: usize,
+    ) -> PyResult<Vec<Vec<RegTuple<'py>>>> {
+        let p = points_from("points", &points)?;
+        ensure_arg!(
+            indices.iter().all(|&i| i < self.targets.len()),
+            "indices must be below {}",
+            self.targets.len()
+        );
+        ensure_arg!(
+            (1..=self.params.refine).contains(&poses),
+            "poses must be in 1..={} (the targets' refine), got {poses}",
+            self.params.refine
+        );
+        let regs = detached(py, || {
+            use rayon::prelude::*;
+            indices
+                .par_iter()
+                .map(|&i| register_candidates(&p, &self.targets[i], &self.params))
+                .collect::<Result<Vec<_>>>()
+        })?;
+        Ok(regs.iter().map(|all| all.iter().take(poses).map(|r| reg_tuple(py, r)).collect()).collect())
     }
 }
 

@@ -419,6 +419,18 @@ pub fn register(
     target: &ModelCloud,
     params: &RegistrationParams,
 ) -> Result<Registration> {
+    let mut all = register_candidates(source, target, params)?;
+    Ok(all.swap_remove(0))
+}
+
+/// Every one of [`register`]'s `refine` refined candidates, lowest Eq. 1 loss first (the first
+/// is [`register`]'s answer). A few contacts fit several poses about equally well; the others
+/// are the poses a poke can tell apart (`fistd.recognition.Recognizer.hypotheses(poses=...)`).
+pub fn register_candidates(
+    source: &[Point3<f64>],
+    target: &ModelCloud,
+    params: &RegistrationParams,
+) -> Result<Vec<Registration>> {
     ensure_arg!(source.len() >= 3, "registration needs at least 3 source points, got {}", source.len());
     ensure_arg!(
         source.iter().all(|p| p.coords.iter().all(|x| x.is_finite())),
@@ -432,15 +444,19 @@ pub fn register(
     let starts =
         prune(starts, &stride_subset(source, 2 * params.coarse_points), target, 2 * it, params.refine);
     let fine = stride_subset(source, params.refine_points);
-    let mut best: Option<Registration> = None;
-    for s in starts {
-        let (s, _) = icp(&fine, target, s, params.refine_iterations, sr, true);
-        let loss = target.loss(source, &s);
-        if best.is_none_or(|b| loss < b.loss) {
-            best = Some(Registration { transform: s, loss });
-        }
+    let mut all: Vec<Registration> = starts
+        .into_iter()
+        .map(|s| {
+            let (s, _) = icp(&fine, target, s, params.refine_iterations, sr, true);
+            Registration { transform: s, loss: target.loss(source, &s) }
+        })
+        .collect();
+    // stable, so equal losses keep the order in which `register` met them (it keeps the first)
+    all.sort_by(|a, b| a.loss.total_cmp(&b.loss));
+    if all.is_empty() {
+        return Err(FistdError::Numerical("registration produced no candidate".into()));
     }
-    best.ok_or_else(|| FistdError::Numerical("registration produced no candidate".into()))
+    Ok(all)
 }
 
 /// [`register`] against several targets in parallel.

@@ -207,6 +207,7 @@ class Recognizer:
         top_k: int = 5,
         sigma: float = DEFAULT_RESIDUAL_SIGMA,
         seed: int = 0,
+        poses: int = 1,
     ) -> Hypotheses:
         """The ``top_k`` candidates, each registered, weighted by classifier and fit together.
 
@@ -216,19 +217,35 @@ class Recognizer:
         squared point-to-model distance, m²) over the ``n`` points, normalised over the ``top_k``.
         Section III-A picks the lowest loss alone; the posterior keeps the classifier's evidence
         too, which matters when a few points fit several models about as well (docs/DEVIATIONS.md).
-        Same input rules as :meth:`recognize`."""
+        With ``poses`` > 1 each candidate keeps up to that many of its registration's refined
+        poses (lowest loss first; at most the registration's ``refine``, 3 by default), each a
+        hypothesis of its own with the prior ``p_i / poses``: a few contacts fit several poses
+        about equally well, and a poke's outcome can tell them apart
+        (``fistd.disambiguate.weigh_outcomes``). Same input rules as :meth:`recognize`."""
         if not (isinstance(sigma, int | float) and math.isfinite(sigma) and sigma > 0):
             raise ValueError(f"sigma must be a positive number of metres, got {sigma!r}")
+        if isinstance(poses, bool) or not isinstance(poses, int | np.integer) or poses < 1:
+            raise ValueError(f"poses must be an integer >= 1, got {poses!r}")
         pts, _ = self._checked(points, top_k)
-        prob, order, regs = self._registered(pts, normals, top_k, seed)
+        if poses == 1:
+            prob, order, regs = self._registered(pts, normals, top_k, seed)
+            per_class = [[r] for r in regs]
+        else:
+            prob = self.classify(pts, normals, seed)
+            order = [int(i) for i in np.argsort(-prob)[:top_k]]
+            per_class = self._support().register_poses(pts, order, int(poses))
+        idx = [i for i, regs in zip(order, per_class, strict=True) for _ in regs]
+        regs = [r for rs in per_class for r in rs]
+        split = np.array([len(rs) for rs in per_class for _ in rs], np.float64)
         losses = np.array([r[2] for r in regs])
-        logw = np.log(np.maximum(prob[order].astype(np.float64), 1e-12)) - len(pts) * losses / (2 * sigma**2)
+        prior = prob[idx].astype(np.float64) / split
+        logw = np.log(np.maximum(prior, 1e-12)) - len(pts) * losses / (2 * sigma**2)
         w = np.exp(logw - logw.max())
         return Hypotheses(
-            indices=order,
-            object_ids=[self.classes[i] for i in order],
+            indices=idx,
+            object_ids=[self.classes[i] for i in idx],
             weights=w / w.sum(),
-            classifier=prob[order].astype(np.float64),
+            classifier=prob[idx].astype(np.float64),
             transforms=np.stack([np.asarray(r[0]) for r in regs]),
             scales=np.array([r[1] for r in regs]),
             losses=losses,
