@@ -93,9 +93,12 @@ def test_a_score_is_the_classifier_after_the_poke_when_the_hypothesis_is_the_tru
     scores = pol._scores(hyp, actions, cloud["points"], cloud["normals"])
     # With two draws (the default), the mean of the draws' verdicts.
     scores2 = Lookahead(16, seed=0).bind(env)._scores(hyp, actions, cloud["points"], cloud["normals"])
+    # The top-1 utility: that mean, plus 1 where the draws' mean names the true class.
+    top1 = Lookahead(16, seed=0, utility="top1").bind(env)
+    scores3 = top1._scores(hyp, actions, cloud["points"], cloud["normals"])
     n = len(cloud["points"])
-    misses = 0
-    for a, score, score2 in zip(actions, scores, scores2, strict=True):
+    misses = named = 0
+    for a, score, score2, score3 in zip(actions, scores, scores2, scores3, strict=True):
         spread_then(env, 21, "037_scissors", 8, extra=a)
         after = u.tactile_cloud()
         misses += len(after["points"]) == n
@@ -104,10 +107,15 @@ def test_a_score_is_the_classifier_after_the_poke_when_the_hypothesis_is_the_tru
             state = _core.IncrementalClassifier(rec.net, draw)
             state.add(cloud["points"], cloud["normals"])
             state.add(after["points"][n:], after["normals"][n:])
-            want.append(float(state.probabilities()[cls]))
-        assert score == pytest.approx(want[0], abs=1e-4)
-        assert score2 == pytest.approx(np.mean(want), abs=1e-4)
+            want.append(np.asarray(state.probabilities(), np.float64))
+        mean = np.mean(want, axis=0)
+        assert score == pytest.approx(want[0][cls], abs=1e-4)
+        assert score2 == pytest.approx(mean[cls], abs=1e-4)
+        right = int(np.argmax(mean) == cls)
+        named += right
+        assert score3 == pytest.approx(mean[cls] + right, abs=1e-4)
     assert 0 < misses < len(actions)  # both kinds are tested
+    assert named > 0  # the top-1 term is exercised
     env.close()
 
 
@@ -128,6 +136,10 @@ def test_lookahead_refuses_bad_settings_and_names_them():
         Lookahead(16, min_weight=1.0)
     with pytest.raises(ValueError, match="top_k"):
         Lookahead(16, top_k=0)
+    with pytest.raises(ValueError, match="probability, top1"):
+        Lookahead(16, utility="entropy")
+    with pytest.raises(ValueError, match=r"poses must be in 1\.\.3"):
+        Lookahead(16, poses=4)
 
 
 def test_a_tight_cloud_is_poked_by_the_schedule_not_recognised():

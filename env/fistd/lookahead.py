@@ -28,6 +28,12 @@ import numpy as np
 
 from fistd.disambiguate import Disambiguate, _support, poke_lines
 
+#: What a hypothesis earns for a candidate poke, weighted by its posterior weight: ``probability``,
+#: the classifier's probability of its class once its predicted contact is added (the default);
+#: ``top1``, whether the classifier then names its class (the env's verdict, ``info["correct"]``),
+#: plus that probability, which breaks the many ties of a 0/1 score.
+UTILITIES = ("probability", "top1")
+
 
 class Lookahead(Disambiguate):
     """Spread pokes first, then the poke after which the classifier's expected probability of the
@@ -37,7 +43,9 @@ class Lookahead(Disambiguate):
     ``touches`` pokes; every later poke is the best of ``candidates`` lines through the centre from
     evenly spread sides (a fresh rotation each poke), scored over the ``top_k`` registered
     hypotheses whose weight is at least ``min_weight`` (the rest add the same to every candidate).
-    Call :meth:`bind` with the env once (the evaluation harness does).
+    ``utility`` is what each hypothesis scores (:data:`UTILITIES`); with ``poses`` > 1 each
+    registered candidate brings up to that many poses (``Recognizer.hypotheses``). Call
+    :meth:`bind` with the env once (the evaluation harness does).
     """
 
     def __init__(
@@ -50,16 +58,27 @@ class Lookahead(Disambiguate):
         classifier_seeds: int = 2,
         min_weight: float = 1e-4,
         weights: str | Path | None = None,
+        utility: str = "probability",
+        poses: int = 1,
     ) -> None:
         if classifier_seeds < 1 or not 0 <= min_weight < 1:
             raise ValueError(
                 "classifier_seeds must be >= 1 and min_weight in [0, 1), got "
                 f"{classifier_seeds} and {min_weight}"
             )
+        if utility not in UTILITIES:
+            raise ValueError(f"utility must be one of {', '.join(UTILITIES)}, got {utility!r}")
         super().__init__(
-            touches, seed, spread_first=spread_first, candidates=candidates, top_k=top_k, weights=weights
+            touches,
+            seed,
+            spread_first=spread_first,
+            candidates=candidates,
+            top_k=top_k,
+            weights=weights,
+            poses=poses,
         )
         self.classifier_seeds, self.min_weight = int(classifier_seeds), float(min_weight)
+        self.utility = utility
 
     def _settled(self, best: float) -> bool:
         """Never: a poke that cannot raise the expected probability is as good as the schedule's,
@@ -67,7 +86,8 @@ class Lookahead(Disambiguate):
         return False
 
     def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        """``(M,)``: the expected classifier probability of the truth after each candidate poke."""
+        """``(M,)``: the expected :attr:`utility` after each candidate poke (by default the expected
+        classifier probability of the truth)."""
         from fistd import _core
 
         rec, predictor = _support(self.weights, self.probe_radius)
@@ -77,16 +97,21 @@ class Lookahead(Disambiguate):
         _, points, contact_normals = predictor.contacts(classes, hyp.transforms[keep], starts, dirs, lengths)
         hit = ~np.isnan(points[..., 0])  # (K, M); a miss leaves the cloud as it is
         score = np.zeros(len(actions))
+        probs = np.zeros((len(keep), len(actions), len(rec.classes)))  # averaged over the draws
         for s in range(self.classifier_seeds):
             state = _core.IncrementalClassifier(rec.net, s)
             state.add(pts, normals)
-            now = state.probabilities()
+            now = np.asarray(state.probabilities(), np.float64)
             for i, (cls, k) in enumerate(zip(classes, keep, strict=True)):
-                p = np.full(len(actions), now[cls], np.float64)
+                p = np.tile(now, (len(actions), 1))
                 h = hit[i]
                 if h.any():
-                    p[h] = state.probabilities_if_added(points[i, h], contact_normals[i, h])[:, cls]
-                score += hyp.weights[k] * p / self.classifier_seeds
+                    p[h] = state.probabilities_if_added(points[i, h], contact_normals[i, h])
+                score += hyp.weights[k] * p[:, cls] / self.classifier_seeds
+                probs[i] += p / self.classifier_seeds
+        if self.utility == "top1":  # the verdict of the draws' mean, on top of its probability
+            for i, (cls, k) in enumerate(zip(classes, keep, strict=True)):
+                score += hyp.weights[k] * (probs[i].argmax(axis=1) == cls)
         return score
 
 
@@ -105,7 +130,8 @@ class SideLookahead(Lookahead):
 
     def __init__(self, touches: int = 16, n_sides: int = 32, seed: int | None = None, **settings) -> None:
         """``settings``: :class:`Lookahead`'s (``spread_first``, ``top_k``, ``classifier_seeds``,
-        ``min_weight``, ``weights``); its candidates are the lattice's sides."""
+        ``min_weight``, ``weights``, ``utility``, ``poses``); its candidates are the lattice's
+        sides."""
         from fistd.policies import fibonacci_directions, side_actions
 
         self.table = side_actions(n_sides)  # validates n_sides
