@@ -1,0 +1,162 @@
+"""What limits the lookahead planner: its settings, and its belief against the truth.
+
+    python agents/lookahead_ceiling.py --episodes 1200 --seed 8000000 --sides 128 \
+        --out agents/runs/lookahead-ceiling
+
+``lookahead-sides`` (``fistd.lookahead.SideLookahead``), the teacher of the shipped planner
+students, is about level with spread pokes' 32 touches with 16, and the students stay below it
+(docs/agents.md). This script asks what would lift the teacher. On the same episodes (the
+evaluation harness's: the support set's 24 objects in turn, seeds ``--seed`` on, reward
+``recognition=1,correct=1``, 16 touches) it runs:
+
+- ``spread32``: spread pokes with 32 touches, the goal's reference;
+- ``planner``: the teacher as shipped, on ``--sides`` sides;
+- its variants: ``top1`` (the utility ``top1``: whether the classifier would name the
+  hypothesis' class, plus its probability), ``k8-draws4`` (8 hypotheses, 4 classifier draws),
+  ``spread6`` (6 spread pokes first instead of 8), ``poses3`` (3 registered poses per candidate,
+  ``Recognizer.hypotheses(poses=3)``);
+- two diagnostics that read what no policy may, the env's true object and pose
+  (:class:`TruthBelief`): ``true-class`` (the true class, registered on the cloud as the planner
+  registers its candidates, as the only hypothesis) and ``true-pose`` (the true class at its true
+  pose); ``true-pose-3mm`` (that pose moved by 3 mm and turned by 3° in random directions at every
+  poke) shows how exact the pose must be.
+
+It prints each row's top-1 (the env's verdict) and its paired difference (95 % half-width) with
+the planner and with ``spread32``, and writes ``<out>.json``: every row's result, per-episode rows
+included. ``--only NAME ...`` runs some rows (``spread32`` and ``planner`` always run: the
+differences are against them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from fistd.agents.evaluation import LoadedPolicy, evaluate, paired_difference
+from fistd.lookahead import SideLookahead
+
+#: The planner's variants: settings of :class:`SideLookahead`.
+VARIANTS = {
+    "top1": {"utility": "top1"},
+    "k8-draws4": {"top_k": 8, "classifier_seeds": 4},
+    "spread6": {"spread_first": 6},
+    "poses3": {"poses": 3},
+}
+#: The diagnostics: what :class:`TruthBelief` gives as the belief.
+TRUTHS = {"true-class": ("class", 0.0), "true-pose": ("pose", 0.0), "true-pose-3mm": ("pose", 3.0)}
+REWARD = {"recognition": 1.0, "correct": 1.0}
+
+
+def world_to_model(pose7: np.ndarray) -> np.ndarray:
+    """The 4×4 world → object-frame map of an ``info["object_pose"]`` (position, quaternion
+    x y z w; object frame → world), the frame of a registration's transform."""
+    from scipy.spatial.transform import Rotation
+
+    r = Rotation.from_quat(pose7[3:]).as_matrix()
+    m = np.eye(4)
+    m[:3, :3] = r.T
+    m[:3, 3] = -r.T @ pose7[:3]
+    return m
+
+
+class TruthBelief(SideLookahead):
+    """A diagnostic, not a policy: :class:`SideLookahead` whose belief at every chosen state is
+    one hypothesis built from the env's truth. ``kind="class"``: the true class, registered on the
+    cloud (its lowest-loss pose); ``kind="pose"``: the true class at its true pose, moved by
+    ``off_mm`` mm and turned by ``off_mm`` degrees about random axes (drawn from ``seed``) at
+    every poke. Everything else (spread pokes, scores) is the planner's."""
+
+    def __init__(self, kind: str, off_mm: float = 0.0, seed: int = 0, **kwargs) -> None:
+        if kind not in ("class", "pose"):
+            raise ValueError(f"kind must be 'class' or 'pose', got {kind!r}")
+        super().__init__(seed=seed, **kwargs)
+        self.kind, self.off_mm = kind, float(off_mm)
+        self._off_rng = np.random.default_rng(seed)
+
+    def bind(self, env):
+        self.env = env
+        return super().bind(env)
+
+    def _belief(self, obs):
+        from fistd.disambiguate import _support
+        from fistd.recognition import Hypotheses
+
+        belief = super()._belief(obs)
+        if belief is None:
+            return None
+        _, pts, normals = belief
+        info = self.env.unwrapped._info()
+        rec, _ = _support(self.weights, self.probe_radius)
+        cls = list(rec.classes).index(info["object_id"])
+        if self.kind == "class":
+            tf = np.asarray(rec._support().register(pts, [cls])[0][0])
+        else:
+            tf = world_to_model(info["object_pose"])
+            if self.off_mm:
+                from scipy.spatial.transform import Rotation
+
+                axis, shift = self._off_rng.normal(size=(2, 3))
+                off = np.eye(4)
+                off[:3, :3] = Rotation.from_rotvec(
+                    np.radians(self.off_mm) * axis / np.linalg.norm(axis)
+                ).as_matrix()
+                off[:3, 3] = 1e-3 * self.off_mm * shift / np.linalg.norm(shift)
+                tf = off @ tf
+        one = np.ones(1)
+        hyp = Hypotheses([cls], [info["object_id"]], one, one, tf[None], one, np.zeros(1))
+        return hyp, pts, normals
+
+
+def policy(name: str, sides: int, seed: int) -> str | LoadedPolicy:
+    """The row ``name`` as the harness runs it."""
+    if name == "spread32":
+        return "spread"
+    if name in TRUTHS:
+        kind, off = TRUTHS[name]
+        p = TruthBelief(kind, off, seed=seed, touches=16, n_sides=sides)
+    else:
+        p = SideLookahead(16, n_sides=sides, seed=seed, **VARIANTS.get(name, {}))
+    return LoadedPolicy(name, p, p.reset, {}, wrap=p.wrap, bind=p.bind)
+
+
+def main() -> int:
+    rows = ["spread32", "planner", *VARIANTS, *TRUTHS]
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--episodes", type=int, default=1200)
+    ap.add_argument("--seed", type=int, default=8_000_000, help="first episode's seed (8000000)")
+    ap.add_argument("--sides", type=int, default=128, help="the planner's side lattice (128)")
+    ap.add_argument("--only", nargs="+", choices=rows, help="rows to run (spread32 and planner always run)")
+    ap.add_argument("--out", type=Path, default=Path("agents/runs/lookahead-ceiling"))
+    args = ap.parse_args()
+    wanted = ["spread32", "planner"] + [r for r in rows[2:] if not args.only or r in args.only]
+    results, walls = {}, {}
+    for name in wanted:
+        t0 = time.time()
+        touches = 32 if name == "spread32" else 16
+        results[name] = evaluate(
+            policy(name, args.sides, args.seed), REWARD, touches, args.episodes, args.seed
+        )
+        walls[name] = time.time() - t0
+        print(f"{name}: top-1 {100 * results[name]['mean']['top1']:.2f} % ({walls[name]:.0f} s)", flush=True)
+    print("\n| row | top-1 | minus planner | minus spread32 | wall |\n|---|---|---|---|---|")
+    for name in wanted:
+        cells = []
+        for ref in ("planner", "spread32"):
+            if ref == name:
+                cells.append("")
+                continue
+            d = paired_difference(results[name], results[ref])
+            cells.append(f"{100 * d['difference']['top1']:+.2f} ± {100 * d['ci95']['top1']:.2f}")
+        top1 = 100 * results[name]["mean"]["top1"]
+        print(f"| {name} | {top1:.2f} % | {cells[0]} | {cells[1]} | {walls[name]:.0f} s |")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"episodes": args.episodes, "seed": args.seed, "sides": args.sides, "wall_s": walls}
+    args.out.with_suffix(".json").write_text(json.dumps({"meta": meta, "results": results}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
