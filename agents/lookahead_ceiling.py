@@ -25,6 +25,14 @@ It prints each row's top-1 (the env's verdict) and its paired difference (95 % h
 the planner and with ``spread32``, and writes ``<out>.json``: every row's result, per-episode rows
 included. ``--only NAME ...`` runs some rows (``spread32`` and ``planner`` always run: the
 differences are against them).
+
+    python agents/lookahead_ceiling.py --pose-cover 24
+
+instead measures how near the true pose the registration comes (:func:`pose_cover`): after 12 of
+the planner's touches on the thin objects in turn (seeds 8,100,000 on), where the true model's
+lowest-loss pose puts the cloud, where the closest of its 16 refined poses does, and where the one
+that fits the contacts and the pokes' outcomes best does, each as the mean distance (mm) from
+where the true pose puts the same points.
 """
 
 from __future__ import annotations
@@ -110,6 +118,71 @@ class TruthBelief(SideLookahead):
         return hyp, pts, normals
 
 
+#: The objects :func:`pose_cover` cycles through: those the planner does worst on, thin or long.
+THIN = (
+    "051_large_clamp",
+    "042_adjustable_wrench",
+    "031_spoon",
+    "033_spatula",
+    "050_medium_clamp",
+    "032_knife",
+    "006_mustard_bottle",
+    "037_scissors",
+)
+
+
+def pose_cover(states: int, refine: int = 16, touches: int = 12, sides: int = 128) -> np.ndarray:
+    """``(states, 3)``: for each state (after ``touches`` of the planner's pokes on :data:`THIN`'s
+    objects in turn, seeds 8,100,000 on), the mean distance (mm) between the cloud's points mapped
+    into the true model's frame by a registered pose and by the true pose, for the lowest-loss
+    pose, the closest of ``refine`` refined poses, and the one of highest contact fit plus poke
+    outcome likelihood (the hypotheses' weights, ``fistd.disambiguate``)."""
+    import fistd  # noqa: F401
+    import gymnasium as gym
+    from fistd.agents.evaluation import step_policy
+    from fistd.disambiguate import TRAVEL_CAP, TRAVEL_SIGMA, _support
+    from fistd.recognition.recognizer import DEFAULT_RESIDUAL_SIGMA, SUPPORT_SET
+
+    env = gym.make(
+        "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=16
+    )
+    out = []
+    for e in range(states):
+        obj, seed = THIN[e % len(THIN)], 8_100_000 + e
+        p = SideLookahead(16, n_sides=sides, seed=seed)
+        p.bind(env)
+        wrapped = p.wrap(env)
+        obs, info = wrapped.reset(seed=seed, options={"object_id": obj})
+        p.reset()
+        for _ in range(touches):
+            obs, *_ = step_policy(wrapped, p, obs)
+        _, pts, _ = p.belief
+        rec, predictor = _support(p.weights, p.probe_radius)
+        cls = list(rec.classes).index(obj)
+        regs = rec._support().configure(refine=refine).register_poses(pts, [cls], refine)[0]
+        tfs = np.stack([np.asarray(r[0]) for r in regs])
+        true = world_to_model(info["object_pose"])
+        at_truth = pts @ true[:3, :3].T + true[:3, 3]
+        dist = np.array([np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - at_truth, axis=1).mean() for m in tfs])
+        rec_, lengths = p.record, np.array(p.record.lengths)
+        travel = predictor.travel(
+            [cls] * len(tfs), tfs, np.array(rec_.starts), np.array(rec_.directions), lengths
+        )
+        r = np.minimum(np.abs(np.minimum(travel, lengths[None]) - np.array(rec_.travels)[None]), TRAVEL_CAP)
+        losses = np.array([x[2] for x in regs])
+        score = -len(pts) * losses / (2 * DEFAULT_RESIDUAL_SIGMA**2) - (r**2).sum(axis=1) / (
+            2 * TRAVEL_SIGMA**2
+        )
+        out.append((dist[0], dist.min(), dist[int(np.argmax(score))]))
+        print(
+            f"{obj:24s} lowest loss {1e3 * out[-1][0]:6.1f} mm, closest {1e3 * out[-1][1]:6.1f}, "
+            f"best fit and outcomes {1e3 * out[-1][2]:6.1f}",
+            flush=True,
+        )
+    env.close()
+    return 1e3 * np.array(out)
+
+
 def policy(name: str, sides: int, seed: int) -> str | LoadedPolicy:
     """The row ``name`` as the harness runs it."""
     if name == "spread32":
@@ -130,7 +203,17 @@ def main() -> int:
     ap.add_argument("--sides", type=int, default=128, help="the planner's side lattice (128)")
     ap.add_argument("--only", nargs="+", choices=rows, help="rows to run (spread32 and planner always run)")
     ap.add_argument("--out", type=Path, default=Path("agents/runs/lookahead-ceiling"))
+    ap.add_argument("--pose-cover", type=int, metavar="STATES", help="measure the registered poses instead")
     args = ap.parse_args()
+    if args.pose_cover:
+        d = pose_cover(args.pose_cover, sides=args.sides)
+        print(
+            f"median (mm): lowest loss {np.median(d[:, 0]):.1f}, closest {np.median(d[:, 1]):.1f}, "
+            f"best fit and outcomes {np.median(d[:, 2]):.1f}"
+        )
+        within = (d < 5).sum(axis=0)
+        print(f"within 5 mm: {within[0]}, {within[1]}, {within[2]} of {len(d)}")
+        return 0
     wanted = ["spread32", "planner"] + [r for r in rows[2:] if not args.only or r in args.only]
     results, walls = {}, {}
     for name in wanted:

@@ -93,3 +93,13 @@ def test_the_script_runs_the_rows_and_pairs_them(tmp_path):
         assert res["episodes"] == 2 and [r["seed"] for r in res["per_episode"]] == [8000000, 8000001]
         assert res["touches"] == (32 if name == "spread32" else 16)
     assert "| true-pose |" in run.stdout
+
+
+def test_pose_cover_measures_the_registered_poses_against_the_truth():
+    # One state: the closest of the refined poses is at most as far as the lowest-loss one and as
+    # the one the evidence picks; with the truth as the only pose the distance would be 0, and a
+    # registration of 10 contacts is not that exact.
+    d = _ceiling().pose_cover(1, refine=4, touches=10, sides=32)
+    assert d.shape == (1, 3) and np.isfinite(d).all()
+    assert d[0, 1] <= d[0, 0] and d[0, 1] <= d[0, 2]
+    assert d[0, 1] > 0.01  # mm
