@@ -30,9 +30,10 @@ differences are against them).
 
 instead measures how near the true pose the registration comes (:func:`pose_cover`): after 12 of
 the planner's touches on the thin objects in turn (seeds 8,100,000 on), where the true model's
-lowest-loss pose puts the cloud, where the closest of its 16 refined poses does, and where the one
-that fits the contacts and the pokes' outcomes best does, each as the mean distance (mm) from
-where the true pose puts the same points.
+lowest-loss pose puts the cloud, where the closest of its 16 refined poses does, where the one
+that fits the contacts and the pokes' outcomes best does, and where the best does once each pose
+is searched locally on that evidence, each as the mean distance (mm) from where the true pose
+puts the same points.
 """
 
 from __future__ import annotations
@@ -131,17 +132,79 @@ THIN = (
 )
 
 
-def pose_cover(states: int, refine: int = 16, touches: int = 12, sides: int = 128) -> np.ndarray:
-    """``(states, 3)``: for each state (after ``touches`` of the planner's pokes on :data:`THIN`'s
+def _nudges(rng, n: int, centre: np.ndarray, rot_sigma: float, trans_sigma: float) -> np.ndarray:
+    """``(n, 4, 4)`` small rigid motions of the tactile frame about ``centre``: rotation vectors
+    of ``rot_sigma`` (rad) standard deviation, then translations of ``trans_sigma`` (m)."""
+    from scipy.spatial.transform import Rotation
+
+    out = np.tile(np.eye(4), (n, 1, 1))
+    out[:, :3, :3] = Rotation.from_rotvec(rng.normal(scale=rot_sigma, size=(n, 3))).as_matrix()
+    out[:, :3, 3] = centre - out[:, :3, :3] @ centre + rng.normal(scale=trans_sigma, size=(n, 3))
+    return out
+
+
+def _pose_distances(pts, true, record, predictor, targets, cls: int, regs, rounds: int, samples: int):
+    """:func:`pose_cover`'s four distances (m) for one state's cloud ``pts``, true pose ``true``
+    (world → model), poke record, and registrations ``regs`` of class ``cls``."""
+    from fistd.disambiguate import TRAVEL_CAP, TRAVEL_SIGMA
+    from fistd.recognition.recognizer import DEFAULT_RESIDUAL_SIGMA
+    from scipy.spatial import cKDTree
+
+    tfs = np.stack([np.asarray(r[0]) for r in regs])
+    scales = np.array([r[1] for r in regs])
+    at_truth = pts @ true[:3, :3].T + true[:3, 3]
+    lengths, starts, dirs = np.array(record.lengths), np.array(record.starts), np.array(record.directions)
+    travels = np.array(record.travels)
+    tree = cKDTree(targets.points(cls))
+
+    def dist(ms: np.ndarray) -> np.ndarray:
+        return np.array([np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - at_truth, axis=1).mean() for m in ms])
+
+    def evidence(ms: np.ndarray, losses: np.ndarray | None = None, scale: float = 1.0) -> np.ndarray:
+        if losses is None:  # the Eq. 1 loss of each pose, as the registration computes it
+            d, _ = tree.query((pts @ ms[:, :3, :3].transpose(0, 2, 1) + ms[:, None, :3, 3]).reshape(-1, 3))
+            losses = (d.reshape(len(ms), -1) ** 2).mean(axis=1) / scale**2
+        travel = predictor.travel([cls] * len(ms), ms, starts, dirs, lengths)
+        r = np.minimum(np.abs(np.minimum(travel, lengths[None]) - travels[None]), TRAVEL_CAP)
+        return -len(pts) * losses / (2 * DEFAULT_RESIDUAL_SIGMA**2) - (r**2).sum(axis=1) / (
+            2 * TRAVEL_SIGMA**2
+        )
+
+    score = evidence(tfs, np.array([x[2] for x in regs]))
+    rng, centre = np.random.default_rng(0), pts.mean(axis=0)
+    searched, searched_score = [], []
+    for m, scale in zip(tfs, scales, strict=True):
+        best, best_score = m, evidence(m[None], scale=scale)[0]
+        rot, trans = np.radians(6.0), 6e-3
+        for _ in range(rounds):
+            cand = best[None] @ _nudges(rng, samples, centre, rot, trans)
+            sc = evidence(cand, scale=scale)
+            j = int(np.argmax(sc))
+            if sc[j] > best_score:
+                best, best_score = cand[j], sc[j]
+            rot, trans = rot / 2, trans / 2
+        searched.append(best)
+        searched_score.append(best_score)
+    d, ds = dist(tfs), dist(np.array(searched))
+    return d[0], d.min(), d[int(np.argmax(score))], ds[int(np.argmax(searched_score))]
+
+
+def pose_cover(
+    states: int, refine: int = 16, touches: int = 12, sides: int = 128, rounds: int = 4, samples: int = 48
+) -> np.ndarray:
+    """``(states, 4)``: for each state (after ``touches`` of the planner's pokes on :data:`THIN`'s
     objects in turn, seeds 8,100,000 on), the mean distance (mm) between the cloud's points mapped
     into the true model's frame by a registered pose and by the true pose, for the lowest-loss
-    pose, the closest of ``refine`` refined poses, and the one of highest contact fit plus poke
-    outcome likelihood (the hypotheses' weights, ``fistd.disambiguate``)."""
+    pose, the closest of ``refine`` refined poses, the one of highest evidence (the contact fit
+    plus the poke outcomes' likelihood, as the hypotheses are weighed, ``fistd.disambiguate``),
+    and the one of highest evidence once each pose is searched locally on that evidence
+    (``rounds`` rounds of ``samples`` nudges, 6° and 6 mm standard deviation, halved each round;
+    seeded per state): a first try at the pose inference the planner lacks."""
     import fistd  # noqa: F401
     import gymnasium as gym
     from fistd.agents.evaluation import step_policy
-    from fistd.disambiguate import TRAVEL_CAP, TRAVEL_SIGMA, _support
-    from fistd.recognition.recognizer import DEFAULT_RESIDUAL_SIGMA, SUPPORT_SET
+    from fistd.disambiguate import _support
+    from fistd.recognition.recognizer import SUPPORT_SET
 
     env = gym.make(
         "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=16
@@ -160,23 +223,12 @@ def pose_cover(states: int, refine: int = 16, touches: int = 12, sides: int = 12
         rec, predictor = _support(p.weights, p.probe_radius)
         cls = list(rec.classes).index(obj)
         regs = rec._support().configure(refine=refine).register_poses(pts, [cls], refine)[0]
-        tfs = np.stack([np.asarray(r[0]) for r in regs])
         true = world_to_model(info["object_pose"])
-        at_truth = pts @ true[:3, :3].T + true[:3, 3]
-        dist = np.array([np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - at_truth, axis=1).mean() for m in tfs])
-        rec_, lengths = p.record, np.array(p.record.lengths)
-        travel = predictor.travel(
-            [cls] * len(tfs), tfs, np.array(rec_.starts), np.array(rec_.directions), lengths
-        )
-        r = np.minimum(np.abs(np.minimum(travel, lengths[None]) - np.array(rec_.travels)[None]), TRAVEL_CAP)
-        losses = np.array([x[2] for x in regs])
-        score = -len(pts) * losses / (2 * DEFAULT_RESIDUAL_SIGMA**2) - (r**2).sum(axis=1) / (
-            2 * TRAVEL_SIGMA**2
-        )
-        out.append((dist[0], dist.min(), dist[int(np.argmax(score))]))
+        row = _pose_distances(pts, true, p.record, predictor, rec._support(), cls, regs, rounds, samples)
+        out.append(row)
         print(
-            f"{obj:24s} lowest loss {1e3 * out[-1][0]:6.1f} mm, closest {1e3 * out[-1][1]:6.1f}, "
-            f"best fit and outcomes {1e3 * out[-1][2]:6.1f}",
+            f"{obj:24s} lowest loss {1e3 * row[0]:6.1f} mm, closest {1e3 * row[1]:6.1f}, "
+            f"best evidence {1e3 * row[2]:6.1f}, searched {1e3 * row[3]:6.1f}",
             flush=True,
         )
     env.close()
@@ -207,12 +259,10 @@ def main() -> int:
     args = ap.parse_args()
     if args.pose_cover:
         d = pose_cover(args.pose_cover, sides=args.sides)
-        print(
-            f"median (mm): lowest loss {np.median(d[:, 0]):.1f}, closest {np.median(d[:, 1]):.1f}, "
-            f"best fit and outcomes {np.median(d[:, 2]):.1f}"
-        )
-        within = (d < 5).sum(axis=0)
-        print(f"within 5 mm: {within[0]}, {within[1]}, {within[2]} of {len(d)}")
+        med, within = np.median(d, axis=0), (d < 5).sum(axis=0)
+        print("columns: lowest loss, closest of 16, best evidence, best evidence after the local search")
+        print(f"median (mm): {', '.join(f'{x:.1f}' for x in med)}")
+        print(f"within 5 mm: {', '.join(str(x) for x in within)} of {len(d)}")
         return 0
     wanted = ["spread32", "planner"] + [r for r in rows[2:] if not args.only or r in args.only]
     results, walls = {}, {}

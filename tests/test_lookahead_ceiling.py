@@ -99,7 +99,8 @@ def test_pose_cover_measures_the_registered_poses_against_the_truth():
     # One state: the closest of the refined poses is at most as far as the lowest-loss one and as
     # the one the evidence picks; with the truth as the only pose the distance would be 0, and a
     # registration of 10 contacts is not that exact.
-    d = _ceiling().pose_cover(1, refine=4, touches=10, sides=32)
-    assert d.shape == (1, 3) and np.isfinite(d).all()
+    # The local search starts from each pose and keeps a nudge only if the evidence rises.
+    d = _ceiling().pose_cover(1, refine=4, touches=10, sides=32, rounds=2, samples=8)
+    assert d.shape == (1, 4) and np.isfinite(d).all()
     assert d[0, 1] <= d[0, 0] and d[0, 1] <= d[0, 2]
     assert d[0, 1] > 0.01  # mm
