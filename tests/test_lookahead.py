@@ -138,8 +138,9 @@ def test_lookahead_refuses_bad_settings_and_names_them():
         Lookahead(16, top_k=0)
     with pytest.raises(ValueError, match="probability, top1"):
         Lookahead(16, utility="entropy")
-    with pytest.raises(ValueError, match=r"poses must be in 1\.\.3"):
-        Lookahead(16, poses=4)
+    for bad in (4, 2.5, True):
+        with pytest.raises(ValueError, match=r"poses must be an integer in 1\.\.3"):
+            Lookahead(16, poses=bad)
 
 
 def test_a_tight_cloud_is_poked_by_the_schedule_not_recognised():

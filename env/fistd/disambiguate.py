@@ -154,8 +154,8 @@ class Disambiguate:
             )
         if not (aim_sigma >= 0 and min_spread >= 0):
             raise ValueError(f"aim_sigma and min_spread must be >= 0, got {aim_sigma} and {min_spread}")
-        if not 1 <= poses <= 3:
-            raise ValueError(f"poses must be in 1..3 (the registration's refined candidates), got {poses}")
+        if isinstance(poses, bool) or not isinstance(poses, int | np.integer) or not 1 <= poses <= 3:
+            raise ValueError(f"poses must be an integer in 1..3 (poses per candidate), got {poses!r}")
         self.poses = int(poses)
         self.touches, self.spread_first, self.candidates, self.top_k = (
             touches,

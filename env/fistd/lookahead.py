@@ -97,7 +97,7 @@ class Lookahead(Disambiguate):
         _, points, contact_normals = predictor.contacts(classes, hyp.transforms[keep], starts, dirs, lengths)
         hit = ~np.isnan(points[..., 0])  # (K, M); a miss leaves the cloud as it is
         score = np.zeros(len(actions))
-        probs = np.zeros((len(keep), len(actions), len(rec.classes)))  # averaged over the draws
+        probs = np.zeros((len(keep), len(actions), len(rec.classes)))  # "top1": the draws' mean
         for s in range(self.classifier_seeds):
             state = _core.IncrementalClassifier(rec.net, s)
             state.add(pts, normals)
@@ -108,7 +108,8 @@ class Lookahead(Disambiguate):
                 if h.any():
                     p[h] = state.probabilities_if_added(points[i, h], contact_normals[i, h])
                 score += hyp.weights[k] * p[:, cls] / self.classifier_seeds
-                probs[i] += p / self.classifier_seeds
+                if self.utility == "top1":
+                    probs[i] += p / self.classifier_seeds
         if self.utility == "top1":  # the verdict of the draws' mean, on top of its probability
             for i, (cls, k) in enumerate(zip(classes, keep, strict=True)):
                 score += hyp.weights[k] * (probs[i].argmax(axis=1) == cls)
