@@ -146,29 +146,26 @@ def _nudges(rng, n: int, centre: np.ndarray, rot_sigma: float, trans_sigma: floa
 def _pose_distances(pts, true, record, predictor, targets, cls: int, regs, rounds: int, samples: int):
     """:func:`pose_cover`'s four distances (m) for one state's cloud ``pts``, true pose ``true``
     (world → model), poke record, and registrations ``regs`` of class ``cls``."""
-    from fistd.disambiguate import TRAVEL_CAP, TRAVEL_SIGMA
+    from types import SimpleNamespace
+
     from fistd.recognition.recognizer import DEFAULT_RESIDUAL_SIGMA
     from scipy.spatial import cKDTree
 
     tfs = np.stack([np.asarray(r[0]) for r in regs])
     scales = np.array([r[1] for r in regs])
     at_truth = pts @ true[:3, :3].T + true[:3, 3]
-    lengths, starts, dirs = np.array(record.lengths), np.array(record.starts), np.array(record.directions)
-    travels = np.array(record.travels)
     tree = cKDTree(targets.points(cls))
 
     def dist(ms: np.ndarray) -> np.ndarray:
         return np.array([np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - at_truth, axis=1).mean() for m in ms])
 
     def evidence(ms: np.ndarray, losses: np.ndarray | None = None, scale: float = 1.0) -> np.ndarray:
+        """The hypotheses' log-weight of each pose: the contact fit plus the pokes' outcomes."""
         if losses is None:  # the Eq. 1 loss of each pose, as the registration computes it
             d, _ = tree.query((pts @ ms[:, :3, :3].transpose(0, 2, 1) + ms[:, None, :3, 3]).reshape(-1, 3))
             losses = (d.reshape(len(ms), -1) ** 2).mean(axis=1) / scale**2
-        travel = predictor.travel([cls] * len(ms), ms, starts, dirs, lengths)
-        r = np.minimum(np.abs(np.minimum(travel, lengths[None]) - travels[None]), TRAVEL_CAP)
-        return -len(pts) * losses / (2 * DEFAULT_RESIDUAL_SIGMA**2) - (r**2).sum(axis=1) / (
-            2 * TRAVEL_SIGMA**2
-        )
+        poses = SimpleNamespace(indices=[cls] * len(ms), transforms=ms)
+        return -len(pts) * losses / (2 * DEFAULT_RESIDUAL_SIGMA**2) + record.log_likelihood(predictor, poses)
 
     score = evidence(tfs, np.array([x[2] for x in regs]))
     rng, centre = np.random.default_rng(0), pts.mean(axis=0)

@@ -11,6 +11,7 @@ import fistd  # noqa: F401
 import gymnasium as gym
 import numpy as np
 import pytest
+from agent_scripts import agent_script
 
 torch = pytest.importorskip("torch")
 ROOT = Path(__file__).resolve().parents[1]
@@ -551,11 +552,7 @@ def test_imitating_the_gated_check_rule_gives_a_policy_that_follows_it(tmp_path)
     """``agents/imitate_rule.py``: the rule's choices are a function of the observation (budget
     and belief), the cloned policy's argmax follows them on the pokes it was fitted on, and the
     checkpoint loads in the harness with the two aims."""
-    sys.path.insert(0, str(ROOT / "agents"))
-    try:
-        import imitate_rule
-    finally:
-        sys.path.pop(0)
+    imitate_rule = agent_script("imitate_rule")
     probs = np.zeros((3, 24), np.float32)
     probs[[0, 1, 2], [3, 3, 5]] = 1.0
     obs = {"budget": np.array([[0.75], [0.5], [0.9]], np.float32), "probabilities": probs}
@@ -582,11 +579,7 @@ def test_imitating_the_gated_check_rule_gives_a_policy_that_follows_it(tmp_path)
 def test_lookahead_distillation_targets_are_the_teachers_scores_as_distributions():
     """``agents/imitate_lookahead.py``'s targets: a chosen state's softmax of the scores over the
     unused sides at the temperature (closed form), a spread state's best sides shared."""
-    sys.path.insert(0, str(ROOT / "agents"))
-    try:
-        import imitate_lookahead as il
-    finally:
-        sys.path.pop(0)
+    il = agent_script("imitate_lookahead")
     inf = np.inf
     scores = np.array([[0.5, 0.52, -inf, 0.49], [-0.2, -0.5, -0.2, -inf]])
     t = il.teacher_targets(scores, np.array(["chosen", "spread"]), tau=0.01)

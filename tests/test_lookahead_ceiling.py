@@ -9,6 +9,7 @@ import fistd  # noqa: F401
 import gymnasium as gym
 import numpy as np
 import pytest
+from agent_scripts import agent_script
 from fistd.agents.evaluation import step_policy
 from fistd.disambiguate import _support
 from fistd.recognition.recognizer import SUPPORT_SET
@@ -19,12 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _ceiling():
-    sys.path.insert(0, str(ROOT / "agents"))
-    try:
-        import lookahead_ceiling
-    finally:
-        sys.path.pop(0)
-    return lookahead_ceiling
+    return agent_script("lookahead_ceiling")
 
 
 def _chosen_belief(pol, object_id="042_adjustable_wrench", seed=8000010):

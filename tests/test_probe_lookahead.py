@@ -7,18 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from agent_scripts import agent_script
 
 pytest.importorskip("torch")
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _probe():
-    sys.path.insert(0, str(ROOT / "agents"))
-    try:
-        import probe_lookahead
-    finally:
-        sys.path.pop(0)
-    return probe_lookahead
+    return agent_script("probe_lookahead")
 
 
 def _synthetic(states: int = 4000, sides: int = 12, seed: int = 0) -> dict:

@@ -16,8 +16,7 @@ use crate::recognition::augment::{AugmentParams, Augmenter};
 use crate::recognition::classifier::{IncrementalClassifier, TriangleNet};
 use crate::recognition::descriptor::{cloud_descriptors, descriptors, sample_triplets, DESCRIPTOR_LEN};
 use crate::recognition::registration::{
-    initial_starts, register as register_scaled, register_candidates, ModelCloud, Registration,
-    RegistrationParams,
+    initial_starts, register_candidates, ModelCloud, Registration, RegistrationParams,
 };
 use crate::rng::Rng;
 use crate::{ensure_arg, Result};
@@ -517,20 +516,8 @@ impl PyTargets {
         points: PyReadonlyArray2<'py, f64>,
         indices: Vec<usize>,
     ) -> PyResult<Vec<RegTuple<'py>>> {
-        let p = points_from("points", &points)?;
-        ensure_arg!(
-            indices.iter().all(|&i| i < self.targets.len()),
-            "indices must be below {}",
-            self.targets.len()
-        );
-        let regs = detached(py, || {
-            use rayon::prelude::*;
-            indices
-                .par_iter()
-                .map(|&i| register_scaled(&p, &self.targets[i], &self.params))
-                .collect::<Result<Vec<_>>>()
-        })?;
-        Ok(regs.iter().map(|r| reg_tuple(py, r)).collect())
+        let regs = self.candidates(py, &points, &indices)?;
+        Ok(regs.iter().map(|all| reg_tuple(py, &all[0])).collect())
     }
 
     /// Like `register`, but up to `poses` registrations per target (its `refine` refined
@@ -543,16 +530,30 @@ impl PyTargets {
         indices: Vec<usize>,
         poses: usize,
     ) -> PyResult<Vec<Vec<RegTuple<'py>>>> {
-        let p = points_from("points", &points)?;
-        ensure_arg!(
-            indices.iter().all(|&i| i < self.targets.len()),
-            "indices must be below {}",
-            self.targets.len()
-        );
         ensure_arg!(
             (1..=self.params.refine).contains(&poses),
             "poses must be in 1..={} (the targets' refine), got {poses}",
             self.params.refine
+        );
+        let regs = self.candidates(py, &points, &indices)?;
+        Ok(regs.iter().map(|all| all.iter().take(poses).map(|r| reg_tuple(py, r)).collect()).collect())
+    }
+}
+
+impl PyTargets {
+    /// Every refined candidate of each target in `indices` (lowest loss first), registered in
+    /// parallel with the GIL released; `register` keeps the first of each.
+    fn candidates(
+        &self,
+        py: Python<'_>,
+        points: &PyReadonlyArray2<'_, f64>,
+        indices: &[usize],
+    ) -> PyResult<Vec<Vec<Registration>>> {
+        let p = points_from("points", points)?;
+        ensure_arg!(
+            indices.iter().all(|&i| i < self.targets.len()),
+            "indices must be below {}",
+            self.targets.len()
         );
         let regs = detached(py, || {
             use rayon::prelude::*;
@@ -561,7 +562,7 @@ impl PyTargets {
                 .map(|&i| register_candidates(&p, &self.targets[i], &self.params))
                 .collect::<Result<Vec<_>>>()
         })?;
-        Ok(regs.iter().map(|all| all.iter().take(poses).map(|r| reg_tuple(py, r)).collect()).collect())
+        Ok(regs)
     }
 }
 

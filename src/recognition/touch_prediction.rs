@@ -22,7 +22,7 @@ pub struct PokeLine {
 
 /// One candidate explanation of the cloud: support-set model `model` (an index into the shapes)
 /// and the similarity that registration found, mapping the tactile (world) frame into the
-/// model's frame (`x ↦ sRx + t`, as `register_scaled` returns it).
+/// model's frame (`x ↦ sRx + t`, as `registration::register` returns it).
 #[derive(Clone, Copy, Debug)]
 pub struct Hypothesis {
     pub model: usize,

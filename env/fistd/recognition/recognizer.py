@@ -169,12 +169,12 @@ class Recognizer:
             )
         return pts, distinct
 
-    def _registered(self, pts: np.ndarray, normals: np.ndarray, top_k: int, seed: int):
-        """The classifier's probabilities, its ``top_k`` classes (most probable first) and their
-        registrations ``(4×4, scale, loss)``."""
+    def _registered(self, pts: np.ndarray, normals: np.ndarray, top_k: int, seed: int, poses: int = 1):
+        """The classifier's probabilities, its ``top_k`` classes (most probable first) and, for
+        each, its ``poses`` lowest-loss registrations ``(4×4, scale, loss)``."""
         prob = self.classify(pts, normals, seed)
         order = [int(i) for i in np.argsort(-prob)[:top_k]]
-        return prob, order, self._support().register(pts, order)
+        return prob, order, self._support().register_poses(pts, order, int(poses))
 
     def recognize(
         self, points: np.ndarray, normals: np.ndarray, top_k: int = 5, seed: int = 0
@@ -186,7 +186,8 @@ class Recognizer:
         points, since a handful of points fits any model (the threshold was calibrated on clouds
         of tens to hundreds of points)."""
         pts, distinct = self._checked(points, top_k)
-        prob, order, regs = self._registered(pts, normals, top_k, seed)
+        prob, order, per_class = self._registered(pts, normals, top_k, seed)
+        regs = [rs[0] for rs in per_class]
         losses = [r[2] for r in regs]
         b = int(np.argmin(losses))
         m, s, loss = regs[b]
@@ -217,28 +218,21 @@ class Recognizer:
         squared point-to-model distance, m²) over the ``n`` points, normalised over the ``top_k``.
         Section III-A picks the lowest loss alone; the posterior keeps the classifier's evidence
         too, which matters when a few points fit several models about as well (docs/DEVIATIONS.md).
-        With ``poses`` > 1 each candidate keeps up to that many of its registration's refined
-        poses (lowest loss first; at most the registration's ``refine``, 3 by default), each a
-        hypothesis of its own with the prior ``p_i / poses``: a few contacts fit several poses
-        about equally well, and a poke's outcome can tell them apart
+        With ``poses`` > 1 each candidate keeps that many of its registration's refined poses
+        (lowest loss first; at most the registration's ``refine``, 3 by default, else
+        ``ValueError``), each a hypothesis of its own with the prior ``p_i / poses``: a few
+        contacts fit several poses about equally well, and a poke's outcome can tell them apart
         (``fistd.disambiguate.weigh_outcomes``). Same input rules as :meth:`recognize`."""
         if not (isinstance(sigma, int | float) and math.isfinite(sigma) and sigma > 0):
             raise ValueError(f"sigma must be a positive number of metres, got {sigma!r}")
         if isinstance(poses, bool) or not isinstance(poses, int | np.integer) or poses < 1:
             raise ValueError(f"poses must be an integer >= 1, got {poses!r}")
         pts, _ = self._checked(points, top_k)
-        if poses == 1:
-            prob, order, regs = self._registered(pts, normals, top_k, seed)
-            per_class = [[r] for r in regs]
-        else:
-            prob = self.classify(pts, normals, seed)
-            order = [int(i) for i in np.argsort(-prob)[:top_k]]
-            per_class = self._support().register_poses(pts, order, int(poses))
-        idx = [i for i, regs in zip(order, per_class, strict=True) for _ in regs]
+        prob, order, per_class = self._registered(pts, normals, top_k, seed, poses)
+        idx = [i for i, rs in zip(order, per_class, strict=True) for _ in rs]
         regs = [r for rs in per_class for r in rs]
-        split = np.array([len(rs) for rs in per_class for _ in rs], np.float64)
         losses = np.array([r[2] for r in regs])
-        prior = prob[idx].astype(np.float64) / split
+        prior = prob[idx].astype(np.float64) / poses  # each class's prior shared by its poses
         logw = np.log(np.maximum(prior, 1e-12)) - len(pts) * losses / (2 * sigma**2)
         w = np.exp(logw - logw.max())
         return Hypotheses(
