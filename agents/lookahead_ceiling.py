@@ -32,8 +32,9 @@ instead measures how near the true pose the registration comes (:func:`pose_cove
 the planner's touches on the thin objects in turn (seeds 8,100,000 on), where the true model's
 lowest-loss pose puts the cloud, where the closest of its 16 refined poses does, where the one
 that fits the contacts and the pokes' outcomes best does, and where the best does once each pose
-is searched locally on that evidence, each as the mean distance (mm) from where the true pose
-puts the same points.
+is searched locally on that evidence, and where the registration on the contacts and their
+normals (``registration="oriented"``) puts it, each as the mean distance (mm) from where the
+true pose puts the same points.
 """
 
 from __future__ import annotations
@@ -53,9 +54,13 @@ VARIANTS = {
     "k8-draws4": {"top_k": 8, "classifier_seeds": 4},
     "spread6": {"spread_first": 6},
     "poses3": {"poses": 3},
+    "oriented": {"registration": "oriented"},
 }
 #: The diagnostics: what :class:`TruthBelief` gives as the belief.
 TRUTHS = {"true-class": ("class", 0.0), "true-pose": ("pose", 0.0), "true-pose-3mm": ("pose", 3.0)}
+#: The shipped planner students, acting on the oriented registration's hypotheses (their features
+#: as fitted, the poses behind them from ``registration="oriented"``).
+STUDENTS = {"student128-oriented": "lookahead-student-sides128"}
 REWARD = {"recognition": 1.0, "correct": 1.0}
 
 
@@ -186,17 +191,27 @@ def _pose_distances(pts, true, record, predictor, targets, cls: int, regs, round
     return d[0], d.min(), d[int(np.argmax(score))], ds[int(np.argmax(searched_score))]
 
 
+def _oriented_distance(pts, normals, true, targets, cls: int) -> float:
+    """:func:`pose_cover`'s fifth distance (m): the lowest-loss pose of the registration on the
+    contacts and their normals (``RegistrationTargets.register_oriented``, default settings)."""
+    m = np.asarray(targets.register_oriented(pts, normals, [cls], 1)[0][0][0])
+    return float(
+        np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - (pts @ true[:3, :3].T + true[:3, 3]), axis=1).mean()
+    )
+
+
 def pose_cover(
     states: int, refine: int = 16, touches: int = 12, sides: int = 128, rounds: int = 4, samples: int = 48
 ) -> np.ndarray:
-    """``(states, 4)``: for each state (after ``touches`` of the planner's pokes on :data:`THIN`'s
+    """``(states, 5)``: for each state (after ``touches`` of the planner's pokes on :data:`THIN`'s
     objects in turn, seeds 8,100,000 on), the mean distance (mm) between the cloud's points mapped
     into the true model's frame by a registered pose and by the true pose, for the lowest-loss
     pose, the closest of ``refine`` refined poses, the one of highest evidence (the contact fit
     plus the poke outcomes' likelihood, as the hypotheses are weighed, ``fistd.disambiguate``),
     and the one of highest evidence once each pose is searched locally on that evidence
     (``rounds`` rounds of ``samples`` nudges, 6° and 6 mm standard deviation, halved each round;
-    seeded per state): a first try at the pose inference the planner lacks."""
+    seeded per state): a first try at the pose inference the planner lacks; and the
+    lowest-loss pose of the registration on the contacts and their normals (``oriented``)."""
     import fistd  # noqa: F401
     import gymnasium as gym
     from fistd.agents.evaluation import step_policy
@@ -216,16 +231,17 @@ def pose_cover(
         p.reset()
         for _ in range(touches):
             obs, *_ = step_policy(wrapped, p, obs)
-        _, pts, _ = p.belief
+        _, pts, normals = p.belief
         rec, predictor = _support(p.weights, p.probe_radius)
         cls = list(rec.classes).index(obj)
         regs = rec._support().configure(refine=refine).register_poses(pts, [cls], refine)[0]
         true = world_to_model(info["object_pose"])
         row = _pose_distances(pts, true, p.record, predictor, rec._support(), cls, regs, rounds, samples)
+        row = (*row, _oriented_distance(pts, normals, true, rec._support(), cls))
         out.append(row)
         print(
             f"{obj:24s} lowest loss {1e3 * row[0]:6.1f} mm, closest {1e3 * row[1]:6.1f}, "
-            f"best evidence {1e3 * row[2]:6.1f}, searched {1e3 * row[3]:6.1f}",
+            f"best evidence {1e3 * row[2]:6.1f}, searched {1e3 * row[3]:6.1f}, oriented {1e3 * row[4]:6.1f}",
             flush=True,
         )
     env.close()
@@ -236,6 +252,13 @@ def policy(name: str, sides: int, seed: int) -> str | LoadedPolicy:
     """The row ``name`` as the harness runs it."""
     if name == "spread32":
         return "spread"
+    if name in STUDENTS:
+        from fistd.agents.evaluation import checkpoints_dir
+        from fistd.agents.planner_student import load_student
+
+        path = checkpoints_dir() / f"{STUDENTS[name]}.pt"
+        st = load_student(path, 16, seed, n_sides=sides, registration="oriented")
+        return LoadedPolicy(name, st, st.reset, {}, wrap=st.wrap, bind=st.bind)
     if name in TRUTHS:
         kind, off = TRUTHS[name]
         p = TruthBelief(kind, off, seed=seed, touches=16, n_sides=sides)
@@ -245,7 +268,7 @@ def policy(name: str, sides: int, seed: int) -> str | LoadedPolicy:
 
 
 def main() -> int:
-    rows = ["spread32", "planner", *VARIANTS, *TRUTHS]
+    rows = ["spread32", "planner", *VARIANTS, *TRUTHS, *STUDENTS]
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--episodes", type=int, default=1200)
     ap.add_argument("--seed", type=int, default=8_000_000, help="first episode's seed (8000000)")
@@ -257,7 +280,10 @@ def main() -> int:
     if args.pose_cover:
         d = pose_cover(args.pose_cover, sides=args.sides)
         med, within = np.median(d, axis=0), (d < 5).sum(axis=0)
-        print("columns: lowest loss, closest of 16, best evidence, best evidence after the local search")
+        print(
+            "columns: lowest loss, closest of 16, best evidence, best evidence after the local search, "
+            "oriented (the contacts and their normals)"
+        )
         print(f"median (mm): {', '.join(f'{x:.1f}' for x in med)}")
         print(f"within 5 mm: {', '.join(str(x) for x in within)} of {len(d)}")
         return 0

@@ -66,10 +66,11 @@ from fistd.agents.planner_student import (
     save_student,
     state_record,
 )
+from fistd.recognition.recognizer import REGISTRATIONS
 from imitate_lookahead import DATA_SEED, entropy, pick_regret, teacher_targets
 
 
-def _setup(touches: int, n_sides: int):
+def _setup(touches: int, n_sides: int, registration: str = "points"):
     """The teacher's env (side choice, ``train_ppo.py``'s recognition task of ``touches``), the
     teacher bound to it, its objects, the lattice's poke lines and the support set."""
     import fistd  # noqa: F401
@@ -80,7 +81,7 @@ def _setup(touches: int, n_sides: int):
 
     kw = tp.env_kwargs("recognition", touches, None, False, True)
     env = gym.make("fistd/TactileExplore-v0", **kw)
-    teacher = SideLookahead(touches, n_sides=n_sides).bind(env)
+    teacher = SideLookahead(touches, n_sides=n_sides, registration=registration).bind(env)
     lines = poke_lines(teacher.table, teacher.workspace_radius)
     return (
         teacher.wrap(env),
@@ -97,15 +98,18 @@ def _rollouts(job: dict) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    env, teacher, objects, lines, support = _setup(job["touches"], job["n_sides"])
+    reg = job["registration"]
+    env, teacher, objects, lines, support = _setup(job["touches"], job["n_sides"], reg)
     rec = support[0]
     if job["teacher"] == "lines":  # lookahead itself, in the env's own poke actions
         env = env.unwrapped
-        teacher = LineTeacher(job["touches"], seed=job["seeds"][0]).bind(env)
+        teacher = LineTeacher(job["touches"], seed=job["seeds"][0], registration=reg).bind(env)
     elif job["teacher"] == "student":  # DAgger: a fitted student acts, lookahead labels its states
         env, (which, stats, state_dict) = env.unwrapped, job["student"]
         net = from_state_dict(state_dict)
-        teacher = LineStudent(net, which, stats, job["touches"], seed=job["seeds"][0], label=True).bind(env)
+        teacher = LineStudent(
+            net, which, stats, job["touches"], seed=job["seeds"][0], label=True, registration=reg
+        ).bind(env)
     rows: dict[str, list] = {}
     for seed in job["seeds"]:
         truth = objects[seed % len(objects)]
@@ -136,12 +140,19 @@ def _rollouts(job: dict) -> dict:
 
 
 def collect(
-    episodes: int, first_seed: int, workers: int, touches: int, n_sides: int, teacher: str, student=None
+    episodes: int,
+    first_seed: int,
+    workers: int,
+    touches: int,
+    n_sides: int,
+    teacher: str,
+    student=None,
+    registration: str = "points",
 ) -> dict:
     """The chosen states of ``episodes`` episodes from seed ``first_seed`` on, in ``workers``
     spawned workers: of the lattice teacher (``teacher`` "sides"), of ``lookahead`` ("lines"), or
     of a fitted line student labelled by ``lookahead`` ("student"; ``student`` is ``(feature set,
-    stats, the MLP's state dict)``)."""
+    stats, the MLP's state dict)``), their hypotheses registered by ``registration``."""
     seeds = np.arange(first_seed, first_seed + episodes)
     jobs = [
         {
@@ -150,6 +161,7 @@ def collect(
             "n_sides": n_sides,
             "teacher": teacher,
             "student": student,
+            "registration": registration,
         }
         for c in np.array_split(seeds, workers)
         if len(c)
@@ -357,6 +369,13 @@ def main() -> int:
         default=None,
         help="with one feature set: write the fitted student here (.pt)",
     )
+    p.add_argument(
+        "--registration",
+        choices=REGISTRATIONS,
+        default="points",
+        help="how the teacher's and the students' hypotheses are registered: points (Section III-A, "
+        "the default) or oriented (the contacts and their normals)",
+    )
     p.add_argument("--out", type=Path, default=Path("agents/runs/probe-lookahead"))
     a = p.parse_args()
     if min(a.episodes, a.touches, a.sides, a.epochs, a.hidden, a.workers, a.members) < 1 or not a.tau > 0:
@@ -379,7 +398,9 @@ def main() -> int:
         parts = [dict(np.load(path)) for path in a.data]
         d = {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
     else:
-        d = collect(a.episodes, a.first_seed, a.workers, a.touches, a.sides, a.teacher)
+        d = collect(
+            a.episodes, a.first_seed, a.workers, a.touches, a.sides, a.teacher, registration=a.registration
+        )
         np.savez_compressed(a.out.with_suffix(".npz"), **d)
     lines_data = "dirs" in d  # the line teacher's states: its students act as it does
     if a.dagger and not lines_data:
@@ -422,7 +443,14 @@ def main() -> int:
             t = time.perf_counter()
             state = {k: v.detach().clone() for k, v in net.state_dict().items()}
             new = collect(
-                a.dagger_episodes, next_seed, a.workers, a.touches, a.sides, "student", (which, stats, state)
+                a.dagger_episodes,
+                next_seed,
+                a.workers,
+                a.touches,
+                a.sides,
+                "student",
+                (which, stats, state),
+                a.registration,
             )
             next_seed += a.dagger_episodes
             d = {k: np.concatenate([d[k], new[k].astype(d[k].dtype)]) for k in d}
@@ -436,9 +464,9 @@ def main() -> int:
             np.savez_compressed(a.out.with_name(a.out.name + "-dagger.npz"), **d)
         if a.rollout:
             t = time.perf_counter()
-            student = SideStudent(net, which, stats, a.touches, a.sides)
+            student = SideStudent(net, which, stats, a.touches, a.sides, a.registration)
             if lines_data:
-                student = LineStudent(net, which, stats, a.touches, a.seed)
+                student = LineStudent(net, which, stats, a.touches, a.seed, registration=a.registration)
             elif a.rollout_lines:
                 student = FreeLineStudent(net, which, stats, a.touches, a.sides, a.rollout_lines, a.seed)
             row |= rollout(student, a.touches, a.rollout, baselines)
@@ -452,7 +480,8 @@ def main() -> int:
             }
             meta |= {k: v for k, v in row.items() if k.startswith("rollout") or k.startswith("val_")}
             sides = None if lines_data else a.sides
-            print(f"saved {save_student(a.save, net, which, stats, a.touches, meta, sides)}", flush=True)
+            path = save_student(a.save, net, which, stats, a.touches, meta, sides, a.registration)
+            print(f"saved {path}", flush=True)
         print(json.dumps({"features": which} | row), flush=True)
     a.out.with_suffix(".json").write_text(json.dumps(report, indent=2))
     return 0

@@ -3,8 +3,10 @@ mod common;
 
 use std::time::Instant;
 
+use _core::geometry::TriMesh;
 use _core::recognition::augment::{AugmentParams, Augmenter};
 use _core::recognition::descriptor::{descriptors, sample_triplets, triplet_descriptor};
+use _core::recognition::oriented_registration::{register_oriented, OrientedTarget, DEFAULT_NORMAL_WEIGHT};
 use _core::recognition::registration::{register, register_candidates, ModelCloud, RegistrationParams};
 use _core::rng::Rng;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
@@ -179,4 +181,108 @@ fn the_right_model_has_the_lowest_loss() {
         let best = (0..ids.len()).min_by(|&a, &b| losses[a].total_cmp(&losses[b])).unwrap();
         assert_eq!(best, k, "{}: losses {losses:?}", ids[k]);
     }
+}
+
+#[test]
+fn oriented_registration_puts_one_sided_contacts_on_the_face_they_touched() {
+    // Contacts on one face of a thin plate, normals out of it: for points alone the opposite face
+    // fits as well (the contacts then face into the plate), so only the normals decide. Every
+    // candidate must be rigid, its loss its own transform's, sorted; the best maps each contact
+    // onto a face (z = ±h) whose outward normal is the contact's. The plate is symmetric, so
+    // either face will do, as long as normal and face agree.
+    let half = Vector3::new(0.05, 0.03, 0.002);
+    let mesh = TriMesh::cuboid(half);
+    let target = OrientedTarget::from_mesh(&mesh, 4000, DEFAULT_NORMAL_WEIGHT).unwrap();
+    let points_only = ModelCloud::from_mesh(&mesh, 4000).unwrap();
+    let mut rng = Rng::new(3);
+    let params = RegistrationParams { refine: 4, ..RegistrationParams::default() };
+    let mut inward_by_points = 0;
+    for _ in 0..8 {
+        let g = random_motion(&mut rng);
+        let top: Vec<Point3<f64>> = (0..12)
+            .map(|_| Point3::new(rng.uniform_range(-0.04, 0.04), rng.uniform_range(-0.02, 0.02), half.z))
+            .collect();
+        let pts: Vec<Point3<f64>> = top.iter().map(|p| g * p).collect();
+        let nrm: Vec<Vector3<f64>> = top.iter().map(|_| g.rotation * Vector3::z()).collect();
+        let all = register_oriented(&pts, &nrm, &target, &params).unwrap();
+        assert_eq!(all.len(), 4);
+        for w in all.windows(2) {
+            assert!(w[0].loss <= w[1].loss, "not sorted: {} > {}", w[0].loss, w[1].loss);
+        }
+        for r in &all {
+            assert_eq!(r.transform.scale, 1.0);
+            assert!((target.loss(&pts, &nrm, &r.transform.isometry) - r.loss).abs() <= 1e-15);
+        }
+        let best = all[0].transform.isometry;
+        for (p, n) in pts.iter().zip(&nrm) {
+            let (q, m) = (best * p, best * n);
+            assert!(
+                (q.z.abs() - half.z).abs() < 5e-4,
+                "a contact mapped to z = {} (faces at ±{})",
+                q.z,
+                half.z
+            );
+            assert!(m.z * q.z.signum() > 0.99, "a contact at z = {} with its normal mapped to {m:?}", q.z);
+        }
+        // the model's 4,000 samples lie ~1.5 mm apart: the residual is that spacing, not a tilt
+        assert!(all[0].loss < 1e-6, "loss {}", all[0].loss);
+        // points alone: where its contacts land, does the face's outward normal oppose theirs?
+        let a = register(&pts, &points_only, &params).unwrap().transform;
+        let (q, m) = (a.apply(&pts[0]), a.isometry * nrm[0]);
+        inward_by_points += usize::from(m.z * q.z.signum() < 0.0);
+    }
+    // measured: 3 of the 8 registrations on points alone put the contacts on the other face
+    assert!(inward_by_points >= 1, "points alone never chose the wrong face; the test shows nothing");
+}
+
+#[test]
+fn oriented_registration_recovers_sparse_contacts_more_often_than_points_alone() {
+    // 12 contacts of a partial sample of the large clamp, with their normals, moved rigidly: the
+    // pose counts as recovered when the contacts land within 3 mm (mean) of where they came from.
+    let m = common::ycb().load("051_large_clamp").unwrap();
+    let points_only = ModelCloud::from_mesh(&m.mesh, 4000).unwrap();
+    let oriented = OrientedTarget::from_mesh(&m.mesh, 4000, DEFAULT_NORMAL_WEIGHT).unwrap();
+    let aug = Augmenter::new(&m.mesh).unwrap();
+    let mut rng = Rng::new(11);
+    let params = RegistrationParams::default();
+    let (mut by_points, mut by_normals, trials) = (0, 0, 12);
+    for _ in 0..trials {
+        let c = aug
+            .sample(&AugmentParams { rotate: false, n_points: 12, ..AugmentParams::default() }, &mut rng)
+            .unwrap();
+        let g = random_motion(&mut rng);
+        let src: Vec<Point3<f64>> = c.points.iter().map(|p| g * p).collect();
+        let nrm: Vec<Vector3<f64>> = c.normals.iter().map(|n| g.rotation * n).collect();
+        let err = |f: &dyn Fn(&Point3<f64>) -> Point3<f64>| {
+            src.iter().zip(&c.points).map(|(p, q)| (f(p) - q).norm()).sum::<f64>() / src.len() as f64
+        };
+        let a = register(&src, &points_only, &params).unwrap().transform;
+        let b = register_oriented(&src, &nrm, &oriented, &params).unwrap()[0].transform;
+        let (ea, eb) = (err(&|p| a.apply(p)), err(&|p| b.apply(p)));
+        eprintln!("mean error: points alone {:.1} mm, with normals {:.1} mm", 1e3 * ea, 1e3 * eb);
+        by_points += usize::from(ea < 3e-3);
+        by_normals += usize::from(eb < 3e-3);
+    }
+    eprintln!("recovered: points alone {by_points}, with normals {by_normals} of {trials}");
+    // measured: 4 of 12 with normals, none by points alone (many 12-point patches stay ambiguous)
+    assert!(by_normals > by_points, "with normals {by_normals}, points alone {by_points} of {trials}");
+    assert!(by_normals >= 3, "with normals only {by_normals} of {trials}");
+}
+
+#[test]
+fn oriented_registration_refuses_what_it_cannot_use() {
+    let target =
+        OrientedTarget::from_mesh(&TriMesh::cuboid(Vector3::new(0.05, 0.03, 0.01)), 500, 0.01).unwrap();
+    let p = vec![Point3::new(0.0, 0.0, 0.01), Point3::new(0.01, 0.0, 0.01), Point3::new(0.0, 0.01, 0.01)];
+    let n = vec![Vector3::z(); 3];
+    let params = RegistrationParams::default();
+    assert!(register_oriented(&p, &n, &target, &params).is_ok());
+    let msg =
+        |r: _core::Result<Vec<_core::recognition::registration::Registration>>| r.unwrap_err().to_string();
+    assert!(msg(register_oriented(&p, &n[..2], &target, &params)).contains("one normal per point"));
+    assert!(msg(register_oriented(&p[..2], &n[..2], &target, &params)).contains("at least 3"));
+    let zero = vec![Vector3::z(), Vector3::zeros(), Vector3::z()];
+    assert!(msg(register_oriented(&p, &zero, &target, &params)).contains("non-zero"));
+    assert!(OrientedTarget::from_parts(p.clone(), n.clone(), 0.0).is_err());
+    assert!(OrientedTarget::from_parts(p.clone(), n[..1].to_vec(), 0.01).is_err());
 }

@@ -178,6 +178,79 @@ def test_hypotheses_with_several_poses_per_candidate(recognizer):
         recognizer.hypotheses(pts, nrm, poses=4)
 
 
+def test_oriented_hypotheses_fit_the_contacts_and_their_normals(recognizer):
+    # registration="oriented": each pose is rigid (scale 1) and its loss the mean 6-D squared
+    # distance to the target's points and normals, recomputed here with scipy's k-d tree; the
+    # weights are the same closed form on that loss.
+    from scipy.spatial import cKDTree
+
+    pts, nrm = spread_cloud("051_large_clamp", 10, 8000176)
+    h = recognizer.hypotheses(pts, nrm, poses=3, registration="oriented")
+    assert (np.diff(h.losses.reshape(5, 3), axis=1) >= 0).all()
+    np.testing.assert_array_equal(h.scales, 1.0)
+    logw = np.log(h.classifier / 3) - len(pts) * h.losses / (2 * 0.003**2)
+    np.testing.assert_allclose(
+        h.weights, np.exp(logw - logw.max()) / np.exp(logw - logw.max()).sum(), rtol=1e-9
+    )
+    targets = recognizer._support()
+    w = targets.normal_weight
+    unit = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    for j in range(len(h.indices)):
+        m = h.transforms[j]
+        r = m[:3, :3]
+        np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-9)
+        assert np.linalg.det(r) == pytest.approx(1.0)
+        p6, n6 = targets.oriented_points(h.indices[j])
+        d, _ = cKDTree(np.hstack([p6, w * n6])).query(np.hstack([pts @ r.T + m[:3, 3], w * unit @ r.T]))
+        assert float(np.mean(d**2)) == pytest.approx(h.losses[j], rel=1e-9)
+    with pytest.raises(ValueError, match="points, oriented"):
+        recognizer.hypotheses(pts, nrm, registration="normals")
+    with pytest.raises(ValueError, match="points and normals must have the same length"):
+        recognizer.hypotheses(pts, nrm[:-1], registration="oriented")
+    with pytest.raises(ValueError, match="points, oriented"):
+        Disambiguate(16, registration="normals")
+
+
+def test_oriented_registration_lands_nearer_the_true_pose_on_thin_objects(recognizer):
+    # The point of it: after 12 spread pokes on thin and long objects, the true model's
+    # registration on the contacts and normals puts the cloud near where the true pose puts it
+    # more often than Section III-A's points-only registration does.
+    objects = (
+        "051_large_clamp",
+        "042_adjustable_wrench",
+        "031_spoon",
+        "033_spatula",
+        "032_knife",
+        "037_scissors",
+    )
+    env = gym.make(
+        "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=12
+    )
+    targets = recognizer._support()
+    near = {"points": 0, "oriented": 0}
+    for e, obj in enumerate(objects * 2):
+        _, info = env.reset(seed=500 + e, options={"object_id": obj})
+        p = SpreadPokes(12, seed=500 + e)
+        for _ in range(12):
+            *_, info = env.step(p())
+        cloud = env.unwrapped.tactile_cloud()
+        pts, nrm = cloud["points"], cloud["normals"]
+        at_truth = (
+            pts @ world_to_model(info["object_pose"])[:3, :3].T + world_to_model(info["object_pose"])[:3, 3]
+        )
+        cls = recognizer.classes.index(obj)
+        poses = {
+            "points": targets.register(pts, [cls])[0][0],
+            "oriented": targets.register_oriented(pts, nrm, [cls], 1)[0][0][0],
+        }
+        for k, m in poses.items():
+            near[k] += np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - at_truth, axis=1).mean() < 5e-3
+    env.close()
+    # measured: 6 of the 12 against 1
+    assert near["oriented"] > near["points"], near
+    assert near["oriented"] >= 5, near
+
+
 def play_checking_the_spread_pokes(env, pol, touches, spread_first, schedule_seed=4):
     """Plays a scissors episode of ``touches`` with ``pol`` (seeded ``schedule_seed``): its first
     ``spread_first`` actions must be ``SpreadPokes``' of the same seed, and every action valid."""

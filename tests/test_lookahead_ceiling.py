@@ -97,6 +97,6 @@ def test_pose_cover_measures_the_registered_poses_against_the_truth():
     # registration of 10 contacts is not that exact.
     # The local search starts from each pose and keeps a nudge only if the evidence rises.
     d = _ceiling().pose_cover(1, refine=4, touches=10, sides=32, rounds=2, samples=8)
-    assert d.shape == (1, 4) and np.isfinite(d).all()
+    assert d.shape == (1, 5) and np.isfinite(d).all()
     assert d[0, 1] <= d[0, 0] and d[0, 1] <= d[0, 2]
     assert d[0, 1] > 0.01  # mm

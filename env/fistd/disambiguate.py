@@ -144,8 +144,10 @@ class Disambiguate:
         min_spread: float = 0.001,
         weights: str | Path | None = None,
         poses: int = 1,
+        registration: str = "points",
     ) -> None:
         from fistd.recognition import DEFAULT_WEIGHTS
+        from fistd.recognition.recognizer import REGISTRATIONS
 
         if touches < 1 or spread_first < 0 or candidates < 1 or not 1 <= top_k <= 24:
             raise ValueError(
@@ -156,7 +158,9 @@ class Disambiguate:
             raise ValueError(f"aim_sigma and min_spread must be >= 0, got {aim_sigma} and {min_spread}")
         if isinstance(poses, bool) or not isinstance(poses, int | np.integer) or not 1 <= poses <= 3:
             raise ValueError(f"poses must be an integer in 1..3 (poses per candidate), got {poses!r}")
-        self.poses = int(poses)
+        if registration not in REGISTRATIONS:
+            raise ValueError(f"registration must be one of {', '.join(REGISTRATIONS)}, got {registration!r}")
+        self.poses, self.registration = int(poses), registration
         self.touches, self.spread_first, self.candidates, self.top_k = (
             touches,
             spread_first,
@@ -231,7 +235,7 @@ class Disambiguate:
         if not recognisable(pts):
             return None
         rec, predictor = _support(self.weights, self.probe_radius)
-        hyp = rec.hypotheses(pts, normals, top_k=self.top_k, poses=self.poses)
+        hyp = rec.hypotheses(pts, normals, top_k=self.top_k, poses=self.poses, registration=self.registration)
         hyp = weigh_outcomes(hyp, self.record, predictor)
         return hyp, pts, normals
 

@@ -60,6 +60,7 @@ class Lookahead(Disambiguate):
         weights: str | Path | None = None,
         utility: str = "probability",
         poses: int = 1,
+        registration: str = "points",
     ) -> None:
         if classifier_seeds < 1 or not 0 <= min_weight < 1:
             raise ValueError(
@@ -76,6 +77,7 @@ class Lookahead(Disambiguate):
             top_k=top_k,
             weights=weights,
             poses=poses,
+            registration=registration,
         )
         self.classifier_seeds, self.min_weight = int(classifier_seeds), float(min_weight)
         self.utility = utility

@@ -15,6 +15,7 @@ use super::mesh::PyMesh;
 use crate::recognition::augment::{AugmentParams, Augmenter};
 use crate::recognition::classifier::{IncrementalClassifier, TriangleNet};
 use crate::recognition::descriptor::{cloud_descriptors, descriptors, sample_triplets, DESCRIPTOR_LEN};
+use crate::recognition::oriented_registration::{register_oriented, OrientedTarget, DEFAULT_NORMAL_WEIGHT};
 use crate::recognition::registration::{
     initial_starts, register_candidates, ModelCloud, Registration, RegistrationParams,
 };
@@ -24,6 +25,7 @@ use crate::{ensure_arg, Result};
 type Cloud = (Vec<Point3<f64>>, Vec<Vector3<f64>>);
 type IndexPair<'py> = (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>);
 type RegTuple<'py> = (Bound<'py, PyArray2<f64>>, f64, f64);
+type ArrayPair<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
 
 fn cloud(points: &PyReadonlyArray2<'_, f64>, normals: &PyReadonlyArray2<'_, f64>) -> Result<Cloud> {
     let p = points_from("points", points)?;
@@ -333,6 +335,8 @@ fn reg_tuple<'py>(py: Python<'py>, r: &Registration) -> RegTuple<'py> {
 #[pyclass(name = "RegistrationTargets", module = "fistd._core", frozen)]
 pub struct PyTargets {
     targets: Arc<Vec<ModelCloud>>,
+    /// The same models with normals, for `register_oriented`.
+    oriented: Arc<Vec<OrientedTarget>>,
     params: RegistrationParams,
 }
 
@@ -368,14 +372,17 @@ fn params_from(
 
 #[pymethods]
 impl PyTargets {
-    /// One target per mesh (vertices plus `extra_samples` surface points each); the other
+    /// One target per mesh (vertices plus `extra_samples` surface points each, with their
+    /// normals for `register_oriented`, weighted by `normal_weight` metres); the other
     /// arguments are the fields of `RegistrationParams` (docs/recognition.md).
     #[new]
     #[pyo3(signature = (meshes, extra_samples=4000, restarts=None, scale_range=None, seed=None,
                         coarse_points=None, coarse_iterations=None, keep=None, refine=None,
-                        refine_points=None, refine_iterations=None, translations=None))]
+                        refine_points=None, refine_iterations=None, translations=None,
+                        normal_weight=DEFAULT_NORMAL_WEIGHT))]
     #[allow(clippy::too_many_arguments)]
     fn new(
+        py: Python<'_>,
         meshes: Vec<PyRef<'_, PyMesh>>,
         extra_samples: usize,
         restarts: Option<usize>,
@@ -388,6 +395,7 @@ impl PyTargets {
         refine_points: Option<usize>,
         refine_iterations: Option<usize>,
         translations: Option<usize>,
+        normal_weight: f64,
     ) -> PyResult<Self> {
         let params = params_from(
             &RegistrationParams::default(),
@@ -406,8 +414,15 @@ impl PyTargets {
             .iter()
             .map(|m| ModelCloud::from_mesh(&m.model.mesh, extra_samples))
             .collect::<Result<Vec<_>>>()?;
-        let targets = Arc::new(targets);
-        Ok(Self { targets, params })
+        let mesh_refs: Vec<_> = meshes.iter().map(|m| &m.model.mesh).collect();
+        let oriented = detached(py, || {
+            use rayon::prelude::*;
+            mesh_refs
+                .par_iter()
+                .map(|m| OrientedTarget::from_mesh(m, extra_samples, normal_weight))
+                .collect::<Result<Vec<_>>>()
+        })?;
+        Ok(Self { targets: Arc::new(targets), oriented: Arc::new(oriented), params })
     }
 
     fn __len__(&self) -> usize {
@@ -446,7 +461,7 @@ impl PyTargets {
             refine_iterations,
             translations,
         )?;
-        Ok(Self { targets: self.targets.clone(), params })
+        Ok(Self { targets: self.targets.clone(), oriented: self.oriented.clone(), params })
     }
 
     /// The registration parameters, as a dict.
@@ -473,6 +488,17 @@ impl PyTargets {
         let p = self.targets[index].points();
         let a = Array2::from_shape_vec((p.len(), 3), p.iter().flatten().copied().collect()).expect("M rows");
         Ok(a.into_pyarray(py))
+    }
+
+    /// The points and unit normals `register_oriented` matches against for target `index`
+    /// (object frame): two `(M, 3)` float64 arrays.
+    fn oriented_points<'py>(&self, py: Python<'py>, index: usize) -> PyResult<ArrayPair<'py>> {
+        ensure_arg!(index < self.targets.len(), "index must be below {}", self.targets.len());
+        let t = &self.oriented[index];
+        let rows = |v: Vec<f64>| Array2::from_shape_vec((t.points().len(), 3), v).expect("M rows");
+        let p = rows(t.points().iter().flat_map(|p| [p.x, p.y, p.z]).collect());
+        let n = rows(t.normals().iter().flat_map(|n| [n.x, n.y, n.z]).collect());
+        Ok((p.into_pyarray(py), n.into_pyarray(py)))
     }
 
     /// The initial poses `register` starts from for `points` and target `index`: `(S, 4, 4)`
@@ -538,9 +564,53 @@ impl PyTargets {
         let regs = self.candidates(py, &points, &indices)?;
         Ok(regs.iter().map(|all| all.iter().take(poses).map(|r| reg_tuple(py, r)).collect()).collect())
     }
+
+    /// Like `register_poses`, but rigid and on the contacts' normals too
+    /// (`oriented_registration.rs`): a list per index of up to `poses` `(4×4 matrix, 1.0,
+    /// loss)`, the loss the mean 6-D squared distance (m²), lowest first. `normals` are the
+    /// contacts' outward unit normals, one row per point.
+    fn register_oriented<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        normals: PyReadonlyArray2<'py, f64>,
+        indices: Vec<usize>,
+        poses: usize,
+    ) -> PyResult<Vec<Vec<RegTuple<'py>>>> {
+        ensure_arg!(
+            (1..=self.params.refine).contains(&poses),
+            "poses must be in 1..={} (the targets' refine), got {poses}",
+            self.params.refine
+        );
+        let (p, n) = cloud(&points, &normals)?;
+        self.check_indices(&indices)?;
+        let regs = detached(py, || {
+            use rayon::prelude::*;
+            indices
+                .par_iter()
+                .map(|&i| register_oriented(&p, &n, &self.oriented[i], &self.params))
+                .collect::<Result<Vec<_>>>()
+        })?;
+        Ok(regs.iter().map(|all| all.iter().take(poses).map(|r| reg_tuple(py, r)).collect()).collect())
+    }
+
+    /// The normal weight of `register_oriented`, metres.
+    #[getter]
+    fn normal_weight(&self) -> f64 {
+        self.oriented.first().map_or(DEFAULT_NORMAL_WEIGHT, |t| t.weight())
+    }
 }
 
 impl PyTargets {
+    fn check_indices(&self, indices: &[usize]) -> Result<()> {
+        ensure_arg!(
+            indices.iter().all(|&i| i < self.targets.len()),
+            "indices must be below {}",
+            self.targets.len()
+        );
+        Ok(())
+    }
+
     /// Every refined candidate of each target in `indices` (lowest loss first), registered in
     /// parallel with the GIL released; `register` keeps the first of each.
     fn candidates(
@@ -550,11 +620,7 @@ impl PyTargets {
         indices: &[usize],
     ) -> PyResult<Vec<Vec<Registration>>> {
         let p = points_from("points", points)?;
-        ensure_arg!(
-            indices.iter().all(|&i| i < self.targets.len()),
-            "indices must be below {}",
-            self.targets.len()
-        );
+        self.check_indices(indices)?;
         let regs = detached(py, || {
             use rayon::prelude::*;
             indices

@@ -3,6 +3,7 @@
 pub mod augment;
 pub mod classifier;
 pub mod descriptor;
+pub mod oriented_registration;
 pub mod registration;
 pub mod support;
 pub mod tactile_data;

@@ -393,13 +393,23 @@ pub fn initial_starts(
     target: &ModelCloud,
     params: &RegistrationParams,
 ) -> Vec<Similarity> {
+    starts_about(source, target.centroid, target.radius, params)
+}
+
+/// [`initial_starts`] for a model of centroid `centroid` and radius `radius` (any target kind).
+pub(crate) fn starts_about(
+    source: &[Point3<f64>],
+    centroid: Point3<f64>,
+    radius: f64,
+    params: &RegistrationParams,
+) -> Vec<Similarity> {
     let c = source.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / source.len().max(1) as f64;
     let mut rng = Rng::new(params.seed);
     let mut starts = Vec::with_capacity(params.restarts * params.translations);
     for rot in spread_rotations(params.restarts) {
         for j in 0..params.translations {
-            let shift = if j == 0 { Vector3::zeros() } else { rng.in_ball(0.5 * target.radius) };
-            let t = target.centroid.coords + shift - rot * c;
+            let shift = if j == 0 { Vector3::zeros() } else { rng.in_ball(0.5 * radius) };
+            let t = centroid.coords + shift - rot * c;
             starts
                 .push(Similarity { isometry: Isometry3::from_parts(Translation3::from(t), rot), scale: 1.0 });
         }

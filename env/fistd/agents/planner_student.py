@@ -292,11 +292,20 @@ class LineStudent(LineTeacher):
     the feature set's features instead of by the classifier."""
 
     def __init__(
-        self, net, which: str, stats: tuple, touches: int, seed: int | None = 0, label: bool = False
+        self,
+        net,
+        which: str,
+        stats: tuple,
+        touches: int,
+        seed: int | None = 0,
+        label: bool = False,
+        registration: str = "points",
     ) -> None:
         """``label``: also score each chosen state's candidates as ``lookahead`` does and keep
-        them in :attr:`chosen` (DAgger's labels; the student still acts by its own scores)."""
-        super().__init__(touches, seed)
+        them in :attr:`chosen` (DAgger's labels; the student still acts by its own scores).
+        ``registration``: how the hypotheses its features read are registered
+        (``fistd.recognition.recognizer.REGISTRATIONS``), as for the teacher it was fitted to."""
+        super().__init__(touches, seed, registration=registration)
         self.net, self.which, self.stats, self.label = net.eval(), which, stats, label
 
     def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -317,14 +326,18 @@ class SideStudent:
     online from the registered hypotheses as the saved states hold them (:func:`state_record`).
     It never scores a side by the classifier; only :meth:`SideLookahead.observe` (the belief) and
     :meth:`SideLookahead.spread_scores` of its teacher are used. It acts through :meth:`wrap`
-    (side actions)."""
+    (side actions). ``registration`` is how the hypotheses are registered, as for its teacher
+    (``fistd.recognition.recognizer.REGISTRATIONS``)."""
 
-    def __init__(self, net, which: str, stats: tuple, touches: int, n_sides: int = 32) -> None:
+    def __init__(
+        self, net, which: str, stats: tuple, touches: int, n_sides: int = 32, registration: str = "points"
+    ) -> None:
         from fistd.disambiguate import _support, poke_lines
         from fistd.lookahead import SideLookahead
 
         self.net, self.which, self.stats = net.eval(), which, stats
-        self.teacher = SideLookahead(touches, n_sides=n_sides)
+        self.registration = registration
+        self.teacher = SideLookahead(touches, n_sides=n_sides, registration=registration)
         self._poke_lines, self._support = poke_lines, _support
 
     @property
@@ -369,12 +382,14 @@ def save_student(
     touches: int,
     meta: dict | None = None,
     n_sides: int | None = None,
+    registration: str = "points",
 ) -> Path:
     """Writes a fitted student to ``path`` (``.pt``: the weights of its MLP, or of an
     :func:`ensemble`'s members, and the features' standardisation) and its ``.json`` sidecar (the
     kind — a :class:`LineStudent`, or with ``n_sides`` a :class:`SideStudent` on that lattice — the
-    feature set, the budget, the network's shape and member count, and ``meta``, e.g. how it was
-    trained and what it reached)."""
+    feature set, the budget, the network's shape and member count, the hypotheses'
+    ``registration`` if not ``points``, and ``meta``, e.g. how it was trained and what it
+    reached)."""
     import torch
 
     path = Path(path).with_suffix(".pt")
@@ -394,6 +409,8 @@ def save_student(
     }
     if n_sides:
         sidecar["n_sides"] = int(n_sides)
+    if registration != "points":
+        sidecar["registration"] = registration
     sidecar |= {"width": int(first.shape[1]), "hidden": int(first.shape[0]), "members": len(members(net))}
     sidecar |= dict(meta or {})
     path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2) + "\n")
@@ -401,13 +418,19 @@ def save_student(
 
 
 def load_student(
-    path: str | Path, touches: int | None = None, seed: int | None = 0, n_sides: int | None = None
+    path: str | Path,
+    touches: int | None = None,
+    seed: int | None = 0,
+    n_sides: int | None = None,
+    registration: str | None = None,
 ) -> LineStudent | SideStudent:
     """The student saved at ``path`` (see :func:`save_student`), for ``touches`` pokes (by
     default the budget it was fitted at); call its ``bind(env)`` before acting (and act through
     a side student's ``wrap(env)``). ``n_sides`` puts a side student on another lattice than its
     sidecar's: the network scores each side from that side's own features, so it scores any
-    number of them."""
+    number of them. ``registration`` registers its hypotheses another way than the sidecar says
+    (``fistd.recognition.recognizer.REGISTRATIONS``; the features keep their meaning, their
+    poses change)."""
     import torch
 
     path = Path(path)
@@ -424,6 +447,7 @@ def load_student(
     net = from_state_dict(saved["state_dict"])
     stats = (saved["mean"].numpy(), saved["std"].numpy())
     budget = int(touches or meta["touches"])
+    reg = registration or meta.get("registration", "points")
     if algo == "SideStudent":
-        return SideStudent(net, meta["features"], stats, budget, int(n_sides or meta["n_sides"]))
-    return LineStudent(net, meta["features"], stats, budget, seed)
+        return SideStudent(net, meta["features"], stats, budget, int(n_sides or meta["n_sides"]), reg)
+    return LineStudent(net, meta["features"], stats, budget, seed, registration=reg)

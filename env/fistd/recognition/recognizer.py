@@ -57,6 +57,11 @@ MIN_POINTS_FOR_SUCCESS = 10
 #: order as the success threshold's RMS (2.2 mm) and the contacts' registration residuals.
 DEFAULT_RESIDUAL_SIGMA = 0.003
 
+#: How :meth:`Recognizer.hypotheses` registers its candidates: ``points``, Section III-A's
+#: scaled ICP on the contacts alone (the default), or ``oriented``, rigid ICP on the contacts and
+#: their normals (``src/recognition/oriented_registration.rs``).
+REGISTRATIONS = ("points", "oriented")
+
 
 @dataclass
 class Recognition:
@@ -169,11 +174,27 @@ class Recognizer:
             )
         return pts, distinct
 
-    def _registered(self, pts: np.ndarray, normals: np.ndarray, top_k: int, seed: int, poses: int = 1):
+    def _registered(
+        self,
+        pts: np.ndarray,
+        normals: np.ndarray,
+        top_k: int,
+        seed: int,
+        poses: int = 1,
+        registration: str = "points",
+    ):
         """The classifier's probabilities, its ``top_k`` classes (most probable first) and, for
-        each, its ``poses`` lowest-loss registrations ``(4×4, scale, loss)``."""
+        each, its ``poses`` lowest-loss registrations ``(4×4, scale, loss)`` by ``registration``
+        (:data:`REGISTRATIONS`)."""
         prob = self.classify(pts, normals, seed)
         order = [int(i) for i in np.argsort(-prob)[:top_k]]
+        if registration == "oriented":
+            nrm = np.asarray(normals, np.float64)
+            if nrm.shape != pts.shape or not np.isfinite(nrm).all():
+                raise ValueError(
+                    f"normals must be a finite array shaped like points {pts.shape}, got {nrm.shape}"
+                )
+            return prob, order, self._support().register_oriented(pts, nrm, order, int(poses))
         return prob, order, self._support().register_poses(pts, order, int(poses))
 
     def recognize(
@@ -209,6 +230,7 @@ class Recognizer:
         sigma: float = DEFAULT_RESIDUAL_SIGMA,
         seed: int = 0,
         poses: int = 1,
+        registration: str = "points",
     ) -> Hypotheses:
         """The ``top_k`` candidates, each registered, weighted by classifier and fit together.
 
@@ -222,13 +244,19 @@ class Recognizer:
         (lowest loss first; at most the registration's ``refine``, 3 by default, else
         ``ValueError``), each a hypothesis of its own with the prior ``p_i / poses``: a few
         contacts fit several poses about equally well, and a poke's outcome can tell them apart
-        (``fistd.disambiguate.weigh_outcomes``). Same input rules as :meth:`recognize`."""
+        (``fistd.disambiguate.weigh_outcomes``). ``registration="oriented"`` registers rigidly
+        on the contacts and their normals instead of Section III-A's points alone
+        (``RegistrationTargets.register_oriented``), and ``L_i`` is then that fit's loss, which
+        counts a normal's mismatch too: a dozen contacts fit far fewer poses once their normals
+        must agree (docs/recognition.md). Same input rules as :meth:`recognize`."""
+        if registration not in REGISTRATIONS:
+            raise ValueError(f"registration must be one of {', '.join(REGISTRATIONS)}, got {registration!r}")
         if not (isinstance(sigma, int | float) and math.isfinite(sigma) and sigma > 0):
             raise ValueError(f"sigma must be a positive number of metres, got {sigma!r}")
         if isinstance(poses, bool) or not isinstance(poses, int | np.integer) or poses < 1:
             raise ValueError(f"poses must be an integer >= 1, got {poses!r}")
         pts, _ = self._checked(points, top_k)
-        prob, order, per_class = self._registered(pts, normals, top_k, seed, poses)
+        prob, order, per_class = self._registered(pts, normals, top_k, seed, poses, registration)
         idx = [i for i, rs in zip(order, per_class, strict=True) for _ in rs]
         regs = [r for rs in per_class for r in rs]
         losses = np.array([r[2] for r in regs])

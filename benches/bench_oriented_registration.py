@@ -1,0 +1,167 @@
+"""Registration on contacts and normals against Section III-A's on points alone, and against a
+NumPy/SciPy implementation of the same point-and-normal ICP (docs/PERFORMANCE.md,
+docs/recognition.md).
+
+For ``--states`` env states (``--pokes`` spread pokes on the support set's objects in turn, seeds
+``--seed`` on; the thin and long objects first, where the poses are hardest), the true model is
+registered three ways on the contacts:
+
+- ``points``: ``RegistrationTargets.register`` (scaled ICP on the points, Section III-A);
+- ``oriented``: ``RegistrationTargets.register_oriented`` (rigid ICP on points and normals);
+- ``scipy``: the same schedule as ``oriented`` from the same starts
+  (``RegistrationTargets.starts``) on the same target points and normals
+  (``RegistrationTargets.oriented_points``), written with ``scipy.spatial.cKDTree`` (6-D
+  queries) and NumPy's SVD: a peer for the time, and a check that the Rust answer is the
+  algorithm's.
+
+Per way: the time per registration (one thread: ``RAYON_NUM_THREADS=1`` is set before the import)
+and how often the cloud lands within 5 mm (mean) of where the true pose puts it.
+
+Run: python benches/bench_oriented_registration.py [--states 48] [--pokes 12] [--seed 9000000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("RAYON_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+THIN_FIRST = (
+    "051_large_clamp",
+    "042_adjustable_wrench",
+    "031_spoon",
+    "033_spatula",
+    "050_medium_clamp",
+    "032_knife",
+    "006_mustard_bottle",
+    "037_scissors",
+)
+
+
+def kabsch(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The rigid 4×4 map minimising ``Σ |R p + t - q|²``."""
+    pc, qc = p.mean(0), q.mean(0)
+    u, _, vt = np.linalg.svd((q - qc).T @ (p - pc))
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    r = u @ d @ vt
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = r, qc - r @ pc
+    return m
+
+
+def scipy_icp(pts, nrm, mp, mn, tree, w, m, iters):
+    """Point-and-normal ICP as ``src/recognition/oriented_registration.rs`` runs it."""
+    src = np.vstack([pts, pts + w * nrm])
+    last = np.inf
+    for _ in range(iters):
+        d, j = tree.query(np.hstack([pts @ m[:3, :3].T + m[:3, 3], w * nrm @ m[:3, :3].T]))
+        loss = float(np.mean(d**2))
+        converged = np.isfinite(last) and last - loss <= 1e-4 * last
+        last = loss
+        if converged:
+            break
+        m = kabsch(src, np.vstack([mp[j], mp[j] + w * mn[j]]))
+    return m, last
+
+
+def scipy_register(pts, nrm, starts, mp, mn, tree, w, params):
+    """The Rust schedule (``register_oriented``): prune, prune, refine; the lowest loss."""
+
+    def stride(k):
+        n = min(len(pts), k)
+        idx = [i * len(pts) // n for i in range(n)]
+        return pts[idx], nrm[idx]
+
+    def prune(ms, k, iters, keep):
+        p, n = stride(k)
+        scored = sorted((scipy_icp(p, n, mp, mn, tree, w, m, iters) for m in ms), key=lambda x: x[1])
+        return [m for m, _ in scored[:keep]]
+
+    it = params["coarse_iterations"]
+    ms = prune(list(starts), params["coarse_points"], it, params["keep"])
+    ms = prune(ms, 2 * params["coarse_points"], 2 * it, params["refine"])
+    p, n = stride(params["refine_points"])
+    fine = [scipy_icp(p, n, mp, mn, tree, w, m, params["refine_iterations"])[0] for m in ms]
+    losses = [tree.query(np.hstack([pts @ m[:3, :3].T + m[:3, 3], w * nrm @ m[:3, :3].T]))[0] for m in fine]
+    return fine[int(np.argmin([np.mean(d**2) for d in losses]))]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--states", type=int, default=48)
+    ap.add_argument("--pokes", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=9_000_000)
+    a = ap.parse_args()
+
+    import fistd  # noqa: F401
+    import gymnasium as gym
+    from fistd.policies import SpreadPokes
+    from fistd.recognition import Recognizer
+    from fistd.recognition.recognizer import SUPPORT_SET
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    rec = Recognizer()
+    targets = rec._support()
+    params, w = targets.params, targets.normal_weight
+    objects = list(THIN_FIRST) + [o for o in SUPPORT_SET if o not in THIN_FIRST]
+    env = gym.make(
+        "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=a.pokes
+    )
+    peers = {}
+    times = {"points": [], "oriented": [], "scipy": []}
+    near = {k: 0 for k in times}
+    agree = 0
+    for e in range(a.states):
+        obj, seed = objects[e % len(objects)], a.seed + e
+        env.reset(seed=seed, options={"object_id": obj})
+        pol = SpreadPokes(a.pokes, seed=seed)
+        info = {}
+        for _ in range(a.pokes):
+            *_, info = env.step(pol())
+        cloud = env.unwrapped.tactile_cloud()
+        pts, nrm = cloud["points"].astype(np.float64), cloud["normals"].astype(np.float64)
+        if len(pts) < 3:
+            continue
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        pose = info["object_pose"]
+        r = Rotation.from_quat(pose[3:]).as_matrix()
+        at_truth = (pts - pose[:3]) @ r  # world → object frame by the true pose
+        cls = rec.classes.index(obj)
+        if cls not in peers:
+            targets.prepare([cls])  # the points-only grid, built once per model, is not timed
+            mp, mn = targets.oriented_points(cls)
+            peers[cls] = (mp, mn, cKDTree(np.hstack([mp, w * mn])))
+        mp, mn, tree = peers[cls]
+        starts = targets.starts(pts, cls)
+        got = {}
+        t0 = time.perf_counter()
+        got["points"] = np.asarray(targets.register(pts, [cls])[0][0])
+        t1 = time.perf_counter()
+        got["oriented"] = np.asarray(targets.register_oriented(pts, nrm, [cls], 1)[0][0][0])
+        t2 = time.perf_counter()
+        rigid = starts.copy()  # the starts have scale 1 already
+        got["scipy"] = scipy_register(pts, nrm, rigid, mp, mn, tree, w, params)
+        t3 = time.perf_counter()
+        for k, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2), strict=True):
+            times[k].append(dt)
+        for k, m in got.items():
+            near[k] += np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - at_truth, axis=1).mean() < 5e-3
+        agree += np.abs(got["oriented"] - got["scipy"]).max() < 1e-6
+    env.close()
+    n = len(times["points"])
+    print(f"{n} states, {a.pokes} spread pokes each, seeds {a.seed:,} on (one thread)")
+    print("| registration | median time | within 5 mm of the true pose |\n|---|---|---|")
+    for k in times:
+        print(f"| {k} | {1e3 * np.median(times[k]):.1f} ms | {near[k]} of {n} |")
+    ratio = np.median(times["scipy"]) / np.median(times["oriented"])
+    print(f"scipy / oriented time: {ratio:.1f}x; the same pose (to 1e-6) in {agree} of {n}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
