@@ -247,6 +247,28 @@ def test_a_saved_side_student_loads_as_one_and_acts_on_the_lattice_through_the_h
         load_policy(str(path), 10, 0)
 
 
+def test_a_student_keeps_the_registration_its_teacher_used_and_can_be_given_another(tmp_path):
+    """The sidecar records ``registration`` (absent: the paper's points); the loaded student's
+    planner registers that way, ``load_student(registration=...)`` overrides it, and a shipped
+    student, whose sidecar predates the option, loads with points."""
+    from fistd.agents.planner_student import load_student, mlp, save_student
+
+    stats = (np.zeros(46), np.ones(46))
+    path = save_student(
+        tmp_path / "o", mlp(46, 8), "model-frame", stats, 10, n_sides=32, registration="oriented"
+    )
+    assert json.loads(path.with_suffix(".json").read_text())["registration"] == "oriented"
+    assert load_student(path).teacher.registration == "oriented"
+    assert load_student(path, registration="points").teacher.registration == "points"
+    plain = save_student(tmp_path / "p", mlp(46, 8), "model-frame", stats, 10, n_sides=32)
+    assert "registration" not in json.loads(plain.with_suffix(".json").read_text())
+    assert load_student(plain).teacher.registration == "points"
+    line = save_student(tmp_path / "l", mlp(46, 8), "model-frame", stats, 10, registration="oriented")
+    assert load_student(line).registration == "oriented"
+    with pytest.raises(ValueError, match="points, oriented"):
+        load_student(plain, registration="normals")
+
+
 def test_an_ensemble_of_students_is_the_mean_of_their_logits_and_round_trips_through_the_harness(tmp_path):
     """``ensemble`` averages its members' logits (checked against each member's own output), a fit
     with ``n_members`` still recovers the teacher's choice from its score, and a saved ensemble
