@@ -8,11 +8,12 @@ registered three ways on the contacts:
 
 - ``points``: ``RegistrationTargets.register`` (scaled ICP on the points, Section III-A);
 - ``oriented``: ``RegistrationTargets.register_oriented`` (rigid ICP on points and normals);
+- ``oriented-grid``: the same with ``oriented_grid=True`` (the pruning stages read a binned grid);
 - ``scipy``: the same schedule as ``oriented`` from the same starts
   (``RegistrationTargets.starts``) on the same target points and normals
   (``RegistrationTargets.oriented_points``), written with ``scipy.spatial.cKDTree`` (6-D
-  queries) and NumPy's SVD: a peer for the time, and a check that the Rust answer is the
-  algorithm's.
+  queries) and NumPy's SVD: a peer for the time, and a check that the Rust answer (exact
+  look-ups) is the algorithm's.
 
 Per way: the time per registration (one thread: ``RAYON_NUM_THREADS=1`` is set before the import)
 and how often the cloud lands within 5 mm (mean) of where the true pose puts it.
@@ -113,7 +114,8 @@ def main() -> int:
         "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=a.pokes
     )
     peers = {}
-    times = {"points": [], "oriented": [], "scipy": []}
+    gridded = targets.configure(oriented_grid=True)
+    times = {"points": [], "oriented": [], "oriented-grid": [], "scipy": []}
     near = {k: 0 for k in times}
     agree = 0
     for e in range(a.states):
@@ -133,7 +135,8 @@ def main() -> int:
         at_truth = (pts - pose[:3]) @ r  # world → object frame by the true pose
         cls = rec.classes.index(obj)
         if cls not in peers:
-            targets.prepare([cls])  # the points-only grid, built once per model, is not timed
+            targets.prepare([cls])  # the grids, built once per model, are not timed
+            gridded.prepare([cls], oriented=True)
             mp, mn = targets.oriented_points(cls)
             peers[cls] = (mp, mn, cKDTree(np.hstack([mp, w * mn])))
         mp, mn, tree = peers[cls]
@@ -144,10 +147,11 @@ def main() -> int:
         t1 = time.perf_counter()
         got["oriented"] = np.asarray(targets.register_oriented(pts, nrm, [cls], 1)[0][0][0])
         t2 = time.perf_counter()
-        rigid = starts.copy()  # the starts have scale 1 already
-        got["scipy"] = scipy_register(pts, nrm, rigid, mp, mn, tree, w, params)
+        got["oriented-grid"] = np.asarray(gridded.register_oriented(pts, nrm, [cls], 1)[0][0][0])
         t3 = time.perf_counter()
-        for k, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2), strict=True):
+        got["scipy"] = scipy_register(pts, nrm, starts, mp, mn, tree, w, params)  # scale-1 starts
+        t4 = time.perf_counter()
+        for k, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
             times[k].append(dt)
         for k, m in got.items():
             near[k] += np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - at_truth, axis=1).mean() < 5e-3
@@ -160,6 +164,8 @@ def main() -> int:
         print(f"| {k} | {1e3 * np.median(times[k]):.1f} ms | {near[k]} of {n} |")
     ratio = np.median(times["scipy"]) / np.median(times["oriented"])
     print(f"scipy / oriented time: {ratio:.1f}x; the same pose (to 1e-6) in {agree} of {n}")
+    grid = np.median(times["oriented"]) / np.median(times["oriented-grid"])
+    print(f"oriented / oriented-grid time: {grid:.1f}x")
     return 0
 
 

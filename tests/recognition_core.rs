@@ -6,7 +6,9 @@ use std::time::Instant;
 use _core::geometry::TriMesh;
 use _core::recognition::augment::{AugmentParams, Augmenter};
 use _core::recognition::descriptor::{descriptors, sample_triplets, triplet_descriptor};
-use _core::recognition::oriented_registration::{register_oriented, OrientedTarget, DEFAULT_NORMAL_WEIGHT};
+use _core::recognition::oriented_registration::{
+    register_oriented, OrientedTarget, DEFAULT_NORMAL_WEIGHT, ORIENTED_GRID_CELLS,
+};
 use _core::recognition::registration::{register, register_candidates, ModelCloud, RegistrationParams};
 use _core::rng::Rng;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
@@ -204,7 +206,7 @@ fn oriented_registration_puts_one_sided_contacts_on_the_face_they_touched() {
             .collect();
         let pts: Vec<Point3<f64>> = top.iter().map(|p| g * p).collect();
         let nrm: Vec<Vector3<f64>> = top.iter().map(|_| g.rotation * Vector3::z()).collect();
-        let all = register_oriented(&pts, &nrm, &target, &params).unwrap();
+        let all = register_oriented(&pts, &nrm, &target, &params, false).unwrap();
         assert_eq!(all.len(), 4);
         for w in all.windows(2) {
             assert!(w[0].loss <= w[1].loss, "not sorted: {} > {}", w[0].loss, w[1].loss);
@@ -257,7 +259,7 @@ fn oriented_registration_recovers_sparse_contacts_more_often_than_points_alone()
             src.iter().zip(&c.points).map(|(p, q)| (f(p) - q).norm()).sum::<f64>() / src.len() as f64
         };
         let a = register(&src, &points_only, &params).unwrap().transform;
-        let b = register_oriented(&src, &nrm, &oriented, &params).unwrap()[0].transform;
+        let b = register_oriented(&src, &nrm, &oriented, &params, false).unwrap()[0].transform;
         let (ea, eb) = (err(&|p| a.apply(p)), err(&|p| b.apply(p)));
         eprintln!("mean error: points alone {:.1} mm, with normals {:.1} mm", 1e3 * ea, 1e3 * eb);
         by_points += usize::from(ea < 3e-3);
@@ -276,13 +278,52 @@ fn oriented_registration_refuses_what_it_cannot_use() {
     let p = vec![Point3::new(0.0, 0.0, 0.01), Point3::new(0.01, 0.0, 0.01), Point3::new(0.0, 0.01, 0.01)];
     let n = vec![Vector3::z(); 3];
     let params = RegistrationParams::default();
-    assert!(register_oriented(&p, &n, &target, &params).is_ok());
+    assert!(register_oriented(&p, &n, &target, &params, false).is_ok());
     let msg =
         |r: _core::Result<Vec<_core::recognition::registration::Registration>>| r.unwrap_err().to_string();
-    assert!(msg(register_oriented(&p, &n[..2], &target, &params)).contains("one normal per point"));
-    assert!(msg(register_oriented(&p[..2], &n[..2], &target, &params)).contains("at least 3"));
+    assert!(msg(register_oriented(&p, &n[..2], &target, &params, false)).contains("one normal per point"));
+    assert!(msg(register_oriented(&p[..2], &n[..2], &target, &params, false)).contains("at least 3"));
     let zero = vec![Vector3::z(), Vector3::zeros(), Vector3::z()];
-    assert!(msg(register_oriented(&p, &zero, &target, &params)).contains("non-zero"));
+    assert!(msg(register_oriented(&p, &zero, &target, &params, false)).contains("non-zero"));
     assert!(OrientedTarget::from_parts(p.clone(), n.clone(), 0.0).is_err());
     assert!(OrientedTarget::from_parts(p.clone(), n[..1].to_vec(), 0.01).is_err());
+}
+
+#[test]
+fn the_oriented_grid_is_an_upper_bound_within_a_cell_and_a_bin() {
+    // The pruning stages' look-up returns a real model point, so its 6-D distance is never below
+    // the exact nearest's; and by the triangle inequality it exceeds it by at most twice the
+    // distance from the query to its cell centre and bin direction: half a cell diagonal in
+    // position plus w times the 26 bins' largest chord (0.48) in normal.
+    let m = common::ycb().load("051_large_clamp").unwrap();
+    let target = OrientedTarget::from_mesh(&m.mesh, 4000, DEFAULT_NORMAL_WEIGHT).unwrap();
+    let pts = target.points();
+    let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
+    let c = pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64;
+    let radius = pts.iter().map(|p| (p.coords - c).norm()).fold(0.0, f64::max);
+    for p in pts {
+        lo = lo.inf(&p.coords);
+        hi = hi.sup(&p.coords);
+    }
+    let ext = hi - lo + Vector3::repeat(2.0 * (0.15 * radius + 1e-3));
+    let h = (ext.x * ext.y * ext.z / ORIENTED_GRID_CELLS as f64).cbrt();
+    let slack = 2.0 * ((0.5 * 3f64.sqrt() * h).powi(2) + (DEFAULT_NORMAL_WEIGHT * 0.48).powi(2)).sqrt();
+    let mut rng = Rng::new(9);
+    let mut worst: f64 = 0.0;
+    for i in (0..pts.len()).step_by(37) {
+        let q = pts[i] + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 2e-3;
+        let n =
+            (target.normals()[i] + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.2).normalize();
+        let (_, exact) = target.nearest(&q, &n);
+        let (_, approx) = target.nearest_approx(&q, &n);
+        assert!(approx >= exact - 1e-15, "the grid's point is closer than the nearest: {approx} < {exact}");
+        assert!(
+            approx.sqrt() <= exact.sqrt() + slack + 1e-12,
+            "{} > {} + {slack}",
+            approx.sqrt(),
+            exact.sqrt()
+        );
+        worst = worst.max(approx.sqrt() - exact.sqrt());
+    }
+    eprintln!("cell {:.1} mm, bound {:.1} mm, worst excess {:.1} mm", 1e3 * h, 1e3 * slack, 1e3 * worst);
 }

@@ -203,6 +203,17 @@ def test_oriented_hypotheses_fit_the_contacts_and_their_normals(recognizer):
         p6, n6 = targets.oriented_points(h.indices[j])
         d, _ = cKDTree(np.hstack([p6, w * n6])).query(np.hstack([pts @ r.T + m[:3, 3], w * unit @ r.T]))
         assert float(np.mean(d**2)) == pytest.approx(h.losses[j], rel=1e-9)
+    # pruning on the binned grid: still rigid poses whose losses are the exact 6-D loss
+    gridded = targets.configure(oriented_grid=True)
+    assert gridded.params["oriented_grid"] and not targets.params["oriented_grid"]
+    k = h.indices[0]
+    p6, n6 = targets.oriented_points(k)
+    tree = cKDTree(np.hstack([p6, w * n6]))
+    for m, scale, loss in gridded.register_oriented(pts, nrm, [k], 3)[0]:
+        r = np.asarray(m)[:3, :3]
+        assert scale == 1.0 and np.linalg.det(r) == pytest.approx(1.0)
+        d, _ = tree.query(np.hstack([pts @ r.T + np.asarray(m)[:3, 3], w * unit @ r.T]))
+        assert float(np.mean(d**2)) == pytest.approx(loss, rel=1e-9)
     with pytest.raises(ValueError, match="points, oriented"):
         recognizer.hypotheses(pts, nrm, registration="normals")
     with pytest.raises(ValueError, match="points and normals must have the same length"):

@@ -338,6 +338,8 @@ pub struct PyTargets {
     /// The same models with normals, for `register_oriented`.
     oriented: Arc<Vec<OrientedTarget>>,
     params: RegistrationParams,
+    /// Whether `register_oriented` prunes on the binned grid instead of the exact tree.
+    oriented_grid: bool,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -373,13 +375,14 @@ fn params_from(
 #[pymethods]
 impl PyTargets {
     /// One target per mesh (vertices plus `extra_samples` surface points each, with their
-    /// normals for `register_oriented`, weighted by `normal_weight` metres); the other
-    /// arguments are the fields of `RegistrationParams` (docs/recognition.md).
+    /// normals for `register_oriented`, weighted by `normal_weight` metres; `oriented_grid`:
+    /// its pruning reads a binned grid, faster and less accurate); the other arguments are the
+    /// fields of `RegistrationParams` (docs/recognition.md).
     #[new]
     #[pyo3(signature = (meshes, extra_samples=4000, restarts=None, scale_range=None, seed=None,
                         coarse_points=None, coarse_iterations=None, keep=None, refine=None,
                         refine_points=None, refine_iterations=None, translations=None,
-                        normal_weight=DEFAULT_NORMAL_WEIGHT))]
+                        normal_weight=DEFAULT_NORMAL_WEIGHT, oriented_grid=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -396,6 +399,7 @@ impl PyTargets {
         refine_iterations: Option<usize>,
         translations: Option<usize>,
         normal_weight: f64,
+        oriented_grid: bool,
     ) -> PyResult<Self> {
         let params = params_from(
             &RegistrationParams::default(),
@@ -422,7 +426,7 @@ impl PyTargets {
                 .map(|m| OrientedTarget::from_mesh(m, extra_samples, normal_weight))
                 .collect::<Result<Vec<_>>>()
         })?;
-        Ok(Self { targets: Arc::new(targets), oriented: Arc::new(oriented), params })
+        Ok(Self { targets: Arc::new(targets), oriented: Arc::new(oriented), params, oriented_grid })
     }
 
     fn __len__(&self) -> usize {
@@ -433,7 +437,7 @@ impl PyTargets {
     /// parameters changed.
     #[pyo3(signature = (restarts=None, scale_range=None, seed=None, coarse_points=None,
                         coarse_iterations=None, keep=None, refine=None, refine_points=None,
-                        refine_iterations=None, translations=None))]
+                        refine_iterations=None, translations=None, oriented_grid=None))]
     #[allow(clippy::too_many_arguments)]
     fn configure(
         &self,
@@ -447,6 +451,7 @@ impl PyTargets {
         refine_points: Option<usize>,
         refine_iterations: Option<usize>,
         translations: Option<usize>,
+        oriented_grid: Option<bool>,
     ) -> PyResult<Self> {
         let params = params_from(
             &self.params,
@@ -461,7 +466,12 @@ impl PyTargets {
             refine_iterations,
             translations,
         )?;
-        Ok(Self { targets: self.targets.clone(), oriented: self.oriented.clone(), params })
+        Ok(Self {
+            targets: self.targets.clone(),
+            oriented: self.oriented.clone(),
+            params,
+            oriented_grid: oriented_grid.unwrap_or(self.oriented_grid),
+        })
     }
 
     /// The registration parameters, as a dict.
@@ -479,6 +489,7 @@ impl PyTargets {
         d.set_item("refine_iterations", p.refine_iterations)?;
         d.set_item("scale_range", p.scale_range)?;
         d.set_item("seed", p.seed)?;
+        d.set_item("oriented_grid", self.oriented_grid)?;
         Ok(d)
     }
 
@@ -518,9 +529,10 @@ impl PyTargets {
     }
 
     /// Builds the nearest-point grids of the targets `indices` (all by default) now rather than
-    /// on their first registration.
-    #[pyo3(signature = (indices=None))]
-    fn prepare(&self, py: Python<'_>, indices: Option<Vec<usize>>) -> PyResult<()> {
+    /// on their first registration; with `oriented=True` the binned grids of
+    /// `register_oriented` instead.
+    #[pyo3(signature = (indices=None, oriented=false))]
+    fn prepare(&self, py: Python<'_>, indices: Option<Vec<usize>>, oriented: bool) -> PyResult<()> {
         let idx = indices.unwrap_or_else(|| (0..self.targets.len()).collect());
         ensure_arg!(
             idx.iter().all(|&i| i < self.targets.len()),
@@ -529,7 +541,11 @@ impl PyTargets {
         );
         detached(py, || {
             use rayon::prelude::*;
-            idx.par_iter().for_each(|&i| self.targets[i].prepare());
+            if oriented {
+                idx.par_iter().for_each(|&i| self.oriented[i].prepare());
+            } else {
+                idx.par_iter().for_each(|&i| self.targets[i].prepare());
+            }
         });
         Ok(())
     }
@@ -588,7 +604,7 @@ impl PyTargets {
             use rayon::prelude::*;
             indices
                 .par_iter()
-                .map(|&i| register_oriented(&p, &n, &self.oriented[i], &self.params))
+                .map(|&i| register_oriented(&p, &n, &self.oriented[i], &self.params, self.oriented_grid))
                 .collect::<Result<Vec<_>>>()
         })?;
         Ok(regs.iter().map(|all| all.iter().take(poses).map(|r| reg_tuple(py, r)).collect()).collect())

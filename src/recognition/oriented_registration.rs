@@ -13,8 +13,17 @@
 //! et al., IROS 2016). The scale stays 1, as a support-set model is at the object's size.
 //! The loss is the mean 6-D squared distance, `|Rx + t - y|² + w²|Rn - m|²` (metres²).
 //!
+//! Every look-up is an exact 6-D k-d tree query by default. With `grid_pruning` the pruning
+//! stages read a grid built once per model instead, as the points-only registration does (the
+//! nearest model point in 6-D for each cell centre and each of 26 normal directions; 2-5 s per
+//! model on the 2 cores): about 7× faster, but on 48 states of 12 spread pokes it lands within
+//! 5 mm of the true pose in 14 where the exact look-ups do in 22 (28 against 29 on the planner's
+//! states of the thin objects), so it is not the default (docs/PERFORMANCE.md).
+//!
 //! The normals of a closed mesh face outwards, as the env's contact normals do (they face the
 //! probe); a mesh with inverted faces would be matched on the wrong side.
+use std::sync::OnceLock;
+
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Point3, Vector3};
 
@@ -38,6 +47,79 @@ pub struct OrientedTarget {
     centroid: Point3<f64>,
     radius: f64,
     weight: f64,
+    grid: OnceLock<BinnedGrid>,
+}
+
+/// Cells (at most) of an oriented target's look-up grid.
+pub const ORIENTED_GRID_CELLS: usize = 1 << 15;
+
+/// The pruning stages' look-up: for every cell centre of a box around the model and every one of
+/// the 26 unit directions of [`normal_bins`], the model point nearest in 6-D. Like the points-only
+/// grid of `registration.rs` it trades exactness (to about a cell and a bin) for a table read.
+struct BinnedGrid {
+    lo: Vector3<f64>,
+    inv_h: f64,
+    dims: [usize; 3],
+    bins: Vec<Vector3<f64>>,
+    nearest: Vec<u32>,
+}
+
+/// The 26 directions from a cube's centre to its face centres, edge midpoints and corners: every
+/// unit vector lies within 28° of one (a chord of at most 0.48).
+fn normal_bins() -> Vec<Vector3<f64>> {
+    let mut out = Vec::with_capacity(26);
+    for x in -1..=1 {
+        for y in -1..=1 {
+            for z in -1..=1 {
+                if (x, y, z) != (0, 0, 0) {
+                    out.push(Vector3::new(x as f64, y as f64, z as f64).normalize());
+                }
+            }
+        }
+    }
+    out
+}
+
+impl BinnedGrid {
+    fn build(target: &OrientedTarget, max_cells: usize) -> Self {
+        let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
+        for p in &target.points {
+            lo = lo.inf(&p.coords);
+            hi = hi.sup(&p.coords);
+        }
+        let pad = 0.15 * target.radius + 1e-3;
+        lo -= Vector3::repeat(pad);
+        hi += Vector3::repeat(pad);
+        let ext = hi - lo;
+        let h = (ext.x * ext.y * ext.z / max_cells as f64).cbrt().max(1e-9);
+        let dims = [0, 1, 2].map(|a| ((ext[a] / h).ceil() as usize).max(1));
+        let bins = normal_bins();
+        let cells = dims[0] * dims[1] * dims[2];
+        let nearest: Vec<u32> = crate::parallel::install(|| {
+            use rayon::prelude::*;
+            (0..cells)
+                .into_par_iter()
+                .flat_map_iter(|k| {
+                    let (x, y, z) = (k % dims[0], (k / dims[0]) % dims[1], k / (dims[0] * dims[1]));
+                    let c =
+                        Point3::from(lo + Vector3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * h);
+                    bins.iter().map(move |b| target.nearest(&c, b).0 as u32)
+                })
+                .collect()
+        });
+        Self { lo, inv_h: 1.0 / h, dims, bins, nearest }
+    }
+
+    fn lookup(&self, q: &Point3<f64>, n: &Vector3<f64>) -> u32 {
+        let cell = |a: usize| {
+            (((q[a] - self.lo[a]) * self.inv_h) as isize).clamp(0, self.dims[a] as isize - 1) as usize
+        };
+        let k = (cell(2) * self.dims[1] + cell(1)) * self.dims[0] + cell(0);
+        let bin = (0..self.bins.len())
+            .max_by(|&a, &b| self.bins[a].dot(n).total_cmp(&self.bins[b].dot(n)))
+            .unwrap_or(0);
+        self.nearest[k * self.bins.len() + bin]
+    }
 }
 
 impl std::fmt::Debug for OrientedTarget {
@@ -72,7 +154,7 @@ impl OrientedTarget {
         let centroid =
             Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len() as f64);
         let radius = points.iter().map(|p| (p - centroid).norm()).fold(0.0, f64::max);
-        Ok(Self { points, normals, tree, centroid, radius, weight })
+        Ok(Self { points, normals, tree, centroid, radius, weight, grid: OnceLock::new() })
     }
 
     /// A target from a mesh: its vertices with their area-weighted normals, plus `extra_samples`
@@ -111,6 +193,20 @@ impl OrientedTarget {
         (nn.item as usize, nn.distance)
     }
 
+    /// A model point near `(q, n)` in 6-D from the binned grid (built on first use) and its
+    /// squared 6-D distance: never closer than [`Self::nearest`]'s.
+    pub fn nearest_approx(&self, q: &Point3<f64>, n: &Vector3<f64>) -> (usize, f64) {
+        let j = self.grid.get_or_init(|| BinnedGrid::build(self, ORIENTED_GRID_CELLS)).lookup(q, n) as usize;
+        let d =
+            (self.points[j] - q).norm_squared() + self.weight.powi(2) * (self.normals[j] - n).norm_squared();
+        (j, d)
+    }
+
+    /// Builds the binned grid now (otherwise the first registration does).
+    pub fn prepare(&self) {
+        self.grid.get_or_init(|| BinnedGrid::build(self, ORIENTED_GRID_CELLS));
+    }
+
     /// The mean 6-D squared distance of the cloud mapped by `iso` (metres²): the module's loss.
     pub fn loss(&self, points: &[Point3<f64>], normals: &[Vector3<f64>], iso: &Isometry3<f64>) -> f64 {
         let sum: f64 = points.iter().zip(normals).map(|(p, n)| self.nearest(&(iso * p), &(iso * n)).1).sum();
@@ -141,6 +237,7 @@ fn icp(
     target: &OrientedTarget,
     mut iso: Isometry3<f64>,
     iters: usize,
+    exact: bool,
 ) -> (Isometry3<f64>, f64) {
     let n = points.len();
     let w = target.weight;
@@ -152,7 +249,8 @@ fn icp(
     for _ in 0..iters {
         let mut loss = 0.0;
         for (i, (p, m)) in points.iter().zip(normals).enumerate() {
-            let (j, d) = target.nearest(&(iso * p), &(iso * m));
+            let (q, m) = (iso * p, iso * m);
+            let (j, d) = if exact { target.nearest(&q, &m) } else { target.nearest_approx(&q, &m) };
             dst[i] = target.points[j];
             dst[n + i] = target.points[j] + target.normals[j] * w;
             loss += d;
@@ -176,9 +274,10 @@ fn prune(
     target: &OrientedTarget,
     iters: usize,
     keep: usize,
+    exact: bool,
 ) -> Vec<Isometry3<f64>> {
     let mut scored: Vec<(Isometry3<f64>, f64)> =
-        starts.into_iter().map(|s| icp(points, normals, target, s, iters)).collect();
+        starts.into_iter().map(|s| icp(points, normals, target, s, iters, exact)).collect();
     scored.sort_by(|a, b| a.1.total_cmp(&b.1));
     scored.truncate(keep);
     scored.into_iter().map(|s| s.0).collect()
@@ -190,12 +289,15 @@ fn prune(
 /// The schedule is [`super::registration::register_candidates`']: the same
 /// `restarts × translations` starts, `coarse_iterations` rounds on `coarse_points` contacts,
 /// the best `keep` twice as long on twice as many, and the best `refine` refined on
-/// `refine_points` for `refine_iterations` (every lookup exact). `scale_range` is not used.
+/// `refine_points` for `refine_iterations`, every look-up against the exact 6-D k-d tree; with
+/// `grid_pruning` the two pruning stages read the binned grid instead (faster, less accurate:
+/// the module docs). `scale_range` is not used.
 pub fn register_oriented(
     points: &[Point3<f64>],
     normals: &[Vector3<f64>],
     target: &OrientedTarget,
     params: &RegistrationParams,
+    grid_pruning: bool,
 ) -> Result<Vec<Registration>> {
     ensure_arg!(points.len() >= 3, "registration needs at least 3 source points, got {}", points.len());
     ensure_arg!(
@@ -220,14 +322,14 @@ pub fn register_oriented(
         .collect();
     let it = params.coarse_iterations;
     let (p1, n1) = stride(params.coarse_points);
-    let starts = prune(starts, &p1, &n1, target, it, params.keep);
+    let starts = prune(starts, &p1, &n1, target, it, params.keep, !grid_pruning);
     let (p2, n2) = stride(2 * params.coarse_points);
-    let starts = prune(starts, &p2, &n2, target, 2 * it, params.refine);
+    let starts = prune(starts, &p2, &n2, target, 2 * it, params.refine, !grid_pruning);
     let (p3, n3) = stride(params.refine_points);
     let mut all: Vec<Registration> = starts
         .into_iter()
         .map(|s| {
-            let (iso, _) = icp(&p3, &n3, target, s, params.refine_iterations);
+            let (iso, _) = icp(&p3, &n3, target, s, params.refine_iterations, true);
             Registration {
                 transform: Similarity { isometry: iso, scale: 1.0 },
                 loss: target.loss(points, &normals, &iso),
