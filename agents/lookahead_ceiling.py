@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 from fistd.agents.evaluation import LoadedPolicy, evaluate, paired_difference
 from fistd.lookahead import SideLookahead
+from fistd.recognition.recognizer import THIN_OBJECTS
 
 #: The planner's variants: settings of :class:`SideLookahead`.
 VARIANTS = {
@@ -125,16 +126,7 @@ class TruthBelief(SideLookahead):
 
 
 #: The objects :func:`pose_cover` cycles through: those the planner does worst on, thin or long.
-THIN = (
-    "051_large_clamp",
-    "042_adjustable_wrench",
-    "031_spoon",
-    "033_spatula",
-    "050_medium_clamp",
-    "032_knife",
-    "006_mustard_bottle",
-    "037_scissors",
-)
+THIN = THIN_OBJECTS
 
 
 def _nudges(rng, n: int, centre: np.ndarray, rot_sigma: float, trans_sigma: float) -> np.ndarray:

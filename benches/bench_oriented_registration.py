@@ -31,17 +31,6 @@ os.environ.setdefault("RAYON_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-THIN_FIRST = (
-    "051_large_clamp",
-    "042_adjustable_wrench",
-    "031_spoon",
-    "033_spatula",
-    "050_medium_clamp",
-    "032_knife",
-    "006_mustard_bottle",
-    "037_scissors",
-)
-
 
 def kabsch(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """The rigid 4×4 map minimising ``Σ |R p + t - q|²``."""
@@ -102,14 +91,14 @@ def main() -> int:
     import gymnasium as gym
     from fistd.policies import SpreadPokes
     from fistd.recognition import Recognizer
-    from fistd.recognition.recognizer import SUPPORT_SET
+    from fistd.recognition.recognizer import SUPPORT_SET, THIN_OBJECTS
     from scipy.spatial import cKDTree
     from scipy.spatial.transform import Rotation
 
     rec = Recognizer()
     targets = rec._support()
     params, w = targets.params, targets.normal_weight
-    objects = list(THIN_FIRST) + [o for o in SUPPORT_SET if o not in THIN_FIRST]
+    objects = list(THIN_OBJECTS) + [o for o in SUPPORT_SET if o not in THIN_OBJECTS]
     env = gym.make(
         "fistd/TactileExplore-v0", objects=list(SUPPORT_SET), observe_variance=False, max_touches=a.pokes
     )

@@ -41,6 +41,20 @@ SUPPORT_SET: tuple[str, ...] = (
     "055_baseball",
 )
 
+#: The support-set objects whose pose a few touches pin down worst, thin or long (those the
+#: ``lookahead`` planner does worst on, docs/agents.md): the benches and the pose studies start
+#: with them.
+THIN_OBJECTS: tuple[str, ...] = (
+    "051_large_clamp",
+    "042_adjustable_wrench",
+    "031_spoon",
+    "033_spatula",
+    "050_medium_clamp",
+    "032_knife",
+    "006_mustard_bottle",
+    "037_scissors",
+)
+
 #: The shipped Triangle-Net weights (trained on :data:`SUPPORT_SET`).
 DEFAULT_WEIGHTS = Path(__file__).with_name("triangle_net.safetensors")
 
