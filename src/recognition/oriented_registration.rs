@@ -27,7 +27,7 @@ use std::sync::OnceLock;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use super::registration::{starts_about, umeyama, Registration, RegistrationParams, Similarity};
+use super::registration::{starts_about, umeyama, CellBox, Registration, RegistrationParams, Similarity};
 use crate::geometry::sampling::sample_surface;
 use crate::geometry::TriMesh;
 use crate::rng::Rng;
@@ -57,9 +57,7 @@ pub const ORIENTED_GRID_CELLS: usize = 1 << 15;
 /// the 26 unit directions of [`normal_bins`], the model point nearest in 6-D. Like the points-only
 /// grid of `registration.rs` it trades exactness (to about a cell and a bin) for a table read.
 struct BinnedGrid {
-    lo: Vector3<f64>,
-    inv_h: f64,
-    dims: [usize; 3],
+    cells: CellBox,
     bins: Vec<Vector3<f64>>,
     nearest: Vec<u32>,
 }
@@ -82,43 +80,26 @@ fn normal_bins() -> Vec<Vector3<f64>> {
 
 impl BinnedGrid {
     fn build(target: &OrientedTarget, max_cells: usize) -> Self {
-        let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
-        for p in &target.points {
-            lo = lo.inf(&p.coords);
-            hi = hi.sup(&p.coords);
-        }
-        let pad = 0.15 * target.radius + 1e-3;
-        lo -= Vector3::repeat(pad);
-        hi += Vector3::repeat(pad);
-        let ext = hi - lo;
-        let h = (ext.x * ext.y * ext.z / max_cells as f64).cbrt().max(1e-9);
-        let dims = [0, 1, 2].map(|a| ((ext[a] / h).ceil() as usize).max(1));
+        let cells = CellBox::around(target.points.iter().map(|p| &p.coords), target.radius, max_cells);
         let bins = normal_bins();
-        let cells = dims[0] * dims[1] * dims[2];
         let nearest: Vec<u32> = crate::parallel::install(|| {
             use rayon::prelude::*;
-            (0..cells)
+            (0..cells.len())
                 .into_par_iter()
                 .flat_map_iter(|k| {
-                    let (x, y, z) = (k % dims[0], (k / dims[0]) % dims[1], k / (dims[0] * dims[1]));
-                    let c =
-                        Point3::from(lo + Vector3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * h);
+                    let c = cells.centre(k);
                     bins.iter().map(move |b| target.nearest(&c, b).0 as u32)
                 })
                 .collect()
         });
-        Self { lo, inv_h: 1.0 / h, dims, bins, nearest }
+        Self { cells, bins, nearest }
     }
 
     fn lookup(&self, q: &Point3<f64>, n: &Vector3<f64>) -> u32 {
-        let cell = |a: usize| {
-            (((q[a] - self.lo[a]) * self.inv_h) as isize).clamp(0, self.dims[a] as isize - 1) as usize
-        };
-        let k = (cell(2) * self.dims[1] + cell(1)) * self.dims[0] + cell(0);
         let bin = (0..self.bins.len())
             .max_by(|&a, &b| self.bins[a].dot(n).total_cmp(&self.bins[b].dot(n)))
             .unwrap_or(0);
-        self.nearest[k * self.bins.len() + bin]
+        self.nearest[self.cells.cell(q) * self.bins.len() + bin]
     }
 }
 

@@ -27,51 +27,86 @@ use crate::{ensure_arg, FistdError, Result};
 /// Cells of a model's nearest-point grid (at most; 2^19 cells of 4 bytes = 2 MiB).
 pub const GRID_CELLS: usize = 1 << 19;
 
-/// Nearest model point of every cell centre of a box around the model.
-struct NearestGrid {
-    lo: Vector3<f64>,
-    inv_h: f64,
-    dims: [usize; 3],
-    nearest: Vec<u32>,
+/// A box of cubic cells around a model, padded so that clouds hanging over the model's edge
+/// still look up their own cell; shared by the nearest-point grids here and in
+/// `oriented_registration.rs`. Cells are numbered x fastest, then y, then z.
+pub(crate) struct CellBox {
+    pub(crate) lo: Vector3<f64>,
+    pub(crate) h: f64,
+    pub(crate) inv_h: f64,
+    pub(crate) dims: [usize; 3],
 }
 
-impl NearestGrid {
-    fn build(points: &[[f64; 3]], tree: &ImmutableKdTree<f64, 3>, radius: f64, max_cells: usize) -> Self {
+impl CellBox {
+    /// The box around `points` (object frame), padded by 15 % of `radius` plus 1 mm, cut into at
+    /// most about `max_cells` cells.
+    pub(crate) fn around<'a>(
+        points: impl Iterator<Item = &'a Vector3<f64>>,
+        radius: f64,
+        max_cells: usize,
+    ) -> Self {
         let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
         for p in points {
-            lo = lo.inf(&Vector3::from(*p));
-            hi = hi.sup(&Vector3::from(*p));
+            lo = lo.inf(p);
+            hi = hi.sup(p);
         }
-        // Pad so that clouds hanging over the model's edge still look up their own cell.
         let pad = 0.15 * radius + 1e-3;
         lo -= Vector3::repeat(pad);
         hi += Vector3::repeat(pad);
         let ext = hi - lo;
         let h = (ext.x * ext.y * ext.z / max_cells as f64).cbrt().max(1e-9);
         let dims = [0, 1, 2].map(|a| ((ext[a] / h).ceil() as usize).max(1));
+        Self { lo, h, inv_h: 1.0 / h, dims }
+    }
+
+    /// Number of cells.
+    pub(crate) fn len(&self) -> usize {
+        self.dims[0] * self.dims[1] * self.dims[2]
+    }
+
+    /// The centre of cell `k`.
+    pub(crate) fn centre(&self, k: usize) -> Point3<f64> {
+        let (x, y, z) =
+            (k % self.dims[0], (k / self.dims[0]) % self.dims[1], k / (self.dims[0] * self.dims[1]));
+        Point3::from(self.lo + Vector3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * self.h)
+    }
+
+    /// The cell holding `q` (clamped into the box).
+    #[inline]
+    pub(crate) fn cell(&self, q: &Point3<f64>) -> usize {
+        let c = |a: usize| {
+            (((q[a] - self.lo[a]) * self.inv_h) as isize).clamp(0, self.dims[a] as isize - 1) as usize
+        };
+        (c(2) * self.dims[1] + c(1)) * self.dims[0] + c(0)
+    }
+}
+
+/// Nearest model point of every cell centre of a box around the model.
+struct NearestGrid {
+    cells: CellBox,
+    nearest: Vec<u32>,
+}
+
+impl NearestGrid {
+    fn build(points: &[[f64; 3]], tree: &ImmutableKdTree<f64, 3>, radius: f64, max_cells: usize) -> Self {
+        let coords: Vec<Vector3<f64>> = points.iter().map(|p| Vector3::from(*p)).collect();
+        let cells = CellBox::around(coords.iter(), radius, max_cells);
         let nearest: Vec<u32> = crate::parallel::install(|| {
-            (0..dims[2])
+            (0..cells.len())
                 .into_par_iter()
-                .flat_map_iter(|z| {
-                    (0..dims[1]).flat_map(move |y| {
-                        (0..dims[0]).map(move |x| {
-                            let c = lo + Vector3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * h;
-                            tree.query(&[c.x, c.y, c.z]).nearest_one::<SquaredEuclidean<f64>>().execute().item
-                        })
-                    })
+                .map(|k| {
+                    let c = cells.centre(k);
+                    tree.query(&[c.x, c.y, c.z]).nearest_one::<SquaredEuclidean<f64>>().execute().item
                 })
                 .collect()
         });
-        Self { lo, inv_h: 1.0 / h, dims, nearest }
+        Self { cells, nearest }
     }
 
     /// The model point stored for the cell holding `q` (clamped into the box).
     #[inline]
     fn lookup(&self, q: &Point3<f64>) -> u32 {
-        let cell =
-            |a: usize| (((q[a] - self.lo[a]) * self.inv_h) as isize).clamp(0, self.dims[a] as isize - 1);
-        let (x, y, z) = (cell(0) as usize, cell(1) as usize, cell(2) as usize);
-        self.nearest[(z * self.dims[1] + y) * self.dims[0] + x]
+        self.nearest[self.cells.cell(q)]
     }
 }
 
@@ -511,7 +546,7 @@ mod tests {
             .collect();
         let m = ModelCloud::from_points(pts).unwrap();
         let g = m.grid();
-        let diag = 3f64.sqrt() / g.inv_h;
+        let diag = 3f64.sqrt() * g.cells.h;
         for _ in 0..2000 {
             let q = Point3::from(rng.in_ball(0.12));
             let (_, exact) = m.nearest(&q);
@@ -519,7 +554,8 @@ mod tests {
             assert!(approx >= exact - 1e-15);
             // Inside the box the error is at most one cell diagonal; outside, the clamped cell's
             // point is still returned with its true distance.
-            let inside = (0..3).all(|a| q[a] >= g.lo[a] && q[a] <= g.lo[a] + g.dims[a] as f64 / g.inv_h);
+            let b = &g.cells;
+            let inside = (0..3).all(|a| q[a] >= b.lo[a] && q[a] <= b.lo[a] + b.dims[a] as f64 * b.h);
             if inside {
                 assert!(approx.sqrt() <= exact.sqrt() + diag + 1e-12);
             }
