@@ -211,6 +211,7 @@ def fit_and_score(
     with torch.no_grad():
         fit_ce, val_ce = cross_entropy(net, fit_idx).item(), cross_entropy(net, val_idx).item()
         pick = log_probs(net, val_idx).argmax(dim=1).numpy()
+        fit_pick = log_probs(net, fit_idx).argmax(dim=1).numpy()
     s, f = scores[val_idx], free[val_idx]
     regret, regret_uniform = pick_regret(s, pick)
     row = {
@@ -226,7 +227,24 @@ def fit_and_score(
         "val_regret_uniform": regret_uniform,
         "recovered": 1.0 - regret / regret_uniform,
     }
+    if "truth" in d:  # per true object: where the features do or do not predict the teacher's choice
+        row["val_recovered_per_object"] = recovered_per_object(scores[val_idx], pick, d["truth"][val_idx])
+        row["fit_recovered_per_object"] = recovered_per_object(scores[fit_idx], fit_pick, d["truth"][fit_idx])
     return row, net
+
+
+def recovered_per_object(scores: np.ndarray, pick: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """``{object id: the share of a random unused side's regret that the picks remove}`` over the
+    states of each true object (support-set indices ``truth``); 1 is the teacher's own pick, 0 a
+    random side's, below 0 worse than random."""
+    from fistd.recognition.recognizer import SUPPORT_SET
+
+    out = {}
+    for c in np.unique(truth):
+        m = truth == c
+        regret, uniform = pick_regret(scores[m], pick[m])
+        out[SUPPORT_SET[int(c)]] = round(1.0 - regret / uniform, 3) if uniform > 0 else None
+    return out
 
 
 class FreeLineStudent(SideStudent):

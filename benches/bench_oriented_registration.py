@@ -15,10 +15,14 @@ registered three ways on the contacts:
   queries) and NumPy's SVD: a peer for the time, and a check that the Rust answer (exact
   look-ups) is the algorithm's.
 
-Per way: the time per registration (one thread: ``RAYON_NUM_THREADS=1`` is set before the import)
-and how often the cloud lands within 5 mm (mean) of where the true pose puts it.
+Per way: the time per registration (one thread: ``RAYON_NUM_THREADS=1`` is set before the import),
+how often the cloud lands within 5 mm (mean) of where the true pose puts it, and the median of
+that mean distance. Each ``--search KEY=VALUE[,KEY=VALUE]`` adds a row: ``oriented`` with those
+registration parameters changed (``RegistrationTargets.configure``: ``restarts=32``,
+``translations=6,restarts=64``, …), the size of the search against what it finds.
 
 Run: python benches/bench_oriented_registration.py [--states 48] [--pokes 12] [--seed 9000000]
+    [--search restarts=32 restarts=128 ...]
 """
 
 from __future__ import annotations
@@ -85,7 +89,21 @@ def main() -> int:
     ap.add_argument("--states", type=int, default=48)
     ap.add_argument("--pokes", type=int, default=12)
     ap.add_argument("--seed", type=int, default=9_000_000)
+    ap.add_argument(
+        "--search",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE[,KEY=VALUE]",
+        help="extra rows: the oriented registration with these RegistrationTargets.configure "
+        "parameters (integers), e.g. restarts=32 or restarts=64,translations=6",
+    )
     a = ap.parse_args()
+    searches = {}
+    for spec in a.search:
+        try:
+            searches[f"oriented {spec}"] = {k: int(v) for k, v in (kv.split("=") for kv in spec.split(","))}
+        except ValueError:
+            ap.error(f"--search takes KEY=VALUE[,KEY=VALUE] with integer values, got {spec!r}")
 
     import fistd  # noqa: F401
     import gymnasium as gym
@@ -104,8 +122,13 @@ def main() -> int:
     )
     peers = {}
     gridded = targets.configure(oriented_grid=True)
-    times = {"points": [], "oriented": [], "oriented-grid": [], "scipy": []}
+    try:
+        searched = {k: targets.configure(**kw) for k, kw in searches.items()}
+    except (TypeError, ValueError) as e:
+        ap.error(f"--search: {e}")
+    times = {"points": [], "oriented": [], "oriented-grid": [], "scipy": []} | {k: [] for k in searched}
     near = {k: 0 for k in times}
+    errors = {k: [] for k in times}  # mean distance of the cloud from where the true pose puts it, m
     agree = 0
     for e in range(a.states):
         obj, seed = objects[e % len(objects)], a.seed + e
@@ -140,17 +163,25 @@ def main() -> int:
         t3 = time.perf_counter()
         got["scipy"] = scipy_register(pts, nrm, starts, mp, mn, tree, w, params)  # scale-1 starts
         t4 = time.perf_counter()
-        for k, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+        ways = ("points", "oriented", "oriented-grid", "scipy")
+        for k, dt in zip(ways, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
             times[k].append(dt)
+        for k, t in searched.items():
+            t0 = time.perf_counter()
+            got[k] = np.asarray(t.register_oriented(pts, nrm, [cls], 1)[0][0][0])
+            times[k].append(time.perf_counter() - t0)
         for k, m in got.items():
-            near[k] += np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - at_truth, axis=1).mean() < 5e-3
+            errors[k].append(np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - at_truth, axis=1).mean())
+            near[k] += errors[k][-1] < 5e-3
         agree += np.abs(got["oriented"] - got["scipy"]).max() < 1e-6
     env.close()
     n = len(times["points"])
     print(f"{n} states, {a.pokes} spread pokes each, seeds {a.seed:,} on (one thread)")
-    print("| registration | median time | within 5 mm of the true pose |\n|---|---|---|")
+    print("| registration | median time | within 5 mm of the true pose | median distance |")
+    print("|---|---|---|---|")
     for k in times:
-        print(f"| {k} | {1e3 * np.median(times[k]):.1f} ms | {near[k]} of {n} |")
+        err = 1e3 * np.median(errors[k])
+        print(f"| {k} | {1e3 * np.median(times[k]):.1f} ms | {near[k]} of {n} | {err:.1f} mm |")
     ratio = np.median(times["scipy"]) / np.median(times["oriented"])
     print(f"scipy / oriented time: {ratio:.1f}x; the same pose (to 1e-6) in {agree} of {n}")
     grid = np.median(times["oriented"]) / np.median(times["oriented-grid"])

@@ -46,6 +46,27 @@ def test_the_fit_recovers_the_teachers_choice_from_its_score_and_nothing_from_no
         )
 
 
+def test_the_recovered_share_is_reported_per_true_object():
+    """States of one object whose features carry the teacher's score, and of another whose
+    features are noise: the per-object shares tell them apart (high for the first, near 0 for the
+    second), on the fitted and on the held-out states."""
+    probe = _probe()
+    d = _synthetic()
+    d["truth"] = (d["episode"] // 10 % 2) * 5  # support-set objects 0 and 5, alternate blocks of ten
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=d["scores"].shape + (3,)).astype(np.float32)
+    told = (d["truth"] == 0)[:, None] & np.isfinite(d["scores"])
+    x[..., 0] = np.where(told, (d["scores"] - 0.5) / 0.05, x[..., 0])
+    x[..., 1] = (d["truth"] == 0)[:, None]  # which kind of state it is
+    row, _ = probe.fit_and_score(x, d, tau=0.01, epochs=15, hidden=32, seed=0)
+    from fistd.recognition import SUPPORT_SET
+
+    for key in ("fit_recovered_per_object", "val_recovered_per_object"):
+        shares = row[key]
+        assert set(shares) == {SUPPORT_SET[0], SUPPORT_SET[5]}
+        assert shares[SUPPORT_SET[0]] > 0.7 and abs(shares[SUPPORT_SET[5]]) < 0.3, (key, shares)
+
+
 def test_the_script_keeps_the_planners_states_and_their_model_frame_contacts_lie_on_the_model(tmp_path):
     """A short run: every kept state is one the teacher chose from (after its 8 spread pokes), and
     the heaviest hypothesis' predicted contacts, mapped by its registration into the model's frame
