@@ -100,6 +100,7 @@ def _rollouts(job: dict) -> dict:
     torch.set_num_threads(1)
     reg = job["registration"]
     env, teacher, objects, lines, support = _setup(job["touches"], job["n_sides"], reg)
+    objects = job.get("objects") or objects  # --objects: the teacher's episodes on these only
     rec = support[0]
     if job["teacher"] == "lines":  # lookahead itself, in the env's own poke actions
         env = env.unwrapped
@@ -148,11 +149,13 @@ def collect(
     teacher: str,
     student=None,
     registration: str = "points",
+    objects: list[str] | None = None,
 ) -> dict:
     """The chosen states of ``episodes`` episodes from seed ``first_seed`` on, in ``workers``
     spawned workers: of the lattice teacher (``teacher`` "sides"), of ``lookahead`` ("lines"), or
     of a fitted line student labelled by ``lookahead`` ("student"; ``student`` is ``(feature set,
-    stats, the MLP's state dict)``), their hypotheses registered by ``registration``."""
+    stats, the MLP's state dict)``), their hypotheses registered by ``registration``; episode
+    ``seed`` is on ``objects[seed % len(objects)]`` (default: the support set)."""
     seeds = np.arange(first_seed, first_seed + episodes)
     jobs = [
         {
@@ -162,6 +165,7 @@ def collect(
             "teacher": teacher,
             "student": student,
             "registration": registration,
+            "objects": list(objects) if objects else None,
         }
         for c in np.array_split(seeds, workers)
         if len(c)
@@ -394,8 +398,21 @@ def main() -> int:
         help="how the teacher's and the students' hypotheses are registered: points (Section III-A, "
         "the default) or oriented (the contacts and their normals)",
     )
+    p.add_argument(
+        "--objects",
+        nargs="+",
+        default=None,
+        metavar="ID",
+        help="the teacher's episodes on these support-set objects only (default: all 24); more "
+        "states of the objects a student does worst on, to add to a full run's with --data",
+    )
     p.add_argument("--out", type=Path, default=Path("agents/runs/probe-lookahead"))
     a = p.parse_args()
+    from fistd.recognition.recognizer import SUPPORT_SET
+
+    unknown = sorted(set(a.objects or ()) - set(SUPPORT_SET))
+    if unknown:
+        p.error(f"--objects: not in the support set: {', '.join(unknown)}; valid: {', '.join(SUPPORT_SET)}")
     if min(a.episodes, a.touches, a.sides, a.epochs, a.hidden, a.workers, a.members) < 1 or not a.tau > 0:
         p.error(
             "--episodes, --touches, --sides, --epochs, --hidden, --workers and --members must be >= 1, "
@@ -417,7 +434,14 @@ def main() -> int:
         d = {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
     else:
         d = collect(
-            a.episodes, a.first_seed, a.workers, a.touches, a.sides, a.teacher, registration=a.registration
+            a.episodes,
+            a.first_seed,
+            a.workers,
+            a.touches,
+            a.sides,
+            a.teacher,
+            registration=a.registration,
+            objects=a.objects,
         )
         np.savez_compressed(a.out.with_suffix(".npz"), **d)
     lines_data = "dirs" in d  # the line teacher's states: its students act as it does

@@ -119,6 +119,30 @@ def test_the_script_keeps_the_planners_states_and_their_model_frame_contacts_lie
     assert bad.returncode == 2 and "--tau > 0" in bad.stderr
 
 
+def test_the_teacher_can_be_run_on_chosen_objects_only_and_an_unknown_one_is_refused(tmp_path):
+    """``--objects``: every kept state is of the objects named, cycled by seed; a name outside
+    the support set is refused with the valid ones listed, before any rollout."""
+    from fistd.recognition import SUPPORT_SET
+
+    stem = tmp_path / "probe"
+    cmd = [sys.executable, str(ROOT / "agents" / "probe_lookahead.py"), "--episodes", "2", "--touches", "10"]
+    cmd += ["--workers", "1", "--epochs", "1", "--hidden", "8", "--features", "observation"]
+    out = subprocess.run(
+        [*cmd, "--objects", "031_spoon", "025_mug", "--first-seed", "10000001", "--out", str(stem)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    d = dict(np.load(stem.with_suffix(".npz")))
+    # seed 10,000,001 is on objects[1], 10,000,002 on objects[0]
+    want = {10_000_001: SUPPORT_SET.index("025_mug"), 10_000_002: SUPPORT_SET.index("031_spoon")}
+    assert set(d["episode"]) == set(want)
+    assert all(d["truth"][i] == want[int(e)] for i, e in enumerate(d["episode"]))
+    bad = subprocess.run([*cmd, "--objects", "031_spoon", "999_nothing"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "999_nothing" in bad.stderr and "025_mug" in bad.stderr
+
+
 def test_the_line_teacher_is_lookahead_and_its_records_are_its_candidates_and_its_pokes():
     """``LineTeacher`` acts exactly as ``lookahead`` with the same seed (it only keeps records);
     each record's candidates are 192 evenly spread unit sides (a rotated Fibonacci lattice, so the
