@@ -237,6 +237,16 @@ def fit_and_score(
     return row, net
 
 
+def teacher_gap_per_object(scores: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """``{object id: how far the teacher's best side is above a random unused side's score}``,
+    averaged over the states of each true object: what a student's choice can gain there."""
+    from fistd.recognition.recognizer import SUPPORT_SET
+
+    free = np.isfinite(scores)
+    gap = scores.max(axis=1) - np.where(free, scores, 0.0).sum(axis=1) / free.sum(axis=1)
+    return {SUPPORT_SET[int(c)]: round(float(gap[truth == c].mean()), 4) for c in np.unique(truth)}
+
+
 def recovered_per_object(scores: np.ndarray, pick: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     """``{object id: the share of a random unused side's regret that the picks remove}`` over the
     states of each true object (support-set indices ``truth``); 1 is the teacher's own pick, 0 a
@@ -456,6 +466,7 @@ def main() -> int:
         "states": len(d["scores"]),
         "episodes": len(np.unique(d["episode"])),
         "heaviest_hypothesis_true": heaviest_true,
+        "teacher_gap_per_object": teacher_gap_per_object(d["scores"], d["truth"]),
         "collect_seconds": round(time.perf_counter() - t0, 1),
         "fits": {},
     }

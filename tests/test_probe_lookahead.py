@@ -119,6 +119,17 @@ def test_the_script_keeps_the_planners_states_and_their_model_frame_contacts_lie
     assert bad.returncode == 2 and "--tau > 0" in bad.stderr
 
 
+def test_the_teachers_gap_per_object_is_its_best_side_above_a_random_unused_one():
+    """The gap a choice can close, by true object: best free score minus the free scores' mean,
+    averaged over the object's states (used sides, -inf, left out)."""
+    from fistd.recognition import SUPPORT_SET
+
+    inf = np.inf
+    scores = np.array([[1.0, 0.0, -inf, -inf], [2.0, 2.0, 2.0, -inf], [0.0, 0.4, 0.2, -inf]])
+    gap = _probe().teacher_gap_per_object(scores, np.array([0, 0, 3]))
+    assert gap == pytest.approx({SUPPORT_SET[0]: (0.5 + 0.0) / 2, SUPPORT_SET[3]: 0.2})
+
+
 def test_the_teacher_can_be_run_on_chosen_objects_only_and_an_unknown_one_is_refused(tmp_path):
     """``--objects``: every kept state is of the objects named, cycled by seed; a name outside
     the support set is refused with the valid ones listed, before any rollout."""
