@@ -22,8 +22,12 @@ side's features, masked to the unused sides) is fitted to the teacher's scores a
 against a uniform choice's and the least possible (the targets' entropy), how often its argmax is
 the teacher's (and a random side's rate), and its pick's regret in the teacher's score against a
 random unused side's (``recovered``: the share of that regret the fit removes; the teacher's own
-pick has none). The feature sets, per side, are ``fistd.agents.planner_student``'s (its module
-doc): ``observation``, ``hypotheses``, ``model-frame``, ``all``, and ``answer``, a diagnostic.
+pick has none; it is also given per true object, on the fitted and the held-out states, beside
+the teacher's gap there: its best side's score above a random unused side's). The feature sets,
+per side, are ``fistd.agents.planner_student``'s (its module doc): ``observation``,
+``hypotheses``, ``model-frame``, ``all``, and ``answer``, a diagnostic. ``--objects`` runs the
+teacher on some support-set objects only (more states of the ones a student does worst on; pass
+both saved files to ``--data`` to fit on them together).
 
 With ``--rollout N`` each fitted student also acts (:class:`SideStudent`: the teacher's spread
 pokes, then its own argmax over the unused sides, the features computed online) on ``N`` of the
