@@ -95,3 +95,30 @@ def test_trial_overrides_reach_column_three_and_are_checked_first():
         table2.run(pokes=4, progress=False, letters="A", trial_params={"frictio": 0.5})
     with pytest.raises(ValueError, match="fix_while_closing does not apply"):
         table2.run(pokes=4, progress=False, letters="A", table=True, trial_params={"fix_while_closing": True})
+
+
+def _cells(**overall):
+    """Synthetic results: ``A=(raw, uGPIS, full)`` ④ as fractions per object letter."""
+    return {
+        (row, letter): None if v is None else {"overall": v}
+        for letter, values in overall.items()
+        for row, v in zip(table2.ROWS, values, strict=True)
+    }
+
+
+def test_ordering_is_strict_per_object_and_on_the_means():
+    # A is in the paper's order; B has uGPIS below raw; C has two empty rows (0 < 0 is not ordered)
+    results = _cells(A=(0.1, 0.2, 0.9), B=(0.5, 0.4, 0.9), C=(0.0, 0.0, 0.8))
+    o = table2.ordering(results)
+    assert o["objects"] == ["A"]
+    np.testing.assert_allclose(o["means"], [20.0, 20.0, 260.0 / 3])
+    assert o["means_ordered"] is False  # 20 < 20 fails
+    assert "objects A 025_mug; means 20.0 / 20.0 / 86.7 % not ordered" in table2.format_ordering(results)
+    o = table2.ordering(_cells(A=(0.1, 0.2, 0.9), B=(0.2, 0.5, 0.9), C=(0.15, 0.25, 0.85)))
+    assert o["objects"] == ["A", "B", "C"] and o["means_ordered"] is True
+    assert table2.ordering(_cells(A=(0.1, 0.2, 0.9)))["objects"] == ["A"]  # one object run
+
+
+def test_a_pending_ugpis_row_orders_nothing():
+    o = table2.ordering(_cells(A=(0.1, None, 0.9), B=(0.1, None, 0.9)))
+    assert o == {"objects": [], "means": [], "means_ordered": False}

@@ -256,6 +256,37 @@ def format_table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def ordering(results: dict) -> dict[str, Any]:
+    """Whether ④ follows the paper's order, raw < uGPIS < full model (Section IV-D: 13.6-20.3 %,
+    22.2-49.3 %, 83.3-86.7 %): ``objects`` lists the letters whose three cells are strictly
+    increasing, ``means`` is ④'s mean over the objects per row (percent) and ``means_ordered`` the
+    same test on them. A cell with no grasp counts 0 %, so two empty rows are not ordered (0 < 0 is
+    false); a pending cell (``None``, no uGPIS) orders nothing."""
+    letters = [L for L in OBJECTS if all((row, L) in results for row in ROWS)]
+    cells = {L: [results[(row, L)] for row in ROWS] for L in letters}
+    scores = {L: [None if c is None else 100.0 * c["overall"] for c in cs] for L, cs in cells.items()}
+
+    def increasing(v: list) -> bool:
+        return None not in v and v[0] < v[1] < v[2]
+
+    known = [L for L in letters if None not in scores[L]]
+    means = [sum(scores[L][i] for L in known) / len(known) for i in range(3)] if known else []
+    return {
+        "objects": [L for L in letters if increasing(scores[L])],
+        "means": means,
+        "means_ordered": len(known) == len(letters) > 0 and increasing(means),
+    }
+
+
+def format_ordering(results: dict) -> str:
+    """One line: which objects (and whether the means) have ④ in the paper's order."""
+    o = ordering(results)
+    objects = ", ".join(f"{L} {OBJECTS[L]}" for L in o["objects"]) or "none"
+    means = " / ".join(f"{m:.1f}" for m in o["means"])
+    verdict = "ordered" if o["means_ordered"] else "not ordered"
+    return f"paper's order of ④ (raw < uGPIS < full model): objects {objects}; means {means} % {verdict}"
+
+
 def format_failures(results: dict) -> str:
     """Why the tried grasps of each cell failed (table-trial reasons, or "dropped")."""
     lines = []
@@ -384,6 +415,8 @@ def main(argv: list[str] | None = None) -> int:
     failures = format_failures(results)
     if failures:
         print("\nfailed trials of ③ by reason:\n" + failures)
+    if all(results.get((row, L)) is not None for row in ROWS for L in OBJECTS):
+        print("\n" + format_ordering(results))
     kind = "table trial, objects resting on a table" if args.table else "today's trial"
     if args.plan_with_table:
         kind += ", planner knows the table"

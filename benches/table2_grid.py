@@ -1,0 +1,128 @@
+"""A grid of Table II runs (``fistd table2``) over settings and seeds, and whether each run has ④ in
+the paper's order, raw < uGPIS < full model (``fistd.table2.ordering``).
+
+Every combination of ``--frictions`` (the trial's pad friction, column ③), ``--policies``,
+``--noises`` (``none`` for an exact sensor, a sensor model's name, or ``POS_M,NORMAL_DEG[,MISS]``),
+``--pokes`` and ``--seeds`` is one ``fistd.table2.run``; the fixed options (``--table``,
+``--plan-with-table``, ``--movable``, ``--ugpis-sheet``) apply to all. Prints one markdown row per
+run (④ per object, A mug / B scissors / C screwdriver, and the mean), then per setting the seeds
+that order each object and the means. ``--jsonl PATH`` also writes every run's cells.
+
+    python benches/table2_grid.py --table --plan-with-table --ugpis-sheet void \\
+        --frictions 1.0 0.5 0.4 0.3 --policies spread press one-side --noises none insight \\
+        --seeds 0 1 2                                  # 72 runs, 10-13 s each on 2 cores
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+
+from fistd import table2
+from fistd.policies import POLICIES
+
+
+def noise_arg(text: str) -> str | tuple[float, ...] | None:
+    """``none``, a sensor model's name, or comma-separated numbers (the env's ``contact_noise``)."""
+    if text == "none":
+        return None
+    from fistd.envs.tactile_explore import SENSOR_MODELS
+
+    if text in SENSOR_MODELS:
+        return text
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) not in (2, 3):
+        raise argparse.ArgumentTypeError(
+            f"noise {text!r}: none, POS_M,NORMAL_DEG[,MISS] or a sensor model: {', '.join(SENSOR_MODELS)}"
+        )
+    return values
+
+
+def percent(results: dict, row: str) -> str:
+    """④ of one row, per object and the mean, in percent."""
+    values = [100.0 * results[(row, letter)]["overall"] for letter in table2.OBJECTS]
+    return " / ".join(f"{v:.1f}" for v in values) + f" ({sum(values) / len(values):.1f})"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument(
+        "--frictions", type=float, nargs="+", default=[1.0], help="trial pad friction (1.0: default)"
+    )
+    ap.add_argument("--policies", nargs="+", default=["spread"], choices=POLICIES)
+    ap.add_argument("--noises", type=noise_arg, nargs="+", default=[None])
+    ap.add_argument("--pokes", type=int, nargs="+", default=[64])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--table", action="store_true")
+    ap.add_argument("--plan-with-table", action="store_true")
+    ap.add_argument("--movable", action="store_true")
+    ap.add_argument("--ugpis-sheet", default="both", choices=("both", "void"))
+    ap.add_argument("--jsonl", help="also write each run's cells and ordering here, one JSON line per run")
+    args = ap.parse_args(argv)
+    if args.plan_with_table and not args.table or args.movable and not args.table:
+        ap.error("--plan-with-table and --movable need --table")
+    if min(args.frictions) <= 0 or min(args.pokes) < 1:
+        ap.error("--frictions must be positive and --pokes at least 1")
+    out = open(args.jsonl, "w", encoding="utf-8") if args.jsonl else None
+    print(
+        "| pokes | friction | policy | noise | seed | ④ raw | ④ uGPIS | ④ full model | ordered "
+        "| means ordered |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    settings: dict[tuple, list[dict]] = {}
+    start = time.perf_counter()
+    for pokes, friction, policy, noise, seed in itertools.product(
+        args.pokes, args.frictions, args.policies, args.noises, args.seeds
+    ):
+        results = table2.run(
+            pokes,
+            seed,
+            progress=False,
+            table=args.table,
+            plan_with_table=args.plan_with_table,
+            noise=noise,
+            policy=policy,
+            movable=args.movable,
+            trial_params=None if friction == 1.0 else {"friction": friction},
+            ugpis_sheet=args.ugpis_sheet,
+        )
+        order = table2.ordering(results)
+        noise_name = noise if isinstance(noise, str) else ",".join(map(str, noise or ())) or "none"
+        setting = (pokes, friction, policy, noise_name)
+        settings.setdefault(setting, []).append({"seed": seed, **order})
+        cols = " | ".join(percent(results, row) for row in table2.ROWS)
+        ordered = ", ".join(order["objects"]) or "none"
+        print(
+            f"| {pokes} | {friction:g} | {policy} | {noise_name} | {seed} | {cols} | {ordered} "
+            f"| {'yes' if order['means_ordered'] else 'no'} |",
+            flush=True,
+        )
+        if out:
+            cells = {
+                f"{row}|{letter}": results[(row, letter)] for row in table2.ROWS for letter in table2.OBJECTS
+            }
+            keys = ("pokes", "friction", "policy", "noise")
+            record = dict(zip(keys, setting, strict=True), seed=seed, **order, cells=cells)
+            out.write(json.dumps(record) + "\n")
+            out.flush()
+    print(f"\n{len(args.seeds)} seeds per setting; objects ordered in how many seeds, and the means:")
+    for setting, runs in settings.items():
+        per_object = ", ".join(
+            f"{letter} {sum(letter in r['objects'] for r in runs)}" for letter in table2.OBJECTS
+        )
+        means = sum(r["means_ordered"] for r in runs)
+        every = [r["seed"] for r in runs if len(r["objects"]) == len(table2.OBJECTS)]
+        print(f"- {setting}: {per_object}; means {means}; all three objects in seeds {every or 'none'}")
+    print(f"\n{len(settings) * len(args.seeds)} runs, {time.perf_counter() - start:.0f} s")
+    if out:
+        out.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
