@@ -45,6 +45,8 @@ def noise_arg(text: str) -> str | tuple[float, ...] | None:
 
 def percent(results: dict, row: str) -> str:
     """④ of one row, per object and the mean, in percent."""
+    if any(results[(row, letter)] is None for letter in table2.OBJECTS):
+        return "pending uGPIS"
     values = [100.0 * results[(row, letter)]["overall"] for letter in table2.OBJECTS]
     return " / ".join(f"{v:.1f}" for v in values) + f" ({sum(values) / len(values):.1f})"
 
@@ -110,15 +112,39 @@ def main(argv: list[str] | None = None) -> int:
             record = dict(zip(keys, setting, strict=True), seed=seed, **order, cells=cells)
             out.write(json.dumps(record) + "\n")
             out.flush()
-    print(f"\n{len(args.seeds)} seeds per setting; objects ordered in how many seeds, and the means:")
+    print(
+        f"\nper setting, over its {len(args.seeds)} seeds: the mean of ④'s per-run means (raw / uGPIS / "
+        "full model), in how many seeds each object and the means are ordered, and the seeds that "
+        "order all three objects"
+    )
+    print(
+        "| pokes | friction | policy | noise | mean ④ raw / uGPIS / full model | A / B / C ordered "
+        "| means ordered | all three |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for setting, runs in settings.items():
-        per_object = ", ".join(
-            f"{letter} {sum(letter in r['objects'] for r in runs)}" for letter in table2.OBJECTS
+        complete = all(r["means"] for r in runs)
+        avg = (
+            " / ".join(f"{sum(r['means'][i] for r in runs) / len(runs):.1f}" for i in range(3))
+            if complete
+            else "-"
         )
+        per_object = " / ".join(str(sum(letter in r["objects"] for r in runs)) for letter in table2.OBJECTS)
         means = sum(r["means_ordered"] for r in runs)
-        every = [r["seed"] for r in runs if len(r["objects"]) == len(table2.OBJECTS)]
-        print(f"- {setting}: {per_object}; means {means}; all three objects in seeds {every or 'none'}")
-    print(f"\n{len(settings) * len(args.seeds)} runs, {time.perf_counter() - start:.0f} s")
+        every = ", ".join(str(r["seed"]) for r in runs if len(r["objects"]) == len(table2.OBJECTS))
+        pokes, friction, policy, noise_name = setting
+        print(
+            f"| {pokes} | {friction:g} | {policy} | {noise_name} | {avg} | {per_object} | {means} "
+            f"| {every or 'none'} |"
+        )
+    runs = [r for rs in settings.values() for r in rs]
+    counts = " / ".join(str(sum(len(r["objects"]) == k for r in runs)) for k in range(4))
+    above = sum(bool(r["means"]) and r["means"][1] > r["means"][0] for r in runs)
+    print(
+        f"\n{len(runs)} runs, {time.perf_counter() - start:.0f} s: 0 / 1 / 2 / 3 objects ordered in "
+        f"{counts} runs; means ordered in {sum(r['means_ordered'] for r in runs)}; uGPIS's mean above "
+        f"raw's in {above}"
+    )
     if out:
         out.close()
     return 0
