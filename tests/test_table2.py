@@ -122,3 +122,11 @@ def test_ordering_is_strict_per_object_and_on_the_means():
 def test_a_pending_ugpis_row_orders_nothing():
     o = table2.ordering(_cells(A=(0.1, None, 0.9), B=(0.1, None, 0.9)))
     assert o == {"objects": [], "means": [], "means_ordered": False}
+
+
+def test_the_cli_ends_with_the_ordering_line(capsys):
+    assert table2.main(["--pokes", "6", "--trials", "1", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if x.startswith("paper's order of ④"))
+    # six pokes leave fewer than Alg. 2's 10 points: the raw row is empty, 0 % on every object
+    assert "; means 0.0 / " in line
