@@ -6,11 +6,11 @@ Every combination of ``--frictions`` (the trial's pad friction, column ③), ``-
 ``--pokes`` and ``--seeds`` is one ``fistd.table2.run``; the fixed options (``--table``,
 ``--plan-with-table``, ``--movable``, ``--ugpis-sheet``) apply to all. Prints one markdown row per
 run (④ per object, A mug / B scissors / C screwdriver, and the mean), then per setting the seeds
-that order each object and the means. ``--jsonl PATH`` also writes every run's cells.
+that order each object and the means, and totals. ``--jsonl PATH`` also writes every run's cells.
 
     python benches/table2_grid.py --table --plan-with-table --ugpis-sheet void \\
         --frictions 1.0 0.5 0.4 0.3 --policies spread press one-side --noises none insight \\
-        --seeds 0 1 2                                  # 72 runs, 10-13 s each on 2 cores
+        --seeds 0 1 2                                  # 72 runs, 568 s on 2 cores
 """
 
 from __future__ import annotations
