@@ -219,7 +219,7 @@ def fit_and_score(
     with torch.no_grad():
         fit_ce, val_ce = cross_entropy(net, fit_idx).item(), cross_entropy(net, val_idx).item()
         pick = log_probs(net, val_idx).argmax(dim=1).numpy()
-        fit_pick = log_probs(net, fit_idx).argmax(dim=1).numpy()
+        fit_pick = log_probs(net, fit_idx).argmax(dim=1).numpy() if "truth" in d else None
     s, f = scores[val_idx], free[val_idx]
     regret, regret_uniform = pick_regret(s, pick)
     row = {

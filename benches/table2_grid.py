@@ -25,22 +25,13 @@ from fistd.policies import POLICIES
 
 
 def noise_arg(text: str) -> str | tuple[float, ...] | None:
-    """``none``, a sensor model's name, or comma-separated numbers (the env's ``contact_noise``)."""
+    """``none``, or :func:`fistd.table2.parse_noise`'s values joined by commas."""
     if text == "none":
         return None
-    from fistd.envs.tactile_explore import SENSOR_MODELS
-
-    if text in SENSOR_MODELS:
-        return text
     try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) not in (2, 3):
-        raise argparse.ArgumentTypeError(
-            f"noise {text!r}: none, POS_M,NORMAL_DEG[,MISS] or a sensor model: {', '.join(SENSOR_MODELS)}"
-        )
-    return values
+        return table2.parse_noise(text.split(","))
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"noise {text!r}: none, or comma-separated {e}") from None
 
 
 def percent(results: dict, row: str) -> str:

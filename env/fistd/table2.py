@@ -263,18 +263,20 @@ def ordering(results: dict) -> dict[str, Any]:
     same test on them. A cell with no grasp counts 0 %, so two empty rows are not ordered (0 < 0 is
     false); a pending cell (``None``, no uGPIS) orders nothing."""
     letters = [L for L in OBJECTS if all((row, L) in results for row in ROWS)]
-    cells = {L: [results[(row, L)] for row in ROWS] for L in letters}
-    scores = {L: [None if c is None else 100.0 * c["overall"] for c in cs] for L, cs in cells.items()}
+    scores = {
+        L: [None if results[(row, L)] is None else 100.0 * results[(row, L)]["overall"] for row in ROWS]
+        for L in letters
+    }
 
     def increasing(v: list) -> bool:
         return None not in v and v[0] < v[1] < v[2]
 
-    known = [L for L in letters if None not in scores[L]]
-    means = [sum(scores[L][i] for L in known) / len(known) for i in range(3)] if known else []
+    complete = bool(letters) and all(None not in v for v in scores.values())
+    means = [sum(scores[L][i] for L in letters) / len(letters) for i in range(3)] if complete else []
     return {
         "objects": [L for L in letters if increasing(scores[L])],
         "means": means,
-        "means_ordered": len(known) == len(letters) > 0 and increasing(means),
+        "means_ordered": complete and increasing(means),
     }
 
 
@@ -297,6 +299,25 @@ def format_failures(results: dict) -> str:
                 why = ", ".join(f"{k}: {v}" for k, v in sorted(r["failures"].items()))
                 lines.append(f"- {row} {letter} {object_id}: {why}")
     return "\n".join(lines)
+
+
+def parse_noise(values: list[str]) -> str | tuple[float, ...]:
+    """A sensor model's name (one value) or POS_M NORMAL_DEG [MISS] as numbers, for ``noise``;
+    anything else raises ``ValueError`` naming what is valid."""
+    from fistd.envs.tactile_explore import SENSOR_MODELS
+
+    if len(values) == 1 and values[0] in SENSOR_MODELS:
+        return values[0]
+    try:
+        numbers = tuple(float(v) for v in values)
+    except ValueError:
+        numbers = ()
+    if len(numbers) not in (2, 3):
+        raise ValueError(
+            "POS_M NORMAL_DEG [MISS] (two or three numbers) or a sensor model: "
+            + ", ".join(sorted(SENSOR_MODELS))
+        )
+    return numbers
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -378,20 +399,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         ap.error(str(e))
     if args.noise is not None:
-        from fistd.envs.tactile_explore import SENSOR_MODELS
-
-        if len(args.noise) == 1 and args.noise[0] in SENSOR_MODELS:
-            args.noise = args.noise[0]
-        else:
-            try:
-                args.noise = tuple(float(v) for v in args.noise)
-            except ValueError:
-                args.noise = None
-            if args.noise is None or len(args.noise) not in (2, 3):
-                ap.error(
-                    "--noise takes POS_M NORMAL_DEG [MISS] (two or three numbers) or a sensor model: "
-                    + ", ".join(sorted(SENSOR_MODELS))
-                )
+        try:
+            args.noise = parse_noise(args.noise)
+        except ValueError as e:
+            ap.error(f"--noise takes {e}")
     t0 = time.perf_counter()
     try:
         results = run(
@@ -415,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     failures = format_failures(results)
     if failures:
         print("\nfailed trials of ③ by reason:\n" + failures)
-    if all(results.get((row, L)) is not None for row in ROWS for L in OBJECTS):
+    if ordering(results)["means"]:  # every cell known (no pending uGPIS row)
         print("\n" + format_ordering(results))
     kind = "table trial, objects resting on a table" if args.table else "today's trial"
     if args.plan_with_table:
