@@ -90,6 +90,22 @@ def write_curve(results: list[dict], out: Path) -> None:
     plt.close(fig)
 
 
+def parse_registration_params(items: list[str]) -> dict:
+    """``["translations=6", "scale_range=[0.9,1.1]"]`` as keywords, each value read as JSON (a
+    number, ``true``/``false`` or a list); the names are checked where the policy is built."""
+    params = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--registration-params takes NAME=VALUE pairs, got {item!r}")
+        try:
+            params[name] = json.loads(value)
+        except json.JSONDecodeError:
+            why = f"{value!r} is not a number, true/false or a list"
+            raise ValueError(f"--registration-params {name}: {why}") from None
+    return params
+
+
 def paired_line(paired: dict) -> str:
     """The paired differences that apply, in points for shares: ``top1 +1.2 ± 2.3 points``."""
     parts = []
@@ -208,6 +224,14 @@ def main(argv: list[str] | None = None) -> int:
         "student's own); not applied to --against",
     )
     ap.add_argument(
+        "--registration-params",
+        nargs="+",
+        default=None,
+        metavar="NAME=VALUE",
+        help="a planner student's registration search settings (RegistrationTargets keywords, e.g. "
+        "translations=6), over its sidecar's; not applied to --against",
+    )
+    ap.add_argument(
         "--per-object",
         action="store_true",
         help="also print the shares per object (tab-separated; with --against, its and the difference)",
@@ -219,7 +243,12 @@ def main(argv: list[str] | None = None) -> int:
     if a.against is not None and a.curve:
         ap.error("--against compares at one budget (--touches); it cannot be combined with --curve")
 
-    def run(policy: str, touches: int, sides: int | None = None) -> dict:
+    try:
+        params = parse_registration_params(a.registration_params or [])
+    except ValueError as e:
+        ap.error(str(e))
+
+    def run(policy: str, touches: int, sides: int | None = None, registration_params=None) -> dict:
         return evaluate(
             policy,
             a.reward,
@@ -232,10 +261,11 @@ def main(argv: list[str] | None = None) -> int:
             posterior=a.posterior,
             env_overrides={"grasp_source": a.grasp_source} if a.grasp_source else None,
             sides=sides,
+            registration_params=registration_params,
         )
 
     try:
-        results = [run(a.policy, t, a.sides) for t in a.curve or [a.touches]]
+        results = [run(a.policy, t, a.sides, params) for t in a.curve or [a.touches]]
         paired = None
         if a.against is not None:  # the same episodes, so the difference can be taken per episode
             baseline = run(a.against, a.against_touches or a.touches)

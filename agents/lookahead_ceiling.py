@@ -96,7 +96,6 @@ class TruthBelief(SideLookahead):
         return super().bind(env)
 
     def _belief(self, obs):
-        from fistd.disambiguate import _support
         from fistd.recognition import Hypotheses
 
         belief = super()._belief(obs)
@@ -104,7 +103,7 @@ class TruthBelief(SideLookahead):
             return None
         _, pts, normals = belief
         info = self.env.unwrapped._info()
-        rec, _ = _support(self.weights, self.probe_radius)
+        rec, _ = self.support()
         cls = list(rec.classes).index(info["object_id"])
         if self.kind == "class":
             tf = np.asarray(rec._support().register(pts, [cls])[0][0])
@@ -207,7 +206,6 @@ def pose_cover(
     import fistd  # noqa: F401
     import gymnasium as gym
     from fistd.agents.evaluation import step_policy
-    from fistd.disambiguate import _support
     from fistd.recognition.recognizer import SUPPORT_SET
 
     env = gym.make(
@@ -224,7 +222,7 @@ def pose_cover(
         for _ in range(touches):
             obs, *_ = step_policy(wrapped, p, obs)
         _, pts, normals = p.belief
-        rec, predictor = _support(p.weights, p.probe_radius)
+        rec, predictor = p.support()
         cls = list(rec.classes).index(obj)
         regs = rec._support().configure(refine=refine).register_poses(pts, [cls], refine)[0]
         true = world_to_model(info["object_pose"])

@@ -80,7 +80,7 @@ def _setup(touches: int, n_sides: int, registration: str = "points"):
     import fistd  # noqa: F401
     import gymnasium as gym
     import train_ppo as tp
-    from fistd.disambiguate import _support, poke_lines
+    from fistd.disambiguate import poke_lines
     from fistd.lookahead import SideLookahead
 
     kw = tp.env_kwargs("recognition", touches, None, False, True)
@@ -92,7 +92,7 @@ def _setup(touches: int, n_sides: int, registration: str = "points"):
         teacher,
         list(kw["objects"]),
         lines,
-        _support(teacher.weights, teacher.probe_radius),
+        teacher.support(),
     )
 
 

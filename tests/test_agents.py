@@ -196,6 +196,24 @@ def test_evaluate_cli_prints_json_last(tmp_path):
         timeout=120,
     )
     assert bad.returncode == 2 and "valid: spread" in bad.stderr
+    refused = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", "spread", "--touches", "2"]
+        + ["--episodes", "1", "--registration-params", "translations=6", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert refused.returncode == 2 and "applies to planner students" in refused.stderr
+
+
+def test_evaluate_reads_registration_settings_as_json_values_and_refuses_a_bare_name():
+    ev = agent_script("evaluate")
+    got = ev.parse_registration_params(["translations=6", "scale_range=[0.9, 1.1]", "oriented_grid=true"])
+    assert got == {"translations": 6, "scale_range": [0.9, 1.1], "oriented_grid": True}
+    with pytest.raises(ValueError, match="NAME=VALUE"):
+        ev.parse_registration_params(["translations"])
+    with pytest.raises(ValueError, match="not a number"):
+        ev.parse_registration_params(["translations=six"])
 
 
 def test_the_paired_difference_is_the_mean_of_per_episode_differences(tmp_path):

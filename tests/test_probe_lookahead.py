@@ -325,6 +325,49 @@ def test_a_student_keeps_the_registration_its_teacher_used_and_can_be_given_anot
         load_student(plain, registration="normals")
 
 
+def test_a_students_registration_search_is_saved_merged_with_an_override_and_reaches_the_targets(tmp_path):
+    """``registration_params`` rides in the sidecar, an override is merged over it (the harness's
+    too, which names it in the policy), the shared support set is built with those settings, and
+    an unknown name or a value the registration refuses is a ValueError saying what is valid."""
+    from fistd.agents.evaluation import load_policy
+    from fistd.agents.planner_student import load_student, mlp, save_student
+    from fistd.disambiguate import Disambiguate
+    from fistd.recognition import Recognizer
+    from fistd.recognition.recognizer import registration_params_key
+
+    stats = (np.zeros(46), np.ones(46))
+    path = save_student(
+        tmp_path / "t",
+        mlp(46, 8),
+        "model-frame",
+        stats,
+        10,
+        n_sides=32,
+        registration="oriented",
+        registration_params={"translations": 6},
+    )
+    assert json.loads(path.with_suffix(".json").read_text())["registration_params"] == {"translations": 6}
+    assert load_student(path).teacher.registration_params == (("translations", 6),)
+    merged = load_student(path, registration_params={"restarts": 32}).teacher.registration_params
+    assert merged == (("restarts", 32), ("translations", 6))
+    pol = load_policy(str(path), 10, 0, registration_params={"translations": 2})
+    assert pol.act.teacher.registration_params == (("translations", 2),)
+    assert pol.name.endswith("registered with translations=2")
+    # what the shared support set is built with: the Recognizer's targets carry the settings
+    key = Disambiguate(10, registration_params={"translations": 6, "restarts": 16}).registration_params
+    targets = Recognizer(**dict(key))._support()
+    assert targets.params["translations"] == 6 and targets.params["restarts"] == 16
+    assert Recognizer()._support().params["translations"] != 6  # not the default already
+    with pytest.raises(ValueError, match="unknown registration_params translation;.*translations"):
+        registration_params_key({"translation": 6})
+    with pytest.raises(ValueError, match="translations.*at least 1"):
+        Disambiguate(10, registration_params={"translations": 0})
+    with pytest.raises(ValueError, match="registration_params"):
+        registration_params_key({"restarts": -1})
+    with pytest.raises(ValueError, match="applies to planner students"):
+        load_policy("spread", 10, 0, registration_params={"translations": 6})
+
+
 def test_an_ensemble_of_students_is_the_mean_of_their_logits_and_round_trips_through_the_harness(tmp_path):
     """``ensemble`` averages its members' logits (checked against each member's own output), a fit
     with ``n_members`` still recovers the teacher's choice from its score, and a saved ensemble

@@ -18,6 +18,7 @@ workspace radius) and the support set's CAD models, never the true object or pos
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -26,13 +27,15 @@ from fistd.policies import _quat_matrix, fibonacci_directions, poke_action, spre
 
 
 @functools.lru_cache(maxsize=4)
-def _support(weights: str, probe_radius: float):
-    """One prepared Recognizer and ProbePredictor per weights file and probe, shared by policies."""
+def _support(weights: str, probe_radius: float, registration_params: tuple = ()):
+    """One prepared Recognizer and ProbePredictor per weights file, probe and registration
+    settings (``(name, value)`` pairs for ``fistd._core.RegistrationTargets``, sorted), shared by
+    policies."""
     from fistd import _core
     from fistd import objects as library
     from fistd.recognition import Recognizer
 
-    rec = Recognizer(weights)
+    rec = Recognizer(weights, **dict(registration_params))
     rec.prepare()
     predictor = _core.ProbePredictor([library.load(i) for i in rec.classes], probe_radius)
     return rec, predictor
@@ -129,7 +132,10 @@ class Disambiguate:
     variance of the predicted probe travel over the ``top_k`` hypotheses (a miss counts as the
     whole line); below ``min_spread`` (m, standard deviation) no line separates them and the
     schedule's next side is poked. With ``poses`` > 1 each candidate brings up to that many of its
-    registration's poses (:meth:`fistd.Recognizer.hypotheses`). The policy reads the workspace and
+    registration's poses (:meth:`fistd.Recognizer.hypotheses`); ``registration`` is how they are
+    registered (``fistd.recognition.recognizer.REGISTRATIONS``) and ``registration_params`` sets
+    the registration's search (``fistd._core.RegistrationTargets`` keywords, e.g.
+    ``{"translations": 6}``; by default its own). The policy reads the workspace and
     probe radii from the env: call :meth:`bind` with it once (the evaluation harness does).
     """
 
@@ -145,9 +151,10 @@ class Disambiguate:
         weights: str | Path | None = None,
         poses: int = 1,
         registration: str = "points",
+        registration_params: Mapping[str, object] | None = None,
     ) -> None:
         from fistd.recognition import DEFAULT_WEIGHTS
-        from fistd.recognition.recognizer import REGISTRATIONS
+        from fistd.recognition.recognizer import REGISTRATIONS, registration_params_key
 
         if touches < 1 or spread_first < 0 or candidates < 1 or not 1 <= top_k <= 24:
             raise ValueError(
@@ -161,6 +168,7 @@ class Disambiguate:
         if registration not in REGISTRATIONS:
             raise ValueError(f"registration must be one of {', '.join(REGISTRATIONS)}, got {registration!r}")
         self.poses, self.registration = int(poses), registration
+        self.registration_params = registration_params_key(registration_params)
         self.touches, self.spread_first, self.candidates, self.top_k = (
             touches,
             spread_first,
@@ -187,6 +195,11 @@ class Disambiguate:
         self.workspace_radius = float(u.workspace_radius)
         self.probe_radius = float(u.probe_radius)
         return self
+
+    def support(self):
+        """``(Recognizer, ProbePredictor)`` shared by every policy with this one's classifier
+        weights, probe and registration settings (``registration_params``)."""
+        return _support(self.weights, self.probe_radius, self.registration_params)
 
     def reset(self) -> None:
         self._sides = spread_sides(self.touches, self._rng)
@@ -234,7 +247,7 @@ class Disambiguate:
         pts, normals = observed_cloud(obs, self.workspace_radius)
         if not recognisable(pts):
             return None
-        rec, predictor = _support(self.weights, self.probe_radius)
+        rec, predictor = self.support()
         hyp = rec.hypotheses(pts, normals, top_k=self.top_k, poses=self.poses, registration=self.registration)
         hyp = weigh_outcomes(hyp, self.record, predictor)
         return hyp, pts, normals
@@ -246,7 +259,7 @@ class Disambiguate:
 
     def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """``(M,)``: the weighted variance of the predicted probe travel of each candidate."""
-        _, predictor = _support(self.weights, self.probe_radius)
+        _, predictor = self.support()
         starts, dirs, lengths = poke_lines(actions, self.workspace_radius)
         travel = predictor.travel(hyp.indices, hyp.transforms, starts, dirs, lengths)
         travel = np.minimum(travel, lengths[None, :])  # a miss senses the whole line as free

@@ -22,11 +22,12 @@ draws), not the env's.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
-from fistd.disambiguate import Disambiguate, _support, poke_lines
+from fistd.disambiguate import Disambiguate, poke_lines
 
 #: What a hypothesis earns for a candidate poke, weighted by its posterior weight: ``probability``,
 #: the classifier's probability of its class once its predicted contact is added (the default);
@@ -61,6 +62,7 @@ class Lookahead(Disambiguate):
         utility: str = "probability",
         poses: int = 1,
         registration: str = "points",
+        registration_params: Mapping[str, object] | None = None,
     ) -> None:
         if classifier_seeds < 1 or not 0 <= min_weight < 1:
             raise ValueError(
@@ -78,6 +80,7 @@ class Lookahead(Disambiguate):
             weights=weights,
             poses=poses,
             registration=registration,
+            registration_params=registration_params,
         )
         self.classifier_seeds, self.min_weight = int(classifier_seeds), float(min_weight)
         self.utility = utility
@@ -92,7 +95,7 @@ class Lookahead(Disambiguate):
         classifier probability of the truth)."""
         from fistd import _core
 
-        rec, predictor = _support(self.weights, self.probe_radius)
+        rec, predictor = self.support()
         keep = [k for k, w in enumerate(hyp.weights) if w >= self.min_weight]  # the rest add a constant
         classes = [hyp.indices[k] for k in keep]
         starts, dirs, lengths = poke_lines(actions, self.workspace_radius)

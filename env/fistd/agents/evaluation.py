@@ -96,13 +96,15 @@ def load_trained(
     seed: int = 0,
     touches: int | None = None,
     sides: int | None = None,
+    registration_params: Mapping[str, Any] | None = None,
 ) -> LoadedPolicy:
     """``trained:<name>`` (a shipped checkpoint), a path to an SB3 ``.zip`` or to a planner
     student's ``.pt`` (``fistd.agents.planner_student``, deterministic; ``touches`` sets its spread
     schedule's budget, by default the one it was fitted at, and ``sides`` a side student's lattice,
-    by default its sidecar's); its ``.json`` sidecar (written by the training scripts) names the
-    algorithm and the env arguments. With ``deterministic=False`` an SB3 policy's actions are
-    sampled from its distribution (seeded)."""
+    by default its sidecar's, and ``registration_params`` its registration's search settings over
+    the sidecar's, ``fistd.disambiguate.Disambiguate``); its ``.json`` sidecar (written by the
+    training scripts) names the algorithm and the env arguments. With ``deterministic=False`` an
+    SB3 policy's actions are sampled from its distribution (seeded)."""
     ckpt = checkpoints_dir()
     path = Path(spec)
     if spec.startswith("trained:"):
@@ -116,12 +118,17 @@ def load_trained(
     if path.suffix == ".pt":
         from fistd.agents.planner_student import load_student
 
-        student = load_student(path, touches, seed, n_sides=sides)
+        student = load_student(path, touches, seed, n_sides=sides, registration_params=registration_params)
         wrap = getattr(student, "wrap", None)  # a side student acts through side actions
         name = str(spec) if sides is None else f"{spec} on {sides} sides"
+        if registration_params:
+            settings = ", ".join(f"{k}={v}" for k, v in sorted(registration_params.items()))
+            name += f" registered with {settings}"
         # its budget, as an SB3 sidecar's env arguments carry theirs (the demo's default)
         kwargs = {"max_touches": int(student.touches)}
         return LoadedPolicy(name, student, student.reset, kwargs, wrap=wrap, bind=student.bind)
+    if registration_params:
+        raise ValueError(f"registration_params applies to a planner student (.pt), not to {spec}")
     if sides is not None:  # an SB3 side agent's lattice is its action space, fixed by training
         raise ValueError(f"sides applies to a planner student (.pt) or lookahead-sides, not to {spec}")
     meta_path = path.with_suffix(".json")
@@ -187,19 +194,27 @@ def load_trained(
 
 
 def load_policy(
-    spec: str, touches: int | None, seed: int, deterministic: bool = True, sides: int | None = None
+    spec: str,
+    touches: int | None,
+    seed: int,
+    deterministic: bool = True,
+    sides: int | None = None,
+    registration_params: Mapping[str, Any] | None = None,
 ) -> LoadedPolicy:
     """A scripted policy by name (see :data:`SCRIPTED`), a trained SB3 one (``trained:<name>``, a
     ``.zip``) or an RLlib checkpoint directory (``rllib:<dir>``, see ``fistd.agents.rllib``).
     ``sides``: the side lattice of ``lookahead-sides`` or of a planner side student (default 32,
-    or the student's sidecar's). ``touches`` is the budget; a scripted policy needs one, a trained
-    one may take None (its own)."""
+    or the student's sidecar's); ``registration_params``: a planner student's registration search
+    settings (``fistd.disambiguate.Disambiguate``). ``touches`` is the budget; a scripted policy
+    needs one, a trained one may take None (its own)."""
     if touches is None and spec in SCRIPTED:
         raise ValueError(f"the scripted policy {spec!r} needs a touch budget (touches >= 1)")
     if sides is not None and not (
         spec == "lookahead-sides" or spec.startswith("trained:") or spec.endswith(".pt")
     ):
         raise ValueError(f"sides applies to lookahead-sides and to planner side students, not to {spec!r}")
+    if registration_params and not (spec.startswith("trained:") or spec.endswith(".pt")):
+        raise ValueError(f"registration_params applies to planner students (.pt), not to {spec!r}")
     if spec in SCRIPTED:
         from fistd.policies import make_policy
 
@@ -220,7 +235,7 @@ def load_policy(
             name, p, p.reset, kwargs, wrap=getattr(p, "wrap", None), bind=getattr(p, "bind", None)
         )
     if spec.startswith("trained:") or spec.endswith((".zip", ".pt")):
-        return load_trained(spec, deterministic, seed, touches, sides)
+        return load_trained(spec, deterministic, seed, touches, sides, registration_params)
     if spec.startswith("rllib:"):
         from fistd.agents.rllib import load_rllib
 
@@ -243,6 +258,7 @@ def evaluate(
     deterministic: bool = True,
     posterior: bool = False,
     sides: int | None = None,
+    registration_params: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Runs the evaluation (with ``posterior``, also the ``top1_posterior`` verdict); returns
     ``{"policy", "reward", "touches", "episodes", "mean": {...}, "ci95": {...}, "per_episode":
@@ -257,11 +273,13 @@ def evaluate(
     if touches < 1 or episodes < 1:
         raise ValueError(f"touches and episodes must be >= 1, got {touches} and {episodes}")
     if isinstance(policy, LoadedPolicy):
-        if sides is not None:
-            raise ValueError("sides applies to a policy given by name, not to a LoadedPolicy")
+        if sides is not None or registration_params:
+            raise ValueError(
+                "sides and registration_params apply to a policy given by name, not to a LoadedPolicy"
+            )
         pol = policy
     else:
-        pol = load_policy(policy, touches, seed, deterministic, sides)
+        pol = load_policy(policy, touches, seed, deterministic, sides, registration_params)
     reward = parse_reward(reward)
     terms = reward_terms(reward)
     env_terms = dict(terms)

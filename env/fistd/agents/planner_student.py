@@ -271,10 +271,10 @@ class LineTeacher(Lookahead):
 
     def state(self, hyp, actions: np.ndarray) -> dict:
         """The saved record of the state now, ``actions`` its candidates."""
-        from fistd.disambiguate import _support, poke_lines
+        from fistd.disambiguate import poke_lines
 
         lines = poke_lines(actions, self.workspace_radius)
-        support = _support(self.weights, self.probe_radius)
+        support = self.support()
         row = state_record(hyp, self.obs, lines, support, np.zeros(len(actions)), self.workspace_radius)
         poked = np.full((self.touches, 3), np.nan)
         poked[: len(self.poked)] = self.poked
@@ -300,12 +300,14 @@ class LineStudent(LineTeacher):
         seed: int | None = 0,
         label: bool = False,
         registration: str = "points",
+        registration_params: dict | None = None,
     ) -> None:
         """``label``: also score each chosen state's candidates as ``lookahead`` does and keep
         them in :attr:`chosen` (DAgger's labels; the student still acts by its own scores).
         ``registration``: how the hypotheses its features read are registered
-        (``fistd.recognition.recognizer.REGISTRATIONS``), as for the teacher it was fitted to."""
-        super().__init__(touches, seed, registration=registration)
+        (``fistd.recognition.recognizer.REGISTRATIONS``), as for the teacher it was fitted to, and
+        ``registration_params`` that registration's search settings (``fistd.disambiguate``)."""
+        super().__init__(touches, seed, registration=registration, registration_params=registration_params)
         self.net, self.which, self.stats, self.label = net.eval(), which, stats, label
 
     def _scores(self, hyp, actions: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -327,18 +329,28 @@ class SideStudent:
     It never scores a side by the classifier; only :meth:`SideLookahead.observe` (the belief) and
     :meth:`SideLookahead.spread_scores` of its teacher are used. It acts through :meth:`wrap`
     (side actions). ``registration`` is how the hypotheses are registered, as for its teacher
-    (``fistd.recognition.recognizer.REGISTRATIONS``)."""
+    (``fistd.recognition.recognizer.REGISTRATIONS``), and ``registration_params`` the
+    registration's search settings (``fistd.disambiguate.Disambiguate``)."""
 
     def __init__(
-        self, net, which: str, stats: tuple, touches: int, n_sides: int = 32, registration: str = "points"
+        self,
+        net,
+        which: str,
+        stats: tuple,
+        touches: int,
+        n_sides: int = 32,
+        registration: str = "points",
+        registration_params: dict | None = None,
     ) -> None:
-        from fistd.disambiguate import _support, poke_lines
+        from fistd.disambiguate import poke_lines
         from fistd.lookahead import SideLookahead
 
         self.net, self.which, self.stats = net.eval(), which, stats
         self.registration = registration
-        self.teacher = SideLookahead(touches, n_sides=n_sides, registration=registration)
-        self._poke_lines, self._support = poke_lines, _support
+        self.teacher = SideLookahead(
+            touches, n_sides=n_sides, registration=registration, registration_params=registration_params
+        )
+        self._poke_lines = poke_lines
 
     @property
     def touches(self) -> int:
@@ -348,7 +360,7 @@ class SideStudent:
     def bind(self, env) -> None:
         self.teacher.bind(env)
         self.lines = self._poke_lines(self.teacher.table, self.teacher.workspace_radius)
-        self.support = self._support(self.teacher.weights, self.teacher.probe_radius)
+        self.support = self.teacher.support()
 
     def wrap(self, env):
         return self.teacher.wrap(env)
@@ -383,13 +395,14 @@ def save_student(
     meta: dict | None = None,
     n_sides: int | None = None,
     registration: str = "points",
+    registration_params: dict | None = None,
 ) -> Path:
     """Writes a fitted student to ``path`` (``.pt``: the weights of its MLP, or of an
     :func:`ensemble`'s members, and the features' standardisation) and its ``.json`` sidecar (the
     kind — a :class:`LineStudent`, or with ``n_sides`` a :class:`SideStudent` on that lattice — the
     feature set, the budget, the network's shape and member count, the hypotheses'
-    ``registration`` if not ``points``, and ``meta``, e.g. how it was trained and what it
-    reached)."""
+    ``registration`` if not ``points`` and its ``registration_params`` if any, and ``meta``, e.g.
+    how it was trained and what it reached)."""
     import torch
 
     path = Path(path).with_suffix(".pt")
@@ -411,6 +424,8 @@ def save_student(
         sidecar["n_sides"] = int(n_sides)
     if registration != "points":
         sidecar["registration"] = registration
+    if registration_params:
+        sidecar["registration_params"] = dict(registration_params)
     sidecar |= {"width": int(first.shape[1]), "hidden": int(first.shape[0]), "members": len(members(net))}
     sidecar |= dict(meta or {})
     path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2) + "\n")
@@ -423,6 +438,7 @@ def load_student(
     seed: int | None = 0,
     n_sides: int | None = None,
     registration: str | None = None,
+    registration_params: dict | None = None,
 ) -> LineStudent | SideStudent:
     """The student saved at ``path`` (see :func:`save_student`), for ``touches`` pokes (by
     default the budget it was fitted at); call its ``bind(env)`` before acting (and act through
@@ -430,7 +446,8 @@ def load_student(
     sidecar's: the network scores each side from that side's own features, so it scores any
     number of them. ``registration`` registers its hypotheses another way than the sidecar says
     (``fistd.recognition.recognizer.REGISTRATIONS``; the features keep their meaning, their
-    poses change)."""
+    poses change), and ``registration_params`` sets that registration's search over the
+    sidecar's settings (``RegistrationTargets`` keywords, e.g. ``{"translations": 6}``)."""
     import torch
 
     path = Path(path)
@@ -448,6 +465,10 @@ def load_student(
     stats = (saved["mean"].numpy(), saved["std"].numpy())
     budget = int(touches or meta["touches"])
     reg = registration or meta.get("registration", "points")
+    params = dict(meta.get("registration_params", {})) | dict(registration_params or {})
     if algo == "SideStudent":
-        return SideStudent(net, meta["features"], stats, budget, int(n_sides or meta["n_sides"]), reg)
-    return LineStudent(net, meta["features"], stats, budget, seed, registration=reg)
+        sides = int(n_sides or meta["n_sides"])
+        return SideStudent(net, meta["features"], stats, budget, sides, reg, registration_params=params)
+    return LineStudent(
+        net, meta["features"], stats, budget, seed, registration=reg, registration_params=params
+    )

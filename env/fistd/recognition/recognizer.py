@@ -4,6 +4,7 @@ followed by scaled registration of the top-5 candidates (Section III-A)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -75,6 +76,44 @@ DEFAULT_RESIDUAL_SIGMA = 0.003
 #: scaled ICP on the contacts alone (the default), or ``oriented``, rigid ICP on the contacts and
 #: their normals (``src/recognition/oriented_registration.rs``).
 REGISTRATIONS = ("points", "oriented")
+
+#: The registration's settings a policy may pass on (``registration_params``): the keywords of
+#: ``fistd._core.RegistrationTargets`` (docs/recognition.md has what each does).
+REGISTRATION_PARAMS = (
+    "extra_samples",
+    "restarts",
+    "scale_range",
+    "seed",
+    "coarse_points",
+    "coarse_iterations",
+    "keep",
+    "refine",
+    "refine_points",
+    "refine_iterations",
+    "translations",
+    "normal_weight",
+    "oriented_grid",
+)
+
+
+def registration_params_key(params: Mapping[str, object] | None) -> tuple:
+    """``params`` (keywords of ``fistd._core.RegistrationTargets``) as sorted ``(name, value)``
+    pairs, the key a shared support set is cached by; checked now, not at the first registration:
+    ``ValueError`` naming the valid keywords for an unknown one, or saying what is wrong with a
+    value."""
+    if not params:
+        return ()
+    unknown = sorted(set(params) - set(REGISTRATION_PARAMS))
+    if unknown:
+        raise ValueError(
+            f"unknown registration_params {', '.join(unknown)}; valid: {', '.join(REGISTRATION_PARAMS)}"
+        )
+    items = tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in params.items()))
+    try:
+        _core.RegistrationTargets([], **dict(items))  # the values' own checks, on no models
+    except (TypeError, OverflowError) as e:
+        raise ValueError(f"registration_params {dict(items)!r}: {e}") from None
+    return items
 
 
 @dataclass
