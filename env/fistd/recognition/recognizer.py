@@ -3,6 +3,7 @@ followed by scaled registration of the top-5 candidates (Section III-A)."""
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -78,22 +79,9 @@ DEFAULT_RESIDUAL_SIGMA = 0.003
 REGISTRATIONS = ("points", "oriented")
 
 #: The registration's settings a policy may pass on (``registration_params``): the keywords of
-#: ``fistd._core.RegistrationTargets`` (docs/recognition.md has what each does).
-REGISTRATION_PARAMS = (
-    "extra_samples",
-    "restarts",
-    "scale_range",
-    "seed",
-    "coarse_points",
-    "coarse_iterations",
-    "keep",
-    "refine",
-    "refine_points",
-    "refine_iterations",
-    "translations",
-    "normal_weight",
-    "oriented_grid",
-)
+#: ``fistd._core.RegistrationTargets`` after its meshes, read from its signature (docs/recognition.md
+#: has what each does).
+REGISTRATION_PARAMS = tuple(inspect.signature(_core.RegistrationTargets).parameters)[1:]
 
 
 def registration_params_key(params: Mapping[str, object] | None) -> tuple:
