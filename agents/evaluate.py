@@ -90,6 +90,18 @@ def write_curve(results: list[dict], out: Path) -> None:
     plt.close(fig)
 
 
+def save_episodes(path: Path, result: dict, baseline: dict | None = None) -> None:
+    """Writes an evaluation's per-episode rows as JSON: ``{"policy", "reward", "touches",
+    "episodes", "per_episode", "against": (the same of the baseline, or null)}``."""
+
+    def keep(r):
+        return {k: r[k] for k in ("policy", "reward", "touches", "episodes", "per_episode")}
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    body = keep(result) | {"against": keep(baseline) if baseline is not None else None}
+    path.write_text(json.dumps(body) + "\n")
+
+
 def parse_registration_params(items: list[str]) -> dict:
     """``["translations=6", "scale_range=[0.9,1.1]"]`` as keywords, each value read as JSON (a
     number, ``true``/``false`` or a list); the names are checked where the policy is built."""
@@ -232,6 +244,23 @@ def main(argv: list[str] | None = None) -> int:
         "translations=6), over its sidecar's; not applied to --against",
     )
     ap.add_argument(
+        "--spread-classes",
+        nargs="*",
+        default=None,
+        metavar="ID",
+        help="a planner side student defers to its spread side at states whose heaviest hypothesis is "
+        "one of these support-set objects, instead of its sidecar's (none given: trust it everywhere); "
+        "not applied to --against",
+    )
+    ap.add_argument(
+        "--save-episodes",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="write every episode's row (of the policy, and of --against) to PATH as JSON, for "
+        "agents/pair_runs.py to pair or pool with other runs",
+    )
+    ap.add_argument(
         "--per-object",
         action="store_true",
         help="also print the shares per object (tab-separated; with --against, its and the difference)",
@@ -248,7 +277,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         ap.error(str(e))
 
-    def run(policy: str, touches: int, sides: int | None = None, registration_params=None) -> dict:
+    def run(
+        policy: str, touches: int, sides: int | None = None, registration_params=None, spread_classes=None
+    ) -> dict:
         return evaluate(
             policy,
             a.reward,
@@ -262,10 +293,11 @@ def main(argv: list[str] | None = None) -> int:
             env_overrides={"grasp_source": a.grasp_source} if a.grasp_source else None,
             sides=sides,
             registration_params=registration_params,
+            spread_classes=spread_classes,
         )
 
     try:
-        results = [run(a.policy, t, a.sides, params) for t in a.curve or [a.touches]]
+        results = [run(a.policy, t, a.sides, params, a.spread_classes) for t in a.curve or [a.touches]]
         paired = None
         if a.against is not None:  # the same episodes, so the difference can be taken per episode
             baseline = run(a.against, a.against_touches or a.touches)
@@ -285,6 +317,9 @@ def main(argv: list[str] | None = None) -> int:
         print(paired_line(paired))
     if a.per_object:
         print(object_table(results[-1], baseline if paired is not None else None))
+    if a.save_episodes is not None:
+        save_episodes(a.save_episodes, results[-1], baseline if paired is not None else None)
+        print(f"wrote {a.save_episodes}")
     if a.curve:
         write_curve(results, a.out)
         print(f"wrote {a.out.with_suffix('.csv')} and {a.out.with_suffix('.png')}")

@@ -679,3 +679,59 @@ def test_resuming_an_aim_checkpoint_with_other_aims_is_refused():
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert out.returncode == 2, out.stderr[-500:]
     assert "resume it with the same (--aims centre,check)" in out.stderr, out.stderr[-500:]
+
+
+def test_shards_saved_by_evaluate_pool_and_pair_as_the_run_they_split(tmp_path):
+    """Two runs of ``evaluate.py --save-episodes`` on halves of an episode range (shards at a
+    multiple of the object cycle) pool in ``agents/pair_runs.py`` to the single run's per-episode
+    rows, means and intervals (for a policy without its own random draws), and pair against the
+    baselines they carry episode by episode; repeated episodes and mixed policies are refused."""
+    from fistd.agents.evaluation import evaluate, paired_difference, pool_results
+
+    objs = ["025_mug", "037_scissors"]
+    base = [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", "rim", "--against", "spread"]
+    base += ["--against-touches", "3", "--reward", "recognition", "--touches", "6", "--objects", *objs]
+    for seed in (1_000_000, 1_000_004):
+        out = subprocess.run(
+            base
+            + ["--episodes", "4", "--seed", str(seed), "--no-progress"]
+            + ["--save-episodes", str(tmp_path / f"rim-{seed}.json")],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert out.returncode == 0, out.stderr[-2000:]
+    whole = evaluate("rim", "recognition", 6, 8, 1_000_000, objs)
+    # spread pokes draw their order from a generator seeded with the run's first seed and drawn on
+    # from episode to episode, so each shard's baseline is its own run's
+    spread = pool_results([evaluate("spread", "recognition", 3, 4, s, objs) for s in (1_000_000, 1_000_004)])
+    shards = [json.loads((tmp_path / f"rim-{s}.json").read_text()) for s in (1_000_004, 1_000_000)]
+    pooled = pool_results(shards)
+    assert pooled["per_episode"] == whole["per_episode"] and pooled["episodes"] == 8
+    assert pooled["mean"] == pytest.approx(whole["mean"]) and pooled["ci95"] == pytest.approx(whole["ci95"])
+    want = paired_difference(whole, spread)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "pair_runs.py")]
+        + [str(tmp_path / f"rim-{s}.json") for s in (1_000_000, 1_000_004)]
+        + ["--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["paired"]["against"] == "spread at 3 touches"
+    assert got["paired"]["difference"] == pytest.approx(want["difference"])
+    assert got["paired"]["ci95"]["confidence"] == pytest.approx(want["ci95"]["confidence"])
+    with pytest.raises(ValueError, match="share episodes"):
+        pool_results([shards[0], shards[0]])
+    with pytest.raises(ValueError, match="different policy"):
+        pool_results([shards[0], shards[0]["against"]])
+    refused = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "pair_runs.py"), str(tmp_path / "rim-1000000.json")]
+        + ["--against", str(tmp_path / "rim-1000004.json")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert refused.returncode == 2 and "same episodes" in refused.stderr

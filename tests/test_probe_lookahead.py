@@ -426,3 +426,60 @@ def test_a_side_student_acts_on_another_lattice_when_asked_and_other_policies_re
         load_policy(str(line), 10, 0, sides=64)
     with pytest.raises(ValueError, match=r"n_sides must be an integer in \[2, 4096\]"):
         load_policy(str(path), 10, 0, sides=1)
+
+
+def test_a_side_student_defers_to_the_spread_side_on_its_spread_classes_and_the_sidecar_keeps_them(tmp_path):
+    """With every support-set object among its ``spread_classes`` the student never uses its
+    network: each poke is its teacher's spread side, so its sides are those of the lattice's
+    farthest-side rule on the same observations, and every chosen state counts as deferred; with
+    none (the default) it defers nowhere. The classes ride in the sidecar, an override replaces
+    them, the harness reports the deferred states per episode, and an unknown object or a line
+    student given classes is refused."""
+    from fistd.agents.evaluation import evaluate, load_policy
+    from fistd.agents.planner_student import load_student, mlp, save_student
+    from fistd.recognition import SUPPORT_SET
+
+    stats = (np.zeros(46), np.ones(46))
+    path = save_student(
+        tmp_path / "g", mlp(46, 8), "model-frame", stats, 10, n_sides=32, spread_classes=list(SUPPORT_SET)
+    )
+    assert json.loads(path.with_suffix(".json").read_text())["spread_classes"] == list(SUPPORT_SET)
+    assert load_student(path).spread_classes == tuple(SUPPORT_SET)
+    assert load_student(path, spread_classes=()).spread_classes == ()
+    reward = {"recognition": 1.0, "correct": 1.0}
+    gated = load_policy(str(path), 10, 0)
+    ev = evaluate(gated, reward, 10, 2, 1_000_000)
+    chosen = [r["deferred"] for r in ev["per_episode"]]
+    assert chosen == [2, 2]  # touches 9 and 10 come after the teacher's 8 spread pokes
+
+    class Farthest:  # the lattice's farthest-side rule, acting on the same env and observations
+        def __init__(self, student):
+            self.t = student.teacher
+
+        def __call__(self, obs):
+            self.t.observe(obs)
+            side = int(np.argmax(self.t.spread_scores()))
+            self.t.took(side, "spread")
+            return side
+
+    plain = load_policy(str(path), 10, 0, spread_classes=())
+    rule = load_policy(str(path), 10, 0, spread_classes=())
+    rule.act = Farthest(rule.act)
+    sides = {}
+    for name, pol in (("gated", load_policy(str(path), 10, 0)), ("rule", rule), ("plain", plain)):
+        ev = evaluate(pol, reward, 10, 2, 1_000_000)
+        t = pol.act.t if name == "rule" else pol.act.teacher
+        sides[name] = t.used.copy()
+        if name == "plain":
+            assert [r["deferred"] for r in ev["per_episode"]] == [0, 0]
+    np.testing.assert_array_equal(sides["gated"], sides["rule"])
+    assert plain.name.endswith("deferring on no class")
+    with pytest.raises(ValueError, match="not support-set objects.*025_mug"):
+        load_policy(str(path), 10, 0, spread_classes=["065_cups"])
+    line = save_student(tmp_path / "l", mlp(46, 8), "model-frame", stats, 10)
+    with pytest.raises(ValueError, match="applies to a side student"):
+        load_student(line, spread_classes=["025_mug"])
+    with pytest.raises(ValueError, match="applies to a side student"):
+        save_student(tmp_path / "l2", mlp(46, 8), "model-frame", stats, 10, spread_classes=["025_mug"])
+    with pytest.raises(ValueError, match="applies to planner side students"):
+        load_policy("spread", 10, 0, spread_classes=["025_mug"])

@@ -97,12 +97,15 @@ def load_trained(
     touches: int | None = None,
     sides: int | None = None,
     registration_params: Mapping[str, Any] | None = None,
+    spread_classes: Sequence[str] | None = None,
 ) -> LoadedPolicy:
     """``trained:<name>`` (a shipped checkpoint), a path to an SB3 ``.zip`` or to a planner
     student's ``.pt`` (``fistd.agents.planner_student``, deterministic; ``touches`` sets its spread
     schedule's budget, by default the one it was fitted at, and ``sides`` a side student's lattice,
     by default its sidecar's, and ``registration_params`` its registration's search settings over
-    the sidecar's, ``fistd.disambiguate.Disambiguate``); its ``.json`` sidecar (written by the
+    the sidecar's, ``fistd.disambiguate.Disambiguate``, and ``spread_classes`` a side student's
+    classes deferred to the spread rule, over the sidecar's, ``fistd.agents.planner_student.SideStudent``);
+    its ``.json`` sidecar (written by the
     training scripts) names the algorithm and the env arguments. With ``deterministic=False`` an
     SB3 policy's actions are sampled from its distribution (seeded)."""
     ckpt = checkpoints_dir()
@@ -118,17 +121,28 @@ def load_trained(
     if path.suffix == ".pt":
         from fistd.agents.planner_student import load_student
 
-        student = load_student(path, touches, seed, n_sides=sides, registration_params=registration_params)
+        student = load_student(
+            path,
+            touches,
+            seed,
+            n_sides=sides,
+            registration_params=registration_params,
+            spread_classes=spread_classes,
+        )
         wrap = getattr(student, "wrap", None)  # a side student acts through side actions
         name = str(spec) if sides is None else f"{spec} on {sides} sides"
         if registration_params:
             settings = ", ".join(f"{k}={v}" for k, v in sorted(registration_params.items()))
             name += f" registered with {settings}"
+        if spread_classes is not None:
+            name += f" deferring on {', '.join(spread_classes) or 'no class'}"
         # its budget, as an SB3 sidecar's env arguments carry theirs (the demo's default)
         kwargs = {"max_touches": int(student.touches)}
         return LoadedPolicy(name, student, student.reset, kwargs, wrap=wrap, bind=student.bind)
     if registration_params:
         raise ValueError(f"registration_params applies to a planner student (.pt), not to {spec}")
+    if spread_classes is not None:
+        raise ValueError(f"spread_classes applies to a planner side student (.pt), not to {spec}")
     if sides is not None:  # an SB3 side agent's lattice is its action space, fixed by training
         raise ValueError(f"sides applies to a planner student (.pt) or lookahead-sides, not to {spec}")
     meta_path = path.with_suffix(".json")
@@ -200,13 +214,16 @@ def load_policy(
     deterministic: bool = True,
     sides: int | None = None,
     registration_params: Mapping[str, Any] | None = None,
+    spread_classes: Sequence[str] | None = None,
 ) -> LoadedPolicy:
     """A scripted policy by name (see :data:`SCRIPTED`), a trained SB3 one (``trained:<name>``, a
     ``.zip``) or an RLlib checkpoint directory (``rllib:<dir>``, see ``fistd.agents.rllib``).
     ``sides``: the side lattice of ``lookahead-sides`` or of a planner side student (default 32,
     or the student's sidecar's); ``registration_params``: a planner student's registration search
-    settings (``fistd.disambiguate.Disambiguate``). ``touches`` is the budget; a scripted policy
-    needs one, a trained one may take None (its own)."""
+    settings (``fistd.disambiguate.Disambiguate``); ``spread_classes``: a planner side student's
+    classes deferred to the spread rule (``fistd.agents.planner_student.SideStudent``).
+    ``touches`` is the budget; a scripted policy needs one, a trained one may take None (its
+    own)."""
     if touches is None and spec in SCRIPTED:
         raise ValueError(f"the scripted policy {spec!r} needs a touch budget (touches >= 1)")
     if sides is not None and not (
@@ -215,6 +232,8 @@ def load_policy(
         raise ValueError(f"sides applies to lookahead-sides and to planner side students, not to {spec!r}")
     if registration_params and not (spec.startswith("trained:") or spec.endswith(".pt")):
         raise ValueError(f"registration_params applies to planner students (.pt), not to {spec!r}")
+    if spread_classes is not None and not (spec.startswith("trained:") or spec.endswith(".pt")):
+        raise ValueError(f"spread_classes applies to planner side students (.pt), not to {spec!r}")
     if spec in SCRIPTED:
         from fistd.policies import make_policy
 
@@ -235,7 +254,7 @@ def load_policy(
             name, p, p.reset, kwargs, wrap=getattr(p, "wrap", None), bind=getattr(p, "bind", None)
         )
     if spec.startswith("trained:") or spec.endswith((".zip", ".pt")):
-        return load_trained(spec, deterministic, seed, touches, sides, registration_params)
+        return load_trained(spec, deterministic, seed, touches, sides, registration_params, spread_classes)
     if spec.startswith("rllib:"):
         from fistd.agents.rllib import load_rllib
 
@@ -259,13 +278,15 @@ def evaluate(
     posterior: bool = False,
     sides: int | None = None,
     registration_params: Mapping[str, Any] | None = None,
+    spread_classes: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Runs the evaluation (with ``posterior``, also the ``top1_posterior`` verdict); returns
     ``{"policy", "reward", "touches", "episodes", "mean": {...}, "ci95": {...}, "per_episode":
     [...]}`` (shares in [0, 1], ``None`` where a metric does not apply; ``ci95`` is the
     half-width 1.96·s/√n of a normal interval). Each per-episode row has the metrics, its
-    ``object_id`` and ``seed``, and with a grasp reward ``grasp_failure``: why the grasp failed
-    (None when it held)."""
+    ``object_id`` and ``seed``, with a grasp reward ``grasp_failure``: why the grasp failed
+    (None when it held), and for a planner side student ``deferred``: its chosen states at which
+    it poked the spread side instead (``spread_classes``)."""
     import gymnasium as gym
 
     import fistd  # noqa: F401
@@ -273,13 +294,14 @@ def evaluate(
     if touches < 1 or episodes < 1:
         raise ValueError(f"touches and episodes must be >= 1, got {touches} and {episodes}")
     if isinstance(policy, LoadedPolicy):
-        if sides is not None or registration_params:
+        if sides is not None or registration_params or spread_classes is not None:
             raise ValueError(
-                "sides and registration_params apply to a policy given by name, not to a LoadedPolicy"
+                "sides, registration_params and spread_classes apply to a policy given by name, "
+                "not to a LoadedPolicy"
             )
         pol = policy
     else:
-        pol = load_policy(policy, touches, seed, deterministic, sides, registration_params)
+        pol = load_policy(policy, touches, seed, deterministic, sides, registration_params, spread_classes)
     reward = parse_reward(reward)
     terms = reward_terms(reward)
     env_terms = dict(terms)
@@ -334,6 +356,8 @@ def evaluate(
                 "top1_posterior": judge(obs, info["object_id"]) if judge else None,
             }
         )
+        if isinstance(getattr(pol.act, "deferred", None), int):  # a planner side student
+            rows[-1]["deferred"] = pol.act.deferred
     env.close()
     mean, ci = {}, {}
     for k in METRICS:
@@ -364,6 +388,35 @@ def paired_difference(result: Mapping[str, Any], baseline: Mapping[str, Any]) ->
         applies = all(r[k] is not None for r in a + b)
         diff[k], ci[k] = _mean_ci([x[k] - y[k] for x, y in zip(a, b, strict=True)] if applies else [])
     return {"against": baseline["policy"], "difference": diff, "ci95": ci}
+
+
+def pool_results(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Several evaluations of one policy (same name, reward and budget) on disjoint episodes, e.g.
+    shards run in separate processes, as one: their per-episode rows sorted by seed, with the mean
+    and 95 % half-width recomputed over all of them. Refuses mixed policies and repeated episodes."""
+    if not results:
+        raise ValueError("pool_results needs at least one evaluation")
+    first = results[0]
+    for r in results[1:]:
+        for key in ("policy", "reward", "touches"):
+            if r[key] != first[key]:
+                raise ValueError(f"cannot pool evaluations of different {key}: {first[key]!r} and {r[key]!r}")
+    rows = sorted((row for r in results for row in r["per_episode"]), key=lambda row: row["seed"])
+    keys = [(row["seed"], row["object_id"]) for row in rows]
+    if len(set(keys)) != len(keys):
+        repeated = next(k for k, n in Counter(keys).items() if n > 1)
+        raise ValueError(
+            f"the evaluations share episodes (seed {repeated[0]}, {repeated[1]}); pool disjoint ones"
+        )
+    mean, ci = {}, {}
+    for k in METRICS:
+        mean[k], ci[k] = _mean_ci([row[k] for row in rows if row.get(k) is not None])
+    return {key: first[key] for key in ("policy", "reward", "touches")} | {
+        "episodes": len(rows),
+        "mean": mean,
+        "ci95": ci,
+        "per_episode": rows,
+    }
 
 
 #: The shares :func:`by_object` breaks down.

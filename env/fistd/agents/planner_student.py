@@ -32,11 +32,13 @@ The feature sets, per candidate side (:func:`features`):
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from fistd.lookahead import Lookahead
+from fistd.recognition.recognizer import SUPPORT_SET
 
 #: Hypotheses kept per state (the planner's ``top_k``), heaviest first; fewer are zero-padded.
 K = 5
@@ -321,6 +323,12 @@ class LineStudent(LineTeacher):
             return self.net(torch.as_tensor(x)).squeeze(-1)[0].numpy().astype(np.float64)
 
 
+def _check_classes(given: Sequence[str], classes: Sequence[str]) -> None:
+    unknown = [c for c in given if c not in classes]
+    if unknown:
+        raise ValueError(f"spread_classes {unknown} are not support-set objects; valid: {list(classes)}")
+
+
 class SideStudent:
     """A network fitted to ``lookahead-sides``' choices (:class:`fistd.lookahead.SideLookahead`,
     on the side lattice), acting as it does: its spread pokes over the lattice, then at every
@@ -330,7 +338,14 @@ class SideStudent:
     :meth:`SideLookahead.spread_scores` of its teacher are used. It acts through :meth:`wrap`
     (side actions). ``registration`` is how the hypotheses are registered, as for its teacher
     (``fistd.recognition.recognizer.REGISTRATIONS``), and ``registration_params`` the
-    registration's search settings (``fistd.disambiguate.Disambiguate``)."""
+    registration's search settings (``fistd.disambiguate.Disambiguate``).
+
+    ``spread_classes``: support-set objects the network is not trusted on. At a chosen state whose
+    heaviest hypothesis is one of them the student pokes its teacher's spread side instead (the
+    unused side farthest from those poked). The rule for which: the classes on whose held-out
+    states the fit picks no better than a random unused side (``agents/probe_lookahead.py``'s
+    ``val_recovered_per_object`` at most 0), where a network's pick carries no information and
+    the spread side at least covers the object."""
 
     def __init__(
         self,
@@ -341,12 +356,19 @@ class SideStudent:
         n_sides: int = 32,
         registration: str = "points",
         registration_params: dict | None = None,
+        spread_classes: Sequence[str] = (),
     ) -> None:
         from fistd.disambiguate import poke_lines
         from fistd.lookahead import SideLookahead
 
         self.net, self.which, self.stats = net.eval(), which, stats
         self.registration = registration
+        #: Support-set ids at whose states (the heaviest hypothesis' class) the student defers
+        #: to its teacher's spread rule (:meth:`SideLookahead.spread_scores`).
+        self.spread_classes = tuple(spread_classes)
+        _check_classes(self.spread_classes, SUPPORT_SET)
+        #: Chosen states this episode at which it deferred.
+        self.deferred = 0
         self.teacher = SideLookahead(
             touches, n_sides=n_sides, registration=registration, registration_params=registration_params
         )
@@ -361,18 +383,29 @@ class SideStudent:
         self.teacher.bind(env)
         self.lines = self._poke_lines(self.teacher.table, self.teacher.workspace_radius)
         self.support = self.teacher.support()
+        classes = self.support[0].classes  # the classifier's, which its weights file names
+        _check_classes(self.spread_classes, classes)
+        self._spread_indices = {classes.index(c) for c in self.spread_classes}
 
     def wrap(self, env):
         return self.teacher.wrap(env)
 
     def reset(self) -> None:
         self.teacher.reset()
+        self.deferred = 0
+
+    def _defers(self, hyp) -> bool:
+        """Whether the state's heaviest hypothesis is one of :attr:`spread_classes`."""
+        return bool(self.spread_classes) and hyp.indices[int(np.argmax(hyp.weights))] in self._spread_indices
 
     def __call__(self, obs: dict) -> int:
         import torch
 
         if self.teacher.observe(obs) is None:
             score, kind = self.teacher.spread_scores(), "spread"
+        elif self._defers(self.teacher.belief[0]):
+            score, kind = self.teacher.spread_scores(), "spread"
+            self.deferred += 1
         else:
             t = self.teacher
             row = state_record(t.belief[0], obs, self.lines, self.support, t.used, t.workspace_radius)
@@ -396,13 +429,14 @@ def save_student(
     n_sides: int | None = None,
     registration: str = "points",
     registration_params: dict | None = None,
+    spread_classes: Sequence[str] = (),
 ) -> Path:
     """Writes a fitted student to ``path`` (``.pt``: the weights of its MLP, or of an
     :func:`ensemble`'s members, and the features' standardisation) and its ``.json`` sidecar (the
     kind — a :class:`LineStudent`, or with ``n_sides`` a :class:`SideStudent` on that lattice — the
     feature set, the budget, the network's shape and member count, the hypotheses'
-    ``registration`` if not ``points`` and its ``registration_params`` if any, and ``meta``, e.g.
-    how it was trained and what it reached)."""
+    ``registration`` if not ``points`` and its ``registration_params`` if any, a side student's
+    ``spread_classes`` if any, and ``meta``, e.g. how it was trained and what it reached)."""
     import torch
 
     path = Path(path).with_suffix(".pt")
@@ -426,6 +460,10 @@ def save_student(
         sidecar["registration"] = registration
     if registration_params:
         sidecar["registration_params"] = dict(registration_params)
+    if spread_classes:
+        if not n_sides:
+            raise ValueError("spread_classes applies to a side student (n_sides), not to a LineStudent")
+        sidecar["spread_classes"] = list(spread_classes)
     sidecar |= {"width": int(first.shape[1]), "hidden": int(first.shape[0]), "members": len(members(net))}
     sidecar |= dict(meta or {})
     path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2) + "\n")
@@ -439,6 +477,7 @@ def load_student(
     n_sides: int | None = None,
     registration: str | None = None,
     registration_params: dict | None = None,
+    spread_classes: Sequence[str] | None = None,
 ) -> LineStudent | SideStudent:
     """The student saved at ``path`` (see :func:`save_student`), for ``touches`` pokes (by
     default the budget it was fitted at); call its ``bind(env)`` before acting (and act through
@@ -447,7 +486,9 @@ def load_student(
     number of them. ``registration`` registers its hypotheses another way than the sidecar says
     (``fistd.recognition.recognizer.REGISTRATIONS``; the features keep their meaning, their
     poses change), and ``registration_params`` sets that registration's search over the
-    sidecar's settings (``RegistrationTargets`` keywords, e.g. ``{"translations": 6}``)."""
+    sidecar's settings (``RegistrationTargets`` keywords, e.g. ``{"translations": 6}``).
+    ``spread_classes`` replaces a side student's sidecar's (``()``: trust the network everywhere;
+    see :class:`SideStudent`)."""
     import torch
 
     path = Path(path)
@@ -466,9 +507,21 @@ def load_student(
     budget = int(touches or meta["touches"])
     reg = registration or meta.get("registration", "points")
     params = dict(meta.get("registration_params", {})) | dict(registration_params or {})
+    if spread_classes is not None and algo != "SideStudent":
+        raise ValueError(f"spread_classes applies to a side student; {path} holds a {algo}")
     if algo == "SideStudent":
         sides = int(n_sides or meta["n_sides"])
-        return SideStudent(net, meta["features"], stats, budget, sides, reg, registration_params=params)
+        deferred = meta.get("spread_classes", []) if spread_classes is None else spread_classes
+        return SideStudent(
+            net,
+            meta["features"],
+            stats,
+            budget,
+            sides,
+            reg,
+            registration_params=params,
+            spread_classes=deferred,
+        )
     return LineStudent(
         net, meta["features"], stats, budget, seed, registration=reg, registration_params=params
     )

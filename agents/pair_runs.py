@@ -1,0 +1,81 @@
+"""Pair or pool evaluations saved by ``agents/evaluate.py --save-episodes``.
+
+    python agents/pair_runs.py runs/a-0.json runs/a-1200.json
+    python agents/pair_runs.py runs/a-0.json runs/a-1200.json --against runs/b-0.json runs/b-1200.json
+
+The files given first are one policy's shards on disjoint episodes (e.g. ``--seed 13000000`` and
+``--seed 13001200``, run in two processes with ``RAYON_NUM_THREADS=1``) and are pooled into one
+evaluation, its mean and 95 % half-width taken over every episode. The baseline is the files after
+``--against``, pooled the same way, or, without it, the ``--against`` evaluation each file carries.
+The two must hold the same episodes (seed and object); the difference is then taken episode by
+episode, as ``evaluate.py --against`` takes it in one process, so shards pool exactly rather than
+by combining their intervals. A policy that draws its own randomness (spread pokes' order, a
+stochastic agent's actions) seeds it with a run's first seed and draws on across its episodes, so
+its shards are other draws than one run's, on the same episodes. With ``--json`` the last line
+of stdout is ``{"result", "baseline", "paired"}`` (means and intervals, as ``evaluate.py --json``
+gives them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from evaluate import object_table, paired_line
+from fistd.agents.evaluation import paired_difference, pool_results, summary_line
+
+
+def load_runs(paths: list[Path], embedded: bool = False) -> dict:
+    """The evaluations saved in ``paths`` pooled into one; with ``embedded``, the ``against``
+    evaluation saved in each file instead."""
+    runs = []
+    for p in paths:
+        body = json.loads(Path(p).read_text())
+        if embedded:
+            if body.get("against") is None:
+                raise ValueError(f"{p} holds no --against evaluation; give the baseline with --against FILE")
+            body = body["against"]
+        runs.append(body)
+    return pool_results(runs)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("runs", nargs="+", type=Path, help="saved evaluations of one policy (pooled)")
+    ap.add_argument(
+        "--against",
+        nargs="+",
+        type=Path,
+        default=None,
+        help="saved evaluations of the baseline (pooled; default: the --against each run file holds)",
+    )
+    ap.add_argument("--per-object", action="store_true", help="also print the shares per object")
+    ap.add_argument("--json", action="store_true", help="print the result as one JSON line, last")
+    a = ap.parse_args(argv)
+    try:
+        result = load_runs(a.runs)
+        baseline = load_runs(a.against) if a.against else load_runs(a.runs, embedded=True)
+        paired = paired_difference(result, baseline)
+    except (ValueError, KeyError, FileNotFoundError, json.JSONDecodeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if baseline["touches"] != result["touches"]:
+        paired["against"] = f"{baseline['policy']} at {baseline['touches']} touches"
+    print(summary_line(result))
+    print(summary_line(baseline))
+    print(paired_line(paired))
+    if a.per_object:
+        print(object_table(result, baseline))
+    if a.json:
+
+        def brief(r):
+            return {k: r[k] for k in ("policy", "reward", "touches", "episodes", "mean", "ci95")}
+
+        print(json.dumps({"result": brief(result), "baseline": brief(baseline), "paired": paired}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
