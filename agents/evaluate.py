@@ -15,6 +15,9 @@ apply; top1_posterior only with --posterior).
 --against Q also evaluates policy Q on the same episodes and prints the paired difference (policy
 minus Q, per episode, with its 95 % half-width); with --json the object gains "paired":
 {"against", "difference": {metric}, "ci95": {metric}}.
+--save-episodes PATH writes every episode's row (and --against's) as JSON; agents/pair_runs.py pools
+such runs (shards of one range run in separate processes) and pairs them, and --episodes-of PATH
+runs the episodes of a saved run again (--deferred-only: those in which its student deferred).
 --curve T1 T2 ... evaluates every budget and writes <out>.csv and <out>.png (accuracy and grasp
 success against touches).
 """
@@ -100,6 +103,25 @@ def save_episodes(path: Path, result: dict, baseline: dict | None = None) -> Non
     path.parent.mkdir(parents=True, exist_ok=True)
     body = keep(result) | {"against": keep(baseline) if baseline is not None else None}
     path.write_text(json.dumps(body) + "\n")
+
+
+def read_episodes(path: Path, deferred_only: bool = False) -> list[tuple[int, str]]:
+    """The ``(seed, object_id)`` of every episode of a run saved by :func:`save_episodes`, or
+    only of those in which its planner side student deferred (``deferred`` > 0)."""
+    try:
+        rows = json.loads(Path(path).read_text())["per_episode"]
+    except (KeyError, TypeError, json.JSONDecodeError):
+        raise ValueError(f"{path} is not a run saved by --save-episodes") from None
+    if deferred_only and not any("deferred" in r for r in rows):
+        raise ValueError(
+            f"{path} is not a planner side student's run: its episodes record no deferred states"
+        )
+    keep = [
+        (int(r["seed"]), str(r["object_id"])) for r in rows if not deferred_only or r.get("deferred", 0) > 0
+    ]
+    if not keep:
+        raise ValueError(f"{path} holds no episode to run (with --deferred-only: none deferred)")
+    return keep
 
 
 def parse_registration_params(items: list[str]) -> dict:
@@ -261,6 +283,19 @@ def main(argv: list[str] | None = None) -> int:
         "agents/pair_runs.py to pair or pool with other runs",
     )
     ap.add_argument(
+        "--episodes-of",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="run the episodes (seed and object) of a run saved with --save-episodes instead of "
+        "--episodes from --seed",
+    )
+    ap.add_argument(
+        "--deferred-only",
+        action="store_true",
+        help="with --episodes-of: only the episodes in which its planner side student deferred",
+    )
+    ap.add_argument(
         "--per-object",
         action="store_true",
         help="also print the shares per object (tab-separated; with --against, its and the difference)",
@@ -272,10 +307,15 @@ def main(argv: list[str] | None = None) -> int:
     if a.against is not None and a.curve:
         ap.error("--against compares at one budget (--touches); it cannot be combined with --curve")
 
+    if a.deferred_only and a.episodes_of is None:
+        ap.error("--deferred-only needs --episodes-of PATH")
     try:
         params = parse_registration_params(a.registration_params or [])
-    except ValueError as e:
+        episode_list = read_episodes(a.episodes_of, a.deferred_only) if a.episodes_of else None
+    except (ValueError, OSError) as e:
         ap.error(str(e))
+    if episode_list is not None:
+        a.seed = episode_list[0][0]  # the policies' own seeds, as for a run from there
 
     def run(
         policy: str, touches: int, sides: int | None = None, registration_params=None, spread_classes=None
@@ -294,6 +334,7 @@ def main(argv: list[str] | None = None) -> int:
             sides=sides,
             registration_params=registration_params,
             spread_classes=spread_classes,
+            episode_list=episode_list,
         )
 
     try:

@@ -2,6 +2,7 @@
 
     python agents/pair_runs.py runs/a-0.json runs/a-1200.json
     python agents/pair_runs.py runs/a-0.json runs/a-1200.json --against runs/b-0.json runs/b-1200.json
+    python agents/pair_runs.py runs/gated.json --against runs/plain-deferred.json --deferred-only
 
 The files given first are one policy's shards on disjoint episodes (e.g. ``--seed 13000000`` and
 ``--seed 13001200``, run in two processes with ``RAYON_NUM_THREADS=1``) and are pooled into one
@@ -13,7 +14,10 @@ by combining their intervals. A policy that draws its own randomness (spread pok
 stochastic agent's actions) seeds it with a run's first seed and draws on across its episodes, so
 its shards are other draws than one run's, on the same episodes. With ``--json`` the last line
 of stdout is ``{"result", "baseline", "paired"}`` (means and intervals, as ``evaluate.py --json``
-gives them).
+gives them). ``--deferred-only`` pairs only the episodes in which the runs' planner side student
+deferred to its spread side (``--spread-classes``); the baseline is then typically the same student
+without them, run on those episodes alone (``evaluate.py --episodes-of RUN --deferred-only``). In
+every other episode the two act alike, so that is the whole of the difference.
 """
 
 from __future__ import annotations
@@ -41,6 +45,20 @@ def load_runs(paths: list[Path], embedded: bool = False) -> dict:
     return pool_results(runs)
 
 
+def deferred_only(result: dict, baseline: dict) -> tuple[dict, dict]:
+    """``result`` and ``baseline`` restricted to the episodes in which ``result``'s student
+    deferred, their means and intervals recomputed."""
+    keys = {(r["seed"], r["object_id"]) for r in result["per_episode"] if r.get("deferred", 0) > 0}
+    if not keys:
+        raise ValueError(f"{result['policy']} deferred in none of its episodes")
+
+    def only(r):
+        rows = [row for row in r["per_episode"] if (row["seed"], row["object_id"]) in keys]
+        return pool_results([r | {"per_episode": rows}])
+
+    return only(result), only(baseline)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("runs", nargs="+", type=Path, help="saved evaluations of one policy (pooled)")
@@ -51,12 +69,21 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="saved evaluations of the baseline (pooled; default: the --against each run file holds)",
     )
+    ap.add_argument(
+        "--deferred-only",
+        action="store_true",
+        help="pair only the episodes in which the runs' planner side student deferred (its "
+        "spread_classes), e.g. against a run of the same student without them on those episodes "
+        "(evaluate.py --episodes-of RUN --deferred-only)",
+    )
     ap.add_argument("--per-object", action="store_true", help="also print the shares per object")
     ap.add_argument("--json", action="store_true", help="print the result as one JSON line, last")
     a = ap.parse_args(argv)
     try:
         result = load_runs(a.runs)
         baseline = load_runs(a.against) if a.against else load_runs(a.runs, embedded=True)
+        if a.deferred_only:
+            result, baseline = deferred_only(result, baseline)
         paired = paired_difference(result, baseline)
     except (ValueError, KeyError, FileNotFoundError, json.JSONDecodeError) as e:
         print(f"error: {e}", file=sys.stderr)

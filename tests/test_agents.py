@@ -735,3 +735,73 @@ def test_shards_saved_by_evaluate_pool_and_pair_as_the_run_they_split(tmp_path):
         timeout=120,
     )
     assert refused.returncode == 2 and "same episodes" in refused.stderr
+
+
+def test_a_saved_runs_episodes_run_again_alike_and_a_gated_student_differs_only_where_it_deferred(tmp_path):
+    """``--episodes-of`` runs a saved run's episodes again (the same rows for the same policy); a
+    side student deferring on some classes gives, in every episode where it did not defer, the
+    very row of the same student without them, so ``--deferred-only`` episodes hold the whole
+    difference; ``pair_runs.py --deferred-only`` pairs those."""
+    import torch
+    from fistd.agents.planner_student import mlp, save_student
+
+    torch.manual_seed(0)
+    stats = (np.zeros(46), np.ones(46))
+    path = save_student(tmp_path / "s", mlp(46, 8), "model-frame", stats, 10, n_sides=32)
+    objs = ["025_mug", "037_scissors", "011_banana", "024_bowl"]
+    cmd = [sys.executable, str(ROOT / "agents" / "evaluate.py"), "--policy", str(path), "--touches", "10"]
+    cmd += ["--reward", "recognition=1,correct=1", "--objects", *objs, "--no-progress"]
+
+    def run(*extra):
+        out = subprocess.run(cmd + list(extra), capture_output=True, text=True, timeout=600)
+        assert out.returncode == 0, out.stderr[-2000:]
+
+    run(
+        "--episodes",
+        "8",
+        "--spread-classes",
+        "025_mug",
+        "011_banana",
+        "--save-episodes",
+        str(tmp_path / "g.json"),
+    )
+    run("--episodes", "8", "--save-episodes", str(tmp_path / "p.json"))
+    run(
+        "--episodes-of",
+        str(tmp_path / "g.json"),
+        "--deferred-only",
+        "--save-episodes",
+        str(tmp_path / "pd.json"),
+    )
+    gated, plain, again = (
+        json.loads((tmp_path / f"{n}.json").read_text())["per_episode"] for n in ("g", "p", "pd")
+    )
+    deferred = [g["deferred"] > 0 for g in gated]
+    assert any(deferred) and not all(deferred), deferred  # both kinds, or the test says nothing
+    for g, p, d in zip(gated, plain, deferred, strict=True):
+        if not d:
+            assert {k: v for k, v in g.items() if k != "deferred"} == {
+                k: v for k, v in p.items() if k != "deferred"
+            }
+    assert again == [p for p, d in zip(plain, deferred, strict=True) if d]
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "pair_runs.py"), str(tmp_path / "g.json")]
+        + ["--against", str(tmp_path / "pd.json"), "--deferred-only", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    want = np.mean(
+        [g["confidence"] - p["confidence"] for g, p, d in zip(gated, plain, deferred, strict=True) if d]
+    )
+    assert got["result"]["episodes"] == sum(deferred)
+    assert got["paired"]["difference"]["confidence"] == pytest.approx(want)
+    refused = subprocess.run(
+        cmd + ["--episodes-of", str(tmp_path / "p.json"), "--deferred-only"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert refused.returncode == 2 and "none deferred" in refused.stderr

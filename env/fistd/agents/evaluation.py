@@ -279,6 +279,7 @@ def evaluate(
     sides: int | None = None,
     registration_params: Mapping[str, Any] | None = None,
     spread_classes: Sequence[str] | None = None,
+    episode_list: Sequence[tuple[int, str]] | None = None,
 ) -> dict[str, Any]:
     """Runs the evaluation (with ``posterior``, also the ``top1_posterior`` verdict); returns
     ``{"policy", "reward", "touches", "episodes", "mean": {...}, "ci95": {...}, "per_episode":
@@ -286,11 +287,23 @@ def evaluate(
     half-width 1.96·s/√n of a normal interval). Each per-episode row has the metrics, its
     ``object_id`` and ``seed``, with a grasp reward ``grasp_failure``: why the grasp failed
     (None when it held), and for a planner side student ``deferred``: its chosen states at which
-    it poked the spread side instead (``spread_classes``)."""
+    it poked the spread side instead (``spread_classes``).
+
+    ``episode_list``: ``(seed, object_id)`` pairs to run instead of the cycle (e.g. some episodes of
+    a saved run, again under another policy); ``objects`` stays the env's candidate set, which sets
+    its workspace, so an episode is the same as in a run over those objects."""
     import gymnasium as gym
 
     import fistd  # noqa: F401
 
+    if episode_list is not None:
+        episode_list = [(int(s), str(o)) for s, o in episode_list]
+        strangers = sorted({o for _, o in episode_list} - set(objects))
+        if strangers:
+            raise ValueError(
+                f"episode_list names objects {strangers} outside objects; valid: {list(objects)}"
+            )
+        episodes = len(episode_list)
     if touches < 1 or episodes < 1:
         raise ValueError(f"touches and episodes must be >= 1, got {touches} and {episodes}")
     if isinstance(policy, LoadedPolicy):
@@ -327,7 +340,8 @@ def evaluate(
 
         it = tqdm(it, desc=f"evaluate {pol.name}", unit="episode")
     for i in it:
-        obs, info = env.reset(seed=seed + i, options={"object_id": objects[i % len(objects)]})
+        s, o = episode_list[i] if episode_list is not None else (seed + i, objects[i % len(objects)])
+        obs, info = env.reset(seed=s, options={"object_id": o})
         pol.reset()
         ret, done = 0.0, False
         while not done:
@@ -339,7 +353,7 @@ def evaluate(
         rows.append(
             {
                 "object_id": info["object_id"],
-                "seed": seed + i,
+                "seed": s,
                 "top1": float(info["correct"]) if "correct" in info else None,
                 "named": info["top5"][0][0] if info.get("top5") else None,  # the classifier's top-1
                 "top5": float(info["in_top5"]) if "in_top5" in info else None,
