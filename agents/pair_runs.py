@@ -27,8 +27,9 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 from evaluate import object_table, paired_line
-from fistd.agents.evaluation import paired_difference, pool_results, summary_line
+from fistd.agents.evaluation import METRICS, paired_difference, pool_results, summary_line
 
 
 def load_runs(paths: list[Path], embedded: bool = False) -> dict:
@@ -59,6 +60,22 @@ def deferred_only(result: dict, baseline: dict) -> tuple[dict, dict]:
     return only(result), only(baseline)
 
 
+def over_all(result: dict, baseline: dict, episodes: int) -> dict:
+    """The paired difference of :func:`deferred_only`'s episodes taken over all ``episodes`` of
+    the runs, the others counting 0 (the two policies act alike there): ``{"episodes",
+    "difference": {metric}, "ci95": {metric}}``."""
+    diff, ci = {}, {}
+    for k in METRICS:
+        pairs = list(zip(result["per_episode"], baseline["per_episode"], strict=True))
+        if any(x[k] is None or y[k] is None for x, y in pairs):
+            diff[k] = ci[k] = None
+            continue
+        d = np.zeros(episodes)
+        d[: len(pairs)] = [x[k] - y[k] for x, y in pairs]
+        diff[k], ci[k] = float(d.mean()), float(1.96 * d.std(ddof=1) / np.sqrt(episodes))
+    return {"episodes": episodes, "difference": diff, "ci95": ci}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("runs", nargs="+", type=Path, help="saved evaluations of one policy (pooled)")
@@ -82,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = load_runs(a.runs)
         baseline = load_runs(a.against) if a.against else load_runs(a.runs, embedded=True)
+        everyone = result["episodes"]
         if a.deferred_only:
             result, baseline = deferred_only(result, baseline)
         paired = paired_difference(result, baseline)
@@ -93,6 +111,14 @@ def main(argv: list[str] | None = None) -> int:
     print(summary_line(result))
     print(summary_line(baseline))
     print(paired_line(paired))
+    if a.deferred_only:
+        paired["over_all"] = over_all(result, baseline, everyone)
+        d, h = paired["over_all"]["difference"]["top1"], paired["over_all"]["ci95"]["top1"]
+        if d is not None:
+            print(
+                f"over all {everyone} episodes (alike where it did not defer): "
+                f"top1 {100 * d:+.2f} ± {100 * h:.2f} points"
+            )
     if a.per_object:
         print(object_table(result, baseline))
     if a.json:

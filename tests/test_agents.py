@@ -798,6 +798,12 @@ def test_a_saved_runs_episodes_run_again_alike_and_a_gated_student_differs_only_
     )
     assert got["result"]["episodes"] == sum(deferred)
     assert got["paired"]["difference"]["confidence"] == pytest.approx(want)
+    # over all 8 episodes: the same sum of differences, the undeferred ones counting 0
+    full = [g["confidence"] - p["confidence"] for g, p in zip(gated, plain, strict=True)]
+    assert got["paired"]["over_all"]["difference"]["confidence"] == pytest.approx(np.mean(full))
+    assert got["paired"]["over_all"]["ci95"]["confidence"] == pytest.approx(
+        1.96 * np.std(full, ddof=1) / np.sqrt(8)
+    )
     refused = subprocess.run(
         cmd + ["--episodes-of", str(tmp_path / "p.json"), "--deferred-only"],
         capture_output=True,
