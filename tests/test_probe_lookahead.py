@@ -446,6 +446,7 @@ def test_a_side_student_defers_to_the_spread_side_on_its_spread_classes_and_the_
     assert json.loads(path.with_suffix(".json").read_text())["spread_classes"] == list(SUPPORT_SET)
     assert load_student(path).spread_classes == tuple(SUPPORT_SET)
     assert load_student(path, spread_classes=()).spread_classes == ()
+    assert load_student(path, spread_classes="025_mug").spread_classes == ("025_mug",)
     reward = {"recognition": 1.0, "correct": 1.0}
     gated = load_policy(str(path), 10, 0)
     ev = evaluate(gated, reward, 10, 2, 1_000_000)

@@ -365,7 +365,8 @@ class SideStudent:
         self.registration = registration
         #: Support-set ids at whose states (the heaviest hypothesis' class) the student defers
         #: to its teacher's spread rule (:meth:`SideLookahead.spread_scores`).
-        self.spread_classes = tuple(spread_classes)
+        one = isinstance(spread_classes, str)  # one id, not its characters
+        self.spread_classes = (spread_classes,) if one else tuple(spread_classes)
         _check_classes(self.spread_classes, SUPPORT_SET)
         #: Chosen states this episode at which it deferred.
         self.deferred = 0
