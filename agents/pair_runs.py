@@ -65,8 +65,8 @@ def over_all(result: dict, baseline: dict, episodes: int) -> dict:
     the runs, the others counting 0 (the two policies act alike there): ``{"episodes",
     "difference": {metric}, "ci95": {metric}}``."""
     diff, ci = {}, {}
+    pairs = list(zip(result["per_episode"], baseline["per_episode"], strict=True))
     for k in METRICS:
-        pairs = list(zip(result["per_episode"], baseline["per_episode"], strict=True))
         if any(x[k] is None or y[k] is None for x, y in pairs):
             diff[k] = ci[k] = None
             continue

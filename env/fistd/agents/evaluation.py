@@ -104,9 +104,9 @@ def load_trained(
     schedule's budget, by default the one it was fitted at, and ``sides`` a side student's lattice,
     by default its sidecar's, and ``registration_params`` its registration's search settings over
     the sidecar's, ``fistd.disambiguate.Disambiguate``, and ``spread_classes`` a side student's
-    classes deferred to the spread rule, over the sidecar's, ``fistd.agents.planner_student.SideStudent``);
-    its ``.json`` sidecar (written by the
-    training scripts) names the algorithm and the env arguments. With ``deterministic=False`` an
+    classes deferred to the spread rule, instead of the sidecar's,
+    ``fistd.agents.planner_student.SideStudent``); its ``.json`` sidecar (written by the training
+    scripts) names the algorithm and the env arguments. With ``deterministic=False`` an
     SB3 policy's actions are sampled from its distribution (seeded)."""
     ckpt = checkpoints_dir()
     path = Path(spec)
@@ -373,9 +373,7 @@ def evaluate(
         if isinstance(getattr(pol.act, "deferred", None), int):  # a planner side student
             rows[-1]["deferred"] = pol.act.deferred
     env.close()
-    mean, ci = {}, {}
-    for k in METRICS:
-        mean[k], ci[k] = _mean_ci([r[k] for r in rows if r[k] is not None])
+    mean, ci = _means(rows)
     return {
         "policy": pol.name,
         "reward": reward,
@@ -422,9 +420,7 @@ def pool_results(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         raise ValueError(
             f"the evaluations share episodes (seed {repeated[0]}, {repeated[1]}); pool disjoint ones"
         )
-    mean, ci = {}, {}
-    for k in METRICS:
-        mean[k], ci[k] = _mean_ci([row[k] for row in rows if row.get(k) is not None])
+    mean, ci = _means(rows)
     return {key: first[key] for key in ("policy", "reward", "touches")} | {
         "episodes": len(rows),
         "mean": mean,
@@ -458,6 +454,14 @@ def by_object(result: Mapping[str, Any]) -> dict[str, dict[str, float | None]]:
         out[obj]["confused_with"] = wrong[0][0] if wrong else None
         out[obj]["confused_share"] = wrong[0][1] / len(rs) if wrong else None
     return out
+
+
+def _means(rows: Sequence[Mapping[str, Any]]) -> tuple[dict, dict]:
+    """Per-episode rows' mean and 95 % half-width of every metric, over the rows where it applies."""
+    mean, ci = {}, {}
+    for k in METRICS:
+        mean[k], ci[k] = _mean_ci([r[k] for r in rows if r.get(k) is not None])
+    return mean, ci
 
 
 def _mean_ci(values: Sequence[float]) -> tuple[float | None, float | None]:

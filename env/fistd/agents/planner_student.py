@@ -402,14 +402,13 @@ class SideStudent:
     def __call__(self, obs: dict) -> int:
         import torch
 
-        if self.teacher.observe(obs) is None:
+        belief = self.teacher.observe(obs)
+        if belief is None or self._defers(belief[0]):
             score, kind = self.teacher.spread_scores(), "spread"
-        elif self._defers(self.teacher.belief[0]):
-            score, kind = self.teacher.spread_scores(), "spread"
-            self.deferred += 1
+            self.deferred += int(belief is not None)  # a chosen state it deferred at
         else:
             t = self.teacher
-            row = state_record(t.belief[0], obs, self.lines, self.support, t.used, t.workspace_radius)
+            row = state_record(belief[0], obs, self.lines, self.support, t.used, t.workspace_radius)
             x, _ = features({k: np.asarray(v)[None] for k, v in row.items()}, self.which, self.stats)
             with torch.no_grad():
                 score = self.net(torch.as_tensor(x)).squeeze(-1)[0].numpy().astype(np.float64)
