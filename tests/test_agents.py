@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from agent_scripts import agent_script
+from fistd.agents.evaluation import shipped_checkpoints
 
 torch = pytest.importorskip("torch")
 ROOT = Path(__file__).resolve().parents[1]
@@ -296,7 +297,7 @@ def test_a_trained_checkpoint_round_trips_through_the_harness(tmp_path):
     assert 0.0 <= res["mean"]["coverage"] <= 1.0
 
 
-SHIPPED = sorted(p.stem for e in ("*.zip", "*.pt") for p in (ROOT / "agents" / "checkpoints").glob(e))
+SHIPPED = shipped_checkpoints(ROOT / "agents" / "checkpoints")
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -305,6 +306,9 @@ def test_every_shipped_checkpoint_loads_and_touches_the_object(name):
     from fistd.agents.evaluation import evaluate
 
     meta = json.loads((ROOT / "agents" / "checkpoints" / f"{name}.json").read_text())
+    if "variant_of" in meta:  # a student's variant runs at its base's budget unless it sets one
+        base = json.loads((ROOT / "agents" / "checkpoints" / f"{meta['variant_of']}.json").read_text())
+        meta = base | meta.get("settings", {})
     touches = meta["env_kwargs"]["max_touches"] if "env_kwargs" in meta else meta["touches"]
     res = evaluate(f"trained:{name}", "coverage", touches, 2, 1_000_000, ["025_mug", "011_banana"])
     assert res["policy"] == f"trained:{name}" and res["mean"]["touches_used"] == touches

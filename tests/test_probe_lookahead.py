@@ -484,3 +484,32 @@ def test_a_side_student_defers_to_the_spread_side_on_its_spread_classes_and_the_
         save_student(tmp_path / "l2", mlp(46, 8), "model-frame", stats, 10, spread_classes=["025_mug"])
     with pytest.raises(ValueError, match="applies to planner side students"):
         load_policy("spread", 10, 0, spread_classes=["025_mug"])
+
+
+def test_a_checkpoint_variant_runs_its_base_students_weights_with_its_own_settings(tmp_path, monkeypatch):
+    """``trained:<variant>`` (a ``.json`` alone, ``variant_of`` a shipped student) loads the base's
+    network and puts the variant's settings over the base's sidecar, so the two act alike but for
+    those settings; the listing names it; a setting load_student does not read, or a missing base,
+    is refused with what is valid."""
+    from fistd.agents.evaluation import load_policy, shipped_checkpoints
+    from fistd.agents.planner_student import mlp, save_student
+
+    stats = (np.zeros(46), np.ones(46))
+    save_student(tmp_path / "base", mlp(46, 8), "model-frame", stats, 10, n_sides=32)
+    variant = {"variant_of": "base", "settings": {"spread_classes": ["025_mug"]}, "measured": "-"}
+    (tmp_path / "base-deferred.json").write_text(json.dumps(variant))
+    monkeypatch.setenv("FISTD_CHECKPOINTS", str(tmp_path))
+    assert shipped_checkpoints() == ["base", "base-deferred"]
+    base, deferred = load_policy("trained:base", 10, 0), load_policy("trained:base-deferred", 10, 0)
+    assert base.act.spread_classes == () and deferred.act.spread_classes == ("025_mug",)
+    assert deferred.name == "trained:base-deferred" and deferred.env_kwargs == {"max_touches": 10}
+    for a, b in zip(base.act.net.state_dict().values(), deferred.act.net.state_dict().values(), strict=True):
+        np.testing.assert_array_equal(a.numpy(), b.numpy())
+    # the caller's argument still applies over the variant's settings
+    assert load_policy("trained:base-deferred", 10, 0, spread_classes=()).act.spread_classes == ()
+    (tmp_path / "bad.json").write_text(json.dumps({"variant_of": "base", "settings": {"width": 3}}))
+    with pytest.raises(ValueError, match="sets \\['width'\\]; valid: touches, n_sides"):
+        load_policy("trained:bad", 10, 0)
+    (tmp_path / "orphan.json").write_text(json.dumps({"variant_of": "gone"}))
+    with pytest.raises(FileNotFoundError, match="variant of 'gone'"):
+        load_policy("trained:orphan", 10, 0)

@@ -38,6 +38,44 @@ def checkpoints_dir() -> Path:
     return repo if repo.is_dir() else Path.cwd() / "agents" / "checkpoints"
 
 
+#: What a checkpoint variant (``<name>.json`` beside its base student's ``.pt``) may set over the
+#: base's sidecar: the keys :func:`fistd.agents.planner_student.load_student` reads.
+VARIANT_SETTINGS = ("touches", "n_sides", "registration", "registration_params", "spread_classes")
+
+
+def shipped_checkpoints(ckpt: Path | None = None) -> list[str]:
+    """The names ``trained:<name>`` loads from ``ckpt`` (by default :func:`checkpoints_dir`): SB3
+    agents (``.zip``), planner students (``.pt``) and variants of a student (a ``.json`` alone)."""
+    ckpt = checkpoints_dir() if ckpt is None else ckpt
+    if not ckpt.is_dir():
+        return []
+    weights = {p.stem for e in ("*.zip", "*.pt") for p in ckpt.glob(e)}
+    variants = {p.stem for p in ckpt.glob("*.json") if p.stem not in weights and "variant_of" in _read(p)}
+    return sorted(weights | variants)
+
+
+def _read(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _variant(sidecar: Path) -> tuple[Path, dict]:
+    """A variant's base student and the settings it puts over the base's sidecar. A variant ships
+    a measured way of running a student (e.g. which classes it defers, ``SideStudent``) without a
+    second copy of its weights."""
+    meta = json.loads(sidecar.read_text())
+    base = sidecar.with_name(f"{meta['variant_of']}.pt")
+    if not base.is_file():
+        raise FileNotFoundError(f"{sidecar} is a variant of {meta['variant_of']!r}, but {base} is missing")
+    settings = dict(meta.get("settings", {}))
+    unknown = sorted(set(settings) - set(VARIANT_SETTINGS))
+    if unknown:
+        raise ValueError(f"{sidecar} sets {unknown}; valid: {', '.join(VARIANT_SETTINGS)}")
+    return base, settings
+
+
 #: ``top1_posterior`` is the verdict of :meth:`fistd.Recognizer.hypotheses` on the final cloud
 #: (classifier and registration together; only with ``posterior=True``, else ``None``).
 METRICS = (
@@ -110,13 +148,16 @@ def load_trained(
     SB3 policy's actions are sampled from its distribution (seeded)."""
     ckpt = checkpoints_dir()
     path = Path(spec)
+    settings: dict = {}
     if spec.startswith("trained:"):
         name = spec.split(":", 1)[1]
         path = next(
             (ckpt / f"{name}{e}" for e in (".pt", ".zip") if (ckpt / f"{name}{e}").is_file()), ckpt / name
         )
+        if not path.is_file() and name in shipped_checkpoints(ckpt):
+            path, settings = _variant(ckpt / f"{name}.json")
     if not path.is_file():
-        known = sorted(p.stem for e in ("*.zip", "*.pt") for p in ckpt.glob(e)) if ckpt.is_dir() else []
+        known = shipped_checkpoints(ckpt)
         raise FileNotFoundError(f"no checkpoint at {path}; shipped: {', '.join(known) or 'none'}")
     if path.suffix == ".pt":
         from fistd.agents.planner_student import load_student
@@ -128,6 +169,7 @@ def load_trained(
             n_sides=sides,
             registration_params=registration_params,
             spread_classes=spread_classes,
+            settings=settings,
         )
         wrap = getattr(student, "wrap", None)  # a side student acts through side actions
         name = str(spec) if sides is None else f"{spec} on {sides} sides"

@@ -478,6 +478,7 @@ def load_student(
     registration: str | None = None,
     registration_params: dict | None = None,
     spread_classes: Sequence[str] | None = None,
+    settings: dict | None = None,
 ) -> LineStudent | SideStudent:
     """The student saved at ``path`` (see :func:`save_student`), for ``touches`` pokes (by
     default the budget it was fitted at); call its ``bind(env)`` before acting (and act through
@@ -488,11 +489,12 @@ def load_student(
     poses change), and ``registration_params`` sets that registration's search over the
     sidecar's settings (``RegistrationTargets`` keywords, e.g. ``{"translations": 6}``).
     ``spread_classes`` replaces a side student's sidecar's (``()``: trust the network everywhere;
-    see :class:`SideStudent`)."""
+    see :class:`SideStudent`). ``settings`` replace the sidecar's keys, as a checkpoint variant's
+    do (:func:`fistd.agents.evaluation.load_trained`); the arguments above apply over both."""
     import torch
 
     path = Path(path)
-    meta = json.loads(path.with_suffix(".json").read_text())
+    meta = json.loads(path.with_suffix(".json").read_text()) | dict(settings or {})
     algo = meta.get("algo")
     if algo not in ("LineStudent", "SideStudent") or meta.get("features") not in FEATURE_SETS:
         raise ValueError(
