@@ -27,9 +27,8 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 from evaluate import object_table, paired_line
-from fistd.agents.evaluation import METRICS, paired_difference, pool_results, summary_line
+from fistd.agents.evaluation import METRICS, mean_ci, paired_difference, pool_results, summary_line
 
 
 def load_runs(paths: list[Path], embedded: bool = False) -> dict:
@@ -66,13 +65,12 @@ def over_all(result: dict, baseline: dict, episodes: int) -> dict:
     "difference": {metric}, "ci95": {metric}}``."""
     diff, ci = {}, {}
     pairs = list(zip(result["per_episode"], baseline["per_episode"], strict=True))
+    alike = [0.0] * (episodes - len(pairs))
     for k in METRICS:
         if any(x[k] is None or y[k] is None for x, y in pairs):
             diff[k] = ci[k] = None
             continue
-        d = np.zeros(episodes)
-        d[: len(pairs)] = [x[k] - y[k] for x, y in pairs]
-        diff[k], ci[k] = float(d.mean()), float(1.96 * d.std(ddof=1) / np.sqrt(episodes))
+        diff[k], ci[k] = mean_ci([x[k] - y[k] for x, y in pairs] + alike)
     return {"episodes": episodes, "difference": diff, "ci95": ci}
 
 

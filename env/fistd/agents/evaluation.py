@@ -154,7 +154,7 @@ def load_trained(
         path = next(
             (ckpt / f"{name}{e}" for e in (".pt", ".zip") if (ckpt / f"{name}{e}").is_file()), ckpt / name
         )
-        if not path.is_file() and name in shipped_checkpoints(ckpt):
+        if not path.is_file() and "variant_of" in _read(ckpt / f"{name}.json"):
             path, settings = _variant(ckpt / f"{name}.json")
     if not path.is_file():
         known = shipped_checkpoints(ckpt)
@@ -440,7 +440,7 @@ def paired_difference(result: Mapping[str, Any], baseline: Mapping[str, Any]) ->
     diff, ci = {}, {}
     for k in METRICS:
         applies = all(r[k] is not None for r in a + b)
-        diff[k], ci[k] = _mean_ci([x[k] - y[k] for x, y in zip(a, b, strict=True)] if applies else [])
+        diff[k], ci[k] = mean_ci([x[k] - y[k] for x, y in zip(a, b, strict=True)] if applies else [])
     return {"against": baseline["policy"], "difference": diff, "ci95": ci}
 
 
@@ -502,11 +502,11 @@ def _means(rows: Sequence[Mapping[str, Any]]) -> tuple[dict, dict]:
     """Per-episode rows' mean and 95 % half-width of every metric, over the rows where it applies."""
     mean, ci = {}, {}
     for k in METRICS:
-        mean[k], ci[k] = _mean_ci([r[k] for r in rows if r.get(k) is not None])
+        mean[k], ci[k] = mean_ci([r[k] for r in rows if r.get(k) is not None])
     return mean, ci
 
 
-def _mean_ci(values: Sequence[float]) -> tuple[float | None, float | None]:
+def mean_ci(values: Sequence[float]) -> tuple[float | None, float | None]:
     """The mean and the normal 95 % half-width 1.96·s/√n (``None`` for no values; no interval
     for one)."""
     if not values:
